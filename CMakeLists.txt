@@ -1,0 +1,74 @@
+cmake_minimum_required(VERSION 3.16)
+project(conformal_pose VERSION 0.1.0 LANGUAGES CXX
+        DESCRIPTION "Deterministic 6D pose confidence regions with conformal coverage")
+
+set(CONFORMAL_POSE_IS_TOP_LEVEL OFF)
+if(CMAKE_CURRENT_SOURCE_DIR STREQUAL CMAKE_SOURCE_DIR)
+  set(CONFORMAL_POSE_IS_TOP_LEVEL ON)
+endif()
+
+option(CONFORMAL_POSE_BUILD_TESTS "Build the Catch2 tests" ${CONFORMAL_POSE_IS_TOP_LEVEL})
+option(CONFORMAL_POSE_BUILD_BENCHMARKS "Build the Google Benchmark programs" ${CONFORMAL_POSE_IS_TOP_LEVEL})
+option(CONFORMAL_POSE_BUILD_EXAMPLES "Build the examples and the conformal-pose tool" ${CONFORMAL_POSE_IS_TOP_LEVEL})
+option(CONFORMAL_POSE_INSTALL "Generate the install target" ${CONFORMAL_POSE_IS_TOP_LEVEL})
+option(CONFORMAL_POSE_SANITIZE "Build tests and tools with AddressSanitizer + UBSan" OFF)
+
+include(GNUInstallDirs)
+
+if(NOT TARGET Eigen3::Eigen)
+  find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+endif()
+
+# The library: header-only, Eigen alone.
+add_library(conformal_pose INTERFACE)
+add_library(conformal_pose::conformal_pose ALIAS conformal_pose)
+target_compile_features(conformal_pose INTERFACE cxx_std_17)
+target_include_directories(conformal_pose INTERFACE
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+  $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+target_link_libraries(conformal_pose INTERFACE Eigen3::Eigen)
+
+if(CONFORMAL_POSE_INSTALL)
+  include(CMakePackageConfigHelpers)
+  install(DIRECTORY include/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+  install(TARGETS conformal_pose EXPORT conformal_poseTargets)
+  set(CONFORMAL_POSE_CMAKE_DIR ${CMAKE_INSTALL_DATADIR}/cmake/conformal_pose)
+  install(EXPORT conformal_poseTargets NAMESPACE conformal_pose::
+          DESTINATION ${CONFORMAL_POSE_CMAKE_DIR})
+  configure_package_config_file(cmake/conformal_poseConfig.cmake.in
+    ${CMAKE_CURRENT_BINARY_DIR}/conformal_poseConfig.cmake
+    INSTALL_DESTINATION ${CONFORMAL_POSE_CMAKE_DIR})
+  write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/conformal_poseConfigVersion.cmake
+    COMPATIBILITY SameMajorVersion ARCH_INDEPENDENT)
+  install(FILES ${CMAKE_CURRENT_BINARY_DIR}/conformal_poseConfig.cmake
+                ${CMAKE_CURRENT_BINARY_DIR}/conformal_poseConfigVersion.cmake
+          DESTINATION ${CONFORMAL_POSE_CMAKE_DIR})
+endif()
+
+# Project-internal flags for our own programs only; nothing here reaches consumers.
+add_library(conformal_pose_dev_flags INTERFACE)
+target_compile_options(conformal_pose_dev_flags INTERFACE -Wall -Wextra -Wpedantic -Werror)
+if(CONFORMAL_POSE_SANITIZE)
+  target_compile_options(conformal_pose_dev_flags INTERFACE
+    -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer)
+  target_link_options(conformal_pose_dev_flags INTERFACE -fsanitize=address,undefined)
+endif()
+
+# Sampling baselines need qhull; they are kept out of the core include graph.
+find_package(Qhull CONFIG QUIET)
+if(Qhull_FOUND)
+  add_library(conformal_pose_baselines INTERFACE)
+  add_library(conformal_pose::baselines ALIAS conformal_pose_baselines)
+  target_link_libraries(conformal_pose_baselines INTERFACE conformal_pose Qhull::qhull_r)
+endif()
+
+if(CONFORMAL_POSE_BUILD_EXAMPLES)
+  add_subdirectory(examples)
+endif()
+if(CONFORMAL_POSE_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()
+if(CONFORMAL_POSE_BUILD_BENCHMARKS)
+  add_subdirectory(bench)
+endif()

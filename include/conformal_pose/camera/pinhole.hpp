@@ -1,0 +1,82 @@
+/// @file
+/// Pinhole projection functor from K. The camera contract (see camera/camera_contract.hpp):
+/// \code
+///   template <class T> Eigen::Matrix<T,2,1> operator()(const Eigen::Matrix<T,3,1>& p_cam) const;
+/// \endcode
+/// Depth must be positive; callers check with `in_front()` and report a status otherwise.
+#pragma once
+
+#include <Eigen/Core>
+
+#include "conformal_pose/core/common.hpp"
+
+namespace conformal_pose {
+
+template <class Scalar_ = double>
+class PinholeCamera {
+ public:
+  using Scalar = Scalar_;
+  using Matrix3 = Eigen::Matrix<Scalar, 3, 3>;
+
+  PinholeCamera() = default;
+  PinholeCamera(Scalar fx, Scalar fy, Scalar cx, Scalar cy, Scalar skew = Scalar(0))
+      : fx_(fx), fy_(fy), cx_(cx), cy_(cy), skew_(skew) {
+    validate();
+  }
+  /// From an upper-triangular K = [fx s cx; 0 fy cy; 0 0 1].
+  explicit PinholeCamera(const Matrix3& K) : fx_(K(0, 0)), fy_(K(1, 1)), cx_(K(0, 2)), cy_(K(1, 2)), skew_(K(0, 1)) {
+    if (!detail::all_finite(K)) detail::throw_invalid("camera_K has a non-finite entry");
+    using std::abs;
+    if (abs(K(1, 0)) > Scalar(0) || abs(K(2, 0)) > Scalar(0) || abs(K(2, 1)) > Scalar(0) || K(2, 2) != Scalar(1))
+      detail::throw_invalid("camera_K must be upper triangular with K(2,2) = 1");
+    validate();
+  }
+
+  template <class T>
+  Eigen::Matrix<T, 2, 1> operator()(const Eigen::Matrix<T, 3, 1>& p) const {
+    const T iz = T(1) / p(2);
+    const T x = p(0) * iz, y = p(1) * iz;
+    return Eigen::Matrix<T, 2, 1>(T(fx_) * x + T(skew_) * y + T(cx_), T(fy_) * y + T(cy_));
+  }
+  /// d pi / d p_cam at p (2x3). Closed form for the fast path.
+  Eigen::Matrix<Scalar, 2, 3> jacobian(const Eigen::Matrix<Scalar, 3, 1>& p) const {
+    const Scalar iz = Scalar(1) / p(2), x = p(0) * iz, y = p(1) * iz;
+    Eigen::Matrix<Scalar, 2, 3> J;
+    J << fx_ * iz, skew_ * iz, -(fx_ * x + skew_ * y) * iz, Scalar(0), fy_ * iz, -fy_ * y * iz;
+    return J;
+  }
+  template <class T>
+  static bool in_front(const Eigen::Matrix<T, 3, 1>& p) {
+    return p(2) > T(0);
+  }
+
+  /// Normalised image coordinates (K^-1 [u v 1])_xy.
+  Eigen::Matrix<Scalar, 2, 1> unproject(const Eigen::Matrix<Scalar, 2, 1>& uv) const {
+    const Scalar y = (uv(1) - cy_) / fy_;
+    return Eigen::Matrix<Scalar, 2, 1>((uv(0) - cx_ - skew_ * y) / fx_, y);
+  }
+
+  Matrix3 K() const {
+    Matrix3 k;
+    k << fx_, skew_, cx_, Scalar(0), fy_, cy_, Scalar(0), Scalar(0), Scalar(1);
+    return k;
+  }
+  Scalar fx() const { return fx_; }
+  Scalar fy() const { return fy_; }
+  Scalar cx() const { return cx_; }
+  Scalar cy() const { return cy_; }
+  Scalar skew() const { return skew_; }
+
+ private:
+  void validate() const {
+    using std::isfinite;
+    if (!(fx_ > Scalar(0)) || !(fy_ > Scalar(0)) || !isfinite(double(fx_)) || !isfinite(double(fy_)))
+      detail::throw_invalid("camera focal lengths must be positive and finite", fx_ > Scalar(0) ? fy_ : fx_);
+    if (!isfinite(double(cx_)) || !isfinite(double(cy_)) || !isfinite(double(skew_)))
+      detail::throw_invalid("camera principal point / skew must be finite");
+  }
+
+  Scalar fx_ = Scalar(1), fy_ = Scalar(1), cx_ = Scalar(0), cy_ = Scalar(0), skew_ = Scalar(0);
+};
+
+}  // namespace conformal_pose

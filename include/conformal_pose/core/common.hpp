@@ -1,0 +1,85 @@
+/// @file
+/// Errors, assertions and numerical tolerances shared by every header.
+#pragma once
+
+#include <cmath>
+#include <limits>
+#include <sstream>
+#include <stdexcept>
+#include <string>
+
+#include <Eigen/Core>
+
+namespace conformal_pose {
+
+/// Misuse of the API (a value outside its domain, sizes that do not match, NaN input).
+/// The message names the offending argument and, where there is one, its value.
+class invalid_argument : public std::invalid_argument {
+ public:
+  using std::invalid_argument::invalid_argument;
+};
+
+namespace detail {
+
+[[noreturn]] inline void assert_failed(const char* expr, const char* file, int line) {
+  std::ostringstream os;
+  os << "conformal_pose internal invariant violated: " << expr << " (" << file << ':' << line << ')';
+  throw std::logic_error(os.str());
+}
+
+template <class T>
+std::string to_string(const T& v) {
+  std::ostringstream os;
+  os.precision(17);
+  os << v;
+  return os.str();
+}
+
+/// Throws conformal_pose::invalid_argument with "what: value".
+template <class T>
+[[noreturn]] void throw_invalid(const std::string& what, const T& value) {
+  throw invalid_argument(what + " (got " + to_string(value) + ")");
+}
+[[noreturn]] inline void throw_invalid(const std::string& what) { throw invalid_argument(what); }
+
+template <class Derived>
+bool all_finite(const Eigen::MatrixBase<Derived>& m) {
+  for (Eigen::Index j = 0; j < m.cols(); ++j)
+    for (Eigen::Index i = 0; i < m.rows(); ++i)
+      if (!std::isfinite(static_cast<double>(m(i, j)))) return false;
+  return true;
+}
+
+}  // namespace detail
+
+/// Internal invariants; compiled out under NDEBUG. Never used to check user input.
+#ifdef NDEBUG
+#define CONFORMAL_POSE_ASSERT(expr) ((void)0)
+#else
+#define CONFORMAL_POSE_ASSERT(expr) \
+  ((expr) ? (void)0 : ::conformal_pose::detail::assert_failed(#expr, __FILE__, __LINE__))
+#endif
+
+/// Tolerances. Specialize for a custom scalar (an autodiff type inherits the double values
+/// through its value type, see ift/).
+template <class Scalar>
+struct Constants {
+  /// Below this an angle is treated as zero and series expansions are used.
+  static Scalar small_angle() { return Scalar(1e-8); }
+  /// Relative tolerance for symmetry / positive-definiteness checks of user matrices.
+  static Scalar spd_tolerance() { return Scalar(1e-9); }
+  static Scalar pi() { return Scalar(3.14159265358979323846264338327950288); }
+  static Scalar deg_per_rad() { return Scalar(180) / pi(); }
+  static Scalar rad_per_deg() { return pi() / Scalar(180); }
+};
+
+template <>
+struct Constants<float> {
+  static float small_angle() { return 1e-4f; }
+  static float spd_tolerance() { return 1e-5f; }
+  static float pi() { return 3.14159265358979f; }
+  static float deg_per_rad() { return 180.0f / pi(); }
+  static float rad_per_deg() { return pi() / 180.0f; }
+};
+
+}  // namespace conformal_pose

@@ -1,0 +1,66 @@
+/// @file
+/// A keypoint predictor's output for one keypoint: a 2D Gaussian (mean, covariance) in pixels.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "conformal_pose/core/common.hpp"
+
+namespace conformal_pose {
+
+namespace detail {
+
+/// Throws unless `cov` is finite, symmetric (relative tolerance) and positive definite.
+template <class Scalar>
+void check_spd2(const Eigen::Matrix<Scalar, 2, 2>& cov, const std::string& what) {
+  if (!all_finite(cov)) throw_invalid(what + " has a non-finite entry");
+  const Scalar scale = cov.cwiseAbs().maxCoeff();
+  if (!(scale > Scalar(0))) throw_invalid(what + " is zero, not positive definite");
+  using std::abs;
+  if (abs(cov(0, 1) - cov(1, 0)) > Constants<Scalar>::spd_tolerance() * scale)
+    throw_invalid(what + " is not symmetric", cov(0, 1) - cov(1, 0));
+  const Scalar det = cov(0, 0) * cov(1, 1) - cov(0, 1) * cov(1, 0);
+  if (!(cov(0, 0) > Scalar(0)) || !(det > Scalar(0)))
+    throw_invalid(what + " is not positive definite (determinant " + to_string(det) + ")", cov(0, 0));
+}
+
+}  // namespace detail
+
+/// N(mean, cov) for one keypoint. Invariant (checked at construction): mean finite, cov SPD.
+template <class Scalar_>
+class KeypointGaussian {
+ public:
+  using Scalar = Scalar_;
+  using Vector2 = Eigen::Matrix<Scalar, 2, 1>;
+  using Matrix2 = Eigen::Matrix<Scalar, 2, 2>;
+
+  KeypointGaussian() : mean_(Vector2::Zero()), cov_(Matrix2::Identity()) {}
+  KeypointGaussian(const Vector2& mean, const Matrix2& cov) : mean_(mean), cov_(cov) {
+    if (!detail::all_finite(mean)) detail::throw_invalid("keypoint mean is not finite");
+    detail::check_spd2(cov, "keypoint covariance");
+    cov_(1, 0) = cov_(0, 1);  // exact symmetry downstream
+  }
+  /// Isotropic Gaussian with standard deviation `sigma` (pixels).
+  static KeypointGaussian isotropic(const Vector2& mean, Scalar sigma) {
+    if (!(sigma > Scalar(0)) || !std::isfinite(static_cast<double>(sigma)))
+      detail::throw_invalid("keypoint sigma must be positive and finite", sigma);
+    return KeypointGaussian(mean, Matrix2::Identity() * sigma * sigma);
+  }
+
+  const Vector2& mean() const { return mean_; }
+  const Matrix2& cov() const { return cov_; }
+  Scalar det() const { return cov_(0, 0) * cov_(1, 1) - cov_(0, 1) * cov_(1, 0); }
+
+ private:
+  Vector2 mean_;
+  Matrix2 cov_;
+};
+
+/// All keypoints of one image.
+template <class Scalar>
+using KeypointPrediction = std::vector<KeypointGaussian<Scalar>>;
+
+}  // namespace conformal_pose

@@ -1,0 +1,86 @@
+/// @file
+/// SO(3) essentials: hat, Exp, Log (radians), projection of a 3x3 matrix onto SO(3), geodesic angle.
+/// Exp/Log switch to series below Constants::small_angle() so that they are smooth at 0 and
+/// safe for autodiff scalars.
+#pragma once
+
+#include <cmath>
+
+#include <Eigen/Core>
+#include <Eigen/SVD>
+
+#include "conformal_pose/core/common.hpp"
+
+namespace conformal_pose {
+
+/// [w]x, so that hat(w) * v == w.cross(v).
+template <class Scalar>
+Eigen::Matrix<Scalar, 3, 3> hat(const Eigen::Matrix<Scalar, 3, 1>& w) {
+  Eigen::Matrix<Scalar, 3, 3> m;
+  m << Scalar(0), -w(2), w(1), w(2), Scalar(0), -w(0), -w(1), w(0), Scalar(0);
+  return m;
+}
+
+/// Rodrigues: Exp(w) = I + sin(th)/th [w]x + (1 - cos th)/th^2 [w]x^2, th = |w| (radians).
+template <class Scalar>
+Eigen::Matrix<Scalar, 3, 3> so3_exp(const Eigen::Matrix<Scalar, 3, 1>& w) {
+  using std::cos;
+  using std::sin;
+  using std::sqrt;
+  const Scalar th2 = w.squaredNorm();
+  const Eigen::Matrix<Scalar, 3, 3> W = hat(w);
+  Scalar a, b;
+  if (th2 < Constants<Scalar>::small_angle() * Constants<Scalar>::small_angle()) {
+    a = Scalar(1) - th2 / Scalar(6);
+    b = Scalar(0.5) - th2 / Scalar(24);
+  } else {
+    const Scalar th = sqrt(th2);
+    a = sin(th) / th;
+    b = (Scalar(1) - cos(th)) / th2;
+  }
+  return Eigen::Matrix<Scalar, 3, 3>::Identity() + a * W + b * (W * W);
+}
+
+/// Log(R) in radians, |w| in [0, pi]. Accurate near 0 and near pi.
+template <class Scalar>
+Eigen::Matrix<Scalar, 3, 1> so3_log(const Eigen::Matrix<Scalar, 3, 3>& R) {
+  using std::acos;
+  using std::atan2;
+  using std::sqrt;
+  const Eigen::Matrix<Scalar, 3, 1> v(R(2, 1) - R(1, 2), R(0, 2) - R(2, 0), R(1, 0) - R(0, 1));
+  const Scalar s = Scalar(0.5) * sqrt(v.squaredNorm());  // sin(theta)
+  Scalar c = Scalar(0.5) * (R.trace() - Scalar(1));      // cos(theta)
+  if (c > Scalar(1)) c = Scalar(1);
+  if (c < Scalar(-1)) c = Scalar(-1);
+  const Scalar theta = atan2(s, c);
+  if (s < Constants<Scalar>::small_angle()) {
+    if (c > Scalar(0)) return Scalar(0.5) * (Scalar(1) + theta * theta / Scalar(6)) * v;
+    // theta ~ pi: axis from the symmetric part, R + I = 2 a a^T (1 - cos) / ... use the largest column.
+    const Eigen::Matrix<Scalar, 3, 3> B = Scalar(0.5) * (R + R.transpose()) - c * Eigen::Matrix<Scalar, 3, 3>::Identity();
+    Eigen::Index k = 0;
+    B.diagonal().maxCoeff(&k);
+    Eigen::Matrix<Scalar, 3, 1> axis = B.col(k) / sqrt(B(k, k));
+    axis.normalize();
+    // sign: keep consistent with the (tiny) skew part when it is informative
+    if (axis.dot(v) < Scalar(0)) axis = -axis;
+    return theta * axis;
+  }
+  return (theta / (Scalar(2) * s)) * v;
+}
+
+/// Geodesic angle between two rotations, radians in [0, pi].
+template <class Scalar>
+Scalar rotation_angle(const Eigen::Matrix<Scalar, 3, 3>& Ra, const Eigen::Matrix<Scalar, 3, 3>& Rb) {
+  return so3_log(Eigen::Matrix<Scalar, 3, 3>(Ra * Rb.transpose())).norm();
+}
+
+/// Closest rotation in Frobenius norm (SVD with det correction). Used for averaging rotations.
+template <class Scalar>
+Eigen::Matrix<Scalar, 3, 3> project_to_so3(const Eigen::Matrix<Scalar, 3, 3>& M) {
+  Eigen::JacobiSVD<Eigen::Matrix<Scalar, 3, 3>> svd(M, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  Eigen::Matrix<Scalar, 3, 3> D = Eigen::Matrix<Scalar, 3, 3>::Identity();
+  if ((svd.matrixU() * svd.matrixV().transpose()).determinant() < Scalar(0)) D(2, 2) = Scalar(-1);
+  return svd.matrixU() * D * svd.matrixV().transpose();
+}
+
+}  // namespace conformal_pose
