@@ -11,7 +11,14 @@ target_compile_definitions(conformal_pose_catch_main PUBLIC
 file(GLOB CONFORMAL_POSE_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.cpp)
 foreach(src ${CONFORMAL_POSE_TEST_SOURCES})
   get_filename_component(name ${src} NAME_WE)
+  if(name STREQUAL "test_cli" AND NOT TARGET conformal-pose)
+    continue()  # the tool is built with the examples
+  endif()
   add_executable(${name} ${src})
+  if(name STREQUAL "test_cli")
+    target_compile_definitions(${name} PRIVATE CONFORMAL_POSE_CLI="$<TARGET_FILE:conformal-pose>")
+    add_dependencies(${name} conformal-pose)
+  endif()
   target_link_libraries(${name} PRIVATE conformal_pose_catch_main)
   # Peers we test against: OpenCV (solvePnP, P3P) and qhull through the baselines target.
   if(OpenCV_FOUND)
@@ -28,3 +35,22 @@ foreach(src ${CONFORMAL_POSE_TEST_SOURCES})
   catch_discover_tests(${name} TEST_PREFIX "${name}:" PROPERTIES TIMEOUT 600)
 endforeach()
 
+
+# Packaging: a consumer project through find_package (installed tree) and through add_subdirectory.
+if(CONFORMAL_POSE_INSTALL)
+  add_test(NAME consumer_find_package COMMAND ${CMAKE_COMMAND} -DMODE=find_package
+           -DSOURCE_DIR=${PROJECT_SOURCE_DIR} -DBUILD_DIR=${PROJECT_BINARY_DIR}
+           -DCONSUMER_DIR=${CMAKE_CURRENT_SOURCE_DIR}/consumer -DWORK_DIR=${CMAKE_CURRENT_BINARY_DIR}/consumer_fp
+           -P ${CMAKE_CURRENT_SOURCE_DIR}/consumer/run_consumer.cmake)
+  set_tests_properties(consumer_find_package PROPERTIES TIMEOUT 600)
+endif()
+add_test(NAME consumer_add_subdirectory COMMAND ${CMAKE_COMMAND} -DMODE=add_subdirectory
+         -DSOURCE_DIR=${PROJECT_SOURCE_DIR} -DBUILD_DIR=${PROJECT_BINARY_DIR}
+         -DCONSUMER_DIR=${CMAKE_CURRENT_SOURCE_DIR}/consumer -DWORK_DIR=${CMAKE_CURRENT_BINARY_DIR}/consumer_as
+         -P ${CMAKE_CURRENT_SOURCE_DIR}/consumer/run_consumer.cmake)
+set_tests_properties(consumer_add_subdirectory PROPERTIES TIMEOUT 600)
+
+# ODR: two translation units including every header, linked together.
+add_executable(odr_two_translation_units odr/odr_a.cpp odr/odr_b.cpp)
+target_link_libraries(odr_two_translation_units PRIVATE conformal_pose conformal_pose_dev_flags)
+add_test(NAME odr_two_translation_units COMMAND odr_two_translation_units)

@@ -1,0 +1,61 @@
+// conformal-pose: the library behind a JSON-on-stdin / JSON-on-stdout tool (design.md section 4).
+// Any failure: exit code 2, one line on stderr, nothing on stdout.
+#include <cstdio>
+#include <cstring>
+#include <iostream>
+#include <iterator>
+#include <string>
+
+#include "cli_common.hpp"
+
+namespace cp_cli {
+std::string read_stdin() {
+  std::string s((std::istreambuf_iterator<char>(std::cin)), std::istreambuf_iterator<char>());
+  if (s.find_first_not_of(" \t\r\n") == std::string::npos) throw CliError("stdin: empty input, expected a JSON object");
+  return s;
+}
+}  // namespace cp_cli
+
+namespace {
+const char* kUsage =
+    "usage: conformal-pose <command> [options] < input.json > output.json\n"
+    "commands:\n"
+    "  calibrate [--epsilon E] [--score paper-det|scale|mahalanobis|euclidean] [--rule exact|paper]\n";
+
+struct Command {
+  const char* name;
+  int (*run)(int, char**);
+};
+const Command kCommands[] = {
+    {"calibrate", cp_cli::run_calibrate},
+};
+
+void fail(const std::string& msg) {
+  std::string line = msg;
+  for (char& c : line)
+    if (c == '\n' || c == '\r') c = ' ';
+  std::cerr << "conformal-pose: error: " << line << std::endl;
+}
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (argc < 2 || std::strcmp(argv[1], "--help") == 0 || std::strcmp(argv[1], "-h") == 0) {
+    std::cerr << kUsage;
+    return argc < 2 ? 2 : 0;
+  }
+  for (const Command& c : kCommands) {
+    if (std::strcmp(argv[1], c.name) != 0) continue;
+    try {
+      return c.run(argc - 1, argv + 1);
+    } catch (const cp_cli::CliError& e) {
+      fail(e.what());
+    } catch (const conformal_pose::invalid_argument& e) {
+      fail(e.what());
+    } catch (const std::exception& e) {
+      fail(std::string("internal error: ") + e.what());
+    }
+    return 2;
+  }
+  fail(std::string("unknown command '") + argv[1] + "' (see --help)");
+  return 2;
+}

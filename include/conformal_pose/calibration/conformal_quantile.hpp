@@ -1,0 +1,107 @@
+/// @file
+/// Split (inductive) conformal quantile with exact finite-sample rank arithmetic (design.md 2.3).
+///
+/// Exact rule (Vovk et al. 2005; Angelopoulos & Bates 2021, eq. 1): with calibration scores
+/// a_1..a_n and error rate eps, q = a_(k), the k-th smallest, k = ceil((n+1)(1-eps)). For a new
+/// exchangeable score a_{n+1}: P(a_{n+1} <= q) >= 1-eps, and < 1-eps + 1/(n+1) without ties.
+/// k > n means no finite quantile works: the region is the whole plane (finite == false).
+/// Paper rule (sec. 3.2): the floor(n eps)-th largest score, i.e. k = n - floor(n eps) + 1; it is
+/// never less conservative than the exact rule and is infinite when floor(n eps) == 0.
+#pragma once
+
+#include <algorithm>
+#include <cmath>
+#include <cstddef>
+#include <limits>
+#include <string>
+#include <vector>
+
+#include "conformal_pose/core/common.hpp"
+
+namespace conformal_pose {
+
+enum class QuantileRule { Exact, Paper };
+
+inline const char* to_string(QuantileRule r) { return r == QuantileRule::Exact ? "exact" : "paper"; }
+
+template <class Scalar_ = double>
+struct ConformalQuantile {
+  using Scalar = Scalar_;
+  double epsilon = 0.1;
+  QuantileRule rule = QuantileRule::Exact;
+  std::size_t n = 0;
+  /// 1-based rank in ascending order of the chosen score; n + 1 when infinite.
+  std::size_t rank = 0;
+  Scalar quantile = std::numeric_limits<Scalar>::infinity();
+  bool finite = false;
+  /// The marginal coverage band of the regions: P(covered) in [coverage_lower, coverage_upper)
+  /// for continuous scores. coverage_lower = 1 - eps; exact rule: coverage_upper = 1 - eps + 1/(n+1).
+  /// (For continuous scores the coverage is exactly rank/(n+1).)
+  double coverage_lower = 0.0;
+  double coverage_upper = 1.0;
+};
+
+namespace detail {
+
+/// ceil/floor of a real that is an integer up to rounding: (1 - 0.9) * 10 is 0.99999999999999978,
+/// and must count as 1. Snap to the nearest integer within 1e-9 (plus the rounding of the product).
+inline double snap_to_integer(double v) {
+  const double r = std::round(v);
+  const double tol = 1e-9 + 8.0 * std::numeric_limits<double>::epsilon() * std::abs(v);
+  return std::abs(v - r) <= tol ? r : v;
+}
+
+inline void check_epsilon(double eps) {
+  if (!(eps > 0.0 && eps < 1.0)) throw_invalid("epsilon must lie in (0, 1)", eps);
+}
+
+}  // namespace detail
+
+/// The 1-based ascending rank k that the rule selects among n scores; n + 1 means infinite.
+inline std::size_t conformal_rank(std::size_t n, double epsilon, QuantileRule rule = QuantileRule::Exact) {
+  detail::check_epsilon(epsilon);
+  if (n == 0) detail::throw_invalid("calibration set is empty (n = 0)");
+  const double n1 = static_cast<double>(n) + 1.0;
+  if (rule == QuantileRule::Exact) {
+    // (n+1)(1-eps) = (n+1) - (n+1) eps: the second form keeps eps's digits.
+    const double v = detail::snap_to_integer(n1 - n1 * epsilon);
+    const double k = std::ceil(v);
+    return k < 1.0 ? std::size_t(1) : static_cast<std::size_t>(std::min(k, n1));
+  }
+  const double m = std::floor(detail::snap_to_integer(static_cast<double>(n) * epsilon));
+  if (m < 1.0) return n + 1;
+  return n - static_cast<std::size_t>(m) + 1;
+}
+
+/// q from the scores (copied; O(n) selection with nth_element). Throws on an empty set, NaN scores
+/// or eps outside (0, 1).
+template <class Scalar>
+ConformalQuantile<Scalar> conformal_quantile(std::vector<Scalar> scores, double epsilon,
+                                             QuantileRule rule = QuantileRule::Exact) {
+  detail::check_epsilon(epsilon);
+  if (scores.empty()) detail::throw_invalid("calibration set is empty (n = 0)");
+  for (std::size_t i = 0; i < scores.size(); ++i)
+    if (std::isnan(static_cast<double>(scores[i]))) detail::throw_invalid("calibration score " + detail::to_string(i) + " is NaN");
+  ConformalQuantile<Scalar> q;
+  q.epsilon = epsilon;
+  q.rule = rule;
+  q.n = scores.size();
+  q.rank = conformal_rank(q.n, epsilon, rule);
+  const double n1 = static_cast<double>(q.n) + 1.0;
+  q.coverage_lower = 1.0 - epsilon;
+  q.coverage_upper = rule == QuantileRule::Exact ? std::min(1.0, 1.0 - epsilon + 1.0 / n1)
+                                                 : std::min(1.0, static_cast<double>(q.rank) / n1 + 1.0 / n1);
+  if (q.rank > q.n) {
+    q.quantile = std::numeric_limits<Scalar>::infinity();
+    q.finite = false;
+    q.coverage_upper = 1.0;
+    return q;
+  }
+  auto kth = scores.begin() + static_cast<std::ptrdiff_t>(q.rank - 1);
+  std::nth_element(scores.begin(), kth, scores.end());
+  q.quantile = *kth;
+  q.finite = std::isfinite(static_cast<double>(q.quantile));
+  return q;
+}
+
+}  // namespace conformal_pose

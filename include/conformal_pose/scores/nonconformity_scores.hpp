@@ -1,0 +1,169 @@
+/// @file
+/// Nonconformity scores (design.md 2.2): how far a true keypoint lies from its predicted Gaussian,
+/// one policy type per score, each stating the region its quantile calibrates.
+///
+/// Score contract (checked by CONFORMAL_POSE_CHECK_SCORE):
+/// \code
+///   struct MyScore {
+///     static constexpr const char* name = "my-score";
+///     static constexpr RegionShape shape = RegionShape::Ball;   // or Ellipse
+///     // phi(x_gt, N(mean, cov)) >= 0
+///     template <class Scalar>
+///     static Scalar score(const KeypointGaussian<Scalar>& prediction, const Eigen::Matrix<Scalar,2,1>& x_gt);
+///     // {x : score(prediction, x) <= q}; must be exactly that set for the conformal guarantee to carry over
+///     template <class Scalar>
+///     static KeypointRegion<Scalar> region(const KeypointGaussian<Scalar>& prediction, Scalar q);
+///   };
+/// \endcode
+/// The instance score is the max over keypoints (paper eq. 3, Yang & Pavone 2023), so the
+/// calibrated region set holds ALL keypoints of an instance with probability >= 1 - eps.
+#pragma once
+
+#include <cmath>
+#include <type_traits>
+#include <utility>
+
+#include <Eigen/Core>
+
+#include "conformal_pose/keypoints/keypoint_gaussian.hpp"
+#include "conformal_pose/keypoints/keypoint_region.hpp"
+
+namespace conformal_pose {
+
+/// The paper's phi (sec. 3.2): ||d|| / sqrt(det Sigma); ball radius sqrt(det Sigma) q.
+/// Not scale-consistent: its unit is 1/px, so q depends on the image resolution.
+struct PaperDetScore {
+  static constexpr const char* name = "paper-det";
+  static constexpr RegionShape shape = RegionShape::Ball;
+  template <class Scalar>
+  static Scalar score(const KeypointGaussian<Scalar>& p, const Eigen::Matrix<Scalar, 2, 1>& x_gt) {
+    using std::sqrt;
+    return (x_gt - p.mean()).norm() / sqrt(p.det());
+  }
+  template <class Scalar>
+  static Scalar radius(const KeypointGaussian<Scalar>& p, Scalar q) {
+    using std::sqrt;
+    return sqrt(p.det()) * q;
+  }
+};
+
+/// ||d|| / det(Sigma)^(1/4): unitless, so one quantile serves any resolution; radius det^(1/4) q.
+struct ScaleNormalizedScore {
+  static constexpr const char* name = "scale";
+  static constexpr RegionShape shape = RegionShape::Ball;
+  template <class Scalar>
+  static Scalar score(const KeypointGaussian<Scalar>& p, const Eigen::Matrix<Scalar, 2, 1>& x_gt) {
+    using std::sqrt;
+    return (x_gt - p.mean()).norm() / sqrt(sqrt(p.det()));
+  }
+  template <class Scalar>
+  static Scalar radius(const KeypointGaussian<Scalar>& p, Scalar q) {
+    using std::sqrt;
+    return sqrt(sqrt(p.det())) * q;
+  }
+};
+
+/// sqrt(d^T Sigma^-1 d); region: the ellipse with shape q^2 Sigma.
+struct MahalanobisScore {
+  static constexpr const char* name = "mahalanobis";
+  static constexpr RegionShape shape = RegionShape::Ellipse;
+  template <class Scalar>
+  static Scalar score(const KeypointGaussian<Scalar>& p, const Eigen::Matrix<Scalar, 2, 1>& x_gt) {
+    using std::sqrt;
+    const Eigen::Matrix<Scalar, 2, 1> d = x_gt - p.mean();
+    const Eigen::Matrix<Scalar, 2, 2>& S = p.cov();
+    const Scalar m2 = (S(1, 1) * d(0) * d(0) - Scalar(2) * S(0, 1) * d(0) * d(1) + S(0, 0) * d(1) * d(1)) / p.det();
+    return sqrt(m2 > Scalar(0) ? m2 : Scalar(0));
+  }
+  template <class Scalar>
+  static KeypointRegion<Scalar> region(const KeypointGaussian<Scalar>& p, Scalar q) {
+    if (!std::isfinite(static_cast<double>(q))) return KeypointRegion<Scalar>::unbounded(p.mean(), shape);
+    if (!(q > Scalar(0))) detail::throw_invalid("quantile must be positive for a region", q);
+    return KeypointRegion<Scalar>::ellipse(p.mean(), p.cov() * q * q);
+  }
+};
+
+/// ||d|| in pixels, ignoring the predicted covariance; radius q (Yang & Pavone's plain ball).
+struct EuclideanScore {
+  static constexpr const char* name = "euclidean";
+  static constexpr RegionShape shape = RegionShape::Ball;
+  template <class Scalar>
+  static Scalar score(const KeypointGaussian<Scalar>& p, const Eigen::Matrix<Scalar, 2, 1>& x_gt) {
+    return (x_gt - p.mean()).norm();
+  }
+  template <class Scalar>
+  static Scalar radius(const KeypointGaussian<Scalar>&, Scalar q) {
+    return q;
+  }
+};
+
+namespace detail {
+template <class S, class = void>
+struct has_radius : std::false_type {};
+template <class S>
+struct has_radius<S, std::void_t<decltype(S::radius(std::declval<const KeypointGaussian<double>&>(), 1.0))>>
+    : std::true_type {};
+template <class S, class = void>
+struct has_region : std::false_type {};
+template <class S>
+struct has_region<S, std::void_t<decltype(S::region(std::declval<const KeypointGaussian<double>&>(), 1.0))>>
+    : std::true_type {};
+template <class S, class = void>
+struct has_score : std::false_type {};
+template <class S>
+struct has_score<S, std::void_t<decltype(S::score(std::declval<const KeypointGaussian<double>&>(),
+                                                  std::declval<const Eigen::Vector2d&>()))>> : std::true_type {};
+template <class S, class = void>
+struct has_name_and_shape : std::false_type {};
+template <class S>
+struct has_name_and_shape<S, std::void_t<decltype(S::name), decltype(S::shape)>> : std::true_type {};
+}  // namespace detail
+
+template <class S>
+struct is_nonconformity_score
+    : std::integral_constant<bool, detail::has_score<S>::value && detail::has_name_and_shape<S>::value &&
+                                       (detail::has_region<S>::value || detail::has_radius<S>::value)> {};
+
+#define CONFORMAL_POSE_CHECK_SCORE(S)                                                                          \
+  static_assert(::conformal_pose::detail::has_score<S>::value,                                                 \
+                "score type is missing `template <class Scalar> static Scalar score(const KeypointGaussian<Scalar>&, " \
+                "const Eigen::Matrix<Scalar,2,1>& x_gt)` (see scores/nonconformity_scores.hpp)");              \
+  static_assert(::conformal_pose::detail::has_name_and_shape<S>::value,                                        \
+                "score type is missing `static constexpr const char* name` or `static constexpr RegionShape shape`"); \
+  static_assert(::conformal_pose::detail::has_region<S>::value || ::conformal_pose::detail::has_radius<S>::value, \
+                "score type is missing `static KeypointRegion<Scalar> region(const KeypointGaussian<Scalar>&, Scalar q)` " \
+                "(or, for a ball, `static Scalar radius(const KeypointGaussian<Scalar>&, Scalar q)`)")
+
+/// The region {x : Score::score(p, x) <= q}: a score either builds it (region) or, for a ball,
+/// gives its radius. q = +inf gives the whole plane.
+template <class Score, class Scalar>
+KeypointRegion<Scalar> score_region(const KeypointGaussian<Scalar>& p, Scalar q) {
+  CONFORMAL_POSE_CHECK_SCORE(Score);
+  if constexpr (detail::has_region<Score>::value) {
+    return Score::region(p, q);
+  } else {
+    if (!std::isfinite(static_cast<double>(q))) return KeypointRegion<Scalar>::unbounded(p.mean(), Score::shape);
+    if (!(q > Scalar(0))) detail::throw_invalid("quantile must be positive for a region", q);
+    return KeypointRegion<Scalar>::ball(p.mean(), Score::radius(p, q));
+  }
+}
+
+/// max_n phi(x_gt_n, prediction_n) (paper eq. 3). Throws on empty input, count mismatch, NaN keypoints.
+template <class Score, class Scalar, class Points>
+Scalar instance_score(const KeypointPrediction<Scalar>& prediction, const Points& keypoints_gt) {
+  CONFORMAL_POSE_CHECK_SCORE(Score);
+  if (prediction.empty()) detail::throw_invalid("instance has no keypoint predictions");
+  if (static_cast<std::size_t>(keypoints_gt.size()) != prediction.size())
+    detail::throw_invalid("ground-truth keypoint count " + detail::to_string(keypoints_gt.size()) +
+                          " does not match prediction count", prediction.size());
+  Scalar m = Scalar(0);
+  for (std::size_t n = 0; n < prediction.size(); ++n) {
+    const Eigen::Matrix<Scalar, 2, 1> x = keypoints_gt[n];
+    if (!detail::all_finite(x)) detail::throw_invalid("ground-truth keypoint " + detail::to_string(n) + " is not finite");
+    const Scalar s = Score::score(prediction[n], x);
+    if (s > m) m = s;
+  }
+  return m;
+}
+
+}  // namespace conformal_pose

@@ -1,0 +1,14 @@
+# A separate project that consumes conformal_pose, either through find_package (installed) or
+# through add_subdirectory (CONFORMAL_POSE_SOURCE_DIR set).
+cmake_minimum_required(VERSION 3.16)
+project(conformal_pose_consumer LANGUAGES CXX)
+if(CONFORMAL_POSE_SOURCE_DIR)
+  add_subdirectory(${CONFORMAL_POSE_SOURCE_DIR} conformal_pose_build)
+  if(CONFORMAL_POSE_BUILD_TESTS OR CONFORMAL_POSE_BUILD_EXAMPLES OR CONFORMAL_POSE_BUILD_BENCHMARKS)
+    message(FATAL_ERROR "conformal_pose options must default OFF when it is not the top-level project")
+  endif()
+else()
+  find_package(conformal_pose CONFIG REQUIRED)
+endif()
+add_executable(consumer main.cpp)
+target_link_libraries(consumer PRIVATE conformal_pose::conformal_pose)

@@ -1,0 +1,6 @@
+#include "conformal_pose/conformal_pose.hpp"
+
+double odr_a();
+double odr_b() { return conformal_pose::conformal_quantile(std::vector<double>{4, 3, 2, 1}, 0.25).quantile; }
+
+int main() { return odr_a() == 4.0 && odr_b() == 4.0 ? 0 : 1; }

@@ -1,0 +1,301 @@
+// Scores, conformal quantile and keypoint calibration (keypoints/, scores/, calibration/).
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <random>
+#include <vector>
+
+#include "conformal_pose/calibration/conformal_quantile.hpp"
+#include "conformal_pose/calibration/keypoint_calibrator.hpp"
+#include "conformal_pose/scores/nonconformity_scores.hpp"
+#include "test_util.hpp"
+
+using namespace conformal_pose;
+using Catch::Matchers::Contains;
+
+namespace {
+
+// Independent reference: eps = a / b exactly in rationals, integer arithmetic only.
+std::size_t exact_rank_rational(std::size_t n, long a, long b) {
+  const long num = static_cast<long>(n + 1) * (b - a);  // (n+1)(1-eps) = num / b
+  return static_cast<std::size_t>((num + b - 1) / b);   // ceil
+}
+std::size_t paper_rank_rational(std::size_t n, long a, long b) {
+  const long m = static_cast<long>(n) * a / b;  // floor(n eps)
+  return m == 0 ? n + 1 : n - static_cast<std::size_t>(m) + 1;
+}
+
+// q by full sort and index: the brute-force reference.
+double sorted_quantile(std::vector<double> s, std::size_t rank) {
+  if (rank > s.size()) return std::numeric_limits<double>::infinity();
+  std::sort(s.begin(), s.end());
+  return s[rank - 1];
+}
+
+KeypointGaussian<double> random_gaussian(std::mt19937_64& rng, double sigma_scale = 3.0) {
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  const double a = sigma_scale * (0.5 + u(rng)), b = sigma_scale * (0.5 + u(rng)), th = 3.14159 * u(rng);
+  Eigen::Matrix2d V;
+  V << std::cos(th), -std::sin(th), std::sin(th), std::cos(th);
+  const Eigen::Matrix2d S = V * Eigen::Vector2d(a * a, b * b).asDiagonal() * V.transpose();
+  return KeypointGaussian<double>(Eigen::Vector2d(640 * u(rng), 480 * u(rng)), S);
+}
+
+// A detector whose true error is N(0, (m Sigma)) with m a miscalibration factor, fixed per keypoint.
+struct SyntheticDetector {
+  int N = 5;
+  std::vector<double> miscal{0.8, 1.0, 1.3, 0.9, 1.6};
+  CalibrationInstance<double> draw(std::mt19937_64& rng) const {
+    std::normal_distribution<double> g(0.0, 1.0);
+    CalibrationInstance<double> inst;
+    for (int n = 0; n < N; ++n) {
+      const KeypointGaussian<double> p = random_gaussian(rng);
+      const Eigen::Matrix2d L = p.cov().llt().matrixL();
+      const Eigen::Vector2d e = miscal[n] * (L * Eigen::Vector2d(g(rng), g(rng)));
+      inst.predictions.push_back(p);
+      inst.keypoints_gt.push_back(p.mean() + e);
+    }
+    return inst;
+  }
+};
+
+// Observed successes/trials consistent with a true rate in [lo, hi] at the ~99.9% level (z = 3.29).
+bool inside_binomial_band(int successes, int trials, double lo, double hi) {
+  const double z = 3.2905, p = double(successes) / trials;
+  const double sd_lo = std::sqrt(lo * (1 - lo) / trials), sd_hi = std::sqrt(hi * (1 - hi) / trials);
+  return p >= lo - z * sd_lo && p <= hi + z * sd_hi;
+}
+
+}  // namespace
+
+TEST_CASE("exact and paper ranks equal integer-arithmetic references", "[calibration]") {
+  auto rng = cp_test::rng_for_test();
+  std::uniform_int_distribution<long> bd(2, 1000);
+  std::uniform_int_distribution<std::size_t> nd(1, 3000);
+  for (int it = 0; it < 20000; ++it) {
+    const long b = bd(rng);
+    const long a = std::uniform_int_distribution<long>(1, b - 1)(rng);
+    const std::size_t n = nd(rng);
+    const double eps = double(a) / double(b);
+    INFO("n=" << n << " eps=" << a << "/" << b);
+    REQUIRE(conformal_rank(n, eps, QuantileRule::Exact) == exact_rank_rational(n, a, b));
+    REQUIRE(conformal_rank(n, eps, QuantileRule::Paper) == paper_rank_rational(n, a, b));
+    REQUIRE(conformal_rank(n, eps, QuantileRule::Paper) >= conformal_rank(n, eps, QuantileRule::Exact));
+  }
+}
+
+TEST_CASE("rank boundaries and the (1-0.9)*10 trap", "[calibration]") {
+  // (1 - 0.1) * 10 evaluates to 9.000000000000002 in doubles: a naive ceil gives 10 > n (infinite).
+  CHECK(conformal_rank(9, 0.1) == 9);
+  CHECK(conformal_rank(9, 1.0 - 0.9) == 9);  // 1 - 0.9 = 0.09999999999999998
+  CHECK(conformal_rank(99, 0.1) == 90);
+  CHECK(conformal_rank(199, 0.1) == 180);
+  CHECK(conformal_rank(9, 0.1, QuantileRule::Paper) == 10);          // floor(0.9) = 0: infinite
+  CHECK(conformal_rank(10, 0.1, QuantileRule::Paper) == 10);         // floor(1) = 1: the largest
+  CHECK(conformal_rank(10, 1.0 - 0.9, QuantileRule::Paper) == 10);   // 10 (1-0.9) = 0.9999999999999998 counts as 1
+  for (std::size_t n : {1u, 2u, 7u, 19u, 199u, 1999u}) {
+    const double edge = 1.0 / double(n + 1);
+    INFO("n=" << n);
+    CHECK(conformal_rank(n, edge) == n);                          // smallest eps with a finite q
+    CHECK(conformal_rank(n, edge * (1.0 - 1e-6)) == n + 1);       // just below: infinite
+    CHECK(conformal_rank(n, edge * (1.0 + 1e-6)) == n);
+  }
+  // n = 1: only eps >= 1/2 gives a finite quantile.
+  CHECK(conformal_rank(1, 0.5) == 1);
+  CHECK(conformal_rank(1, 0.4999) == 2);
+  CHECK(conformal_rank(1, 0.9999) == 1);
+}
+
+TEMPLATE_TEST_CASE("conformal quantile equals sort-and-index, with ties and infinities", "[calibration]", double, float) {
+  auto rng = cp_test::rng_for_test();
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  for (int it = 0; it < 2000; ++it) {
+    const std::size_t n = 1 + std::size_t(u(rng) * 400);
+    const double eps = 0.001 + 0.998 * u(rng);
+    const bool ties = it % 3 == 0;
+    std::vector<TestType> s(n);
+    std::vector<double> sd(n);
+    for (std::size_t i = 0; i < n; ++i) {
+      s[i] = ties ? TestType(std::floor(u(rng) * 5)) : TestType(u(rng) * 10);
+      sd[i] = double(s[i]);
+    }
+    for (QuantileRule rule : {QuantileRule::Exact, QuantileRule::Paper}) {
+      const auto q = conformal_quantile(s, eps, rule);
+      const double ref = sorted_quantile(sd, conformal_rank(n, eps, rule));
+      INFO("n=" << n << " eps=" << eps << " rule=" << to_string(rule));
+      REQUIRE(q.n == n);
+      REQUIRE(q.finite == std::isfinite(ref));
+      if (q.finite) REQUIRE(double(q.quantile) == ref);
+      else REQUIRE(std::isinf(double(q.quantile)));
+      REQUIRE(q.coverage_lower == Approx(1.0 - eps));
+      if (rule == QuantileRule::Exact) {
+        REQUIRE(q.coverage_upper == Approx(std::min(1.0, 1.0 - eps + 1.0 / (n + 1))));
+        // rank/(n+1), the coverage for continuous scores, lies in the band
+        if (q.finite) REQUIRE(double(q.rank) / (n + 1) >= q.coverage_lower - 1e-12);
+        if (q.finite) REQUIRE(double(q.rank) / (n + 1) < q.coverage_upper);
+      }
+    }
+    const auto qe = conformal_quantile(s, eps, QuantileRule::Exact);
+    const auto qp = conformal_quantile(s, eps, QuantileRule::Paper);
+    REQUIRE(!(double(qp.quantile) < double(qe.quantile)));  // paper never less conservative
+  }
+}
+
+TEST_CASE("scores: hand values and region == {score <= q}", "[scores]") {
+  const KeypointGaussian<double> p(Eigen::Vector2d(10, 20), (Eigen::Matrix2d() << 4, 0, 0, 1).finished());
+  const Eigen::Vector2d x(12, 20);  // d = (2, 0)
+  CHECK(PaperDetScore::score(p, x) == Approx(1.0));           // 2 / sqrt(4)
+  CHECK(ScaleNormalizedScore::score(p, x) == Approx(std::sqrt(2.0)));  // 2 / 4^(1/4)
+  CHECK(MahalanobisScore::score(p, x) == Approx(1.0));        // sqrt(4 / 4)
+  CHECK(EuclideanScore::score(p, x) == Approx(2.0));
+  CHECK(PaperDetScore::radius(p, 3.0) == Approx(6.0));
+  CHECK(ScaleNormalizedScore::radius(p, 3.0) == Approx(3.0 * std::sqrt(2.0)));
+
+  auto rng = cp_test::rng_for_test();
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  auto check_score = [&](auto score_tag) {
+    using S = decltype(score_tag);
+    for (int it = 0; it < 500; ++it) {
+      const KeypointGaussian<double> g = random_gaussian(rng);
+      const double q = 0.1 + 5 * u(rng), th = 6.283185307179586 * u(rng);
+      const KeypointRegion<double> k = score_region<S>(g, q);
+      // boundary point along direction th: solve (c + s dir) on the region boundary
+      const Eigen::Vector2d dir(std::cos(th), std::sin(th));
+      const double m2 = k.mahalanobis_squared(g.mean() + dir);  // quadratic in the scale
+      const Eigen::Vector2d xb = g.mean() + dir / std::sqrt(m2);
+      INFO(S::name);
+      REQUIRE(S::score(g, xb) == Approx(q).epsilon(1e-10));
+      REQUIRE(k.contains(g.mean() + 0.999 * (xb - g.mean())));
+      REQUIRE_FALSE(k.contains(g.mean() + 1.001 * (xb - g.mean())));
+      REQUIRE(k.kind() == S::shape);
+    }
+  };
+  check_score(PaperDetScore{});
+  check_score(ScaleNormalizedScore{});
+  check_score(MahalanobisScore{});
+  check_score(EuclideanScore{});
+}
+
+namespace {
+// A user score (the contract in scores/nonconformity_scores.hpp): L-infinity distance, a square
+// region is not representable, so it reports the circumscribing... no: it is a ball score with
+// phi = ||d|| / trace(Sigma)^(1/2).
+struct TraceScore {
+  static constexpr const char* name = "trace";
+  static constexpr RegionShape shape = RegionShape::Ball;
+  template <class Scalar>
+  static Scalar score(const KeypointGaussian<Scalar>& p, const Eigen::Matrix<Scalar, 2, 1>& x) {
+    return (x - p.mean()).norm() / std::sqrt(p.cov().trace());
+  }
+  template <class Scalar>
+  static Scalar radius(const KeypointGaussian<Scalar>& p, Scalar q) {
+    return std::sqrt(p.cov().trace()) * q;
+  }
+};
+struct NotAScore {
+  static constexpr const char* name = "broken";
+};
+}  // namespace
+
+TEST_CASE("a user score plugs into the calibrator; the contract trait rejects a broken one", "[scores]") {
+  STATIC_REQUIRE(is_nonconformity_score<TraceScore>::value);
+  STATIC_REQUIRE(is_nonconformity_score<MahalanobisScore>::value);
+  STATIC_REQUIRE_FALSE(is_nonconformity_score<NotAScore>::value);
+  auto rng = cp_test::rng_for_test();
+  SyntheticDetector det;
+  std::vector<CalibrationInstance<double>> cal;
+  for (int i = 0; i < 99; ++i) cal.push_back(det.draw(rng));
+  KeypointCalibrator<TraceScore> c(0.1);
+  const auto q = c.calibrate(cal);
+  REQUIRE(q.finite);
+  REQUIRE(q.rank == 90);
+  const auto s = c.scores(cal);
+  REQUIRE(std::count_if(s.begin(), s.end(), [&](double v) { return v <= q.quantile; }) >= 90);
+}
+
+TEST_CASE("coverage by simulation lies in the binomial band around [1-eps, 1-eps+1/(n+1))", "[calibration][coverage]") {
+  // One fresh calibration set and one fresh test instance per repetition: the covered indicators
+  // are then i.i.d. Bernoulli with p = rank/(n+1) in the guaranteed band.
+  SyntheticDetector det;
+  auto run = [&](auto score_tag, std::size_t n, double eps) {
+    using S = decltype(score_tag);
+    auto rng = cp_test::rng_for_test(std::string(S::name) + std::to_string(n) + std::to_string(eps));
+    KeypointCalibrator<S> cal(eps);
+    const int reps = n > 100 ? 3000 : 10000;
+    int covered = 0;
+    std::vector<double> scores(n);
+    for (int r = 0; r < reps; ++r) {
+      for (std::size_t i = 0; i < n; ++i) {
+        const auto inst = det.draw(rng);
+        scores[i] = instance_score<S>(inst.predictions, inst.keypoints_gt);
+      }
+      const auto q = conformal_quantile(scores, eps);
+      const auto test = det.draw(rng);
+      const auto regions = KeypointCalibrator<S>::regions(test.predictions, q);
+      covered += all_contained(regions, test.keypoints_gt) ? 1 : 0;
+    }
+    const double lo = 1 - eps, hi = 1 - eps + 1.0 / (n + 1);
+    INFO(S::name << " n=" << n << " eps=" << eps << " coverage=" << double(covered) / reps);
+    CHECK(inside_binomial_band(covered, reps, lo, hi));
+  };
+  for (std::size_t n : {20u, 200u}) {
+    for (double eps : {0.1, 0.4}) {
+      run(MahalanobisScore{}, n, eps);
+      run(PaperDetScore{}, n, eps);
+      run(EuclideanScore{}, n, eps);
+    }
+  }
+  run(ScaleNormalizedScore{}, 20, 0.1);
+}
+
+TEST_CASE("infinite quantile gives whole-plane regions; radius cap", "[calibration]") {
+  const KeypointGaussian<double> p(Eigen::Vector2d(1, 2), Eigen::Matrix2d::Identity() * 4.0);
+  const auto q = conformal_quantile(std::vector<double>{1.0, 2.0, 3.0}, 0.1);  // rank 4 > 3
+  REQUIRE_FALSE(q.finite);
+  REQUIRE(q.rank == 4);
+  const auto regions = KeypointCalibrator<MahalanobisScore>::regions({p}, q);
+  REQUIRE_FALSE(regions[0].bounded());
+  REQUIRE(regions[0].contains(Eigen::Vector2d(1e9, -1e9)));
+  REQUIRE(std::isinf(regions[0].max_radius()));
+  RegionOptions cap;
+  cap.radius_cap_px = 800.0;  // the LM-O image diagonal
+  const auto capped = KeypointCalibrator<PaperDetScore>::regions({p}, 1000.0, cap);
+  REQUIRE(capped[0].max_radius() == Approx(800.0));
+  const auto capped_inf = KeypointCalibrator<PaperDetScore>::regions({p}, q, cap);
+  REQUIRE(capped_inf[0].bounded());
+  REQUIRE(capped_inf[0].max_radius() == Approx(800.0));
+  const auto small = KeypointCalibrator<PaperDetScore>::regions({p}, 3.0, cap);
+  REQUIRE(small[0].max_radius() == Approx(12.0));  // sqrt(det) q = 4 * 3
+}
+
+TEST_CASE("bad input throws conformal_pose::invalid_argument naming the problem", "[calibration][errors]") {
+  const Eigen::Vector2d m(1, 2);
+  REQUIRE_THROWS_AS(KeypointGaussian<double>(m, (Eigen::Matrix2d() << 1, 0, 0, -1).finished()), invalid_argument);
+  REQUIRE_THROWS_WITH(KeypointGaussian<double>(m, (Eigen::Matrix2d() << 1, 2, 2, 1).finished()),
+                      Contains("not positive definite"));
+  REQUIRE_THROWS_WITH(KeypointGaussian<double>(m, (Eigen::Matrix2d() << 1, 0.5, 0, 1).finished()), Contains("not symmetric"));
+  REQUIRE_THROWS_WITH(KeypointGaussian<double>(m, (Eigen::Matrix2d() << NAN, 0, 0, 1).finished()), Contains("non-finite"));
+  REQUIRE_THROWS_WITH(KeypointGaussian<double>(Eigen::Vector2d(NAN, 0), Eigen::Matrix2d::Identity()), Contains("mean"));
+  REQUIRE_THROWS_WITH(KeypointGaussian<double>::isotropic(m, 0.0), Contains("sigma"));
+  for (double eps : {0.0, 1.0, -0.1, 1.5, double(NAN)}) {
+    REQUIRE_THROWS_WITH(conformal_quantile(std::vector<double>{1, 2, 3}, eps), Contains("epsilon"));
+    REQUIRE_THROWS_WITH(KeypointCalibrator<MahalanobisScore>(eps), Contains("epsilon"));
+  }
+  REQUIRE_THROWS_WITH(conformal_quantile(std::vector<double>{}, 0.1), Contains("empty"));
+  REQUIRE_THROWS_WITH(conformal_quantile(std::vector<double>{1.0, NAN}, 0.1), Contains("NaN"));
+  KeypointCalibrator<MahalanobisScore> c(0.1);
+  REQUIRE_THROWS_WITH(c.calibrate({}), Contains("empty"));
+  CalibrationInstance<double> a;
+  a.predictions = {KeypointGaussian<double>(m, Eigen::Matrix2d::Identity())};
+  a.keypoints_gt = {m, m};
+  REQUIRE_THROWS_WITH(c.calibrate({a}), Contains("does not match"));
+  a.keypoints_gt = {Eigen::Vector2d(NAN, 1)};
+  REQUIRE_THROWS_WITH(c.calibrate({a}), Contains("not finite"));
+  CalibrationInstance<double> b = a;
+  a.keypoints_gt = {m};
+  b.predictions.push_back(b.predictions[0]);
+  b.keypoints_gt = {m, m};
+  REQUIRE_THROWS_WITH(c.calibrate({a, b}), Contains("keypoints"));
+  REQUIRE_THROWS_WITH(KeypointRegion<double>::ball(m, -1.0), Contains("radius"));
+  REQUIRE_THROWS_WITH(KeypointCalibrator<MahalanobisScore>::regions(a.predictions, double(NAN)), Contains("NaN"));
+}
