@@ -7,6 +7,7 @@
 #include <vector>
 
 #include <Eigen/Core>
+#include <Eigen/Geometry>
 #include <catch2/catch.hpp>
 
 #include "conformal_pose/camera/pinhole.hpp"

@@ -20,8 +20,8 @@ struct is_camera_model : std::false_type {};
 template <class Camera, class T>
 struct is_camera_model<Camera, T,
                        std::void_t<decltype(std::declval<const Camera&>()(std::declval<const Eigen::Matrix<T, 3, 1>&>()))>>
-    : std::is_convertible<decltype(std::declval<const Camera&>()(std::declval<const Eigen::Matrix<T, 3, 1>&>())),
-                          Eigen::Matrix<T, 2, 1>> {};
+    : std::is_same<std::decay_t<decltype(std::declval<const Camera&>()(std::declval<const Eigen::Matrix<T, 3, 1>&>()))>,
+                   Eigen::Matrix<T, 2, 1>> {};
 
 template <class Camera, class T>
 constexpr bool is_camera_model_v = is_camera_model<Camera, T>::value;

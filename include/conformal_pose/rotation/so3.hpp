@@ -54,7 +54,8 @@ Eigen::Matrix<Scalar, 3, 1> so3_log(const Eigen::Matrix<Scalar, 3, 3>& R) {
   if (c < Scalar(-1)) c = Scalar(-1);
   const Scalar theta = atan2(s, c);
   if (s < Constants<Scalar>::small_angle()) {
-    if (c > Scalar(0)) return Scalar(0.5) * (Scalar(1) + theta * theta / Scalar(6)) * v;
+        // theta^2 ~ 2 (1 - c): keeps the series differentiable at the identity (no sqrt(0) in its derivative)
+    if (c > Scalar(0)) return Scalar(0.5) * (Scalar(1) + (Scalar(1) - c) / Scalar(3)) * v;
     // theta ~ pi: axis from the symmetric part, R + I = 2 a a^T (1 - cos) / ... use the largest column.
     const Eigen::Matrix<Scalar, 3, 3> B = Scalar(0.5) * (R + R.transpose()) - c * Eigen::Matrix<Scalar, 3, 3>::Identity();
     Eigen::Index k = 0;

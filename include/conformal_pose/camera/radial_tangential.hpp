@@ -1,0 +1,105 @@
+/// @file
+/// Pinhole K plus the 5-parameter radial-tangential (Brown-Conrady) distortion, OpenCV's
+/// (k1, k2, p1, p2, k3), on normalized coordinates. Same functor contract as PinholeCamera:
+/// \code
+///   template <class T> Eigen::Matrix<T,2,1> operator()(const Eigen::Matrix<T,3,1>& p_cam) const;
+/// \endcode
+/// The model (OpenCV calib3d documentation, "Detailed Description"; Brown 1966):
+///   x = X/Z, y = Y/Z, r2 = x^2 + y^2, L = 1 + k1 r2 + k2 r2^2 + k3 r2^3
+///   x' = x L + 2 p1 x y + p2 (r2 + 2 x^2),  y' = y L + p1 (r2 + 2 y^2) + 2 p2 x y
+///   u = fx x' + skew y' + cx,  v = fy y' + cy.
+/// With skew = 0 this is cv::projectPoints with distCoeffs = (k1, k2, p1, p2, k3). The polynomial
+/// is only a valid camera inside the radius where it is monotonic; points far outside the
+/// calibrated field of view fold back, which this functor does not detect.
+#pragma once
+
+#include <cmath>
+#include <string>
+
+#include <Eigen/Core>
+
+#include "conformal_pose/camera/pinhole.hpp"
+#include "conformal_pose/core/common.hpp"
+
+namespace conformal_pose {
+
+template <class Scalar_ = double>
+class RadialTangentialCamera {
+ public:
+  using Scalar = Scalar_;
+  using Matrix3 = Eigen::Matrix<Scalar, 3, 3>;
+  /// (k1, k2, p1, p2, k3), OpenCV's order.
+  using Coefficients = Eigen::Matrix<Scalar, 5, 1>;
+
+  /// Identity K, no distortion.
+  RadialTangentialCamera() = default;
+  RadialTangentialCamera(const PinholeCamera<Scalar>& pinhole, const Coefficients& k1_k2_p1_p2_k3)
+      : pinhole_(pinhole), d_(k1_k2_p1_p2_k3) {
+    validate();
+  }
+  /// K must be upper triangular with K(2,2) = 1 (validated by PinholeCamera).
+  RadialTangentialCamera(const Matrix3& K, const Coefficients& k1_k2_p1_p2_k3)
+      : pinhole_(K), d_(k1_k2_p1_p2_k3) {
+    validate();
+  }
+
+  template <class T>
+  Eigen::Matrix<T, 2, 1> operator()(const Eigen::Matrix<T, 3, 1>& p) const {
+    const T iz = T(1) / p(2);
+    const T x = p(0) * iz, y = p(1) * iz;
+    const T x2 = x * x, y2 = y * y, xy = x * y;
+    const T r2 = x2 + y2;
+    const T L = T(1) + r2 * (T(d_(0)) + r2 * (T(d_(1)) + r2 * T(d_(4))));
+    const T xd = x * L + T(Scalar(2) * d_(2)) * xy + T(d_(3)) * (r2 + T(2) * x2);
+    const T yd = y * L + T(d_(2)) * (r2 + T(2) * y2) + T(Scalar(2) * d_(3)) * xy;
+    return Eigen::Matrix<T, 2, 1>(T(pinhole_.fx()) * xd + T(pinhole_.skew()) * yd + T(pinhole_.cx()),
+                                  T(pinhole_.fy()) * yd + T(pinhole_.cy()));
+  }
+
+  /// d pi / d p_cam at p (2x3), closed form: d(u,v)/d(x',y') * d(x',y')/d(x,y) * d(x,y)/dp.
+  Eigen::Matrix<Scalar, 2, 3> jacobian(const Eigen::Matrix<Scalar, 3, 1>& p) const {
+    const Scalar k1 = d_(0), k2 = d_(1), p1 = d_(2), p2 = d_(3), k3 = d_(4);
+    const Scalar iz = Scalar(1) / p(2);
+    const Scalar x = p(0) * iz, y = p(1) * iz;
+    const Scalar r2 = x * x + y * y;
+    const Scalar L = Scalar(1) + r2 * (k1 + r2 * (k2 + r2 * k3));
+    const Scalar dL = k1 + r2 * (Scalar(2) * k2 + Scalar(3) * k3 * r2);  // dL/dr2
+    Eigen::Matrix<Scalar, 2, 2> J_d_n;  // d(x', y') / d(x, y)
+    J_d_n << L + Scalar(2) * x * x * dL + Scalar(2) * p1 * y + Scalar(6) * p2 * x,
+        Scalar(2) * x * y * dL + Scalar(2) * p1 * x + Scalar(2) * p2 * y,
+        Scalar(2) * x * y * dL + Scalar(2) * p1 * x + Scalar(2) * p2 * y,
+        L + Scalar(2) * y * y * dL + Scalar(6) * p1 * y + Scalar(2) * p2 * x;
+    Eigen::Matrix<Scalar, 2, 2> J_uv_d;
+    J_uv_d << pinhole_.fx(), pinhole_.skew(), Scalar(0), pinhole_.fy();
+    Eigen::Matrix<Scalar, 2, 3> J_n_p;
+    J_n_p << iz, Scalar(0), -x * iz, Scalar(0), iz, -y * iz;
+    return J_uv_d * J_d_n * J_n_p;
+  }
+
+  template <class T>
+  static bool in_front(const Eigen::Matrix<T, 3, 1>& p) {
+    return p(2) > T(0);
+  }
+
+  const PinholeCamera<Scalar>& pinhole() const { return pinhole_; }
+  Matrix3 K() const { return pinhole_.K(); }
+  const Coefficients& coefficients() const { return d_; }
+  Scalar k1() const { return d_(0); }
+  Scalar k2() const { return d_(1); }
+  Scalar p1() const { return d_(2); }
+  Scalar p2() const { return d_(3); }
+  Scalar k3() const { return d_(4); }
+
+ private:
+  void validate() const {
+    static const char* const names[5] = {"k1", "k2", "p1", "p2", "k3"};
+    for (int i = 0; i < 5; ++i)
+      if (!std::isfinite(static_cast<double>(d_(i))))
+        detail::throw_invalid(std::string("distortion coefficient ") + names[i] + " must be finite", d_(i));
+  }
+
+  PinholeCamera<Scalar> pinhole_;
+  Coefficients d_ = Coefficients::Zero();
+};
+
+}  // namespace conformal_pose
