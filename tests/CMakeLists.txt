@@ -2,20 +2,23 @@
 find_package(Catch2 2 REQUIRED)
 include(Catch)
 find_package(OpenCV QUIET COMPONENTS core calib3d)
+find_package(nlohmann_json 3 QUIET)
 
 add_library(conformal_pose_catch_main STATIC catch_main.cpp)
 target_link_libraries(conformal_pose_catch_main PUBLIC Catch2::Catch2 conformal_pose conformal_pose_dev_flags)
+# GCC 12 warns (falsely) inside libstdc++'s <regex>, which catch.hpp includes, at some -O levels.
+target_compile_options(conformal_pose_catch_main PRIVATE -Wno-maybe-uninitialized)
 target_compile_definitions(conformal_pose_catch_main PUBLIC
   CONFORMAL_POSE_SHARED_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/../../shared/data")
 
 file(GLOB CONFORMAL_POSE_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.cpp)
 foreach(src ${CONFORMAL_POSE_TEST_SOURCES})
   get_filename_component(name ${src} NAME_WE)
-  if(name STREQUAL "test_cli" AND NOT TARGET conformal-pose)
+  if(name MATCHES "^test_cli" AND NOT TARGET conformal-pose)
     continue()  # the tool is built with the examples
   endif()
   add_executable(${name} ${src})
-  if(name STREQUAL "test_cli")
+  if(name MATCHES "^test_cli")
     target_compile_definitions(${name} PRIVATE CONFORMAL_POSE_CLI="$<TARGET_FILE:conformal-pose>")
     add_dependencies(${name} conformal-pose)
   endif()

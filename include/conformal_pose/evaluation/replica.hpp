@@ -1,0 +1,461 @@
+/// @file
+/// Seeded replicas of the paper's LM-O and SPEED evaluations: real geometry, simulated keypoint detector.
+///
+/// Real LM-O / SPEED images and a trained network are not available here (design.md 3), so each image
+/// is a random pose of the real object in the real camera, and the detector's Gaussians are drawn from
+/// the model in DetectorModel, whose every parameter is a named field so that the evaluation can print
+/// it. The same seed gives the same data on every platform: only std::mt19937_64's raw output (fixed
+/// by the C++ standard) is used, turned into uniforms and normals here rather than by the standard
+/// distributions, whose algorithms are unspecified. (log, sqrt, exp, sin, cos come from libm: glibc is
+/// correctly rounded in practice; another libm could differ in the last bit.)
+///
+/// Each image has its own engine, seeded from (seed, dataset, object, split, index) by splitmix64, so an
+/// image does not change when the number of images asked for changes.
+#pragma once
+
+#include <cmath>
+#include <cstddef>
+#include <cstdint>
+#include <random>
+#include <sstream>
+#include <stdexcept>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include <Eigen/Core>
+#include <Eigen/Geometry>
+
+#include "conformal_pose/camera/pinhole.hpp"
+#include "conformal_pose/core/common.hpp"
+#include "conformal_pose/core/pose.hpp"
+#include "conformal_pose/evaluation/geometry_data.hpp"
+#include "conformal_pose/keypoints/keypoint_gaussian.hpp"
+
+namespace conformal_pose {
+namespace evaluation {
+
+// ---------------------------------------------------------------------------------------------
+// Portable random numbers.
+
+/// splitmix64 finaliser (Steele, Lea & Flood, OOPSLA 2014): decorrelates neighbouring seeds.
+inline std::uint64_t splitmix64(std::uint64_t x) {
+  x += 0x9E3779B97F4A7C15ull;
+  x = (x ^ (x >> 30)) * 0xBF58476D1CE4E5B9ull;
+  x = (x ^ (x >> 27)) * 0x94D049BB133111EBull;
+  return x ^ (x >> 31);
+}
+
+/// Seed of a derived stream: splitmix64 chained over the parts.
+inline std::uint64_t derive_seed(std::uint64_t seed, std::uint64_t a, std::uint64_t b = 0, std::uint64_t c = 0,
+                                 std::uint64_t d = 0) {
+  std::uint64_t h = splitmix64(seed);
+  h = splitmix64(h ^ a);
+  h = splitmix64(h ^ b);
+  h = splitmix64(h ^ c);
+  return splitmix64(h ^ d);
+}
+
+/// Uniforms, normals and rotations from std::mt19937_64's raw 64-bit output, identical on every
+/// standard library.
+class PortableRandom {
+ public:
+  explicit PortableRandom(std::uint64_t seed) : engine_(seed) {}
+
+  std::uint64_t bits() { return engine_(); }
+  /// [0, 1) on the 2^-53 grid.
+  double uniform01() { return static_cast<double>(bits() >> 11) * kTwoPowMinus53; }
+  double uniform(double lo, double hi) { return lo + (hi - lo) * uniform01(); }
+  /// Uniform integer in [0, n), unbiased (rejection of the incomplete last block).
+  std::uint64_t index(std::uint64_t n) {
+    if (n == 0) detail::throw_invalid("PortableRandom::index: n must be positive");
+    const std::uint64_t limit = ~std::uint64_t(0) - (~std::uint64_t(0) % n);
+    std::uint64_t x;
+    do x = bits();
+    while (x >= limit);
+    return x % n;
+  }
+  /// Standard normal, Marsaglia's polar method (Marsaglia & Bray 1964): pairs, the second kept.
+  double normal() {
+    if (has_spare_) {
+      has_spare_ = false;
+      return spare_;
+    }
+    double u, v, s;
+    do {
+      u = 2.0 * uniform01() - 1.0;
+      v = 2.0 * uniform01() - 1.0;
+      s = u * u + v * v;
+    } while (s >= 1.0 || s == 0.0);
+    const double f = std::sqrt(-2.0 * std::log(s) / s);
+    spare_ = v * f;
+    has_spare_ = true;
+    return u * f;
+  }
+  double normal(double mean, double stddev) { return mean + stddev * normal(); }
+  /// exp(N(log median, log_sigma^2)): median `median`, spread `log_sigma` in log units.
+  double lognormal(double median, double log_sigma) { return median * std::exp(log_sigma * normal()); }
+  /// Uniform on SO(3): the unit quaternion of four standard normals (uniform on S^3).
+  Eigen::Matrix3d rotation() {
+    Eigen::Vector4d q;
+    do q = Eigen::Vector4d(normal(), normal(), normal(), normal());
+    while (q.squaredNorm() < 1e-12);
+    q.normalize();
+    return Eigen::Quaterniond(q(0), q(1), q(2), q(3)).toRotationMatrix();
+  }
+
+ private:
+  static constexpr double kTwoPowMinus53 = 1.0 / 9007199254740992.0;
+  std::mt19937_64 engine_;
+  bool has_spare_ = false;
+  double spare_ = 0.0;
+};
+
+// ---------------------------------------------------------------------------------------------
+// The simulated detector.
+
+/// The detector model. Per image and keypoint n (design.md 3):
+///   predicted covariance  Sigma_n = U(theta) diag(a sigma^2, sigma^2 / a) U(theta)^T, so det(Sigma_n)^(1/4) = sigma,
+///                         sigma ~ lognormal(median, sigma_log_spread), a ~ U[1, max_aspect], theta ~ U[0, pi);
+///   actual error          e_n = m_n L_n z, z ~ N(0, I), L_n L_n^T = Sigma_n, i.e. e_n ~ N(0, m_n^2 Sigma_n),
+///                         m_n ~ lognormal(1, miscalibration_log_spread) drawn once per object-keypoint;
+///   occlusion             with probability occlusion_probability per image, k ~ U{occluded_min..occluded_max}
+///                         distinct keypoints instead get an error of length U[occlusion_error_min_px,
+///                         occlusion_error_max_px] in a uniform direction, and Sigma_n *= occlusion_sigma_inflation^2
+///                         (larger, but not enough to explain the error).
+///   prediction            mean = x_gt + e_n, covariance Sigma_n.
+struct DetectorModel {
+  /// Median of the predicted std sigma (px), used for every keypoint unless keypoint_sigma_median_px is set.
+  double sigma_median_px = 3.0;
+  /// Per-keypoint medians of sigma (px), overriding sigma_median_px; empty = not used.
+  std::vector<double> keypoint_sigma_median_px;
+  /// Log-space spread of sigma around its median, per image and keypoint.
+  double sigma_log_spread = 0.3;
+  /// Largest ratio a of the covariance's principal standard deviations, a ~ U[1, max_aspect]
+  /// (axis stds sigma sqrt(a) and sigma / sqrt(a)): anisotropy makes the Mahalanobis score matter.
+  double max_aspect = 2.0;
+  /// Log-space spread of the miscalibration factor m (median 1), fixed per object-keypoint.
+  double miscalibration_log_spread = 0.25;
+  /// Probability that an image is occluded.
+  double occlusion_probability = 0.2;
+  /// Number of occluded keypoints in an occluded image, uniform in [min, max] (capped at N).
+  int occluded_min = 1;
+  int occluded_max = 3;
+  /// Length of an occluded keypoint's error, uniform in [min, max] px.
+  double occlusion_error_min_px = 15.0;
+  double occlusion_error_max_px = 50.0;
+  /// Factor on the predicted std of an occluded keypoint.
+  double occlusion_sigma_inflation = 3.0;
+
+  /// The LM-O detector: the defaults above.
+  static DetectorModel lmo() { return DetectorModel{}; }
+  /// The SPEED detector: no occlusion, per-keypoint scale from the source's error statistics. The file's
+  /// mean is read as the mean error length E||e||, which for an isotropic Gaussian is sigma sqrt(pi/2),
+  /// so sigma_n = mean_n / sqrt(pi/2) (0.44 .. 0.84 px, errors about 1 px).
+  static DetectorModel speed() {
+    DetectorModel m;
+    m.keypoint_sigma_median_px.clear();
+    const double sqrt_half_pi = std::sqrt(2.0 * std::atan(1.0));
+    for (double mean : kTangoKeypointErrorMeanPx) m.keypoint_sigma_median_px.push_back(mean / sqrt_half_pi);
+    m.sigma_log_spread = 0.25;
+    m.max_aspect = 2.0;
+    m.miscalibration_log_spread = 0.15;
+    m.occlusion_probability = 0.0;
+    return m;
+  }
+
+  /// Median of sigma for keypoint n of an object with `count` keypoints.
+  double sigma_median_for(std::size_t n, std::size_t count) const {
+    if (keypoint_sigma_median_px.empty()) return sigma_median_px;
+    if (keypoint_sigma_median_px.size() != count)
+      detail::throw_invalid("DetectorModel.keypoint_sigma_median_px size does not match the keypoint count",
+                            keypoint_sigma_median_px.size());
+    return keypoint_sigma_median_px[n];
+  }
+
+  /// Throws invalid_argument naming the first bad field.
+  void validate() const {
+    const auto positive = [](double v, const char* name) {
+      if (!(v > 0.0) || !std::isfinite(v))
+        detail::throw_invalid(std::string("DetectorModel.") + name + " must be positive", v);
+    };
+    const auto nonnegative = [](double v, const char* name) {
+      if (!(v >= 0.0) || !std::isfinite(v))
+        detail::throw_invalid(std::string("DetectorModel.") + name + " must be >= 0", v);
+    };
+    positive(sigma_median_px, "sigma_median_px");
+    for (double s : keypoint_sigma_median_px) positive(s, "keypoint_sigma_median_px[]");
+    nonnegative(sigma_log_spread, "sigma_log_spread");
+    if (!(max_aspect >= 1.0) || !std::isfinite(max_aspect))
+      detail::throw_invalid("DetectorModel.max_aspect must be >= 1", max_aspect);
+    nonnegative(miscalibration_log_spread, "miscalibration_log_spread");
+    if (!(occlusion_probability >= 0.0 && occlusion_probability <= 1.0))
+      detail::throw_invalid("DetectorModel.occlusion_probability must be in [0, 1]", occlusion_probability);
+    if (occluded_min < 0) detail::throw_invalid("DetectorModel.occluded_min must be >= 0", occluded_min);
+    if (occluded_max < occluded_min)
+      detail::throw_invalid("DetectorModel.occluded_max must be >= occluded_min", occluded_max);
+    nonnegative(occlusion_error_min_px, "occlusion_error_min_px");
+    if (!(occlusion_error_max_px >= occlusion_error_min_px) || !std::isfinite(occlusion_error_max_px))
+      detail::throw_invalid("DetectorModel.occlusion_error_max_px must be >= occlusion_error_min_px",
+                            occlusion_error_max_px);
+    if (!(occlusion_sigma_inflation >= 1.0) || !std::isfinite(occlusion_sigma_inflation))
+      detail::throw_invalid("DetectorModel.occlusion_sigma_inflation must be >= 1", occlusion_sigma_inflation);
+  }
+
+  /// "name = value" lines, for the evaluation's report.
+  std::string describe() const {
+    std::ostringstream os;
+    os.precision(6);
+    if (keypoint_sigma_median_px.empty()) {
+      os << "sigma_median_px = " << sigma_median_px << '\n';
+    } else {
+      os << "keypoint_sigma_median_px =";
+      for (double s : keypoint_sigma_median_px) os << ' ' << s;
+      os << '\n';
+    }
+    os << "sigma_log_spread = " << sigma_log_spread << '\n'
+       << "max_aspect = " << max_aspect << '\n'
+       << "miscalibration_log_spread = " << miscalibration_log_spread << '\n'
+       << "occlusion_probability = " << occlusion_probability << '\n'
+       << "occluded_min = " << occluded_min << '\n'
+       << "occluded_max = " << occluded_max << '\n'
+       << "occlusion_error_min_px = " << occlusion_error_min_px << '\n'
+       << "occlusion_error_max_px = " << occlusion_error_max_px << '\n'
+       << "occlusion_sigma_inflation = " << occlusion_sigma_inflation << '\n';
+    return os.str();
+  }
+};
+
+/// Where the object is: distance of the object origin from the camera centre, uniform in [min, max] m,
+/// along the ray of a pixel uniform in the image, random rotation; redrawn until every keypoint
+/// projects inside the image (which thins the nearest distances when the object is large in view).
+struct SceneModel {
+  double min_distance_m = 0.6;
+  double max_distance_m = 1.4;
+  /// Redraws before giving up (std::runtime_error): far more than any geometry here needs.
+  int max_attempts = 100000;
+
+  static SceneModel lmo() { return SceneModel{0.6, 1.4, 100000}; }
+  static SceneModel speed() { return SceneModel{3.0, 30.0, 100000}; }
+};
+
+// ---------------------------------------------------------------------------------------------
+// Data.
+
+struct ReplicaImage {
+  int object_id = 0;  ///< BOP id (LM-O) or 0 (SPEED's Tango)
+  std::string object_name;
+  std::size_t index = 0;                         ///< image index in its dataset stream (SPEED: 0..images-1)
+  Pose<double> pose_gt;                          ///< p_cam = R p_obj + t
+  std::vector<Eigen::Vector3d> keypoints_3d;     ///< object frame, metres
+  std::vector<Eigen::Vector2d> keypoints_2d_gt;  ///< camera(pose_gt.transform(keypoints_3d[n])), pixels
+  KeypointPrediction<double> predictions;        ///< the simulated detector's Gaussians
+  // Simulator truth, for tests and diagnostics (a real dataset has none of it):
+  std::vector<double> miscalibration;  ///< m_n of each keypoint (DetectorModel)
+  std::vector<int> occluded;           ///< 1 where keypoint n received an occlusion error
+};
+
+struct ReplicaSplit {
+  std::string name;  ///< LM-O: the object's name; SPEED: "fold0" .. "fold5"
+  int object_id = 0;
+  std::string object_name;
+  PinholeCamera<double> camera;
+  Eigen::Vector2i image_size = Eigen::Vector2i::Zero();  ///< width, height
+  std::vector<ReplicaImage> calibration, test;
+  DetectorModel detector;
+  SceneModel scene;
+  std::uint64_t seed = 0;
+};
+
+}  // namespace evaluation
+
+namespace detail {
+
+enum : std::uint64_t {
+  kReplicaStreamLmo = 0x4C4D4F,
+  kReplicaStreamSpeed = 0x5350454544,
+  kReplicaStreamMiscalibration = 0x4D4953
+};
+
+inline bool replica_in_image(const Eigen::Vector2d& uv, const Eigen::Vector2i& size) {
+  return uv(0) >= 0.0 && uv(1) >= 0.0 && uv(0) <= double(size(0) - 1) && uv(1) <= double(size(1) - 1);
+}
+
+/// m_n ~ lognormal(1, spread) for every keypoint of one object, from its own stream.
+inline std::vector<double> replica_miscalibration(std::uint64_t seed, std::uint64_t dataset, std::uint64_t object,
+                                                  std::size_t count, const evaluation::DetectorModel& model) {
+  evaluation::PortableRandom rng(evaluation::derive_seed(seed, kReplicaStreamMiscalibration, dataset, object));
+  std::vector<double> m(count);
+  for (double& v : m) v = rng.lognormal(1.0, model.miscalibration_log_spread);
+  return m;
+}
+
+inline evaluation::ReplicaImage replica_simulate_image(
+    std::uint64_t image_seed, int object_id, const std::string& object_name, std::size_t index,
+    const std::vector<Eigen::Vector3d>& keypoints_3d, const PinholeCamera<double>& camera,
+    const Eigen::Vector2i& image_size, const evaluation::DetectorModel& model, const evaluation::SceneModel& scene,
+    const std::vector<double>& miscalibration) {
+  evaluation::PortableRandom rng(image_seed);
+  const std::size_t N = keypoints_3d.size();
+  evaluation::ReplicaImage im;
+  im.object_id = object_id;
+  im.object_name = object_name;
+  im.index = index;
+  im.keypoints_3d = keypoints_3d;
+  im.keypoints_2d_gt.resize(N);
+  im.miscalibration = miscalibration;
+  im.occluded.assign(N, 0);
+
+  bool placed = false;
+  for (int attempt = 0; attempt < scene.max_attempts && !placed; ++attempt) {
+    im.pose_gt.R = rng.rotation();
+    const Eigen::Vector2d pixel(rng.uniform(0.0, double(image_size(0) - 1)),
+                                rng.uniform(0.0, double(image_size(1) - 1)));
+    const double distance = rng.uniform(scene.min_distance_m, scene.max_distance_m);
+    const Eigen::Vector2d xy = camera.unproject(pixel);
+    im.pose_gt.t = Eigen::Vector3d(xy(0), xy(1), 1.0).normalized() * distance;
+    placed = true;
+    for (std::size_t n = 0; n < N && placed; ++n) {
+      const Eigen::Vector3d p = im.pose_gt.transform(keypoints_3d[n]);
+      if (!PinholeCamera<double>::in_front(p)) {
+        placed = false;
+        break;
+      }
+      im.keypoints_2d_gt[n] = camera(p);
+      placed = replica_in_image(im.keypoints_2d_gt[n], image_size);
+    }
+  }
+  if (!placed) throw std::runtime_error("replica: could not place " + object_name + " with every keypoint in view");
+
+  const double pi = Constants<double>::pi();
+  std::vector<Eigen::Matrix2d> L(N);
+  std::vector<Eigen::Vector2d> error(N);
+  for (std::size_t n = 0; n < N; ++n) {
+    const double sigma = rng.lognormal(model.sigma_median_for(n, N), model.sigma_log_spread);
+    const double aspect = rng.uniform(1.0, model.max_aspect);
+    const double theta = rng.uniform(0.0, pi);
+    const double c = std::cos(theta), s = std::sin(theta);
+    const double s_major = sigma * std::sqrt(aspect), s_minor = sigma / std::sqrt(aspect);
+    L[n] << c * s_major, -s * s_minor, s * s_major, c * s_minor;  // U(theta) diag(s_major, s_minor)
+    const Eigen::Vector2d z(rng.normal(), rng.normal());
+    error[n] = miscalibration[n] * (L[n] * z);
+  }
+  // Occlusion, drawn after the regular errors so that those do not depend on it.
+  if (rng.uniform01() < model.occlusion_probability && N > 0) {
+    const std::size_t span = static_cast<std::size_t>(model.occluded_max - model.occluded_min + 1);
+    std::size_t k = static_cast<std::size_t>(model.occluded_min) + static_cast<std::size_t>(rng.index(span));
+    if (k > N) k = N;
+    std::vector<std::size_t> order(N);
+    for (std::size_t n = 0; n < N; ++n) order[n] = n;
+    for (std::size_t i = 0; i < k; ++i) {  // partial Fisher-Yates: k distinct keypoints
+      const std::size_t j = i + static_cast<std::size_t>(rng.index(N - i));
+      std::swap(order[i], order[j]);
+      const std::size_t n = order[i];
+      const double length = rng.uniform(model.occlusion_error_min_px, model.occlusion_error_max_px);
+      const double phi = rng.uniform(0.0, 2.0 * pi);
+      error[n] = Eigen::Vector2d(length * std::cos(phi), length * std::sin(phi));
+      L[n] *= model.occlusion_sigma_inflation;
+      im.occluded[n] = 1;
+    }
+  }
+  im.predictions.reserve(N);
+  for (std::size_t n = 0; n < N; ++n) {
+    const Eigen::Matrix2d cov = L[n] * L[n].transpose();
+    im.predictions.emplace_back(Eigen::Vector2d(im.keypoints_2d_gt[n] + error[n]), cov);
+  }
+  return im;
+}
+
+}  // namespace detail
+
+namespace evaluation {
+
+/// The paper's split sizes (sec. 4.1): LM-O 200 calibration / 1214 test images per object (after Yang &
+/// Pavone 2023); SPEED 12000 images in six folds, each 1000 calibration / 1000 test.
+inline constexpr int kLmoCalibrationPerObject = 200;
+inline constexpr int kLmoTestPerObject = 1214;
+inline constexpr int kSpeedImages = 12000;
+inline constexpr int kSpeedFolds = 6;
+
+/// The LM-O replica: one split per object (BOP ids 1 5 6 8 9 10 11 12), each with
+/// `calibration_per_object` calibration and `test_per_object` test images (the paper's 200 / 1214,
+/// after Yang & Pavone 2023). LINEMOD camera, 640x480.
+inline std::vector<ReplicaSplit> make_lmo_replica(std::uint64_t seed,
+                                                  int calibration_per_object = kLmoCalibrationPerObject,
+                                                  int test_per_object = kLmoTestPerObject,
+                                                  const DetectorModel& model = DetectorModel::lmo(),
+                                                  const SceneModel& scene = SceneModel::lmo()) {
+  if (calibration_per_object < 0) detail::throw_invalid("calibration_per_object must be >= 0", calibration_per_object);
+  if (test_per_object < 0) detail::throw_invalid("test_per_object must be >= 0", test_per_object);
+  model.validate();
+  std::vector<ReplicaSplit> splits;
+  for (std::size_t o = 0; o < kLmoObjectCount; ++o) {
+    const LmoObjectGeometry& g = kLmoObjects[o];
+    ReplicaSplit sp;
+    sp.name = g.name;
+    sp.object_id = g.bop_id;
+    sp.object_name = g.name;
+    sp.camera = linemod_camera();
+    sp.image_size = linemod_image_size();
+    sp.detector = model;
+    sp.scene = scene;
+    sp.seed = seed;
+    const std::vector<Eigen::Vector3d> pts = lmo_keypoints_m(g.bop_id);
+    const std::vector<double> miscal =
+        detail::replica_miscalibration(seed, detail::kReplicaStreamLmo, o, pts.size(), model);
+    const auto make = [&](std::uint64_t role, int count, std::vector<ReplicaImage>& out) {
+      out.reserve(static_cast<std::size_t>(count));
+      for (int i = 0; i < count; ++i)
+        out.push_back(detail::replica_simulate_image(
+            derive_seed(seed, detail::kReplicaStreamLmo, o, role, static_cast<std::uint64_t>(i)), g.bop_id, g.name,
+            static_cast<std::size_t>(i), pts, sp.camera, sp.image_size, model, scene, miscal));
+    };
+    make(0, calibration_per_object, sp.calibration);
+    make(1, test_per_object, sp.test);
+    splits.push_back(std::move(sp));
+  }
+  return splits;
+}
+
+/// The SPEED replica: `images` images of Tango (SPEED camera, 1920x1200), split into `folds` sixths for
+/// the paper's sixfold cross-validation: fold f holds images [f m, (f+1) m), m = images / folds, the first
+/// floor(m / 2) for calibration and the rest for test (1000 / 1000 at the defaults).
+inline std::vector<ReplicaSplit> make_speed_replica(std::uint64_t seed, int images = kSpeedImages,
+                                                    int folds = kSpeedFolds,
+                                                    const DetectorModel& model = DetectorModel::speed(),
+                                                    const SceneModel& scene = SceneModel::speed()) {
+  if (folds < 1) detail::throw_invalid("folds must be >= 1", folds);
+  if (images < 2 * folds) detail::throw_invalid("images must be >= 2 * folds", images);
+  if (images % folds != 0) detail::throw_invalid("images must be a multiple of folds", images);
+  model.validate();
+  const std::vector<Eigen::Vector3d> pts = tango_keypoints_m();
+  const std::vector<double> miscal =
+      detail::replica_miscalibration(seed, detail::kReplicaStreamSpeed, 0, pts.size(), model);
+  const std::size_t m = static_cast<std::size_t>(images / folds), half = m / 2;
+  std::vector<ReplicaSplit> splits;
+  for (int f = 0; f < folds; ++f) {
+    ReplicaSplit sp;
+    sp.name = "fold" + std::to_string(f);
+    sp.object_id = 0;
+    sp.object_name = "tango";
+    sp.camera = speed_camera();
+    sp.image_size = speed_image_size();
+    sp.detector = model;
+    sp.scene = scene;
+    sp.seed = seed;
+    sp.calibration.reserve(half);
+    sp.test.reserve(m - half);
+    for (std::size_t i = 0; i < m; ++i) {
+      const std::size_t index = static_cast<std::size_t>(f) * m + i;
+      ReplicaImage im =
+          detail::replica_simulate_image(derive_seed(seed, detail::kReplicaStreamSpeed, 0, 0, index), 0, "tango", index,
+                                         pts, sp.camera, sp.image_size, model, scene, miscal);
+      (i < half ? sp.calibration : sp.test).push_back(std::move(im));
+    }
+    splits.push_back(std::move(sp));
+  }
+  return splits;
+}
+
+}  // namespace evaluation
+}  // namespace conformal_pose
