@@ -1,0 +1,60 @@
+/// @file
+/// A 3D confidence ellipsoid {d : (d - center)^T Shape^-1 (d - center) <= scale} with its volume.
+#pragma once
+
+#include <cmath>
+#include <limits>
+
+#include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
+#include <Eigen/Core>
+
+#include "conformal_pose/core/common.hpp"
+
+namespace conformal_pose {
+
+struct Ellipsoid3 {
+  Eigen::Vector3d center = Eigen::Vector3d::Zero();
+  /// SPD shape (e.g. the propagated covariance block, deg^2 or m^2).
+  Eigen::Matrix3d shape = Eigen::Matrix3d::Identity();
+  /// c: the region is shape scaled by c (a Mahalanobis radius of sqrt(c)). +inf: all of R^3.
+  double scale = 1.0;
+
+  bool bounded() const { return std::isfinite(scale); }
+
+  /// (d - center)^T Shape^-1 (d - center), for an offset d in the same coordinates.
+  double mahalanobis_squared(const Eigen::Vector3d& d_minus_center) const {
+    const Eigen::LDLT<Eigen::Matrix3d> ldlt(shape);
+    return d_minus_center.dot(ldlt.solve(d_minus_center));
+  }
+  /// Membership of an offset from the centre (what the pose-region `error()` functions give).
+  bool contains_offset(const Eigen::Vector3d& offset) const {
+    if (!bounded()) return true;
+    return mahalanobis_squared(offset) <= scale;
+  }
+  /// 4/3 pi c^(3/2) sqrt(det Shape).
+  double volume() const {
+    if (!bounded()) return std::numeric_limits<double>::infinity();
+    const double det = shape.determinant();
+    return 4.0 / 3.0 * Constants<double>::pi() * std::pow(scale, 1.5) * std::sqrt(det > 0.0 ? det : 0.0);
+  }
+  /// Semi-axis lengths sqrt(c lambda_i), ascending.
+  Eigen::Vector3d semi_axes() const;
+};
+
+inline Eigen::Vector3d Ellipsoid3::semi_axes() const {
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(shape, Eigen::EigenvaluesOnly);
+  return (es.eigenvalues().cwiseMax(0.0) * scale).cwiseSqrt();
+}
+
+namespace detail {
+/// SPD check of a 3x3 by LLT plus a relative eigenvalue floor.
+inline bool is_spd3(const Eigen::Matrix3d& m, double rel_floor = 1e-14) {
+  if (!all_finite(m)) return false;
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(m, Eigen::EigenvaluesOnly);
+  const double hi = es.eigenvalues().maxCoeff(), lo = es.eigenvalues().minCoeff();
+  return hi > 0.0 && lo > rel_floor * hi;
+}
+}  // namespace detail
+
+}  // namespace conformal_pose

@@ -1,0 +1,57 @@
+/// @file
+/// First-order propagation of the keypoint regions to the pose (paper eq. 13, design.md 2.8).
+///
+/// Derivation. The IFT (ift/) gives J = dy*/dx at the estimate, rows (delta [rad], t [m]) of the
+/// left chart R = Exp(delta) R_hat, columns (u1, v1, u2, v2, ...). The user's rotation coordinates
+/// c (degrees) relate to delta by c = c_hat + P (180/pi) delta + O(delta^2), P = Param::J_param_tangent,
+/// so with A = blockdiag(P 180/pi, I3)
+///   J_param = A J,        Sigma_y = J_param Sigma_x J_param^T = sum_n J_n S_n J_n^T,
+/// where Sigma_x = blockdiag(S_n) holds the calibrated keypoint regions' shapes (q^2 Sigma_n for
+/// Mahalanobis ellipses, r_n^2 I for balls) and J_n is the 6x2 column block of keypoint n.
+/// The sum over n is O(N) and never forms the 2N x 2N Sigma_x.
+#pragma once
+
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "conformal_pose/core/common.hpp"
+#include "conformal_pose/keypoints/keypoint_region.hpp"
+#include "conformal_pose/rotation/parameterization.hpp"
+
+namespace conformal_pose {
+
+using Matrix6d = Eigen::Matrix<double, 6, 6>;
+using Matrix6Xd = Eigen::Matrix<double, 6, Eigen::Dynamic>;
+
+/// A = blockdiag(P (180/pi), I3): local chart (rad, m) -> (Param degrees, m).
+template <class Param>
+Matrix6d J_param_local(const Eigen::Matrix3d& R_hat) {
+  CONFORMAL_POSE_CHECK_ROTATION_PARAMETERIZATION(Param);
+  Matrix6d A = Matrix6d::Identity();
+  A.topLeftCorner<3, 3>() = Param::J_param_tangent(R_hat) * Constants<double>::deg_per_rad();
+  return A;
+}
+
+/// J_param = A J_local (6 x 2N).
+template <class Param>
+Matrix6Xd to_parameterization(const Matrix6Xd& J_local, const Eigen::Matrix3d& R_hat) {
+  return J_param_local<Param>(R_hat) * J_local;
+}
+
+/// Sigma_y = sum_n J_n S_n J_n^T with S_n the keypoint regions' shapes (throws on a size mismatch
+/// or an unbounded region: the infinite-quantile case has no finite pose covariance).
+inline Matrix6d propagate_covariance(const Matrix6Xd& J, const KeypointRegions<double>& regions) {
+  if (J.cols() != 2 * static_cast<Eigen::Index>(regions.size()))
+    detail::throw_invalid("Jacobian has " + detail::to_string(J.cols()) + " columns, expected 2 x regions =",
+                          2 * regions.size());
+  Matrix6d S = Matrix6d::Zero();
+  for (std::size_t n = 0; n < regions.size(); ++n) {
+    if (!regions[n].bounded()) detail::throw_invalid("keypoint region is unbounded (infinite quantile)", n);
+    const Eigen::Matrix<double, 6, 2> Jn = J.middleCols<2>(2 * static_cast<Eigen::Index>(n));
+    S.noalias() += Jn * regions[n].shape() * Jn.transpose();
+  }
+  return Matrix6d(0.5 * (S + S.transpose()));
+}
+
+}  // namespace conformal_pose
