@@ -1,0 +1,334 @@
+// Tests of pnp/epnp.hpp: exact recovery (non-planar and planar), agreement with OpenCV's EPnP
+// under noise, statuses on degenerate input, weights, and the small linear-algebra helpers.
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <random>
+#include <vector>
+
+#include <Eigen/Geometry>  // test_util.hpp uses Eigen::Quaterniond without including it
+#include <catch2/catch.hpp>
+
+#include "conformal_pose/pnp/epnp.hpp"
+#include "test_util.hpp"
+
+#ifdef CONFORMAL_POSE_HAVE_OPENCV
+#include <opencv2/calib3d.hpp>
+#include <opencv2/core.hpp>
+#endif
+
+namespace cp = conformal_pose;
+
+namespace {
+
+using Vec3 = Eigen::Vector3d;
+using Vec2 = Eigen::Vector2d;
+
+double rotation_error(const cp::Pose<double>& a, const cp::Pose<double>& b) { return cp::rotation_angle<double>(a.R, b.R); }
+double translation_error(const cp::Pose<double>& a, const cp::Pose<double>& b) { return (a.t - b.t).norm(); }
+
+/// Coplanar points: a square of half-size `half` in a random plane through a random offset,
+/// the object 1 m away, every point in front of the camera.
+cp_test::Scene planar_scene(std::mt19937_64& rng, int N, const cp::PinholeCamera<double>& cam, double half = 0.1) {
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  const Eigen::Matrix3d plane = cp_test::random_rotation(rng);
+  const Vec3 offset(0.05 * u(rng), 0.05 * u(rng), 0.05 * u(rng));
+  cp_test::Scene s;
+  s.pose.R = cp_test::random_rotation(rng);
+  s.pose.t = Vec3(0.1 * u(rng), 0.1 * u(rng), 1.0);
+  for (int n = 0; n < N; ++n) {
+    const Vec3 p = offset + plane * Vec3(half * u(rng), half * u(rng), 0.0);
+    s.points_obj.push_back(p);
+    s.keypoints.push_back(cam(Vec3(s.pose.transform(p))));
+  }
+  return s;
+}
+
+std::vector<Vec2> add_noise(std::mt19937_64& rng, const std::vector<Vec2>& px, double sigma) {
+  std::normal_distribution<double> g(0.0, sigma);
+  std::vector<Vec2> out = px;
+  for (Vec2& x : out) x += Vec2(g(rng), g(rng));
+  return out;
+}
+
+}  // namespace
+
+TEST_CASE("epnp recovers the exact pose of non-planar scenes", "[epnp]") {
+  auto rng = cp_test::rng_for_test();
+  const auto cam = cp_test::linemod_camera();
+  for (int N : {4, 6, 9, 32, 256}) {
+    double worst_R = 0.0, worst_t = 0.0, worst_rms = 0.0;
+    for (int s = 0; s < 100; ++s) {
+      const cp_test::Scene sc = cp_test::random_scene(rng, N, cam);
+      const cp::EpnpResult<double> r = cp::epnp(cam, sc.points_obj, sc.keypoints);
+      REQUIRE(r.status == cp::PnpStatus::Success);
+      REQUIRE_FALSE(r.planar);
+      worst_R = std::max(worst_R, rotation_error(r.pose, sc.pose));
+      worst_t = std::max(worst_t, translation_error(r.pose, sc.pose));
+      worst_rms = std::max(worst_rms, static_cast<double>(r.reprojection_rms_px));
+    }
+    INFO("N = " << N << ": worst rotation " << worst_R << " rad, translation " << worst_t << " m, rms " << worst_rms);
+    CHECK(worst_R < 1e-9);
+    CHECK(worst_t < 1e-9);
+    CHECK(worst_rms < 1e-6);
+  }
+}
+
+TEST_CASE("epnp recovers the exact pose of planar scenes with three control points", "[epnp]") {
+  auto rng = cp_test::rng_for_test();
+  const auto cam = cp_test::linemod_camera();
+  for (int N : {4, 5, 9, 64}) {
+    double worst_R = 0.0, worst_t = 0.0;
+    for (int s = 0; s < 100; ++s) {
+      const cp_test::Scene sc = planar_scene(rng, N, cam);
+      const cp::EpnpResult<double> r = cp::epnp(cam, sc.points_obj, sc.keypoints);
+      REQUIRE(r.status == cp::PnpStatus::Success);
+      REQUIRE(r.planar);
+      worst_R = std::max(worst_R, rotation_error(r.pose, sc.pose));
+      worst_t = std::max(worst_t, translation_error(r.pose, sc.pose));
+    }
+    INFO("N = " << N << ": worst rotation " << worst_R << " rad, translation " << worst_t << " m");
+    CHECK(worst_R < 1e-9);
+    CHECK(worst_t < 1e-9);
+  }
+}
+
+TEST_CASE("epnp honours skewed cameras and far-from-origin object frames", "[epnp]") {
+  auto rng = cp_test::rng_for_test();
+  const cp::PinholeCamera<double> cam(800.0, 760.0, 300.0, 250.0, 3.5);
+  for (int s = 0; s < 50; ++s) {
+    cp_test::Scene sc = cp_test::random_scene(rng, 9, cam);
+    // Shift the object frame by 100 m: p' = p + d, t' = t - R d keeps the camera points.
+    const Vec3 d(100.0, -40.0, 70.0);
+    for (Vec3& p : sc.points_obj) p += d;
+    sc.pose.t -= sc.pose.R * d;
+    const cp::EpnpResult<double> r = cp::epnp(cam, sc.points_obj, sc.keypoints);
+    REQUIRE(r.ok());
+    CHECK(rotation_error(r.pose, sc.pose) < 1e-9);
+    CHECK(translation_error(r.pose, sc.pose) < 1e-7);  // |t| ~ 130 m: 1e-9 relative
+  }
+}
+
+#ifdef CONFORMAL_POSE_HAVE_OPENCV
+TEST_CASE("epnp under pixel noise is as accurate as OpenCV's EPnP (IPPE when planar)", "[epnp][opencv]") {
+  auto rng = cp_test::rng_for_test();
+  const auto cam = cp_test::linemod_camera();
+  cv::Mat K(3, 3, CV_64F);
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) K.at<double>(r, c) = cam.K()(r, c);
+  struct Case {
+    int N;
+    bool planar;
+  };
+  for (const Case cs : {Case{6, false}, Case{9, false}, Case{32, false}, Case{9, true}, Case{32, true}}) {
+    double ours_R = 0.0, ours_t = 0.0, cv_R = 0.0, cv_t = 0.0;
+    const int scenes = 200;
+    for (int s = 0; s < scenes; ++s) {
+      const cp_test::Scene sc = cs.planar ? planar_scene(rng, cs.N, cam) : cp_test::random_scene(rng, cs.N, cam);
+      const std::vector<Vec2> noisy = add_noise(rng, sc.keypoints, 1.0);
+      const cp::EpnpResult<double> r = cp::epnp(cam, sc.points_obj, noisy);
+      REQUIRE(r.ok());
+      ours_R += rotation_error(r.pose, sc.pose) / scenes;
+      ours_t += translation_error(r.pose, sc.pose) / scenes;
+
+      std::vector<cv::Point3d> obj;
+      std::vector<cv::Point2d> img;
+      for (int i = 0; i < cs.N; ++i) {
+        obj.emplace_back(sc.points_obj[static_cast<std::size_t>(i)](0), sc.points_obj[static_cast<std::size_t>(i)](1),
+                         sc.points_obj[static_cast<std::size_t>(i)](2));
+        img.emplace_back(noisy[static_cast<std::size_t>(i)](0), noisy[static_cast<std::size_t>(i)](1));
+      }
+      cv::Mat rvec, tvec, Rcv;
+      // OpenCV 4.6's EPnP breaks down on coplanar points (mean errors ~1 rad, measured), so the
+      // planar reference is its planar solver IPPE (Collins & Bartoli 2014).
+      REQUIRE(cv::solvePnP(obj, img, K, cv::Mat(), rvec, tvec, false, cs.planar ? cv::SOLVEPNP_IPPE : cv::SOLVEPNP_EPNP));
+      cv::Rodrigues(rvec, Rcv);
+      cp::Pose<double> pcv;
+      for (int i = 0; i < 3; ++i) {
+        for (int j = 0; j < 3; ++j) pcv.R(i, j) = Rcv.at<double>(i, j);
+        pcv.t(i) = tvec.at<double>(i);
+      }
+      cv_R += rotation_error(pcv, sc.pose) / scenes;
+      cv_t += translation_error(pcv, sc.pose) / scenes;
+    }
+    INFO("N = " << cs.N << (cs.planar ? " planar, vs IPPE" : ", vs EPnP") << ": mean rotation error ours " << ours_R << " OpenCV "
+                << cv_R << " rad; translation ours " << ours_t << " OpenCV " << cv_t << " m");
+    CHECK(cv_R > 1e-4);  // the noise is felt, so the comparison means something
+    CHECK(ours_R < 2.0 * cv_R + 1e-4);
+    CHECK(ours_t < 2.0 * cv_t + 1e-4);
+  }
+}
+#endif
+
+TEST_CASE("epnp reports degenerate input through its status", "[epnp]") {
+  auto rng = cp_test::rng_for_test();
+  const auto cam = cp_test::linemod_camera();
+  const cp_test::Scene sc = cp_test::random_scene(rng, 8, cam);
+  REQUIRE(cp::epnp(cam, sc.points_obj, sc.keypoints).ok());  // each change below is what breaks it
+
+  {
+    const std::vector<Vec3> p3(sc.points_obj.begin(), sc.points_obj.begin() + 3);
+    const std::vector<Vec2> x3(sc.keypoints.begin(), sc.keypoints.begin() + 3);
+    CHECK(cp::epnp(cam, p3, x3).status == cp::PnpStatus::TooFewPoints);
+    CHECK(cp::epnp(cam, std::vector<Vec3>{}, std::vector<Vec2>{}).status == cp::PnpStatus::TooFewPoints);
+  }
+  {
+    std::vector<Vec3> pts = sc.points_obj;
+    pts[3](1) = std::numeric_limits<double>::quiet_NaN();
+    CHECK(cp::epnp(cam, pts, sc.keypoints).status == cp::PnpStatus::NonFiniteInput);
+    std::vector<Vec2> px = sc.keypoints;
+    px[5](0) = std::numeric_limits<double>::infinity();
+    CHECK(cp::epnp(cam, sc.points_obj, px).status == cp::PnpStatus::NonFiniteInput);
+  }
+  {
+    std::vector<Vec3> line;
+    std::vector<Vec2> px;
+    for (int i = 0; i < 8; ++i) {
+      line.push_back(Vec3(0.02 * i - 0.07, 0.01 * i, -0.005 * i));
+      px.push_back(cam(Vec3(sc.pose.transform(line.back()))));
+    }
+    CHECK(cp::epnp(cam, line, px).status == cp::PnpStatus::DegenerateGeometry);
+    const std::vector<Vec3> same(8, sc.points_obj[0]);
+    CHECK(cp::epnp(cam, same, sc.keypoints).status == cp::PnpStatus::DegenerateGeometry);
+  }
+  {
+    // The object straddles the camera plane: the exact pose has points behind the camera.
+    cp_test::Scene s2 = cp_test::random_scene(rng, 12, cam, 0.3, 0.05);
+    const cp::EpnpResult<double> r = cp::epnp(cam, s2.points_obj, s2.keypoints);
+    bool behind = false;
+    for (const Vec3& p : s2.points_obj) behind = behind || s2.pose.transform(p)(2) <= 0.0;
+    REQUIRE(behind);
+    CHECK(r.status == cp::PnpStatus::PointBehindCamera);
+  }
+  {
+    std::vector<double> w(8, 1.0);
+    w[0] = w[1] = w[2] = w[3] = w[4] = 0.0;  // three left
+    CHECK(cp::epnp(cam, sc.points_obj, sc.keypoints, &w).status == cp::PnpStatus::TooFewPoints);
+  }
+}
+
+TEST_CASE("epnp throws on misuse", "[epnp]") {
+  auto rng = cp_test::rng_for_test();
+  const auto cam = cp_test::linemod_camera();
+  const cp_test::Scene sc = cp_test::random_scene(rng, 6, cam);
+  std::vector<Vec2> px5(sc.keypoints.begin(), sc.keypoints.begin() + 5);
+  CHECK_THROWS_AS(cp::epnp(cam, sc.points_obj, px5), cp::invalid_argument);
+  std::vector<double> w(6, 1.0);
+  CHECK_NOTHROW(cp::epnp(cam, sc.points_obj, sc.keypoints, &w));
+  w[2] = -0.5;
+  CHECK_THROWS_AS(cp::epnp(cam, sc.points_obj, sc.keypoints, &w), cp::invalid_argument);
+  w[2] = std::numeric_limits<double>::quiet_NaN();
+  CHECK_THROWS_AS(cp::epnp(cam, sc.points_obj, sc.keypoints, &w), cp::invalid_argument);
+  std::vector<double> w5(5, 1.0);
+  CHECK_THROWS_AS(cp::epnp(cam, sc.points_obj, sc.keypoints, &w5), cp::invalid_argument);
+  CHECK_THROWS_AS(cp::epnp<double>(cam, nullptr, nullptr, 6), cp::invalid_argument);
+}
+
+TEST_CASE("epnp weights: a down-weighted outlier barely moves the pose", "[epnp]") {
+  auto rng = cp_test::rng_for_test();
+  const auto cam = cp_test::linemod_camera();
+  double unweighted_R = 0.0, weighted_R = 0.0, unweighted_t = 0.0, weighted_t = 0.0;
+  const int scenes = 50;
+  for (int s = 0; s < scenes; ++s) {
+    const cp_test::Scene sc = cp_test::random_scene(rng, 12, cam);
+    std::vector<Vec2> px = add_noise(rng, sc.keypoints, 0.5);
+    px[7] += Vec2(40.0, -30.0);  // a gross outlier
+    std::vector<double> w(12, 1.0);
+    const cp::EpnpResult<double> plain = cp::epnp(cam, sc.points_obj, px, &w);
+    w[7] = 1e-3;
+    const cp::EpnpResult<double> weighted = cp::epnp(cam, sc.points_obj, px, &w);
+    REQUIRE(plain.ok());
+    REQUIRE(weighted.ok());
+    unweighted_R += rotation_error(plain.pose, sc.pose) / scenes;
+    weighted_R += rotation_error(weighted.pose, sc.pose) / scenes;
+    unweighted_t += translation_error(plain.pose, sc.pose) / scenes;
+    weighted_t += translation_error(weighted.pose, sc.pose) / scenes;
+  }
+  INFO("mean rotation error unweighted " << unweighted_R << " weighted " << weighted_R << "; translation "
+                                         << unweighted_t << " vs " << weighted_t);
+  CHECK(unweighted_R > 3.0 * weighted_R);
+  CHECK(unweighted_t > 3.0 * weighted_t);
+}
+
+TEST_CASE("epnp weights: zero weight removes a point, uniform weights change nothing", "[epnp]") {
+  auto rng = cp_test::rng_for_test();
+  const auto cam = cp_test::linemod_camera();
+  for (int s = 0; s < 30; ++s) {
+    const cp_test::Scene sc = cp_test::random_scene(rng, 10, cam);
+    // Exact keypoints but one gross outlier: with its weight 0 the pose is exact again.
+    std::vector<Vec2> px = sc.keypoints;
+    px[4] += Vec2(25.0, 10.0);
+    std::vector<double> w(10, 1.0);
+    const cp::EpnpResult<double> plain = cp::epnp(cam, sc.points_obj, px, &w);
+    w[4] = 0.0;
+    const cp::EpnpResult<double> zero = cp::epnp(cam, sc.points_obj, px, &w);
+    REQUIRE(plain.ok());
+    REQUIRE(zero.ok());
+    CHECK(rotation_error(plain.pose, sc.pose) > 1e-4);
+    CHECK(rotation_error(zero.pose, sc.pose) < 1e-9);
+    CHECK(translation_error(zero.pose, sc.pose) < 1e-9);
+    CHECK(zero.reprojection_rms_px < 1e-6);  // the weighted RMS does not see the outlier
+
+    // Scaling every weight by the same factor changes no equation's relative weight.
+    const std::vector<Vec2> noisy = add_noise(rng, px, 1.0);
+    const std::vector<double> uniform(10, 3.7);
+    const cp::EpnpResult<double> a = cp::epnp(cam, sc.points_obj, noisy);
+    const cp::EpnpResult<double> b = cp::epnp(cam, sc.points_obj, noisy, &uniform);
+    CHECK(rotation_error(a.pose, b.pose) < 1e-10);
+    CHECK(translation_error(a.pose, b.pose) < 1e-10);
+    CHECK(a.reprojection_rms_px == Approx(b.reprojection_rms_px).epsilon(1e-9));
+  }
+}
+
+TEST_CASE("epnp float instantiation recovers the pose at float precision", "[epnp][float]") {
+  auto rng = cp_test::rng_for_test();
+  const auto cam = cp_test::linemod_camera();
+  const cp::PinholeCamera<float> camf(float(cam.fx()), float(cam.fy()), float(cam.cx()), float(cam.cy()));
+  std::vector<double> errors;
+  for (int s = 0; s < 100; ++s) {
+    const cp_test::Scene sc = cp_test::random_scene(rng, 16, cam);
+    std::vector<Eigen::Vector3f> pf;
+    std::vector<Eigen::Vector2f> xf;
+    for (std::size_t i = 0; i < sc.points_obj.size(); ++i) {
+      pf.push_back(sc.points_obj[i].cast<float>());
+      xf.push_back(sc.keypoints[i].cast<float>());
+    }
+    const cp::EpnpResult<float> r = cp::epnp(camf, pf, xf);
+    REQUIRE(r.ok());
+    const cp::Pose<double> pd = r.pose.cast<double>();
+    errors.push_back(std::max(rotation_error(pd, sc.pose), translation_error(pd, sc.pose)));
+  }
+  std::sort(errors.begin(), errors.end());
+  INFO("median " << errors[errors.size() / 2] << ", max " << errors.back());
+  // float eps 1.2e-7 amplified by EPnP's conditioning (~1e2 for a 0.1 m object at 1 m).
+  CHECK(errors[errors.size() / 2] < 1e-4);
+  CHECK(errors.back() < 1e-3);
+}
+
+TEST_CASE("epnp helpers: Jacobi eigen-decomposition and the det-corrected polar rotation", "[epnp]") {
+  auto rng = cp_test::rng_for_test();
+  std::normal_distribution<double> g(0.0, 1.0);
+  for (int s = 0; s < 200; ++s) {
+    Eigen::Matrix4d M;
+    for (int i = 0; i < 16; ++i) M(i) = g(rng);
+    const Eigen::Matrix4d A = M * M.transpose();
+    Eigen::Vector4d values;
+    Eigen::Matrix4d vectors;
+    cp::detail::symmetric_eigen_jacobi<double, 4>(A, values, vectors);
+    CHECK(cp_test::near(vectors * values.asDiagonal() * vectors.transpose(), A, 1e-12));
+    CHECK(cp_test::near(vectors.transpose() * vectors, Eigen::Matrix4d::Identity(), 1e-12));
+    for (int i = 0; i < 3; ++i) CHECK(values(i) <= values(i + 1));
+
+    // Full rank with either determinant sign, and rank 2 (coplanar points): the Newton polar
+    // path must give the SVD's det-corrected answer (so3.hpp's project_to_so3).
+    Eigen::Matrix3d H;
+    for (int i = 0; i < 9; ++i) H(i) = g(rng);
+    const Eigen::Matrix3d H2 = H * Eigen::Vector3d(1.0, 0.5, 0.0).asDiagonal();  // rank 2
+    for (const Eigen::Matrix3d& X : {H, Eigen::Matrix3d(-H), H2, Eigen::Matrix3d(-H2)}) {
+      const Eigen::Matrix3d R = cp::detail::rotation_from_cross_covariance(X);
+      const Eigen::Matrix3d R_svd = cp::project_to_so3(X);
+      CHECK(cp_test::max_abs_diff(R, R_svd) < 1e-9);
+      CHECK(R.determinant() == Approx(1.0).margin(1e-12));
+    }
+  }
+}
