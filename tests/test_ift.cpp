@@ -1,0 +1,450 @@
+// Tests for ift/ift.hpp, ift/ift_fast.hpp and ift/local_chart.hpp. The one that matters: the
+// IFT Jacobian against central differences of the solver itself.
+#include <cmath>
+#include <limits>
+#include <random>
+#include <vector>
+
+#include <Eigen/Core>
+#include <unsupported/Eigen/AutoDiff>
+
+#include "conformal_pose/ift/ift.hpp"
+#include "conformal_pose/ift/ift_fast.hpp"
+#include "conformal_pose/ift/local_chart.hpp"
+#include "conformal_pose/pnp/refine.hpp"
+#include "test_util.hpp"
+
+namespace cp = conformal_pose;
+
+namespace {
+
+template <class Loss>
+using Term = cp::ReprojectionTerm<cp::PinholeCamera<double>, Loss>;
+
+template <class Loss>
+Loss make_loss();
+template <>
+cp::QuadraticLoss make_loss<cp::QuadraticLoss>() {
+  return cp::QuadraticLoss{};
+}
+template <>
+cp::HuberLoss make_loss<cp::HuberLoss>() {
+  return cp::HuberLoss(1.345);
+}
+template <>
+cp::CauchyLoss make_loss<cp::CauchyLoss>() {
+  return cp::CauchyLoss(2.0);
+}
+
+/// A noisy scene: anisotropic predicted covariances (std lognormal around 2 px), actual errors
+/// 1.5x the predicted ones (so that Huber sees residuals on both sides of delta), W = Sigma^-1.
+struct Problem {
+  cp_test::Scene scene;
+  std::vector<Eigen::Vector2d> keypoints;
+  std::vector<Eigen::Matrix2d> W;
+};
+
+Problem make_problem(std::mt19937_64& rng, int N, double noise_factor = 1.5) {
+  const auto cam = cp_test::linemod_camera();
+  Problem pb;
+  pb.scene = cp_test::random_scene(rng, N, cam);
+  std::normal_distribution<double> n01(0.0, 1.0);
+  std::uniform_real_distribution<double> uang(0.0, 3.14159);
+  for (int n = 0; n < N; ++n) {
+    const double s1 = 2.0 * std::exp(0.3 * n01(rng)), s2 = 2.0 * std::exp(0.3 * n01(rng));
+    const double a = uang(rng);
+    Eigen::Matrix2d Rot;
+    Rot << std::cos(a), -std::sin(a), std::sin(a), std::cos(a);
+    const Eigen::Matrix2d L = Rot * Eigen::Vector2d(s1, s2).asDiagonal();
+    const Eigen::Matrix2d Sigma = L * L.transpose();
+    pb.W.push_back(Sigma.inverse());
+    pb.keypoints.push_back(pb.scene.keypoints[n] + noise_factor * L * Eigen::Vector2d(n01(rng), n01(rng)));
+  }
+  return pb;
+}
+
+template <class Loss>
+std::vector<Term<Loss>> make_terms(const Problem& pb, const Loss& loss) {
+  std::vector<Term<Loss>> terms;
+  for (std::size_t n = 0; n < pb.W.size(); ++n) {
+    Term<Loss> t;
+    t.z = pb.scene.points_obj[n];
+    t.W = pb.W[n];
+    t.camera = cp_test::linemod_camera();
+    t.loss = loss;
+    terms.push_back(t);
+  }
+  return terms;
+}
+
+cp::RefineOptions tight() {
+  cp::RefineOptions o;
+  // The remaining gradient is worth ~1e-12 px of keypoint shift per term: far below h = 1e-3 px
+  // (a looser solve leaves an error proportional to h, i.e. a constant relative FD error).
+  o.gradient_tolerance = 1e-12;
+  o.max_iterations = 200;
+  return o;
+}
+
+/// Whitened residual norms at a pose.
+template <class Loss>
+std::vector<double> whitened_norms(const std::vector<Term<Loss>>& terms, const std::vector<Eigen::Vector2d>& x,
+                                   const cp::Pose<double>& pose) {
+  std::vector<double> e;
+  for (std::size_t n = 0; n < terms.size(); ++n) {
+    const Eigen::Vector2d r = terms[n].camera(Eigen::Vector3d(pose.transform(terms[n].z))) - x[n];
+    e.push_back(std::sqrt(r.dot(terms[n].W * r)));
+  }
+  return e;
+}
+
+/// A solved problem; for Huber, re-drawn until every residual is at least `margin` (whitened)
+/// away from the kink and both sides of it are populated.
+template <class Loss>
+struct Solved {
+  Problem pb;
+  std::vector<Term<Loss>> terms;
+  cp::Pose<double> pose;
+};
+
+template <class Loss>
+Solved<Loss> solved_problem(std::mt19937_64& rng, int N, const Loss& loss) {
+  for (int attempt = 0; attempt < 200; ++attempt) {
+    Solved<Loss> s;
+    s.pb = make_problem(rng, N);
+    s.terms = make_terms(s.pb, loss);
+    const auto res = cp::refine_pose(s.terms, s.pb.keypoints, s.pb.scene.pose, tight());
+    if (!res.ok()) continue;
+    s.pose = res.pose;
+    if (std::is_same<Loss, cp::HuberLoss>::value) {
+      const double delta = cp::HuberLoss(1.345).delta;
+      int above = 0;
+      bool near_kink = false;
+      for (double e : whitened_norms(s.terms, s.pb.keypoints, s.pose)) {
+        if (std::abs(e - delta) < 0.05) near_kink = true;
+        if (e > delta) ++above;
+      }
+      if (near_kink || above == 0 || above == N) continue;
+    }
+    return s;
+  }
+  FAIL("could not build a solved problem");
+  return {};
+}
+
+/// max over rows of |A_row - B_row|_inf / |B_row|_inf: relative per row (rotation rows and
+/// translation rows differ in scale).
+template <class A, class B>
+double row_relative_error(const Eigen::MatrixBase<A>& a, const Eigen::MatrixBase<B>& b) {
+  double worst = 0.0;
+  for (Eigen::Index i = 0; i < a.rows(); ++i) {
+    const double scale = b.row(i).cwiseAbs().maxCoeff();
+    worst = std::max(worst, (a.row(i) - b.row(i)).cwiseAbs().maxCoeff() / scale);
+  }
+  return worst;
+}
+
+/// The whole objective as one function, for the dynamic fallback.
+template <class Loss>
+struct WholeObjective {
+  const std::vector<Term<Loss>>* terms;
+  template <class T>
+  T operator()(const Eigen::Matrix<T, 3, 3>& R, const Eigen::Matrix<T, 3, 1>& t,
+               const Eigen::Matrix<T, Eigen::Dynamic, 1>& x_all) const {
+    T sum(0);
+    for (std::size_t n = 0; n < terms->size(); ++n) {
+      const Eigen::Matrix<T, 2, 1> x(x_all(static_cast<Eigen::Index>(2 * n)), x_all(static_cast<Eigen::Index>(2 * n + 1)));
+      sum = sum + (*terms)[n](R, t, x);
+    }
+    return sum;
+  }
+};
+
+}  // namespace
+
+TEMPLATE_TEST_CASE("IFT Jacobian equals central differences of the solver", "[ift]", cp::QuadraticLoss, cp::HuberLoss,
+                   cp::CauchyLoss) {
+  auto rng = cp_test::rng_for_test();
+  const TestType loss = make_loss<TestType>();
+  for (int N : {4, 8, 16, 64}) {
+    CAPTURE(N);
+    const auto s = solved_problem(rng, N, loss);
+    const auto ift = cp::ift_jacobian_fast(s.terms, s.pose, s.pb.keypoints);
+    REQUIRE(ift.status == cp::IftStatus::Success);
+    // The residual is not zero, so the curvature term matters (checked in the GN test below).
+    REQUIRE(whitened_norms(s.terms, s.pb.keypoints, s.pose)[0] > 1e-3);
+
+    const double h = 1e-3;  // px; truncation O(h^2), solver floor ~1e-15 / h; truncation O(h^2), solver floor ~1e-15 / h
+    Eigen::Matrix<double, 6, Eigen::Dynamic> J_fd(6, 2 * N);
+    for (int j = 0; j < 2 * N; ++j) {
+      auto xp = s.pb.keypoints, xm = s.pb.keypoints;
+      xp[j / 2](j % 2) += h;
+      xm[j / 2](j % 2) -= h;
+      const auto rp = cp::refine_pose(s.terms, xp, s.pose, tight());
+      const auto rm = cp::refine_pose(s.terms, xm, s.pose, tight());
+      REQUIRE(rp.ok());
+      REQUIRE(rm.ok());
+      J_fd.col(j) = (cp::chart_difference(rp.pose, s.pose) - cp::chart_difference(rm.pose, s.pose)) / (2.0 * h);
+    }
+    const double err = row_relative_error(ift.J_pose_keypoints, J_fd);
+    CAPTURE(err);
+    CHECK(err < 1e-5);
+  }
+}
+
+TEMPLATE_TEST_CASE("generic nested-autodiff IFT equals the exact fast path", "[ift]", cp::QuadraticLoss, cp::HuberLoss,
+                   cp::CauchyLoss) {
+  auto rng = cp_test::rng_for_test();
+  const TestType loss = make_loss<TestType>();
+  for (int N : {4, 8, 16, 64}) {
+    CAPTURE(N);
+    const auto s = solved_problem(rng, N, loss);
+    const auto fast = cp::ift_jacobian_fast(s.terms, s.pose, s.pb.keypoints);
+    const auto gen = cp::ift_jacobian(s.terms, s.pose, s.pb.keypoints);
+    REQUIRE(fast.ok());
+    REQUIRE(gen.ok());
+    CHECK(row_relative_error(gen.J_pose_keypoints, fast.J_pose_keypoints) < 1e-9);
+    CHECK(cp_test::max_abs_diff(gen.H_yy, fast.H_yy) <= 1e-9 * fast.H_yy.cwiseAbs().maxCoeff());
+    CHECK(std::abs(gen.gradient_norm - fast.gradient_norm) <= 1e-9 * (1.0 + fast.gradient_norm));
+  }
+}
+
+TEST_CASE("dynamic-size fallback equals the generic path", "[ift]") {
+  auto rng = cp_test::rng_for_test();
+  for (int N : {4, 8}) {
+    const auto s = solved_problem(rng, N, cp::HuberLoss(1.345));
+    const auto gen = cp::ift_jacobian(s.terms, s.pose, s.pb.keypoints);
+    const auto dyn = cp::ift_jacobian_dynamic(WholeObjective<cp::HuberLoss>{&s.terms}, s.pose, s.pb.keypoints);
+    REQUIRE(gen.ok());
+    REQUIRE(dyn.ok());
+    CHECK(row_relative_error(dyn.J_pose_keypoints, gen.J_pose_keypoints) < 1e-9);
+    CHECK(cp_test::max_abs_diff(dyn.H_yy, gen.H_yy) <= 1e-9 * gen.H_yy.cwiseAbs().maxCoeff());
+  }
+}
+
+namespace {
+
+/// sum_k w_k d2 r_k / dy2 of one reprojection residual, computed independently of ift/: nested
+/// autodiff through the EXACT exponential chart R = Exp(delta) R_hat and the camera functor.
+Eigen::Matrix<double, 6, 6> residual_curvature_reference(const cp::PinholeCamera<double>& cam, const cp::Pose<double>& pose,
+                                                        const Eigen::Vector3d& z, const Eigen::Vector2d& x,
+                                                        const Eigen::Vector2d& w) {
+  using In = Eigen::AutoDiffScalar<Eigen::Matrix<double, 6, 1>>;
+  using Out = Eigen::AutoDiffScalar<Eigen::Matrix<In, 6, 1>>;
+  Eigen::Matrix<Out, 6, 1> y;
+  for (int i = 0; i < 6; ++i) {
+    y(i).value() = In(0.0, 6, i);
+    y(i).derivatives().setZero();
+    y(i).derivatives()(i) = In(1.0);
+  }
+  const Eigen::Matrix<Out, 3, 1> d = y.head<3>();
+  const Eigen::Matrix<Out, 3, 3> E = cp::so3_exp(d);
+  const Eigen::Matrix<Out, 3, 1> q = (pose.R * z).cast<Out>();
+  Eigen::Matrix<Out, 3, 1> p = E * q;
+  for (int k = 0; k < 3; ++k) p(k) = p(k) + y(3 + k) + Out(pose.t(k));
+  const Eigen::Matrix<Out, 2, 1> r = cam(p) - x.cast<Out>();
+  Eigen::Matrix<double, 6, 6> T = Eigen::Matrix<double, 6, 6>::Zero();
+  for (int k = 0; k < 2; ++k)
+    for (int i = 0; i < 6; ++i) T.row(i) += w(k) * r(k).derivatives()(i).derivatives().transpose();
+  return T;
+}
+
+}  // namespace
+
+TEMPLATE_TEST_CASE("Gauss-Newton differs from exact by exactly the residual-curvature term", "[ift]", cp::QuadraticLoss,
+                   cp::HuberLoss, cp::CauchyLoss) {
+  auto rng = cp_test::rng_for_test();
+  const TestType loss = make_loss<TestType>();
+  for (int N : {4, 16}) {
+    const auto s = solved_problem(rng, N, loss);
+    const auto ex = cp::ift_jacobian_fast(s.terms, s.pose, s.pb.keypoints, {}, cp::HessianMode::Exact);
+    const auto gn = cp::ift_jacobian_fast(s.terms, s.pose, s.pb.keypoints, {}, cp::HessianMode::GaussNewton);
+    REQUIRE(ex.ok());
+    REQUIRE(gn.ok());
+    // The documented term: sum_n 2 rho'(s_n) sum_k (W_n r_n)_k d2 r_nk / dy2.
+    Eigen::Matrix<double, 6, 6> T2 = Eigen::Matrix<double, 6, 6>::Zero();
+    for (int n = 0; n < N; ++n) {
+      const auto& t = s.terms[n];
+      const Eigen::Vector2d r = t.camera(Eigen::Vector3d(s.pose.transform(t.z))) - s.pb.keypoints[n];
+      const Eigen::Vector2d w = t.W * r;
+      T2 += 2.0 * t.loss.d1(r.dot(w)) * residual_curvature_reference(t.camera, s.pose, t.z, s.pb.keypoints[n], w);
+    }
+    const double hscale = ex.H_yy.cwiseAbs().maxCoeff();
+    CHECK(cp_test::max_abs_diff(Eigen::Matrix<double, 6, 6>(ex.H_yy - gn.H_yy), T2) <= 1e-9 * hscale);
+    // The term is not negligible with noisy keypoints, so the check above has teeth.
+    CHECK(T2.cwiseAbs().maxCoeff() > 1e-5 * hscale);
+    // H_yx is shared: J_GN = -(H_exact - T2)^-1 H_yx with H_yx = -H_exact J_exact.
+    const Eigen::MatrixXd H_yx = -ex.H_yy * ex.J_pose_keypoints;
+    const Eigen::MatrixXd J_gn_ref = -(ex.H_yy - T2).ldlt().solve(H_yx);
+    CHECK(row_relative_error(gn.J_pose_keypoints, J_gn_ref) < 1e-8);
+    CHECK(row_relative_error(gn.J_pose_keypoints, ex.J_pose_keypoints) > 1e-7);
+  }
+}
+
+TEST_CASE("first-order property: pose(x + w) ~ pose(x) + J w", "[ift]") {
+  auto rng = cp_test::rng_for_test();
+  std::normal_distribution<double> n01(0.0, 1.0);
+  const auto s = solved_problem(rng, 9, cp::HuberLoss(1.345));
+  const auto ift = cp::ift_jacobian_fast(s.terms, s.pose, s.pb.keypoints);
+  REQUIRE(ift.ok());
+  Eigen::VectorXd w(18);
+  for (int j = 0; j < 18; ++j) w(j) = n01(rng);
+  double prev_err = 0.0;
+  for (double scale : {1e-2, 1e-3}) {
+    auto x = s.pb.keypoints;
+    for (int j = 0; j < 18; ++j) x[j / 2](j % 2) += scale * w(j);
+    const auto r = cp::refine_pose(s.terms, x, s.pose, tight());
+    REQUIRE(r.ok());
+    const cp::Vector6d dy = cp::chart_difference(r.pose, s.pose);
+    const cp::Vector6d lin = ift.J_pose_keypoints * (scale * w);
+    const double err = (dy - lin).norm();
+    CAPTURE(scale, err, lin.norm());
+    CHECK(err < 1e-2 * lin.norm());
+    if (prev_err > 0.0) CHECK(err < 0.05 * prev_err);  // second order: 10x smaller w, ~100x smaller error
+    prev_err = err;
+  }
+}
+
+TEST_CASE("IFT refuses at a non-stationary pose", "[ift]") {
+  auto rng = cp_test::rng_for_test();
+  const auto s = solved_problem(rng, 8, cp::CauchyLoss(2.0));
+  cp::Pose<double> off = s.pose;
+  off.t(0) += 1e-3;
+  const auto fast = cp::ift_jacobian_fast(s.terms, off, s.pb.keypoints);
+  const auto gen = cp::ift_jacobian(s.terms, off, s.pb.keypoints);
+  for (const auto* r : {&fast, &gen}) {
+    CHECK(r->status == cp::IftStatus::NotStationary);
+    CHECK(r->gradient_norm > 1e-6 * r->gradient_scale);
+    CHECK(r->gradient_scale > 0.0);
+    CHECK(r->message.find("gradient norm") != std::string::npos);
+    CHECK(r->J_pose_keypoints.hasNaN());
+  }
+  // A looser option accepts the same pose.
+  cp::IftOptions loose;
+  loose.max_gradient_norm = 2.0 * fast.gradient_norm / fast.gradient_scale;
+  CHECK(cp::ift_jacobian_fast(s.terms, off, s.pb.keypoints, loose).ok());
+  cp::IftOptions absolute;
+  absolute.relative_gradient_test = false;
+  absolute.max_gradient_norm = 0.5 * fast.gradient_norm;
+  CHECK(cp::ift_jacobian_fast(s.terms, s.pose, s.pb.keypoints, absolute).ok());  // solved pose: ~0
+  CHECK(cp::ift_jacobian_fast(s.terms, off, s.pb.keypoints, absolute).status == cp::IftStatus::NotStationary);
+}
+
+TEST_CASE("refine_pose output passes the IFT stationarity test at every N", "[ift]") {
+  auto rng = cp_test::rng_for_test();
+  for (int N : {3, 9, 64, 256}) {
+    CAPTURE(N);
+    const auto pb = make_problem(rng, N);
+    const auto terms = make_terms(pb, cp::HuberLoss(1.345));
+    const auto res = cp::refine_pose(terms, pb.keypoints, pb.scene.pose);  // default options
+    REQUIRE(res.ok());
+    const auto ift = cp::ift_jacobian_fast(terms, res.pose, pb.keypoints);
+    CAPTURE(ift.message);
+    CHECK(ift.ok());
+    CHECK(std::abs(ift.gradient_norm - res.gradient_norm) <= 1e-6 * ift.gradient_scale);
+  }
+}
+
+TEST_CASE("IFT refuses degenerate geometry with the condition number", "[ift]") {
+  const auto cam = cp_test::linemod_camera();
+  cp::Pose<double> pose;
+  pose.R = cp::so3_exp(Eigen::Vector3d(0.2, -0.1, 0.3));
+  pose.t = Eigen::Vector3d(0.02, -0.01, 1.0);
+  auto build = [&](const std::vector<Eigen::Vector3d>& pts) {
+    std::vector<Term<cp::HuberLoss>> terms;
+    std::vector<Eigen::Vector2d> x;
+    for (const auto& p : pts) {
+      Term<cp::HuberLoss> t;
+      t.z = p;
+      t.camera = cam;
+      t.W = Eigen::Matrix2d::Identity() / 4.0;
+      terms.push_back(t);
+      x.push_back(cam(Eigen::Vector3d(pose.transform(p))));  // zero residual: stationary
+    }
+    return std::make_pair(terms, x);
+  };
+  const Eigen::Vector3d a(0.01, -0.02, 0.03), b(0.05, 0.03, -0.02);
+  const std::vector<Eigen::Vector3d> collinear = {a, a + b, a + 2.0 * b, a - 1.5 * b};
+  const std::vector<Eigen::Vector3d> coincident(5, a);
+  for (const auto* pts : {&collinear, &coincident}) {
+    const auto [terms, x] = build(*pts);
+    for (bool exact_cond : {false, true}) {
+      cp::IftOptions opt;
+      opt.exact_condition_number = exact_cond;
+      const auto fast = cp::ift_jacobian_fast(terms, pose, x, opt);
+      const auto gen = cp::ift_jacobian(terms, pose, x, opt);
+      for (const auto* r : {&fast, &gen}) {
+        CHECK(r->status == cp::IftStatus::IllConditioned);
+        CHECK(r->condition_number > 1e12);
+        CHECK(r->message.find("condition number") != std::string::npos);
+        CHECK(r->J_pose_keypoints.hasNaN());
+      }
+    }
+  }
+}
+
+TEST_CASE("IFT never returns NaN with Success, and flags non-finite input", "[ift]") {
+  auto rng = cp_test::rng_for_test();
+  cp::IftResult out;  // reused: also checks that storage is recycled across calls
+  for (int rep = 0; rep < 30; ++rep) {
+    const int N = 3 + rep % 7;
+    const auto s = solved_problem(rng, N, cp::CauchyLoss(2.0));
+    cp::ift_jacobian_fast(s.terms, s.pose, s.pb.keypoints, out);
+    if (out.ok()) {
+      CHECK(cp::detail::all_finite(out.J_pose_keypoints));
+      CHECK(std::isfinite(out.condition_number));
+      CHECK(out.condition_number <= cp::IftOptions{}.max_condition_number);
+    } else {
+      CHECK(!out.message.empty());
+    }
+  }
+  const auto s = solved_problem(rng, 8, cp::HuberLoss(1.345));
+  cp::ift_jacobian_fast(s.terms, s.pose, s.pb.keypoints, out);
+  REQUIRE(out.ok());
+  const double* storage = out.J_pose_keypoints.data();
+  cp::ift_jacobian_fast(s.terms, s.pose, s.pb.keypoints, out);
+  CHECK(out.J_pose_keypoints.data() == storage);
+
+  auto bad = s.pb.keypoints;
+  bad[3](1) = std::numeric_limits<double>::quiet_NaN();
+  CHECK(cp::ift_jacobian_fast(s.terms, s.pose, bad).status == cp::IftStatus::NonFinite);
+  CHECK(cp::ift_jacobian(s.terms, s.pose, bad).status == cp::IftStatus::NonFinite);
+  cp::Pose<double> behind = s.pose;
+  behind.t(2) = -1.0;
+  CHECK(cp::ift_jacobian_fast(s.terms, behind, s.pb.keypoints).status == cp::IftStatus::PointBehindCamera);
+  CHECK_THROWS_AS(cp::ift_jacobian(s.terms, s.pose, std::vector<Eigen::Vector2d>(3)), cp::invalid_argument);
+}
+
+TEST_CASE("condition-number estimate agrees with the eigen-decomposition", "[ift]") {
+  auto rng = cp_test::rng_for_test();
+  for (int rep = 0; rep < 10; ++rep) {
+    const auto s = solved_problem(rng, 6 + rep, cp::QuadraticLoss{});
+    cp::IftOptions ex;
+    ex.exact_condition_number = true;
+    const auto a = cp::ift_jacobian_fast(s.terms, s.pose, s.pb.keypoints);
+    const auto b = cp::ift_jacobian_fast(s.terms, s.pose, s.pb.keypoints, ex);
+    REQUIRE(a.ok());
+    REQUIRE(b.ok());
+    CHECK(a.condition_number <= b.condition_number * (1.0 + 1e-12));  // a lower bound
+    CHECK(a.condition_number >= 0.5 * b.condition_number);
+  }
+}
+
+TEST_CASE("local chart: polynomial rotation matches Exp to second order; retract/difference invert", "[ift]") {
+  auto rng = cp_test::rng_for_test();
+  const Eigen::Matrix3d R_hat = cp_test::random_rotation(rng);
+  const Eigen::Vector3d d(0.3, -0.2, 0.1);
+  for (double eps : {1e-2, 1e-3}) {
+    const Eigen::Vector3d de = eps * d;
+    const double err = (cp::chart_rotation(de, R_hat) - cp::so3_exp(de) * R_hat).cwiseAbs().maxCoeff();
+    CAPTURE(eps, err);
+    CHECK(err < 0.1 * eps * eps);  // third order: |d|^3 / 6 ~ 0.02 eps^3 << 0.1 eps^2
+    CHECK(err > 0.0);
+  }
+  cp::Pose<double> p;
+  p.R = R_hat;
+  p.t = Eigen::Vector3d(0.1, 0.2, 1.0);
+  cp::Vector6d y;
+  y << 0.1, -0.3, 0.2, 0.01, -0.02, 0.03;
+  CHECK(cp_test::near(cp::chart_difference(cp::chart_retract(p, y), p), y, 1e-12));
+}

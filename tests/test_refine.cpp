@@ -1,0 +1,234 @@
+// Tests for pnp/refine.hpp: Levenberg-Marquardt on the PnP objective, fast and generic paths.
+#include <cmath>
+#include <limits>
+#include <random>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "conformal_pose/ift/ift_fast.hpp"
+#include "conformal_pose/ift/local_chart.hpp"
+#include "conformal_pose/pnp/refine.hpp"
+#include "test_util.hpp"
+
+#ifdef CONFORMAL_POSE_HAVE_OPENCV
+#include <opencv2/calib3d.hpp>
+#include <opencv2/core.hpp>
+#endif
+
+namespace cp = conformal_pose;
+
+namespace {
+
+template <class Loss>
+using Term = cp::ReprojectionTerm<cp::PinholeCamera<double>, Loss>;
+
+template <class Loss>
+std::vector<Term<Loss>> terms_for(const cp_test::Scene& s, const Loss& loss, const Eigen::Matrix2d& W) {
+  std::vector<Term<Loss>> terms;
+  for (const auto& z : s.points_obj) {
+    Term<Loss> t;
+    t.z = z;
+    t.W = W;
+    t.camera = cp_test::linemod_camera();
+    t.loss = loss;
+    terms.push_back(t);
+  }
+  return terms;
+}
+
+cp::Pose<double> perturbed(const cp::Pose<double>& p, std::mt19937_64& rng, double rot_rad, double trans_m) {
+  std::normal_distribution<double> n01(0.0, 1.0);
+  cp::Vector6d dy;
+  for (int i = 0; i < 6; ++i) dy(i) = n01(rng);
+  dy.head<3>() *= rot_rad / dy.head<3>().norm();
+  dy.tail<3>() *= trans_m / dy.tail<3>().norm();
+  return cp::chart_retract(p, dy);
+}
+
+std::vector<Eigen::Vector2d> noisy(const std::vector<Eigen::Vector2d>& x, std::mt19937_64& rng, double sigma) {
+  std::normal_distribution<double> n01(0.0, 1.0);
+  std::vector<Eigen::Vector2d> out;
+  for (const auto& k : x) out.push_back(k + sigma * Eigen::Vector2d(n01(rng), n01(rng)));
+  return out;
+}
+
+}  // namespace
+
+TEMPLATE_TEST_CASE("refine_pose recovers a zero-noise pose from a perturbed start", "[refine]", cp::QuadraticLoss,
+                   cp::HuberLoss, cp::CauchyLoss) {
+  auto rng = cp_test::rng_for_test();
+  const auto cam = cp_test::linemod_camera();
+  for (int N : {4, 6, 9, 32}) {
+    CAPTURE(N);
+    const auto scene = cp_test::random_scene(rng, N, cam);
+    const auto terms = terms_for(scene, TestType{}, Eigen::Matrix2d::Identity() / 4.0);
+    const auto start = perturbed(scene.pose, rng, 0.08, 0.03);  // ~4.6 deg, 3 cm
+    const auto res = cp::refine_pose(terms, scene.keypoints, start);
+    INFO(res.message);
+    REQUIRE(res.status == cp::PnpStatus::Success);
+    CHECK(res.message.empty());
+    CHECK(cp::rotation_angle(res.pose.R, scene.pose.R) < 1e-9);
+    CHECK((res.pose.t - scene.pose.t).norm() < 1e-9);
+    CHECK(res.cost < 1e-15);
+    // Floor: rounding of r (~1e-13 px) times |d2O/dy dx| (~1e2 per point here), well below the
+    // IFT's default max_gradient_norm of 1e-6.
+    CHECK(res.gradient_norm < 1e-8);
+    CHECK(res.iterations > 0);
+    CHECK(res.iterations < 30);
+  }
+}
+
+TEMPLATE_TEST_CASE("generic (autodiff Newton-LM) path equals the fast path on noisy scenes", "[refine]",
+                   cp::QuadraticLoss, cp::HuberLoss, cp::CauchyLoss) {
+  auto rng = cp_test::rng_for_test();
+  const auto cam = cp_test::linemod_camera();
+  Eigen::Matrix2d W;
+  W << 0.30, 0.05, 0.05, 0.20;
+  for (int N : {5, 12}) {
+    const auto scene = cp_test::random_scene(rng, N, cam);
+    const auto x = noisy(scene.keypoints, rng, 2.0);
+    const auto terms = terms_for(scene, TestType{}, W);
+    const auto start = perturbed(scene.pose, rng, 0.03, 0.01);
+    const auto fast = cp::refine_pose(terms, x, start);
+    const auto gen = cp::refine_pose_generic(terms, x, start);
+    REQUIRE(fast.ok());
+    REQUIRE(gen.ok());
+    CHECK(cp::rotation_angle(fast.pose.R, gen.pose.R) < 1e-10);
+    CHECK((fast.pose.t - gen.pose.t).norm() < 1e-10);
+    CHECK(std::abs(fast.cost - gen.cost) <= 1e-12 * fast.cost);
+    CHECK(fast.cost > 1e-3);  // noisy: a real non-zero residual minimum
+    // The reported gradient norm is the IFT's, at the same pose.
+    const auto ift = cp::ift_jacobian_fast(terms, fast.pose, x);
+    CHECK(std::abs(ift.gradient_norm - fast.gradient_norm) <= 1e-9 + 1e-6 * fast.gradient_norm);
+  }
+}
+
+TEST_CASE("refined pose is a stationary point: every small chart step raises the cost", "[refine]") {
+  auto rng = cp_test::rng_for_test();
+  const auto cam = cp_test::linemod_camera();
+  const auto scene = cp_test::random_scene(rng, 9, cam);
+  const auto x = noisy(scene.keypoints, rng, 1.5);
+  const auto terms = terms_for(scene, cp::HuberLoss(1.345), Eigen::Matrix2d::Identity() / 2.25);
+  const auto res = cp::refine_pose(terms, x, scene.pose);
+  REQUIRE(res.ok());
+  auto cost = [&](const cp::Pose<double>& p) {
+    double c = 0.0;
+    for (std::size_t n = 0; n < terms.size(); ++n) c += terms[n](p.R, p.t, x[n]);
+    return c;
+  };
+  CHECK(std::abs(cost(res.pose) - res.cost) <= 1e-12 * res.cost);
+  for (int i = 0; i < 6; ++i)
+    for (double sgn : {-1.0, 1.0}) {
+      cp::Vector6d dy = cp::Vector6d::Zero();
+      dy(i) = sgn * 1e-5;
+      CHECK(cost(cp::chart_retract(res.pose, dy)) > res.cost);
+    }
+}
+
+#ifdef CONFORMAL_POSE_HAVE_OPENCV
+TEST_CASE("agrees with OpenCV solvePnP (SQPNP + ITERATIVE refinement) on unweighted least squares", "[refine][opencv]") {
+  auto rng = cp_test::rng_for_test();
+  const auto cam = cp_test::linemod_camera();
+  cv::Mat K = (cv::Mat_<double>(3, 3) << cam.fx(), 0.0, cam.cx(), 0.0, cam.fy(), cam.cy(), 0.0, 0.0, 1.0);
+  int compared = 0;
+  for (int rep = 0; rep < 12; ++rep) {
+    const int N = 6 + rep;
+    const auto scene = cp_test::random_scene(rng, N, cam);
+    const auto x = noisy(scene.keypoints, rng, 1.0);
+    std::vector<cv::Point3d> obj;
+    std::vector<cv::Point2d> img;
+    for (int n = 0; n < N; ++n) {
+      obj.emplace_back(scene.points_obj[n](0), scene.points_obj[n](1), scene.points_obj[n](2));
+      img.emplace_back(x[n](0), x[n](1));
+    }
+    cv::Mat rvec, tvec;
+    REQUIRE(cv::solvePnP(obj, img, K, cv::noArray(), rvec, tvec, false, cv::SOLVEPNP_SQPNP));
+    REQUIRE(cv::solvePnP(obj, img, K, cv::noArray(), rvec, tvec, true, cv::SOLVEPNP_ITERATIVE));
+    cv::Mat Rcv;
+    cv::Rodrigues(rvec, Rcv);
+    cp::Pose<double> ocv;
+    for (int i = 0; i < 3; ++i) {
+      for (int j = 0; j < 3; ++j) ocv.R(i, j) = Rcv.at<double>(i, j);
+      ocv.t(i) = tvec.at<double>(i);
+    }
+    // Same objective: sum |r|^2 (QuadraticLoss = s/2, W = I), started from OpenCV's own start.
+    cv::Mat rvec0, tvec0;
+    cv::solvePnP(obj, img, K, cv::noArray(), rvec0, tvec0, false, cv::SOLVEPNP_SQPNP);
+    cv::Rodrigues(rvec0, Rcv);
+    cp::Pose<double> start;
+    for (int i = 0; i < 3; ++i) {
+      for (int j = 0; j < 3; ++j) start.R(i, j) = Rcv.at<double>(i, j);
+      start.t(i) = tvec0.at<double>(i);
+    }
+    start.R = cp::project_to_so3(start.R);
+    const auto terms = terms_for(scene, cp::QuadraticLoss{}, Eigen::Matrix2d::Identity());
+    const auto res = cp::refine_pose(terms, x, start);
+    REQUIRE(res.ok());
+    CAPTURE(N, cp::rotation_angle(res.pose.R, ocv.R), (res.pose.t - ocv.t).norm());
+    CHECK(cp::rotation_angle(res.pose.R, ocv.R) < 1e-6);
+    CHECK((res.pose.t - ocv.t).norm() < 1e-6);
+    ++compared;
+  }
+  CHECK(compared == 12);
+}
+#endif
+
+TEST_CASE("refine_pose statuses: NaN, too few points, behind the camera, iteration limit", "[refine]") {
+  auto rng = cp_test::rng_for_test();
+  const auto cam = cp_test::linemod_camera();
+  const auto scene = cp_test::random_scene(rng, 8, cam);
+  const auto x = noisy(scene.keypoints, rng, 1.0);
+  const auto terms = terms_for(scene, cp::HuberLoss(1.345), Eigen::Matrix2d::Identity());
+  const auto start = perturbed(scene.pose, rng, 0.1, 0.05);
+
+  auto bad_x = x;
+  bad_x[2](0) = std::numeric_limits<double>::quiet_NaN();
+  CHECK(cp::refine_pose(terms, bad_x, start).status == cp::PnpStatus::NonFiniteInput);
+  CHECK(cp::refine_pose_generic(terms, bad_x, start).status == cp::PnpStatus::NonFiniteInput);
+  auto bad_terms = terms;
+  bad_terms[1].W(0, 1) = std::numeric_limits<double>::infinity();
+  CHECK(cp::refine_pose(bad_terms, x, start).status == cp::PnpStatus::NonFiniteInput);
+  auto bad_start = start;
+  bad_start.t(1) = std::numeric_limits<double>::quiet_NaN();
+  CHECK(cp::refine_pose(terms, x, bad_start).status == cp::PnpStatus::NonFiniteInput);
+
+  const std::vector<Term<cp::HuberLoss>> two(terms.begin(), terms.begin() + 2);
+  const std::vector<Eigen::Vector2d> two_x(x.begin(), x.begin() + 2);
+  const auto few = cp::refine_pose(two, two_x, start);
+  CHECK(few.status == cp::PnpStatus::TooFewPoints);
+  CHECK(few.message.find('2') != std::string::npos);
+  CHECK(cp::refine_pose_generic(two, two_x, start).status == cp::PnpStatus::TooFewPoints);
+
+  cp::Pose<double> behind = scene.pose;
+  behind.t = -scene.pose.t;
+  CHECK(cp::refine_pose(terms, x, behind).status == cp::PnpStatus::PointBehindCamera);
+
+  cp::RefineOptions one;
+  one.max_iterations = 1;
+  const auto lim = cp::refine_pose(terms, x, start, one);
+  CHECK(lim.status == cp::PnpStatus::NoConvergence);
+  CHECK(lim.iterations == 1);
+  CHECK(lim.message.find("max_iterations") != std::string::npos);
+  CHECK(std::isfinite(lim.gradient_norm));
+  CHECK(lim.gradient_norm > 1e-6);
+
+  CHECK_THROWS_AS(cp::refine_pose(terms, std::vector<Eigen::Vector2d>(3), start), cp::invalid_argument);
+  cp::Pose<double> not_rot = start;
+  not_rot.R *= 1.1;
+  CHECK_THROWS_AS(cp::refine_pose(terms, x, not_rot), cp::invalid_argument);
+}
+
+TEST_CASE("refine_pose converges from a large perturbation on a well-spread scene", "[refine]") {
+  auto rng = cp_test::rng_for_test();
+  const auto cam = cp_test::linemod_camera();
+  int ok = 0;
+  for (int rep = 0; rep < 20; ++rep) {
+    const auto scene = cp_test::random_scene(rng, 12, cam);
+    const auto x = noisy(scene.keypoints, rng, 1.0);
+    const auto terms = terms_for(scene, cp::HuberLoss(1.345), Eigen::Matrix2d::Identity());
+    const auto res = cp::refine_pose(terms, x, perturbed(scene.pose, rng, 0.35, 0.1));  // 20 deg, 10 cm
+    if (res.ok() && cp::rotation_angle(res.pose.R, scene.pose.R) < 0.05) ++ok;
+  }
+  CHECK(ok >= 18);
+}
