@@ -9,7 +9,7 @@ if(TARGET conformal_pose::baselines)
   target_compile_definitions(conformal-pose PRIVATE CONFORMAL_POSE_HAVE_BASELINES=1)
 endif()
 
-foreach(example calibrate_keypoints)
+foreach(example calibrate_keypoints custom_objective)
   add_executable(${example} ${example}.cpp)
   target_link_libraries(${example} PRIVATE conformal_pose conformal_pose_dev_flags)
 endforeach()

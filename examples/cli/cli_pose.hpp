@@ -1,0 +1,130 @@
+// Pose-side pieces shared by the region, calibrate-pose and sample subcommands: camera and object
+// input, pose JSON, the quantile source, and dispatch over rotation charts and losses.
+#pragma once
+
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "cli_common.hpp"
+#include "conformal_pose/calibration/keypoint_calibrator.hpp"
+#include "conformal_pose/camera/pinhole.hpp"
+#include "conformal_pose/pipeline/deterministic_region.hpp"
+#include "conformal_pose/rotation/euler_zyx.hpp"
+#include "conformal_pose/rotation/parameterization.hpp"
+
+namespace cp_cli {
+
+inline conformal_pose::PinholeCamera<double> camera(const json& in) {
+  const Eigen::Matrix3d K = mat<3, 3>(field(in, "camera_K", ""), "camera_K");
+  return at_field("camera_K", [&] { return conformal_pose::PinholeCamera<double>(K); });
+}
+
+/// keypoints_3d_m, at least 4 points.
+inline std::vector<Eigen::Vector3d> object_points(const json& in) {
+  auto p = points3(field(in, "keypoints_3d_m", ""), "keypoints_3d_m");
+  if (p.size() < 4) throw CliError("keypoints_3d_m: " + std::to_string(p.size()) + " points, at least 4 are needed");
+  return p;
+}
+
+inline conformal_pose::Pose<double> pose(const json& j, const std::string& path) {
+  conformal_pose::Pose<double> p;
+  p.R = mat<3, 3>(field(j, "R", path), join(path, "R"));
+  p.t = vec<3>(field(j, "t_m", path), join(path, "t_m"));
+  const double orth = (p.R.transpose() * p.R - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff();
+  if (orth > 1e-6 || p.R.determinant() < 0.0)
+    throw CliError(join(path, "R") + ": not a rotation matrix (max |R^T R - I| = " + std::to_string(orth) + ")");
+  return p;
+}
+
+inline ojson pose_json(const conformal_pose::Pose<double>& p) {
+  ojson o;
+  o["R"] = to_json(p.R);
+  o["t_m"] = to_json(p.t);
+  o["euler_zyx_deg"] = to_json(conformal_pose::matrix_to_euler_zyx(p.R));
+  return o;
+}
+
+inline std::string read_file(const std::string& path, const std::string& option) {
+  std::ifstream f(path);
+  if (!f) throw CliError(option + ": cannot open '" + path + "'");
+  std::stringstream ss;
+  ss << f.rdbuf();
+  return ss.str();
+}
+
+/// The keypoint quantile: --quantile Q, or --calibration FILE (the output of `calibrate`).
+/// Returns +inf for a calibration file whose quantile is infinite. Sets `score` from the file when
+/// --score was not given; a conflicting --score is an error.
+inline double quantile_option(const Args& a, std::string& score) {
+  if (a.has("quantile") && a.has("calibration")) throw CliError("--quantile and --calibration: give one, not both");
+  if (a.has("quantile")) {
+    const double q = a.number("quantile", 0.0);
+    if (!(q > 0.0)) throw CliError("--quantile: must be positive, got " + a.get("quantile", ""));
+    return q;
+  }
+  if (!a.has("calibration")) throw CliError("--quantile or --calibration: one is needed with predictions input");
+  const std::string file = a.get("calibration", "");
+  const json c = parse_json(read_file(file, "--calibration"), "--calibration " + file);
+  const json& s = field(c, "score", "");
+  if (!s.is_string()) throw CliError("--calibration " + file + ": score: expected a string");
+  if (a.has("score") && a.get("score", "") != s.get<std::string>())
+    throw CliError("--score " + a.get("score", "") + " does not match the calibration file's score " + s.get<std::string>());
+  score = s.get<std::string>();
+  const json& q = field(c, "quantile", "");
+  if (q.is_null()) return std::numeric_limits<double>::infinity();
+  const double v = number(q, "--calibration " + file + ": quantile");
+  if (!(v > 0.0)) throw CliError("--calibration " + file + ": quantile must be positive");
+  return v;
+}
+
+/// Calls f(ParamTag{}) for --rotation.
+template <class F>
+auto with_rotation(const std::string& name, F&& f) {
+  if (name == "euler-zyx") return f(conformal_pose::EulerZYX{});
+  if (name == "tangent") return f(conformal_pose::Tangent{});
+  if (name == "axis-angle") return f(conformal_pose::AxisAngle{});
+  throw CliError("--rotation: '" + name + "' is not one of euler-zyx|tangent|axis-angle");
+}
+
+/// Calls f(loss) for --loss / --huber-delta.
+template <class F>
+auto with_loss(const Args& a, F&& f) {
+  const std::string loss = a.choice("loss", "huber", {"huber", "quadratic"});
+  const double delta = a.number("huber-delta", 1.345);
+  if (!(delta > 0.0)) throw CliError("--huber-delta: must be positive, got " + a.get("huber-delta", ""));
+  if (loss == "quadratic") {
+    if (a.has("huber-delta")) throw CliError("--huber-delta: only with --loss huber");
+    return f(conformal_pose::QuadraticLoss{});
+  }
+  return f(conformal_pose::HuberLoss(delta));
+}
+
+/// Keypoint regions from `predictions` and the quantile under `score`.
+inline conformal_pose::KeypointRegions<double> regions_from(const conformal_pose::KeypointPrediction<double>& p, double q,
+                                                            const std::string& score) {
+  return with_score(score, [&](auto tag) { return conformal_pose::KeypointCalibrator<decltype(tag)>::regions(p, q); });
+}
+
+/// keypoint_balls: [{"center_px":[u,v],"radius_px":r},..]
+inline conformal_pose::KeypointRegions<double> balls(const json& j, const std::string& path) {
+  array(j, path);
+  if (j.empty()) throw CliError(path + ": empty");
+  conformal_pose::KeypointRegions<double> out;
+  for (std::size_t i = 0; i < j.size(); ++i) {
+    const std::string p = index(path, i);
+    const Eigen::Vector2d c = vec<2>(field(j[i], "center_px", p), join(p, "center_px"));
+    const double r = number(field(j[i], "radius_px", p), join(p, "radius_px"));
+    out.push_back(at_field(join(p, "radius_px"), [&] { return conformal_pose::KeypointRegion<double>::ball(c, r); }));
+  }
+  return out;
+}
+
+/// A failed pipeline is an error for the tool (exit 2 with the reason).
+template <class Result>
+void require_ok(const Result& r, const std::string& what) {
+  if (!r.ok()) throw CliError(what + ": " + r.message);
+}
+
+}  // namespace cp_cli

@@ -1,0 +1,238 @@
+// conformal-pose region and calibrate-pose: the JSON contract (design.md section 4), the Jacobian
+// checked end to end by central differences through the tool, and the error contract.
+#include <cmath>
+#include <fstream>
+#include <nlohmann/json.hpp>
+
+#include "cli_util.hpp"
+#include "test_util.hpp"
+
+using nlohmann::json;
+using ojson = nlohmann::ordered_json;
+using cp_test::require_cli_error;
+using cp_test::run_cli;
+
+namespace {
+json duck_balls() {
+  std::ifstream f(std::string(CONFORMAL_POSE_SHARED_DATA_DIR) + "/lmo_duck_purse_instance.json");
+  if (!f) return json();
+  const json d = json::parse(f);
+  return json{{"camera_K", d["camera_K"]}, {"keypoints_3d_m", d["keypoints_3d_m"]}, {"keypoint_balls", d["keypoint_balls"]}};
+}
+
+// One object (8 keypoints, 10 cm) seen in random poses ~0.8 m away with Gaussian predictions.
+struct SyntheticObject {
+  std::vector<Eigen::Vector3d> points;
+  explicit SyntheticObject(std::mt19937_64& rng) {
+    std::uniform_real_distribution<double> u(-0.05, 0.05);
+    for (int n = 0; n < 8; ++n) points.emplace_back(u(rng), u(rng), u(rng));
+  }
+  json base() const {
+    json pts = json::array();
+    for (const auto& p : points) pts.push_back({p.x(), p.y(), p.z()});
+    return json{{"camera_K", {{572.4114, 0.0, 325.2611}, {0.0, 573.57043, 242.04899}, {0.0, 0.0, 1.0}}}, {"keypoints_3d_m", pts}};
+  }
+  /// predictions for a random pose; the pose as JSON in *pose_gt
+  json observe(std::mt19937_64& rng, json* pose_gt = nullptr) const {
+    const auto cam = cp_test::linemod_camera();
+    std::normal_distribution<double> g(0.0, 1.0);
+    conformal_pose::Pose<double> pose{cp_test::random_rotation(rng), Eigen::Vector3d(0.05 * g(rng), 0.05 * g(rng), 0.8)};
+    json preds = json::array();
+    for (std::size_t n = 0; n < points.size(); ++n) {
+      const Eigen::Vector2d x = cam(Eigen::Vector3d(pose.transform(points[n])));
+      const double sx = 2.0 + 0.2 * n, sy = 1.5;
+      preds.push_back({{"mean", {x.x() + sx * g(rng), x.y() + sy * g(rng)}}, {"cov", {{sx * sx, 0.3}, {0.3, sy * sy}}}});
+    }
+    if (pose_gt) {
+      json R = json::array();
+      for (int r = 0; r < 3; ++r) R.push_back({pose.R(r, 0), pose.R(r, 1), pose.R(r, 2)});
+      *pose_gt = {{"R", R}, {"t_m", {pose.t.x(), pose.t.y(), pose.t.z()}}};
+    }
+    return preds;
+  }
+};
+
+json predictions_scene(std::mt19937_64& rng) {
+  const SyntheticObject obj(rng);
+  json in = obj.base();
+  in["predictions"] = obj.observe(rng);
+  return in;
+}
+
+std::string write_temp(const std::string& name, const std::string& text) {
+  const std::string path = "/tmp/cp_test_" + name + "_" + std::to_string(cp_test::seed_from_test_name() % 100000) + ".json";
+  std::ofstream(path) << text;
+  return path;
+}
+
+Eigen::VectorXd pose_vector(const json& out) {
+  Eigen::VectorXd y(6);
+  for (int i = 0; i < 3; ++i) y(i) = out["pose"]["euler_zyx_deg"][i].get<double>();
+  for (int i = 0; i < 3; ++i) y(3 + i) = out["pose"]["t_m"][i].get<double>();
+  return y;
+}
+}  // namespace
+
+TEST_CASE("region on the real duck balls: fields, sizes, and the Jacobian by central differences through the tool", "[cli]") {
+  const json in = duck_balls();
+  if (in.is_null()) {
+    WARN("shared data folder missing: skipped");
+    return;
+  }
+  const auto r = run_cli("region --rotation euler-zyx", in.dump());
+  INFO(r.err);
+  REQUIRE(r.exit_code == 0);
+  const ojson out = ojson::parse(r.out);
+  std::vector<std::string> keys;
+  for (auto it = out.begin(); it != out.end(); ++it) keys.push_back(it.key());
+  REQUIRE(keys == std::vector<std::string>{"pose", "gradient_norm", "jacobian", "pose_covariance", "rotation_region",
+                                           "translation_region"});
+  REQUIRE(out["jacobian"].size() == 6);
+  REQUIRE(out["jacobian"][0].size() == 18);
+  REQUIRE(out["gradient_norm"].get<double>() < 1e-8);
+  const auto& rr = out["rotation_region"];
+  Eigen::Matrix3d S;
+  for (int a = 0; a < 3; ++a)
+    for (int b = 0; b < 3; ++b) S(a, b) = rr["shape"][a][b].get<double>();
+  REQUIRE(rr["scale"].get<double>() == 1.0);
+  REQUIRE(rr["volume_deg3"].get<double>() == Approx(4.0 / 3.0 * 3.14159265358979 * std::sqrt(S.determinant())).epsilon(1e-12));
+  for (int a = 0; a < 3; ++a)
+    for (int b = 0; b < 3; ++b) REQUIRE(out["pose_covariance"][a][b].get<double>() == Approx(S(a, b)).epsilon(1e-12));
+
+  // d pose / d (u_n, v_n): move one ball centre by +-h, re-run the tool, difference the poses.
+  const json jin = json::parse(r.out);
+  const double h = 1e-3;
+  double worst = 0.0, scale = 0.0;
+  for (int n = 0; n < 9; ++n) {
+    for (int c = 0; c < 2; ++c) {
+      json plus = in, minus = in;
+      plus["keypoint_balls"][n]["center_px"][c] = in["keypoint_balls"][n]["center_px"][c].get<double>() + h;
+      minus["keypoint_balls"][n]["center_px"][c] = in["keypoint_balls"][n]["center_px"][c].get<double>() - h;
+      const auto rp = run_cli("region --rotation euler-zyx", plus.dump());
+      const auto rm = run_cli("region --rotation euler-zyx", minus.dump());
+      REQUIRE(rp.exit_code == 0);
+      REQUIRE(rm.exit_code == 0);
+      const Eigen::VectorXd d = (pose_vector(json::parse(rp.out)) - pose_vector(json::parse(rm.out))) / (2 * h);
+      for (int i = 0; i < 6; ++i) {
+        const double Jc = jin["jacobian"][i][2 * n + c].get<double>();
+        worst = std::max(worst, std::abs(d(i) - Jc));
+        scale = std::max(scale, std::abs(Jc));
+      }
+    }
+  }
+  INFO("max |J_fd - J| = " << worst << " of max |J| = " << scale);
+  REQUIRE(worst <= 1e-5 * scale);
+}
+
+TEST_CASE("region with predictions: --quantile, --calibration, linearized, pose-conformal from calibrate-pose", "[cli]") {
+  auto rng = cp_test::rng_for_test();
+  const json in = predictions_scene(rng);
+  const auto unit = run_cli("region --quantile 3.0", in.dump());
+  INFO(unit.err);
+  REQUIRE(unit.exit_code == 0);
+  const json u = json::parse(unit.out);
+  const auto lin = run_cli("region --quantile 3.0 --region linearized", in.dump());
+  REQUIRE(lin.exit_code == 0);
+  const json l = json::parse(lin.out);
+  // The linearized outer ellipsoid holds the image of every keypoint region: never smaller than unit here.
+  REQUIRE(l["rotation_region"]["volume_deg3"].get<double>() > u["rotation_region"]["volume_deg3"].get<double>());
+  // Sigma_x scales with q^2, so the unit-rule volume scales with q^3.
+  const json u2 = json::parse(run_cli("region --quantile 6.0", in.dump()).out);
+  REQUIRE(u2["translation_region"]["volume_m3"].get<double>() ==
+          Approx(8.0 * u["translation_region"]["volume_m3"].get<double>()).epsilon(1e-6));
+
+  // A calibration file from `calibrate` gives the same as the quantile it contains.
+  const std::string cal = write_temp("cal", R"({"epsilon":0.1,"score":"mahalanobis","rule":"exact","n":9,"rank":9,"quantile":3.0,"finite":true})");
+  const json viaf = json::parse(run_cli("region --calibration " + cal, in.dump()).out);
+  REQUIRE(viaf["translation_region"]["volume_m3"] == u["translation_region"]["volume_m3"]);
+  require_cli_error(run_cli("region --calibration " + cal + " --score euclidean", in.dump()), "does not match");
+  const std::string cal_inf = write_temp("calinf", R"({"epsilon":0.01,"score":"mahalanobis","rule":"exact","n":9,"rank":10,"quantile":null,"finite":false})");
+  const json inf = json::parse(run_cli("region --calibration " + cal_inf, in.dump()).out);
+  REQUIRE(inf["rotation_region"]["scale"].is_null());
+  REQUIRE(inf["rotation_region"]["volume_deg3"].is_null());
+
+}
+
+TEST_CASE("calibrate-pose writes the file that region --region pose-conformal reads", "[cli]") {
+  auto rng = cp_test::rng_for_test();
+  const SyntheticObject obj(rng);
+  json cal = obj.base();
+  cal["instances"] = json::array();
+  for (int i = 0; i < 59; ++i) {
+    json pose_gt;
+    const json preds = obj.observe(rng, &pose_gt);
+    cal["instances"].push_back({{"predictions", preds}, {"pose_gt", pose_gt}});
+  }
+  const auto c = run_cli("calibrate-pose --epsilon 0.2 --quantile 3", cal.dump());
+  INFO(c.err);
+  REQUIRE(c.exit_code == 0);
+  const json cj = json::parse(c.out);
+  REQUIRE(cj["n"] == 59);
+  REQUIRE(cj["finite"] == true);
+  REQUIRE(cj["epsilon"] == 0.2);
+  REQUIRE(cj["rotation_scale"].get<double>() > 0.0);
+  REQUIRE(cj["translation_scale"].get<double>() > 0.0);
+  const std::string file = write_temp("posecal", c.out);
+
+  json in = obj.base();
+  in["predictions"] = obj.observe(rng);
+  const json unit = json::parse(run_cli("region --quantile 3", in.dump()).out);
+  const auto pc = run_cli("region --quantile 3 --region pose-conformal --pose-calibration " + file, in.dump());
+  INFO(pc.err);
+  REQUIRE(pc.exit_code == 0);
+  const json p = json::parse(pc.out);
+  REQUIRE(p["rotation_region"]["scale"] == cj["rotation_scale"]);
+  REQUIRE(p["translation_region"]["scale"] == cj["translation_scale"]);
+  REQUIRE(p["rotation_region"]["volume_deg3"].get<double>() ==
+          Approx(unit["rotation_region"]["volume_deg3"].get<double>() * std::pow(cj["rotation_scale"].get<double>(), 1.5)));
+  // the scale belongs to the chart it was calibrated in
+  require_cli_error(run_cli("region --quantile 3 --rotation euler-zyx --region pose-conformal --pose-calibration " + file, in.dump()),
+                    "calibrated for --rotation");
+  // too few instances for eps: infinite scales, reported as null, and an unbounded region
+  json small = cal;
+  small["instances"] = json(cal["instances"].begin(), cal["instances"].begin() + 3);
+  const json sj = json::parse(run_cli("calibrate-pose --epsilon 0.2 --quantile 3", small.dump()).out);
+  REQUIRE(sj["finite"] == false);
+  REQUIRE(sj["rotation_scale"].is_null());
+}
+
+TEST_CASE("region and calibrate-pose: bad input exits 2 naming the field", "[cli][errors]") {
+  auto rng = cp_test::rng_for_test();
+  const json in = predictions_scene(rng);
+  json j = in;
+  j.erase("camera_K");
+  require_cli_error(run_cli("region --quantile 3", j.dump()), "camera_K: missing");
+  j = in;
+  j["camera_K"][1][0] = 5.0;
+  require_cli_error(run_cli("region --quantile 3", j.dump()), "camera_K");
+  j = in;
+  j["keypoints_3d_m"] = json::array({{0, 0, 0}, {1, 0, 0}, {0, 1, 0}});
+  require_cli_error(run_cli("region --quantile 3", j.dump()), "at least 4");
+  j = in;
+  j["predictions"].erase(0);
+  require_cli_error(run_cli("region --quantile 3", j.dump()), "predictions: 7 keypoints");
+  j = in;
+  j["keypoint_balls"] = json::array();
+  require_cli_error(run_cli("region --quantile 3", j.dump()), "exactly one");
+  require_cli_error(run_cli("region", in.dump()), "--quantile or --calibration");
+  require_cli_error(run_cli("region --quantile -1", in.dump()), "--quantile");
+  require_cli_error(run_cli("region --quantile 3 --region pose-conformal", in.dump()), "--pose-calibration");
+  require_cli_error(run_cli("region --quantile 3 --rotation quaternion", in.dump()), "--rotation");
+  require_cli_error(run_cli("region --quantile 3 --loss quadratic --huber-delta 2", in.dump()), "--huber-delta");
+  require_cli_error(run_cli("region --quantile 3 --calibration /nonexistent.json", in.dump()), "give one");
+  require_cli_error(run_cli("region --calibration /nonexistent.json", in.dump()), "cannot open");
+  j = in;
+  j["predictions"][3]["cov"] = {{1.0, 0.0}, {0.0, -1.0}};
+  require_cli_error(run_cli("region --quantile 3", j.dump()), "predictions[3].cov");
+  // the whole object behind the camera: the pose cannot be estimated, the tool says why
+  j = in;
+  for (auto& p : j["predictions"]) p["mean"] = {-1e7, 5e6};
+  const auto behind = run_cli("region --quantile 3", j.dump());
+  REQUIRE(behind.exit_code == 2);
+  REQUIRE(behind.out.empty());
+  json bad_pose = {{"camera_K", in["camera_K"]}, {"keypoints_3d_m", in["keypoints_3d_m"]},
+                   {"instances", {{{"predictions", in["predictions"]}, {"pose_gt", {{"R", {{1, 0, 0}, {0, 1, 0}, {0, 0, 2}}}, {"t_m", {0, 0, 1}}}}}}}};
+  require_cli_error(run_cli("calibrate-pose --quantile 3", bad_pose.dump()), "instances[0].pose_gt.R: not a rotation");
+  bad_pose["instances"] = json::array();
+  require_cli_error(run_cli("calibrate-pose --quantile 3", bad_pose.dump()), "instances: empty");
+}
