@@ -233,5 +233,9 @@ std::string read_stdin();
 /// A subcommand reads stdin, writes its whole JSON answer to stdout at the end, and throws
 /// CliError (or conformal_pose::invalid_argument) on bad input. argv[0] is the subcommand.
 int run_calibrate(int argc, char** argv);
+int run_region(int argc, char** argv);
+int run_calibrate_pose(int argc, char** argv);
+int run_sample(int argc, char** argv);
+int run_evaluate(int argc, char** argv);
 
 }  // namespace cp_cli

@@ -20,7 +20,15 @@ namespace {
 const char* kUsage =
     "usage: conformal-pose <command> [options] < input.json > output.json\n"
     "commands:\n"
-    "  calibrate [--epsilon E] [--score paper-det|scale|mahalanobis|euclidean] [--rule exact|paper]\n";
+    "  calibrate [--epsilon E] [--score paper-det|scale|mahalanobis|euclidean] [--rule exact|paper]\n"
+    "  region [--quantile Q | --calibration FILE] [--score S] [--rotation euler-zyx|tangent|axis-angle]\n"
+    "         [--region unit|linearized|pose-conformal] [--pose-calibration FILE] [--loss huber|quadratic]\n"
+    "         [--huber-delta D]\n"
+    "  calibrate-pose [--epsilon E] [--quantile Q | --calibration FILE] [--score S] [--rotation R]\n"
+    "         [--loss huber|quadratic] [--huber-delta D]\n"
+    "  sample [--trials M] [--seed S]\n"
+    "  evaluate --dataset lmo|speed [--epsilon E] [--out DIR] [--seed S] [--test-per-object K] [--images M]\n"
+    "         [--methods paper-unit,ours-linearized,ours-pose-conformal,ransag-5000,monte-carlo-1000]\n";
 
 struct Command {
   const char* name;
@@ -28,6 +36,10 @@ struct Command {
 };
 const Command kCommands[] = {
     {"calibrate", cp_cli::run_calibrate},
+    {"region", cp_cli::run_region},
+    {"calibrate-pose", cp_cli::run_calibrate_pose},
+    {"sample", cp_cli::run_sample},
+    {"evaluate", cp_cli::run_evaluate},
 };
 
 void fail(const std::string& msg) {

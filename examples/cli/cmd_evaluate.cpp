@@ -1,0 +1,113 @@
+// conformal-pose evaluate: the paper's tables (design.md 2.10, 3, 4) on the seeded LM-O / SPEED replicas,
+// every method side by side on the same test instances. Markdown on stdout, progress on stderr,
+// results.json and SVG figures in --out DIR (written all-or-nothing).
+#include <chrono>
+#include <filesystem>
+#include <iomanip>
+#include <iostream>
+#include <sstream>
+#include <string>
+#include <system_error>
+#include <vector>
+
+#include "../evaluation/methods.hpp"
+#include "../evaluation/report.hpp"
+#include "../evaluation/svg.hpp"
+#include "cli_common.hpp"
+
+namespace cp_cli {
+
+namespace {
+
+constexpr long kMaxTestPerObject = 100000;
+constexpr long kMaxImages = 1200000;
+
+std::vector<cp_eval::Method> methods_option(const Args& a) {
+  if (!a.has("methods")) return cp_eval::all_methods();
+  const std::string list = a.get("methods", "");
+  std::vector<cp_eval::Method> out;
+  std::string known;
+  for (cp_eval::Method m : cp_eval::all_methods()) known += (known.empty() ? "" : ",") + std::string(cp_eval::method_name(m));
+  std::stringstream ss(list);
+  std::string name;
+  while (std::getline(ss, name, ',')) {
+    const auto m = cp_eval::method_from_name(name);
+    if (!m) throw CliError("--methods: '" + name + "' is not one of " + known);
+    for (cp_eval::Method x : out)
+      if (x == *m) throw CliError("--methods: '" + name + "' given twice");
+    if ((*m == cp_eval::Method::Ransag || *m == cp_eval::Method::MonteCarlo) && !cp_eval::have_baselines())
+      throw CliError("--methods: '" + name + "' needs the sampling baselines (qhull), which this build lacks");
+    out.push_back(*m);
+  }
+  if (out.empty() || list.back() == ',') throw CliError("--methods: expected a comma-separated list of " + known);
+  return out;
+}
+
+}  // namespace
+
+int run_evaluate(int argc, char** argv) {
+  const Args args(argc, argv, 1, {"dataset", "epsilon", "out", "seed", "test-per-object", "images", "methods"});
+  if (!args.has("dataset")) throw CliError("--dataset: missing (lmo|speed)");
+  const std::string dataset = args.choice("dataset", "lmo", {"lmo", "speed"});
+  const double eps = epsilon_option(args);
+  const long seed = args.integer("seed", 1);
+  if (seed < 0) throw CliError("--seed: must be a non-negative integer, got " + args.get("seed", ""));
+  if (dataset == "lmo" && args.has("images")) throw CliError("--images: only with --dataset speed");
+  if (dataset == "speed" && args.has("test-per-object")) throw CliError("--test-per-object: only with --dataset lmo");
+  const long test_per_object = args.integer("test-per-object", conformal_pose::evaluation::kLmoTestPerObject);
+  if (test_per_object < 1 || test_per_object > kMaxTestPerObject)
+    throw CliError("--test-per-object: must be an integer in [1, 100000], got " + args.get("test-per-object", ""));
+  const long folds = conformal_pose::evaluation::kSpeedFolds;
+  const long images = args.integer("images", conformal_pose::evaluation::kSpeedImages);
+  if (images < 2 * folds || images > kMaxImages || images % folds != 0)
+    throw CliError("--images: must be a multiple of 6 in [12, 1200000], got " + args.get("images", ""));
+  cp_eval::EvaluationOptions opt;
+  opt.epsilon = eps;
+  opt.seed = static_cast<std::uint64_t>(seed);
+  opt.methods = methods_option(args);
+  opt.threads = 2;
+  opt.progress = [](const std::string& line) { std::cerr << line << std::endl; };
+
+  std::filesystem::path out_dir;
+  if (args.has("out")) {
+    out_dir = args.get("out", "");
+    if (out_dir.empty()) throw CliError("--out: empty directory name");
+    std::error_code ec;
+    std::filesystem::create_directories(out_dir, ec);
+    if (ec || !std::filesystem::is_directory(out_dir))
+      throw CliError("--out: cannot create directory '" + out_dir.string() + "'" + (ec ? ": " + ec.message() : ""));
+  }
+
+  const auto t0 = std::chrono::steady_clock::now();
+  const auto splits = dataset == "lmo"
+                          ? conformal_pose::evaluation::make_lmo_replica(opt.seed, conformal_pose::evaluation::kLmoCalibrationPerObject,
+                                                                          static_cast<int>(test_per_object))
+                          : conformal_pose::evaluation::make_speed_replica(opt.seed, static_cast<int>(images),
+                                                                            static_cast<int>(folds));
+  std::cerr << "[" << dataset << "] replica of " << splits.size() << " splits simulated ("
+            << std::fixed << std::setprecision(1)
+            << std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() << " s)" << std::endl;
+  const cp_eval::EvaluationResult result = cp_eval::evaluate(dataset, splits, opt);
+
+  if (!out_dir.empty()) {
+    const std::vector<cp_eval::CoveragePoint> sweep = cp_eval::coverage_sweep(dataset, splits, opt);
+    try {
+      cp_eval::write_files_atomically({
+          {out_dir / "results.json", cp_eval::results_json(result).dump(2) + "\n"},
+          {out_dir / "cdf_V_R.svg", cp_eval::svg::cdf_rotation_volume(result)},
+          {out_dir / "box_V_t.svg", cp_eval::svg::box_translation_volume(result)},
+          {out_dir / "coverage_vs_eps.svg", cp_eval::svg::coverage_vs_epsilon(sweep, dataset, opt.seed)},
+      });
+    } catch (const std::exception& e) {
+      throw CliError("--out: " + std::string(e.what()));
+    }
+  }
+  const double total = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  std::cout << cp_eval::markdown_report(result);
+  std::cerr << "[" << dataset << "] done in " << std::fixed << std::setprecision(1) << total << " s"
+            << (out_dir.empty() ? std::string() : ", wrote " + out_dir.string() + "/results.json and 3 SVG figures")
+            << std::endl;
+  return 0;
+}
+
+}  // namespace cp_cli

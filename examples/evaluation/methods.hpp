@@ -1,0 +1,579 @@
+/// @file
+/// The paper's evaluation (design.md 2.10 and 3): every method on the same test instances of each replica split.
+///
+/// Not part of the library: the `evaluate` subcommand and tests/test_evaluation.cpp include it. It
+/// glues the library's pieces together exactly as a user would, so that the tables measure the
+/// library and not a private variant of it.
+///
+/// Methods (names are the JSON keys of results.json):
+///  - paper-unit: PaperDetScore balls (exact conformal quantile, radius capped at the image diagonal as
+///    the paper does), weighted Huber PnP + IFT, Unit rule (c = 1). The paper's method.
+///  - ours-linearized: MahalanobisScore ellipses, outer ellipsoid of the linearised image (Linearized).
+///  - ours-pose-conformal: MahalanobisScore ellipses, PoseConformal scales calibrated on the same
+///    calibration split (one scale per chart: Euler ZYX for eta_R, tangent for eta_R_tangent; the
+///    translation scale is the same in both).
+///  - ransag-5000: RANSAG (Yang & Pavone 2023) over the paper-unit balls; regions = convex hulls of the
+///    kept samples in unwrapped Euler ZYX (deg^3), tangent coordinates about the average (deg^3, for
+///    eta_R_tangent) and translation (m^3). Fewer than 4 kept samples: no hull, the region is Out.
+///  - monte-carlo-1000: draws from the predicted Gaussians N(mu_n, Sigma_n) (not from the conformal
+///    regions), the same weighted Huber PnP re-solved from the deterministic estimate, sample
+///    covariance ellipsoids at scale 1. Like the paper's Unit rule this is a first-order error
+///    ellipsoid, not a coverage claim; its keypoint "regions" are the 1-sigma ellipses it samples from.
+///
+/// Every instance of every method is seeded from (seed, method, split, image), so results do not
+/// depend on the number of threads or their scheduling.
+///
+/// Timing (us_per_instance): std::chrono::steady_clock around each method's per-instance work: the
+/// keypoint regions plus the pose region (RANSAG: sampling plus its Euler and translation hulls;
+/// Monte-Carlo: nominal PnP plus the re-solves). The second rotation region built only to measure
+/// eta_R_tangent is not timed.
+#pragma once
+
+#include <algorithm>
+#include <array>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstdint>
+#include <exception>
+#include <functional>
+#include <limits>
+#include <mutex>
+#include <optional>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "conformal_pose/calibration/keypoint_calibrator.hpp"
+#include "conformal_pose/evaluation/replica.hpp"
+#include "conformal_pose/metrics/metrics.hpp"
+#include "conformal_pose/pipeline/deterministic_region.hpp"
+#include "conformal_pose/propagation/pose_region.hpp"
+#include "conformal_pose/rotation/euler_zyx.hpp"
+#include "conformal_pose/rotation/parameterization.hpp"
+#include "conformal_pose/rotation/so3.hpp"
+#include "conformal_pose/scores/nonconformity_scores.hpp"
+
+#ifdef CONFORMAL_POSE_HAVE_BASELINES
+#include "conformal_pose/baselines/convex_hull.hpp"
+#include "conformal_pose/baselines/monte_carlo.hpp"
+#include "conformal_pose/baselines/ransag.hpp"
+#endif
+
+namespace cp_eval {
+
+namespace cp = conformal_pose;
+namespace ev = conformal_pose::evaluation;
+
+enum class Method : int { PaperUnit = 0, OursLinearized, OursPoseConformal, Ransag, MonteCarlo };
+inline constexpr std::size_t kMethodCount = 5;
+
+inline const char* method_name(Method m) {
+  switch (m) {
+    case Method::PaperUnit: return "paper-unit";
+    case Method::OursLinearized: return "ours-linearized";
+    case Method::OursPoseConformal: return "ours-pose-conformal";
+    case Method::Ransag: return "ransag-5000";
+    case Method::MonteCarlo: return "monte-carlo-1000";
+  }
+  return "unknown";
+}
+
+inline const std::vector<Method>& all_methods() {
+  static const std::vector<Method> m{Method::PaperUnit, Method::OursLinearized, Method::OursPoseConformal,
+                                     Method::Ransag, Method::MonteCarlo};
+  return m;
+}
+
+inline std::optional<Method> method_from_name(const std::string& name) {
+  for (Method m : all_methods())
+    if (name == method_name(m)) return m;
+  return std::nullopt;
+}
+
+/// Whether the build has the sampling baselines (qhull).
+inline constexpr bool have_baselines() {
+#ifdef CONFORMAL_POSE_HAVE_BASELINES
+  return true;
+#else
+  return false;
+#endif
+}
+
+struct EvaluationOptions {
+  double epsilon = 0.1;
+  /// Seed of the methods' own randomness (RANSAG, Monte-Carlo); the replica has its own.
+  std::uint64_t seed = 1;
+  std::vector<Method> methods = all_methods();
+  /// The method names say 5000 / 1000; tests lower these to stay fast under sanitizers.
+  std::size_t ransag_trials = 5000;
+  std::size_t monte_carlo_draws = 1000;
+  double huber_delta = 1.345;
+  unsigned threads = 2;
+  /// Called (serialised) with one line per finished split x method; may be empty.
+  std::function<void(const std::string&)> progress;
+};
+
+/// One method on one split.
+struct MethodSplitResult {
+  bool ran = false;
+  cp::MethodMetrics metrics = cp::MethodMetrics(cp::VolumeThresholds{});
+  /// Instances on which the method produced no pose or no region at all (counted as Out, not accurate).
+  std::size_t failures = 0;
+  /// Per test instance, in order: region volumes (deg^3 Euler ZYX, m^3); +inf where no region.
+  std::vector<double> rotation_volume_deg3, translation_volume_m3;
+  double seconds = 0.0;
+};
+
+/// What the calibration split gave.
+struct SplitCalibration {
+  cp::ConformalQuantile<double> paper_det;    ///< PaperDetScore quantile (paper-unit, RANSAG)
+  cp::ConformalQuantile<double> mahalanobis;  ///< MahalanobisScore quantile (ours-*)
+  std::optional<cp::PoseScaleCalibration> pose_euler, pose_tangent;  ///< when ours-pose-conformal runs
+};
+
+struct SplitResult {
+  std::string name;
+  std::size_t calibration_images = 0, test_images = 0;
+  SplitCalibration calibration;
+  std::array<MethodSplitResult, kMethodCount> methods;
+};
+
+struct EvaluationResult {
+  std::string dataset;  ///< "lmo" or "speed"
+  double epsilon = 0.1;
+  std::uint64_t seed = 0;
+  ev::DetectorModel detector;
+  std::vector<Method> methods;
+  std::vector<SplitResult> splits;
+  double seconds = 0.0;
+
+  const MethodSplitResult& at(std::size_t split, Method m) const { return splits.at(split).methods[std::size_t(m)]; }
+  cp::MethodSummary summary(std::size_t split, Method m) const { return at(split, m).metrics.summary(); }
+  /// The paper's mean row: unweighted mean over splits (objects or folds).
+  cp::MethodSummary mean(Method m) const {
+    std::vector<cp::MethodSummary> s;
+    for (std::size_t i = 0; i < splits.size(); ++i) s.push_back(summary(i, m));
+    return cp::mean_over_objects(s);
+  }
+};
+
+namespace detail {
+
+inline constexpr std::uint64_t kStreamRansag = 0x52414E534147ull;
+inline constexpr std::uint64_t kStreamMonteCarlo = 0x4D43ull;
+
+using Clock = std::chrono::steady_clock;
+inline double microseconds_since(Clock::time_point t0) {
+  return std::chrono::duration<double, std::micro>(Clock::now() - t0).count();
+}
+
+constexpr double kInf = std::numeric_limits<double>::infinity();
+
+inline std::vector<cp::CalibrationInstance<double>> calibration_instances(const std::vector<ev::ReplicaImage>& images) {
+  std::vector<cp::CalibrationInstance<double>> out;
+  out.reserve(images.size());
+  for (const auto& im : images) out.push_back({im.predictions, im.keypoints_2d_gt});
+  return out;
+}
+
+inline double image_diagonal_px(const ev::ReplicaSplit& s) {
+  return std::sqrt(double(s.image_size(0)) * s.image_size(0) + double(s.image_size(1)) * s.image_size(1));
+}
+
+/// Keypoint regions of one method; an infinite quantile gives unbounded regions (pose region Out).
+template <class Score>
+cp::KeypointRegions<double> keypoint_regions(const cp::KeypointPrediction<double>& p, double q,
+                                            const cp::RegionOptions& options = {}) {
+  return cp::KeypointCalibrator<Score>::regions(p, q, options);
+}
+
+using Estimator = cp::DeterministicPoseRegion<cp::EulerZYX, cp::HuberLoss>;
+
+inline Estimator make_estimator(const ev::ReplicaSplit& split, const ev::ReplicaImage& any, const EvaluationOptions& o,
+                                cp::PoseRegionOptions region) {
+  Estimator::Options opt;
+  opt.loss = cp::HuberLoss(o.huber_delta);
+  opt.region = region;
+  return Estimator(split.camera, any.keypoints_3d, opt);
+}
+
+/// The deterministic pipeline's outcome in both charts. The tangent region is built from the same
+/// IFT Jacobian (no second solve) and with the tangent chart's own scales.
+struct DeterministicOutcome {
+  bool pose_ok = false;
+  cp::Pose<double> pose;
+  bool euler_ok = false, tangent_ok = false;
+  cp::PoseRegion<cp::EulerZYX> euler;
+  cp::PoseRegion<cp::Tangent> tangent;
+};
+
+inline DeterministicOutcome deterministic_outcome(const Estimator::Result& r, const cp::KeypointRegions<double>& regions,
+                                                  const cp::PoseRegionOptions& tangent_options) {
+  DeterministicOutcome o;
+  o.pose_ok = r.refine.ok() && r.ift.ok();
+  if (!o.pose_ok) return o;
+  o.pose = r.refine.pose;
+  o.euler_ok = r.ok();
+  if (o.euler_ok) o.euler = r.region;
+  o.tangent = cp::make_pose_region<cp::Tangent>(r.refine.pose, r.ift.J_pose_keypoints, regions, tangent_options);
+  o.tangent_ok = o.tangent.ok();
+  return o;
+}
+
+/// Fills the pose part of a record from a deterministic outcome; volumes +inf where no region.
+inline void record_pose(const DeterministicOutcome& o, const ev::ReplicaImage& im, const ev::ReplicaSplit& split,
+                        cp::InstanceRecord& r) {
+  r.rot_volume = r.trans_volume = kInf;
+  r.rot_volume_tangent = kInf;
+  if (!o.pose_ok) return;
+  r.accurate = cp::accurate(cp::mean_reprojection_error_px(split.camera, o.pose, im.keypoints_3d, im.keypoints_2d_gt));
+  if (o.euler_ok) {
+    r.rot_inside = o.euler.contains_rotation(im.pose_gt.R);
+    r.rot_volume = o.euler.rotation.volume();
+  }
+  if (o.tangent_ok) {
+    r.rot_inside_tangent = o.tangent.contains_rotation(im.pose_gt.R);
+    r.rot_volume_tangent = o.tangent.rotation.volume();
+    r.trans_inside = o.tangent.contains_translation(im.pose_gt.t);
+    r.trans_volume = o.tangent.translation.volume();
+  } else if (o.euler_ok) {
+    r.trans_inside = o.euler.contains_translation(im.pose_gt.t);
+    r.trans_volume = o.euler.translation.volume();
+  }
+}
+
+inline void record_keypoints(const cp::KeypointRegions<double>& regions, const ev::ReplicaImage& im,
+                             cp::InstanceRecord& r) {
+  r.kpt_covered = cp::keypoints_covered(regions, im.keypoints_2d_gt);
+  r.mean_radius_px = cp::mean_region_radius_px(regions);
+}
+
+/// Pose-conformal scales from the calibration split: the Mahalanobis regions of each calibration
+/// image, the same pipeline, and the exact quantile of the true errors' Mahalanobis radii.
+inline void calibrate_pose(const ev::ReplicaSplit& split, const EvaluationOptions& o, SplitCalibration& c) {
+  Estimator est = make_estimator(split, split.calibration.front(), o, cp::PoseRegionOptions{});
+  std::vector<cp::PoseCalibrationRecord> euler, tangent;
+  euler.reserve(split.calibration.size());
+  tangent.reserve(split.calibration.size());
+  for (const auto& im : split.calibration) {
+    const auto regions = keypoint_regions<cp::MahalanobisScore>(im.predictions, c.mahalanobis.quantile);
+    const DeterministicOutcome out = deterministic_outcome(est.estimate(im.predictions, regions), regions, {});
+    euler.push_back(out.euler_ok ? cp::make_pose_calibration_record(out.euler, im.pose_gt) : cp::PoseCalibrationRecord{});
+    tangent.push_back(out.tangent_ok ? cp::make_pose_calibration_record(out.tangent, im.pose_gt)
+                                     : cp::PoseCalibrationRecord{});
+  }
+  c.pose_euler = cp::calibrate_pose_scales(euler, o.epsilon);
+  c.pose_tangent = cp::calibrate_pose_scales(tangent, o.epsilon);
+}
+
+inline SplitCalibration calibrate_split(const ev::ReplicaSplit& split, const EvaluationOptions& o) {
+  if (split.calibration.empty()) cp::detail::throw_invalid("split " + split.name + " has no calibration images");
+  SplitCalibration c;
+  const auto inst = calibration_instances(split.calibration);
+  c.paper_det = cp::KeypointCalibrator<cp::PaperDetScore>(o.epsilon).calibrate(inst);
+  c.mahalanobis = cp::KeypointCalibrator<cp::MahalanobisScore>(o.epsilon).calibrate(inst);
+  if (std::find(o.methods.begin(), o.methods.end(), Method::OursPoseConformal) != o.methods.end())
+    calibrate_pose(split, o, c);
+  return c;
+}
+
+/// paper-unit, ours-linearized, ours-pose-conformal.
+inline void run_deterministic(Method m, const ev::ReplicaSplit& split, const SplitCalibration& c,
+                              const EvaluationOptions& o, MethodSplitResult& out) {
+  cp::PoseRegionOptions euler_opt, tangent_opt;
+  if (m == Method::OursLinearized) euler_opt.rule = tangent_opt.rule = cp::RegionRule::Linearized;
+  if (m == Method::OursPoseConformal) {
+    euler_opt.rule = tangent_opt.rule = cp::RegionRule::PoseConformal;
+    euler_opt.scales = c.pose_euler->scales;
+    tangent_opt.scales = c.pose_tangent->scales;
+  }
+  Estimator est = make_estimator(split, split.test.front(), o, euler_opt);
+  cp::RegionOptions paper_cap;
+  paper_cap.radius_cap_px = image_diagonal_px(split);
+  for (const auto& im : split.test) {
+    cp::InstanceRecord r;
+    const auto t0 = Clock::now();
+    const cp::KeypointRegions<double> regions =
+        m == Method::PaperUnit ? keypoint_regions<cp::PaperDetScore>(im.predictions, c.paper_det.quantile, paper_cap)
+                               : keypoint_regions<cp::MahalanobisScore>(im.predictions, c.mahalanobis.quantile);
+    const Estimator::Result& res = est.estimate(im.predictions, regions);
+    r.microseconds = microseconds_since(t0);
+    const DeterministicOutcome d = deterministic_outcome(res, regions, tangent_opt);
+    record_keypoints(regions, im, r);
+    record_pose(d, im, split, r);
+    if (!d.euler_ok && !d.tangent_ok) ++out.failures;
+    out.rotation_volume_deg3.push_back(r.rot_volume);
+    out.translation_volume_m3.push_back(r.trans_volume);
+    out.metrics.add(r);
+  }
+}
+
+#ifdef CONFORMAL_POSE_HAVE_BASELINES
+
+inline double hull_volume_or_inf(const cp::ConvexHull3& h) { return h.ok() && h.volume ? *h.volume : kInf; }
+
+inline void run_ransag(const ev::ReplicaSplit& split, std::size_t split_index, const SplitCalibration& c,
+                       const EvaluationOptions& o, MethodSplitResult& out) {
+  cp::RegionOptions paper_cap;
+  paper_cap.radius_cap_px = image_diagonal_px(split);
+  const std::vector<Eigen::Vector3d>& pts = split.test.front().keypoints_3d;
+  for (const auto& im : split.test) {
+    cp::InstanceRecord r;
+    r.rot_volume = r.trans_volume = kInf;
+    r.rot_volume_tangent = kInf;
+    const auto t0 = Clock::now();
+    const cp::KeypointRegions<double> regions =
+        keypoint_regions<cp::PaperDetScore>(im.predictions, c.paper_det.quantile, paper_cap);
+    std::optional<cp::RansagResult> res;
+    std::optional<cp::RansagRegion> region;
+    if (c.paper_det.finite) {
+      cp::RansagOptions ro;
+      ro.trials = o.ransag_trials;
+      ro.seed = ev::derive_seed(o.seed, kStreamRansag, split_index, im.index);
+      ro.keep_samples = true;
+      res = cp::ransag(split.camera, pts, regions, ro);
+      region = cp::ransag_region(*res);
+    }
+    r.microseconds = microseconds_since(t0);
+    record_keypoints(regions, im, r);
+    if (res && res->ok()) {
+      r.accurate = cp::accurate(cp::mean_reprojection_error_px(split.camera, res->average, pts, im.keypoints_2d_gt));
+      r.rot_inside = region->rotation_hull.ok() && region->contains_rotation(im.pose_gt.R);
+      r.rot_volume = hull_volume_or_inf(region->rotation_hull);
+      r.trans_inside = region->translation_hull.ok() && region->contains_translation(im.pose_gt.t);
+      r.trans_volume = hull_volume_or_inf(region->translation_hull);
+      // Tangent chart about the average pose, Log(R_i R_avg^T) in degrees: the hull eta_R_tangent uses.
+      const double k = cp::Constants<double>::deg_per_rad();
+      std::vector<Eigen::Vector3d> tan;
+      tan.reserve(res->samples.size());
+      for (const auto& s : res->samples)
+        tan.push_back(cp::so3_log(Eigen::Matrix3d(s.R * res->average.R.transpose())) * k);
+      const cp::ConvexHull3 hull = cp::convex_hull(tan);
+      const Eigen::Vector3d gt = cp::so3_log(Eigen::Matrix3d(im.pose_gt.R * res->average.R.transpose())) * k;
+      r.rot_inside_tangent = hull.ok() && hull.contains(gt);
+      r.rot_volume_tangent = hull_volume_or_inf(hull);
+    } else {
+      ++out.failures;
+    }
+    out.rotation_volume_deg3.push_back(r.rot_volume);
+    out.translation_volume_m3.push_back(r.trans_volume);
+    out.metrics.add(r);
+  }
+}
+
+inline bool ellipsoid_usable(const cp::Ellipsoid3& e) { return cp::detail::is_spd3(e.shape); }
+
+inline void run_monte_carlo(const ev::ReplicaSplit& split, std::size_t split_index, const EvaluationOptions& o,
+                            MethodSplitResult& out) {
+  Estimator est = make_estimator(split, split.test.front(), o, cp::PoseRegionOptions{});
+  const std::vector<Eigen::Vector3d>& pts = split.test.front().keypoints_3d;
+  const double k = cp::Constants<double>::deg_per_rad();
+  for (const auto& im : split.test) {
+    cp::InstanceRecord r;
+    r.rot_volume = r.trans_volume = kInf;
+    r.rot_volume_tangent = kInf;
+    const auto t0 = Clock::now();
+    // The 1-sigma ellipses of the predicted Gaussians: what is sampled, at scale 1.
+    const cp::KeypointRegions<double> regions = keypoint_regions<cp::MahalanobisScore>(im.predictions, 1.0);
+    const Estimator::Result& nominal = est.estimate(im.predictions, regions);
+    std::optional<cp::MonteCarloResult> mc;
+    if (nominal.refine.ok()) {
+      cp::MonteCarloOptions mo;
+      mo.draws = o.monte_carlo_draws;
+      mo.seed = ev::derive_seed(o.seed, kStreamMonteCarlo, split_index, im.index);
+      mc = cp::monte_carlo_pose(split.camera, pts, im.predictions, nominal.refine.pose, mo, cp::HuberLoss(o.huber_delta));
+    }
+    r.microseconds = microseconds_since(t0);
+    record_keypoints(regions, im, r);
+    if (mc && mc->ok()) {
+      const cp::Pose<double>& hat = mc->nominal;
+      r.accurate = cp::accurate(cp::mean_reprojection_error_px(split.camera, hat, pts, im.keypoints_2d_gt));
+      const Eigen::Vector3d e_hat = cp::matrix_to_euler_zyx(hat.R);
+      const Eigen::Vector3d e_gt =
+          e_hat + cp::euler_zyx_difference(Eigen::Vector3d(cp::matrix_to_euler_zyx(im.pose_gt.R)), e_hat);
+      const Eigen::Vector3d w_gt = cp::so3_log(Eigen::Matrix3d(im.pose_gt.R * hat.R.transpose())) * k;
+      const cp::MonteCarloMoments& E = mc->euler_zyx;
+      const cp::MonteCarloMoments& T = mc->tangent;
+      if (ellipsoid_usable(E.rotation)) {
+        r.rot_inside = E.rotation.contains_offset(e_gt - E.rotation.center);
+        r.rot_volume = E.rotation.volume();
+      }
+      if (ellipsoid_usable(T.rotation)) {
+        r.rot_inside_tangent = T.rotation.contains_offset(w_gt - T.rotation.center);
+        r.rot_volume_tangent = T.rotation.volume();
+      }
+      if (ellipsoid_usable(T.translation)) {
+        r.trans_inside = T.translation.contains_offset(im.pose_gt.t - T.translation.center);
+        r.trans_volume = T.translation.volume();
+      }
+    } else {
+      ++out.failures;
+    }
+    out.rotation_volume_deg3.push_back(r.rot_volume);
+    out.translation_volume_m3.push_back(r.trans_volume);
+    out.metrics.add(r);
+  }
+}
+
+#endif  // CONFORMAL_POSE_HAVE_BASELINES
+
+inline void run_method(Method m, const ev::ReplicaSplit& split, std::size_t split_index, const SplitCalibration& c,
+                       const EvaluationOptions& o, MethodSplitResult& out) {
+  out = MethodSplitResult{};
+  out.rotation_volume_deg3.reserve(split.test.size());
+  out.translation_volume_m3.reserve(split.test.size());
+  const auto t0 = Clock::now();
+  switch (m) {
+    case Method::PaperUnit:
+    case Method::OursLinearized:
+    case Method::OursPoseConformal: run_deterministic(m, split, c, o, out); break;
+#ifdef CONFORMAL_POSE_HAVE_BASELINES
+    case Method::Ransag: run_ransag(split, split_index, c, o, out); break;
+    case Method::MonteCarlo: run_monte_carlo(split, split_index, o, out); break;
+#else
+    case Method::Ransag:
+    case Method::MonteCarlo:
+      (void)split_index;
+      cp::detail::throw_invalid(std::string(method_name(m)) + " needs the sampling baselines (qhull), not built");
+#endif
+  }
+  out.seconds = microseconds_since(t0) * 1e-6;
+  out.ran = true;
+}
+
+/// Runs jobs 0..count-1 on up to `threads` threads; the first exception is rethrown after all joined.
+inline void parallel_for(std::size_t count, unsigned threads, const std::function<void(std::size_t)>& job) {
+  std::atomic<std::size_t> next{0};
+  std::exception_ptr error;
+  std::mutex error_mutex;
+  auto worker = [&] {
+    for (;;) {
+      const std::size_t i = next.fetch_add(1);
+      if (i >= count) return;
+      try {
+        job(i);
+      } catch (...) {
+        std::lock_guard<std::mutex> lock(error_mutex);
+        if (!error) error = std::current_exception();
+        next.store(count);
+      }
+    }
+  };
+  const unsigned n = static_cast<unsigned>(std::min<std::size_t>(std::max(1u, threads), std::max<std::size_t>(count, 1)));
+  std::vector<std::thread> pool;
+  for (unsigned t = 1; t < n; ++t) pool.emplace_back(worker);
+  worker();
+  for (auto& t : pool) t.join();
+  if (error) std::rethrow_exception(error);
+}
+
+/// Rough relative cost, to start the long jobs first (better balance on 2 threads).
+inline double method_cost(Method m) {
+  switch (m) {
+    case Method::MonteCarlo: return 4.0;
+    case Method::Ransag: return 3.0;
+    default: return 1.0;
+  }
+}
+
+}  // namespace detail
+
+/// Evaluates every selected method on every split. Throws invalid_argument on bad options or splits
+/// without calibration/test images.
+inline EvaluationResult evaluate(const std::string& dataset, const std::vector<ev::ReplicaSplit>& splits,
+                                 const EvaluationOptions& options) {
+  cp::detail::check_epsilon(options.epsilon);
+  if (splits.empty()) cp::detail::throw_invalid("evaluate: no splits");
+  if (options.methods.empty()) cp::detail::throw_invalid("evaluate: no methods selected");
+  if (options.ransag_trials == 0) cp::detail::throw_invalid("evaluate: ransag_trials must be positive");
+  if (options.monte_carlo_draws < 2) cp::detail::throw_invalid("evaluate: monte_carlo_draws must be >= 2");
+  for (const auto& s : splits)
+    if (s.calibration.empty() || s.test.empty())
+      cp::detail::throw_invalid("evaluate: split " + s.name + " needs calibration and test images");
+  const auto t0 = detail::Clock::now();
+  EvaluationResult res;
+  res.dataset = dataset;
+  res.epsilon = options.epsilon;
+  res.seed = splits.front().seed;
+  res.detector = splits.front().detector;
+  res.methods = options.methods;
+  res.splits.resize(splits.size());
+
+  std::mutex progress_mutex;
+  const auto progress = [&](const std::string& line) {
+    if (!options.progress) return;
+    std::lock_guard<std::mutex> lock(progress_mutex);
+    options.progress(line);
+  };
+  const auto elapsed = [&] { return detail::microseconds_since(t0) * 1e-6; };
+  const auto fmt = [](double v) {
+    std::ostringstream os;
+    os.setf(std::ios::fixed);
+    os.precision(1);
+    os << v;
+    return os.str();
+  };
+
+  detail::parallel_for(splits.size(), options.threads, [&](std::size_t i) {
+    res.splits[i].name = splits[i].name;
+    res.splits[i].calibration_images = splits[i].calibration.size();
+    res.splits[i].test_images = splits[i].test.size();
+    res.splits[i].calibration = detail::calibrate_split(splits[i], options);
+  });
+  progress("[" + dataset + "] calibrated " + std::to_string(splits.size()) + " splits (elapsed " + fmt(elapsed()) + " s)");
+
+  std::vector<std::pair<std::size_t, Method>> jobs;
+  for (std::size_t i = 0; i < splits.size(); ++i)
+    for (Method m : options.methods) jobs.emplace_back(i, m);
+  std::stable_sort(jobs.begin(), jobs.end(), [](const auto& a, const auto& b) {
+    return detail::method_cost(a.second) > detail::method_cost(b.second);
+  });
+  detail::parallel_for(jobs.size(), options.threads, [&](std::size_t j) {
+    const std::size_t i = jobs[j].first;
+    const Method m = jobs[j].second;
+    MethodSplitResult& out = res.splits[i].methods[std::size_t(m)];
+    detail::run_method(m, splits[i], i, res.splits[i].calibration, options, out);
+    progress("[" + dataset + "] " + splits[i].name + " " + method_name(m) + ": " + std::to_string(splits[i].test.size()) +
+             " instances in " + fmt(out.seconds) + " s (elapsed " + fmt(elapsed()) + " s)");
+  });
+  res.seconds = elapsed();
+  return res;
+}
+
+/// One point of the coverage-vs-eps figure: mean over splits of the cheap deterministic methods.
+struct CoveragePoint {
+  double epsilon = 0.0;
+  cp::MethodSummary paper_unit, pose_conformal;
+};
+
+/// eps = 0.05, 0.10, ..., 0.50 (paper-unit and ours-pose-conformal only).
+inline std::vector<CoveragePoint> coverage_sweep(const std::string& dataset, const std::vector<ev::ReplicaSplit>& splits,
+                                                 const EvaluationOptions& base) {
+  std::vector<CoveragePoint> out;
+  for (int k = 1; k <= 10; ++k) {
+    EvaluationOptions o = base;
+    o.epsilon = 0.05 * k;
+    o.methods = {Method::PaperUnit, Method::OursPoseConformal};
+    auto user_progress = base.progress;
+    o.progress = nullptr;
+    const EvaluationResult r = evaluate(dataset, splits, o);
+    CoveragePoint p;
+    p.epsilon = o.epsilon;
+    p.paper_unit = r.mean(Method::PaperUnit);
+    p.pose_conformal = r.mean(Method::OursPoseConformal);
+    out.push_back(p);
+    if (user_progress) {
+      std::ostringstream os;
+      os.precision(2);
+      os << "[" << dataset << "] coverage sweep eps = " << o.epsilon << " done (" << r.seconds << " s)";
+      user_progress(os.str());
+    }
+  }
+  return out;
+}
+
+}  // namespace cp_eval

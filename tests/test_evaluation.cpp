@@ -1,0 +1,380 @@
+// The evaluation behind `conformal-pose evaluate` (examples/evaluation/): coverage of the calibrated
+// methods against their finite-sample guarantees, results.json's exact schema, determinism.
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <filesystem>
+#include <fstream>
+#include <set>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include <catch2/catch.hpp>
+
+#include "test_util.hpp"
+
+#if !defined(CONFORMAL_POSE_HAVE_BASELINES) && defined(__has_include)
+#if __has_include(<libqhull_r/qhull_ra.h>)
+#define CONFORMAL_POSE_HAVE_BASELINES 1  // tests/CMakeLists.txt links conformal_pose::baselines when qhull is found
+#endif
+#endif
+
+#include "../examples/evaluation/methods.hpp"
+#include "../examples/evaluation/report.hpp"
+#include "../examples/evaluation/svg.hpp"
+
+namespace {
+
+namespace cp = conformal_pose;
+namespace ev = conformal_pose::evaluation;
+using cp_eval::Method;
+
+/// The first `objects` LM-O splits of a replica.
+std::vector<ev::ReplicaSplit> lmo_small(std::uint64_t seed, int cal, int test, std::size_t objects) {
+  std::vector<ev::ReplicaSplit> s = ev::make_lmo_replica(seed, cal, test);
+  s.resize(objects);
+  return s;
+}
+
+/// Beta(a, b) quantile by bisection on the regularized incomplete beta (monotone in x).
+double beta_quantile(double p, double a, double b) {
+  double lo = 0.0, hi = 1.0;
+  for (int i = 0; i < 200; ++i) {
+    const double mid = 0.5 * (lo + hi);
+    if (cp::regularized_incomplete_beta(a, b, mid) < p) lo = mid;
+    else hi = mid;
+  }
+  return 0.5 * (lo + hi);
+}
+
+/// Exact conformal rank for eps = 0.1 by integer arithmetic: ceil(9 (n+1) / 10).
+std::size_t rank_for_eps_0_1(std::size_t n) { return (9 * (n + 1) + 9) / 10; }
+
+/// One split's coverage event count X out of m, from a calibration of rank k among n scores.
+/// Split conformal with continuous scores: the coverage conditional on the calibration set is
+/// C ~ Beta(k, n + 1 - k) (Vovk 2012; Angelopoulos & Bates 2021, sec. 3.2), and X | C ~ Bin(m, C).
+struct SplitCount {
+  std::size_t X = 0, m = 0, k = 0, n = 0;
+};
+
+/// Per split, never flaky by construction: the 99.9% Clopper-Pearson interval of X/m must meet
+/// the central 99.9% interval of C. The chance of a false alarm is <= 0.002 per split.
+void check_split_consistent(const SplitCount& c, bool lower_only = false) {
+  const cp::BinomialInterval ci = cp::binomial_interval(c.X, c.m, 0.999);
+  const double a = double(c.k), b = double(c.n + 1 - c.k);
+  const double c_lo = beta_quantile(0.0005, a, b), c_hi = beta_quantile(0.9995, a, b);
+  INFO("X = " << c.X << " of m = " << c.m << ", rank " << c.k << " of n = " << c.n << "; CI [" << ci.lower << ", "
+              << ci.upper << "], conditional coverage band [" << c_lo << ", " << c_hi << "]");
+  CHECK(ci.upper >= c_lo);
+  if (!lower_only) CHECK(ci.lower <= c_hi);
+}
+
+/// Pooled over independent splits (each its own calibration set): T = sum X_j is a sum of
+/// beta-binomials, E[T] = sum m_j mu_j, Var[T] = sum m_j mu_j (1 - mu_j) (n_j + 1 + m_j) / (n_j + 2),
+/// mu_j = k_j / (n_j + 1). Accept |T - E| <= 4 sd (normal tail 6e-5). The band's half-width on the
+/// share scale is asserted < 0.03, so a coverage off by 0.05 cannot pass by luck.
+void check_pooled(const std::vector<SplitCount>& cs, bool lower_only = false) {
+  double T = 0, E = 0, V = 0, M = 0;
+  for (const SplitCount& c : cs) {
+    const double mu = double(c.k) / double(c.n + 1), m = double(c.m), n = double(c.n);
+    T += double(c.X);
+    E += m * mu;
+    V += m * mu * (1 - mu) * (n + 1 + m) / (n + 2);
+    M += m;
+  }
+  const double half = 4.0 * std::sqrt(V);
+  INFO("pooled share " << T / M << ", expected " << E / M << " +- " << half / M << " over " << cs.size() << " splits");
+  CHECK(half / M < 0.03);
+  CHECK(T >= E - half);
+  if (!lower_only) CHECK(T <= E + half);
+}
+
+std::size_t count_of(double share, std::size_t n) { return static_cast<std::size_t>(std::llround(share * double(n))); }
+
+cp_eval::EvaluationOptions deterministic_options(double eps = 0.1) {
+  cp_eval::EvaluationOptions o;
+  o.epsilon = eps;
+  o.methods = {Method::PaperUnit, Method::OursLinearized, Method::OursPoseConformal};
+  o.threads = 2;
+  return o;
+}
+
+/// Collects, per split, the counts of eta_kpt (keypoint rank) and of eta_R / eta_t of ours-pose-conformal.
+struct Pools {
+  std::vector<SplitCount> kpt_paper, kpt_mahalanobis, pose_R, pose_t;
+};
+
+void collect(const cp_eval::EvaluationResult& r, Pools& p) {
+  for (std::size_t s = 0; s < r.splits.size(); ++s) {
+    const auto& cal = r.splits[s].calibration;
+    const std::size_t m = r.splits[s].test_images, n = r.splits[s].calibration_images;
+    REQUIRE(cal.paper_det.n == n);
+    REQUIRE(cal.paper_det.rank == rank_for_eps_0_1(n));  // the exact rule, independently computed
+    REQUIRE(cal.mahalanobis.rank == rank_for_eps_0_1(n));
+    REQUIRE(cal.pose_euler);
+    REQUIRE(cal.pose_tangent);
+    REQUIRE(cal.pose_euler->rotation.rank == rank_for_eps_0_1(n));
+    REQUIRE(cal.pose_euler->translation.rank == rank_for_eps_0_1(n));
+    REQUIRE(cal.pose_euler->finite);
+    const cp::MethodSummary pu = r.summary(s, Method::PaperUnit);
+    const cp::MethodSummary li = r.summary(s, Method::OursLinearized);
+    const cp::MethodSummary pc = r.summary(s, Method::OursPoseConformal);
+    REQUIRE(pu.instances == m);
+    REQUIRE(pc.instances == m);
+    // ours-linearized and ours-pose-conformal share the Mahalanobis keypoint regions.
+    CHECK(li.eta_kpt == pc.eta_kpt);
+    CHECK(li.mean_radius_px == Approx(pc.mean_radius_px).epsilon(1e-12));
+    p.kpt_paper.push_back({count_of(pu.eta_kpt, m), m, cal.paper_det.rank, n});
+    p.kpt_mahalanobis.push_back({count_of(pc.eta_kpt, m), m, cal.mahalanobis.rank, n});
+    p.pose_R.push_back({count_of(pc.eta_R, m), m, cal.pose_euler->rotation.rank, n});
+    p.pose_t.push_back({count_of(pc.eta_t, m), m, cal.pose_euler->translation.rank, n});
+    // paper-unit: reported, no claim; only that it is a share of the same instances.
+    CHECK(pu.eta_R >= 0.0);
+    CHECK(pu.eta_R <= 1.0);
+    CHECK(pu.out_R + pu.out_t <= 2 * m);
+  }
+}
+
+void check_pools(const Pools& p) {
+  for (const auto& c : p.kpt_paper) check_split_consistent(c);
+  for (const auto& c : p.kpt_mahalanobis) check_split_consistent(c);
+  // Pose coverage: the guarantee is a lower bound (an Out region only lowers it).
+  for (const auto& c : p.pose_R) check_split_consistent(c, true);
+  for (const auto& c : p.pose_t) check_split_consistent(c, true);
+  check_pooled(p.kpt_paper);
+  check_pooled(p.kpt_mahalanobis);
+  check_pooled(p.pose_R, true);
+  check_pooled(p.pose_t, true);
+}
+
+}  // namespace
+
+TEST_CASE("LM-O replica: eta_kpt within the conformal band, pose-conformal eta_R, eta_t >= 1 - eps",
+          "[evaluation][statistics]") {
+  // 8 seeds x 2 objects x (200 calibration, 300 test): 16 independent calibration sets, 4800 instances.
+  Pools p;
+  const std::uint64_t base = cp_test::seed_from_test_name();
+  for (std::uint64_t i = 0; i < 8; ++i) {
+    const auto splits = lmo_small(base + i, 200, 300, 2);
+    collect(cp_eval::evaluate("lmo", splits, deterministic_options()), p);
+  }
+  check_pools(p);
+}
+
+TEST_CASE("SPEED replica: eta_kpt within the conformal band, pose-conformal eta_R, eta_t >= 1 - eps",
+          "[evaluation][statistics]") {
+  // 3 seeds x 6 folds x (200 calibration, 200 test): 18 calibration sets, 3600 instances.
+  Pools p;
+  const std::uint64_t base = cp_test::seed_from_test_name();
+  for (std::uint64_t i = 0; i < 3; ++i) {
+    const auto splits = ev::make_speed_replica(base + i, 2400, 6);
+    collect(cp_eval::evaluate("speed", splits, deterministic_options()), p);
+  }
+  check_pools(p);
+}
+
+TEST_CASE("the coverage checks have power: a wrong epsilon is detected", "[evaluation][statistics]") {
+  // Calibrating at eps = 0.15 while claiming 0.1 (a 0.05 shift) must fail the pooled eta_kpt band of 0.1.
+  const std::uint64_t base = cp_test::seed_from_test_name();
+  double T = 0, E = 0, V = 0, M = 0;
+  for (std::uint64_t i = 0; i < 8; ++i) {
+    const auto splits = lmo_small(base + i, 200, 300, 2);
+    cp_eval::EvaluationOptions o = deterministic_options(0.15);
+    o.methods = {Method::PaperUnit};
+    const auto r = cp_eval::evaluate("lmo", splits, o);
+    for (std::size_t s = 0; s < r.splits.size(); ++s) {
+      const std::size_t m = r.splits[s].test_images, n = r.splits[s].calibration_images;
+      const double mu = double(rank_for_eps_0_1(n)) / double(n + 1);
+      T += double(count_of(r.summary(s, Method::PaperUnit).eta_kpt, m));
+      E += double(m) * mu;
+      V += double(m) * mu * (1 - mu) * (double(n) + 1 + double(m)) / (double(n) + 2);
+      M += double(m);
+    }
+  }
+  INFO("pooled share " << T / M << " vs claimed " << E / M);
+  CHECK(T < E - 4.0 * std::sqrt(V));
+}
+
+#ifdef CONFORMAL_POSE_HAVE_BASELINES
+
+namespace {
+
+cp_eval::EvaluationOptions all_methods_small() {
+  cp_eval::EvaluationOptions o;
+  o.epsilon = 0.1;
+  o.seed = 7;
+  o.ransag_trials = 300;     // the names say 5000 / 1000; kept small for the sanitizer builds
+  o.monte_carlo_draws = 40;
+  return o;
+}
+
+/// results.json without the timings, which are the only thing allowed to differ between runs.
+cp_eval::ojson without_timings(cp_eval::ojson j) {
+  for (auto& [name, m] : j["methods"].items()) {
+    (void)name;
+    m["mean"].erase("us_per_instance");
+    for (auto& [obj, s] : m["per_object"].items()) {
+      (void)obj;
+      s.erase("us_per_instance");
+    }
+  }
+  return j;
+}
+
+}  // namespace
+
+TEST_CASE("results.json has exactly the documented keys", "[evaluation][json]") {
+  const auto splits = lmo_small(cp_test::seed_from_test_name(), 40, 6, 2);
+  const auto r = cp_eval::evaluate("lmo", splits, all_methods_small());
+  const cp_eval::ojson j = cp_eval::results_json(r);
+  const auto keys = [](const cp_eval::ojson& o) {
+    std::vector<std::string> k;
+    for (auto it = o.begin(); it != o.end(); ++it) k.push_back(it.key());
+    return k;
+  };
+  CHECK(keys(j) == std::vector<std::string>{"dataset", "epsilon", "seed", "simulated_detector", "methods"});
+  CHECK(j["dataset"] == "lmo");
+  CHECK(j["epsilon"] == 0.1);
+  CHECK(j["seed"] == splits.front().seed);
+  CHECK(j["simulated_detector"] == true);
+  CHECK(keys(j["methods"]) == std::vector<std::string>{"paper-unit", "ours-linearized", "ours-pose-conformal",
+                                                        "ransag-5000", "monte-carlo-1000"});
+  const std::vector<std::string> M{"acc", "eta_R", "eta_R_tangent", "eta_kpt", "eta_t", "instances", "mean_radius_px",
+                                   "out_R", "out_t", "us_per_instance", "V_R_1e3deg3", "V_t_1e-3m3"};
+  const auto sorted_keys = [&](const cp_eval::ojson& o) {
+    auto k = keys(o);
+    std::sort(k.begin(), k.end());
+    return k;
+  };
+  std::vector<std::string> M_sorted = M;
+  std::sort(M_sorted.begin(), M_sorted.end());
+  for (const auto& [name, m] : j["methods"].items()) {
+    INFO(name);
+    CHECK(keys(m) == std::vector<std::string>{"mean", "per_object"});
+    CHECK(sorted_keys(m["mean"]) == M_sorted);
+    CHECK(keys(m["per_object"]) == std::vector<std::string>{"ape", "can"});
+    for (const auto& [obj, s] : m["per_object"].items()) {
+      INFO(obj);
+      CHECK(sorted_keys(s) == M_sorted);
+      CHECK(s["instances"] == 6);
+      for (const char* share : {"acc", "eta_kpt", "eta_R", "eta_t", "eta_R_tangent"}) {
+        REQUIRE(s[share].is_number());
+        CHECK(s[share].get<double>() >= 0.0);
+        CHECK(s[share].get<double>() <= 1.0);
+      }
+      CHECK((s["V_R_1e3deg3"].is_null() || s["V_R_1e3deg3"].get<double>() > 0.0));
+      CHECK((s["V_t_1e-3m3"].is_null() || s["V_t_1e-3m3"].get<double>() > 0.0));
+      // A volume is null exactly when every region is Out.
+      CHECK(s["V_R_1e3deg3"].is_null() == (s["out_R"].get<std::size_t>() == 6));
+      CHECK(s["V_t_1e-3m3"].is_null() == (s["out_t"].get<std::size_t>() == 6));
+    }
+    CHECK(m["mean"]["instances"] == 12);
+  }
+  // RANSAG works on the paper-unit balls: the same keypoint columns.
+  for (std::size_t s = 0; s < 2; ++s) {
+    CHECK(r.summary(s, Method::Ransag).eta_kpt == r.summary(s, Method::PaperUnit).eta_kpt);
+    CHECK(r.summary(s, Method::Ransag).mean_radius_px == r.summary(s, Method::PaperUnit).mean_radius_px);
+  }
+}
+
+TEST_CASE("evaluation is deterministic for a seed, whatever the thread count", "[evaluation][determinism]") {
+  const auto splits = lmo_small(cp_test::seed_from_test_name(), 40, 5, 3);
+  cp_eval::EvaluationOptions o = all_methods_small();
+  o.threads = 2;
+  const auto a = without_timings(cp_eval::results_json(cp_eval::evaluate("lmo", splits, o)));
+  const auto b = without_timings(cp_eval::results_json(cp_eval::evaluate("lmo", splits, o)));
+  o.threads = 1;
+  const auto c = without_timings(cp_eval::results_json(cp_eval::evaluate("lmo", splits, o)));
+  CHECK(a.dump() == b.dump());
+  CHECK(a.dump() == c.dump());
+  // ...and the seed matters: the sampling methods see other draws.
+  o.seed = 8;
+  const auto d = without_timings(cp_eval::results_json(cp_eval::evaluate("lmo", splits, o)));
+  CHECK(a["methods"]["paper-unit"].dump() == d["methods"]["paper-unit"].dump());
+  CHECK(a["methods"]["ransag-5000"].dump() != d["methods"]["ransag-5000"].dump());
+}
+
+TEST_CASE("SPEED results are keyed by fold; report and figures name the simulated detector", "[evaluation][report]") {
+  const auto splits = ev::make_speed_replica(cp_test::seed_from_test_name(), 120, 6);
+  const auto r = cp_eval::evaluate("speed", splits, all_methods_small());
+  const cp_eval::ojson j = cp_eval::results_json(r);
+  std::vector<std::string> folds;
+  for (auto it = j["methods"]["paper-unit"]["per_object"].begin(); it != j["methods"]["paper-unit"]["per_object"].end();
+       ++it)
+    folds.push_back(it.key());
+  CHECK(folds == std::vector<std::string>{"fold0", "fold1", "fold2", "fold3", "fold4", "fold5"});
+
+  const std::string md = cp_eval::markdown_report(r);
+  CHECK(md.find("SIMULATED detector") != std::string::npos);
+  CHECK(md.find(r.detector.describe()) != std::string::npos);
+  CHECK(md.find("seed " + std::to_string(r.seed)) != std::string::npos);
+  for (Method m : r.methods) CHECK(md.find(std::string("| ") + cp_eval::method_name(m) + " |") != std::string::npos);
+
+  const std::string cdf = cp_eval::svg::cdf_rotation_volume(r);
+  const std::string box = cp_eval::svg::box_translation_volume(r);
+  for (const std::string* s : {&cdf, &box}) {
+    CHECK(s->rfind("<?xml", 0) == 0);
+    CHECK(s->find("</svg>") != std::string::npos);
+    CHECK(s->find("SIMULATED") != std::string::npos);
+  }
+  // One CDF curve per method and fold.
+  std::size_t lines = 0;
+  for (std::size_t pos = 0; (pos = cdf.find("<polyline", pos)) != std::string::npos; ++pos) ++lines;
+  CHECK(lines == r.methods.size() * r.splits.size());
+}
+
+#endif  // CONFORMAL_POSE_HAVE_BASELINES
+
+TEST_CASE("coverage sweep: eps 0.05 .. 0.5, coverage falls with eps", "[evaluation][report]") {
+  const auto splits = lmo_small(cp_test::seed_from_test_name(), 200, 100, 2);
+  const auto pts = cp_eval::coverage_sweep("lmo", splits, deterministic_options());
+  REQUIRE(pts.size() == 10);
+  for (std::size_t i = 0; i < pts.size(); ++i) CHECK(pts[i].epsilon == Approx(0.05 * double(i + 1)));
+  // Same test images, smaller eps = larger quantile = nested regions: eta_kpt cannot grow with eps.
+  for (std::size_t i = 1; i < pts.size(); ++i) {
+    CHECK(pts[i].paper_unit.eta_kpt <= pts[i - 1].paper_unit.eta_kpt);
+    CHECK(pts[i].pose_conformal.eta_kpt <= pts[i - 1].pose_conformal.eta_kpt);
+  }
+  const std::string s = cp_eval::svg::coverage_vs_epsilon(pts, "lmo", splits.front().seed);
+  CHECK(s.find("</svg>") != std::string::npos);
+  CHECK(s.find("pose-conformal eta_R") != std::string::npos);
+}
+
+TEST_CASE("write_files_atomically: all files or none", "[evaluation][report]") {
+  namespace fs = std::filesystem;
+  const fs::path dir = fs::temp_directory_path() / ("cp_eval_" + std::to_string(cp_test::seed_from_test_name()));
+  fs::remove_all(dir);
+  fs::create_directories(dir);
+  cp_eval::write_files_atomically({{dir / "a.json", "{}\n"}, {dir / "b.svg", "<svg/>\n"}});
+  std::ifstream a(dir / "a.json");
+  std::stringstream ss;
+  ss << a.rdbuf();
+  CHECK(ss.str() == "{}\n");
+  CHECK(fs::exists(dir / "b.svg"));
+  // The second target's directory does not exist: nothing new may appear, no temporary may stay.
+  CHECK_THROWS(cp_eval::write_files_atomically({{dir / "c.json", "x"}, {dir / "missing" / "d.svg", "y"}}));
+  CHECK_FALSE(fs::exists(dir / "c.json"));
+  CHECK_FALSE(fs::exists(dir / "c.json.tmp"));
+  std::size_t entries = 0;
+  for (const auto& e : fs::directory_iterator(dir)) {
+    (void)e;
+    ++entries;
+  }
+  CHECK(entries == 2);
+  fs::remove_all(dir);
+}
+
+TEST_CASE("evaluate rejects bad options", "[evaluation]") {
+  const auto splits = lmo_small(cp_test::seed_from_test_name(), 20, 2, 1);
+  cp_eval::EvaluationOptions o = deterministic_options();
+  o.epsilon = 1.0;
+  CHECK_THROWS_AS(cp_eval::evaluate("lmo", splits, o), cp::invalid_argument);
+  o = deterministic_options();
+  o.methods.clear();
+  CHECK_THROWS_AS(cp_eval::evaluate("lmo", splits, o), cp::invalid_argument);
+  CHECK_THROWS_AS(cp_eval::evaluate("lmo", {}, deterministic_options()), cp::invalid_argument);
+  auto no_test = splits;
+  no_test[0].test.clear();
+  CHECK_THROWS_AS(cp_eval::evaluate("lmo", no_test, deterministic_options()), cp::invalid_argument);
+}
