@@ -45,7 +45,8 @@ TEMPLATE_TEST_CASE("real duck instance: unit ellipsoids do not reach the baselin
   DeterministicPoseRegion<EulerZYX, TestType> est(cam, pts);
   const auto& r = est.estimate(balls);
   REQUIRE(r.ok());
-  REQUIRE(r.refine.gradient_norm < 1e-8);
+  // stationary by the refiner's relative test (pnp/refine.hpp), which the IFT accepted
+  REQUIRE(r.ift.gradient_norm <= 1e-10 * r.ift.gradient_scale);
   const Pose<double> avg = pose(d["baseline_average_pose"]);
   const Pose<double> worst_R = pose(d["baseline_worst_rotation_pose"]);
   const Pose<double> worst_t = pose(d["baseline_worst_translation_pose"]);
