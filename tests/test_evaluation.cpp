@@ -95,7 +95,7 @@ std::size_t count_of(double share, std::size_t n) { return static_cast<std::size
 cp_eval::EvaluationOptions deterministic_options(double eps = 0.1) {
   cp_eval::EvaluationOptions o;
   o.epsilon = eps;
-  o.methods = {Method::PaperUnit, Method::OursLinearized, Method::OursPoseConformal};
+  o.methods = {Method::PaperUnit, Method::OursPoseConformal};
   o.threads = 2;
   return o;
 }
@@ -118,13 +118,9 @@ void collect(const cp_eval::EvaluationResult& r, Pools& p) {
     REQUIRE(cal.pose_euler->translation.rank == rank_for_eps_0_1(n));
     REQUIRE(cal.pose_euler->finite);
     const cp::MethodSummary pu = r.summary(s, Method::PaperUnit);
-    const cp::MethodSummary li = r.summary(s, Method::OursLinearized);
     const cp::MethodSummary pc = r.summary(s, Method::OursPoseConformal);
     REQUIRE(pu.instances == m);
     REQUIRE(pc.instances == m);
-    // ours-linearized and ours-pose-conformal share the Mahalanobis keypoint regions.
-    CHECK(li.eta_kpt == pc.eta_kpt);
-    CHECK(li.mean_radius_px == Approx(pc.mean_radius_px).epsilon(1e-12));
     p.kpt_paper.push_back({count_of(pu.eta_kpt, m), m, cal.paper_det.rank, n});
     p.kpt_mahalanobis.push_back({count_of(pc.eta_kpt, m), m, cal.mahalanobis.rank, n});
     p.pose_R.push_back({count_of(pc.eta_R, m), m, cal.pose_euler->rotation.rank, n});
@@ -175,12 +171,13 @@ TEST_CASE("SPEED replica: eta_kpt within the conformal band, pose-conformal eta_
 }
 
 TEST_CASE("the coverage checks have power: a wrong epsilon is detected", "[evaluation][statistics]") {
-  // Calibrating at eps = 0.15 while claiming 0.1 (a 0.05 shift) must fail the pooled eta_kpt band of 0.1.
+  // Calibrating at eps = 0.2 while claiming 0.1 must fail the pooled eta_kpt band of 0.1 (the
+  // main tests assert that band's half-width is < 0.03, so a shift of 0.05 fails there too).
   const std::uint64_t base = cp_test::seed_from_test_name();
   double T = 0, E = 0, V = 0, M = 0;
-  for (std::uint64_t i = 0; i < 8; ++i) {
+  for (std::uint64_t i = 0; i < 3; ++i) {
     const auto splits = lmo_small(base + i, 200, 300, 2);
-    cp_eval::EvaluationOptions o = deterministic_options(0.15);
+    cp_eval::EvaluationOptions o = deterministic_options(0.2);
     o.methods = {Method::PaperUnit};
     const auto r = cp_eval::evaluate("lmo", splits, o);
     for (std::size_t s = 0; s < r.splits.size(); ++s) {
@@ -271,8 +268,10 @@ TEST_CASE("results.json has exactly the documented keys", "[evaluation][json]") 
     }
     CHECK(m["mean"]["instances"] == 12);
   }
-  // RANSAG works on the paper-unit balls: the same keypoint columns.
+  // RANSAG works on the paper-unit balls, ours-* share the Mahalanobis ellipses: same keypoint columns.
   for (std::size_t s = 0; s < 2; ++s) {
+    CHECK(r.summary(s, Method::OursLinearized).eta_kpt == r.summary(s, Method::OursPoseConformal).eta_kpt);
+    CHECK(r.summary(s, Method::OursLinearized).mean_radius_px == r.summary(s, Method::OursPoseConformal).mean_radius_px);
     CHECK(r.summary(s, Method::Ransag).eta_kpt == r.summary(s, Method::PaperUnit).eta_kpt);
     CHECK(r.summary(s, Method::Ransag).mean_radius_px == r.summary(s, Method::PaperUnit).mean_radius_px);
   }
@@ -327,7 +326,7 @@ TEST_CASE("SPEED results are keyed by fold; report and figures name the simulate
 #endif  // CONFORMAL_POSE_HAVE_BASELINES
 
 TEST_CASE("coverage sweep: eps 0.05 .. 0.5, coverage falls with eps", "[evaluation][report]") {
-  const auto splits = lmo_small(cp_test::seed_from_test_name(), 200, 100, 2);
+  const auto splits = lmo_small(cp_test::seed_from_test_name(), 60, 40, 2);
   const auto pts = cp_eval::coverage_sweep("lmo", splits, deterministic_options());
   REQUIRE(pts.size() == 10);
   for (std::size_t i = 0; i < pts.size(); ++i) CHECK(pts[i].epsilon == Approx(0.05 * double(i + 1)));

@@ -174,15 +174,14 @@ inline std::string cdf_rotation_volume(const EvaluationResult& r) {
       std::vector<double> v = r.at(s, r.methods[p]).rotation_volume_deg3;
       const double n = double(v.size());
       std::sort(v.begin(), v.end());
+      // Sampled once per pixel column: exact at the figure's resolution, and small files for 10^4 instances.
       std::vector<std::pair<double, double>> pts;
-      pts.emplace_back(pn.px(lo), pn.py(0));
-      for (std::size_t i = 0; i < v.size(); ++i) {
-        if (!std::isfinite(v[i])) break;
-        const double lx = v[i] > 0.0 ? std::max(lo, std::log10(v[i])) : lo;
-        pts.emplace_back(pn.px(lx), pn.py(double(i) / n));
-        pts.emplace_back(pn.px(lx), pn.py(double(i + 1) / n));
+      const int columns = static_cast<int>(pn.w);
+      for (int c = 0; c <= columns; ++c) {
+        const double lx = lo + (hi - lo) * double(c) / double(columns);
+        const double share = double(std::upper_bound(v.begin(), v.end(), std::pow(10.0, lx)) - v.begin()) / n;
+        pts.emplace_back(pn.px(lx), pn.py(share));
       }
-      pts.emplace_back(pn.px(hi), pts.back().second);
       d.polyline(pts, color(s), 1.3);
     }
   }
