@@ -305,7 +305,7 @@ TEST_CASE("epnp float instantiation recovers the pose at float precision", "[epn
   CHECK(errors.back() < 1e-3);
 }
 
-TEST_CASE("epnp helpers: Jacobi eigen-decomposition and the det-corrected polar rotation", "[epnp]") {
+TEST_CASE("epnp helpers: Jacobi eigen-decomposition and the det-corrected rigid-fit rotation", "[epnp]") {
   auto rng = cp_test::rng_for_test();
   std::normal_distribution<double> g(0.0, 1.0);
   for (int s = 0; s < 200; ++s) {
@@ -319,7 +319,7 @@ TEST_CASE("epnp helpers: Jacobi eigen-decomposition and the det-corrected polar 
     CHECK(cp_test::near(vectors.transpose() * vectors, Eigen::Matrix4d::Identity(), 1e-12));
     for (int i = 0; i < 3; ++i) CHECK(values(i) <= values(i + 1));
 
-    // Full rank with either determinant sign, and rank 2 (coplanar points): the Newton polar
+    // Full rank with either determinant sign, and rank 2 (coplanar points): Horn's quaternion
     // path must give the SVD's det-corrected answer (so3.hpp's project_to_so3).
     Eigen::Matrix3d H;
     for (int i = 0; i < 9; ++i) H(i) = g(rng);

@@ -16,11 +16,17 @@
 /// depths Z the least-squares X, Y are X = G^-1 Hu Z, Y = G^-1 Hv Z, Hu = sum w_i^2 u_i a_i a_i^T
 /// (independent of K). The reduced C x C form S(Z) = min_{X,Y} |M x|^2 and the norm
 /// N(Z) = |x|^2 give the generalised eigenproblem S z = mu N z, whose eigenvectors are the paper's
-/// v_k up to O(mu / lambda_min(G fx^2)) (~1e-5 at 1 px noise; exact without noise).
+/// v_k up to O(mu / lambda_min(G fx^2)) (exact without noise; with the 12 x 12 eigenvectors
+/// swapped in, the mean errors over 1000 noisy scenes agreed to 3 digits).
 /// Then the paper's sec. 3.3: the betas for N = 1..4 (1..3 planar) from the control-point
 /// distances |c^c_j - c^c_k| = |c_j - c_k| (linearised), a few Gauss-Newton steps on the betas
 /// (sec. 3.4), and the rigid fit of the camera points to the object points (closest rotation,
 /// det +1); the candidate with the least (weighted) reprojection error is returned.
+/// Beyond the paper: a candidate whose control tetrahedron came out mirrored restarts from the
+/// depth-reversed configuration (the weak-perspective Necker ambiguity, see below), candidates
+/// that fall into an already-found minimum stop early, and with exactly four non-coplanar points
+/// (where the distances alone must fix the pose and Gauss-Newton crawls) the P3P of three of them
+/// joins the candidates.
 #pragma once
 
 #include <array>
@@ -111,10 +117,11 @@ void symmetric_eigen_jacobi(const Eigen::Matrix<Scalar, D, D>& A_in, Eigen::Matr
           continue;
         }
         rotated = true;
-        const Scalar theta = (a[q][q] - a[p][p]) / (Scalar(2) * apq);
-        const Scalar t = abs(theta) > Scalar(1e15) ? Scalar(0.5) / theta
-                                                   : (theta >= Scalar(0) ? Scalar(1) : Scalar(-1)) /
-                                                         (abs(theta) + sqrt(Scalar(1) + theta * theta));
+        // t = tan of the rotation angle = sign(th) / (|th| + sqrt(1 + th^2)), th = (a_qq - a_pp) / (2 a_pq),
+        // multiplied through by |2 a_pq|: one division and one root fewer on the critical path.
+        const Scalar diff = a[q][q] - a[p][p];
+        const Scalar t = (diff >= Scalar(0) ? Scalar(2) : Scalar(-2)) * apq /
+                         (abs(diff) + sqrt(diff * diff + Scalar(4) * apq * apq));
         const Scalar c = Scalar(1) / sqrt(Scalar(1) + t * t), s = t * c;
         a[p][p] -= t * apq;
         a[q][q] += t * apq;
@@ -292,11 +299,21 @@ struct BetaSystem {
 
   /// Gauss-Newton on r_p(beta) = beta^T Gr_p beta - rho_p (paper sec. 3.4), keeping the best
   /// iterate: a step that does not lower the residual ends the iteration, as does a step below
-  /// `step_tolerance` relative to beta.
-  void gauss_newton(VecC& beta, int iterations, Scalar step_tolerance) const {
+  /// `step_tolerance` relative to beta. An iterate within `merge_tolerance` (relative) of one of
+  /// the `n_known` minima already found (or its negative, the same solution) is in that
+  /// minimum's basin: beta becomes that minimum and the return value is true.
+  bool gauss_newton(VecC& beta, int iterations, Scalar step_tolerance, const VecC* known, int n_known,
+                    Scalar merge_tolerance) const {
     VecC best = beta;
     Scalar best_err = std::numeric_limits<Scalar>::infinity();
     for (int it = 0; it <= iterations; ++it) {
+      for (int k = 0; k < n_known; ++k) {
+        const Scalar tol2 = merge_tolerance * merge_tolerance * known[k].squaredNorm();
+        if ((beta - known[k]).squaredNorm() <= tol2 || (beta + known[k]).squaredNorm() <= tol2) {
+          beta = known[k];
+          return true;
+        }
+      }
       Eigen::Matrix<Scalar, C, C> JtJ = Eigen::Matrix<Scalar, C, C>::Zero();
       VecC Jtr = VecC::Zero();
       Scalar err = Scalar(0);
@@ -309,18 +326,19 @@ struct BetaSystem {
       }
       if (!(err < best_err)) {
         beta = best;
-        return;
+        return false;
       }
       best = beta;
       best_err = err;
-      if (it == iterations) return;
+      if (it == iterations) return false;
       // J = 2 G: (J^T J) s = J^T r  <=>  (G^T G) s = G^T r / 2
       VecC step;
-      if (!solve_spd<Scalar, C>(JtJ, Jtr, step)) return;
+      if (!solve_spd<Scalar, C>(JtJ, Jtr, step)) return false;
       step *= Scalar(0.5);
       beta -= step;
-      if (step.squaredNorm() <= step_tolerance * step_tolerance * beta.squaredNorm()) return;  // converged
+      if (step.squaredNorm() <= step_tolerance * step_tolerance * beta.squaredNorm()) return false;  // converged
     }
+    return false;
   }
 };
 
@@ -363,26 +381,49 @@ EpnpResult<Scalar> epnp_with_control_points(const PinholeCamera<Scalar>& cam, co
     to_alpha.row(k) = axes.col(k).transpose() / s_k;
     ctrl_obj.col(k + 1) = centroid + s_k * axes.col(k);
   }
-  auto alpha_of = [&](const Vec3& p) {
-    VecC a;
-    a.template tail<A>() = to_alpha * (p - centroid);
-    a(0) = Scalar(1) - a.template tail<A>().sum();
-    return a;
-  };
-  auto normalized_of = [&](const Eigen::Matrix<Scalar, 2, 1>& px) { return cam.unproject(px); };
 
-  // Pass 1: G, Hu, Hv.
-  MatC G = MatC::Zero(), Hu = MatC::Zero(), Hv = MatC::Zero();
+  // One pass over the points: the weighted moments of a_i a_i^T with 1, u, v, uu, uv, vv
+  // (upper triangles, plain arrays: Eigen's 4-vectors here stall on store forwarding).
+  constexpr int NT = C * (C + 1) / 2;
+  Scalar mG[NT] = {}, mU[NT] = {}, mV[NT] = {}, mUU[NT] = {}, mUV[NT] = {}, mVV[NT] = {};
+  const Scalar ifx = Scalar(1) / cam.fx(), ify = Scalar(1) / cam.fy(), sk = cam.skew();
+  Scalar ta[A][3];
+  for (int k = 0; k < A; ++k)
+    for (int c = 0; c < 3; ++c) ta[k][c] = to_alpha(k, c);
   for (std::size_t i = 0; i < n; ++i) {
     const Scalar w2 = weights ? weights[i] * weights[i] : Scalar(1);
     if (w2 == Scalar(0)) continue;
-    const VecC a = alpha_of(points[i]);
-    const Eigen::Matrix<Scalar, 2, 1> uv = normalized_of(pixels[i]);
-    const MatC aa = w2 * (a * a.transpose());
-    G += aa;
-    Hu += uv(0) * aa;
-    Hv += uv(1) * aa;
+    const Scalar dx = points[i](0) - centroid(0), dy = points[i](1) - centroid(1), dz = points[i](2) - centroid(2);
+    Scalar a[C];
+    a[0] = Scalar(1);
+    for (int k = 0; k < A; ++k) {
+      a[k + 1] = ta[k][0] * dx + ta[k][1] * dy + ta[k][2] * dz;
+      a[0] -= a[k + 1];
+    }
+    const Scalar v = (pixels[i](1) - cam.cy()) * ify;  // cam.unproject, inlined
+    const Scalar u = (pixels[i](0) - cam.cx() - sk * v) * ifx;
+    int e = 0;
+    for (int r = 0; r < C; ++r) {
+      const Scalar wr = w2 * a[r];
+      for (int c = r; c < C; ++c, ++e) {
+        const Scalar g = wr * a[c], gu = u * g, gv = v * g;
+        mG[e] += g;
+        mU[e] += gu;
+        mV[e] += gv;
+        mUU[e] += u * gu;
+        mUV[e] += u * gv;
+        mVV[e] += v * gv;
+      }
+    }
   }
+  auto unpack = [](const Scalar* m) {
+    MatC M;
+    int e = 0;
+    for (int r = 0; r < C; ++r)
+      for (int c = r; c < C; ++c, ++e) M(r, c) = M(c, r) = m[e];
+    return M;
+  };
+  const MatC G = unpack(mG), Hu = unpack(mU), Hv = unpack(mV);
   // G must be well conditioned: the weighted points have to span the control frame.
   const Scalar g_scale = G.trace() / Scalar(C);
   if (!(G.determinant() > Scalar(1e4) * eps * std::pow(g_scale, C))) {
@@ -393,19 +434,15 @@ EpnpResult<Scalar> epnp_with_control_points(const PinholeCamera<Scalar>& cam, co
   const MatC G_inv = G.inverse();
   const MatC Au = G_inv * Hu, Av = G_inv * Hv;
 
-  // Pass 2: the reduced form S from the residual rows themselves (no cancellation).
-  MatC S = MatC::Zero();
-  const Scalar fx = cam.fx(), fy = cam.fy(), sk = cam.skew();
-  for (std::size_t i = 0; i < n; ++i) {
-    const Scalar w2 = weights ? weights[i] * weights[i] : Scalar(1);
-    if (w2 == Scalar(0)) continue;
-    const VecC a = alpha_of(points[i]);
-    const Eigen::Matrix<Scalar, 2, 1> uv = normalized_of(pixels[i]);
-    const VecC ru = Au.transpose() * a - uv(0) * a;  // X_i - u_i Z_i as a row acting on Z
-    const VecC rv = Av.transpose() * a - uv(1) * a;
-    const VecC row_u = fx * ru + sk * rv, row_v = fy * rv;
-    S.noalias() += w2 * (row_u * row_u.transpose() + row_v * row_v.transpose());
-  }
+  // Reduced form: with e_u = X_i - u_i Z_i = a_i^T (Au - u_i) z (and e_v alike), the pixel
+  // residuals are fx e_u + s e_v and fy e_v, so S = fx^2 Suu + fx s (Suv + Suv^T) + (s^2 + fy^2) Svv
+  // with the Schur complements Suu = Quu - Hu G^-1 Hu, Suv = Quv - Hu G^-1 Hv, Svv = Qvv - Hv G^-1 Hv.
+  // Rounding in the subtraction perturbs the eigenvectors by eps |Q| / (eigenvalue gap), small
+  // for a 0.1 m object at 1 m (exact scenes come out to 1e-14); besides, the Gauss-Newton on the
+  // distances works in the full z space, so the eigenvectors only seed it.
+  const MatC Suu = unpack(mUU) - Hu * Au, Suv = unpack(mUV) - Hu * Av, Svv = unpack(mVV) - Hv * Av;
+  const Scalar fx = cam.fx(), fy = cam.fy();
+  const MatC S = fx * fx * Suu + fx * sk * (Suv + Suv.transpose()) + (sk * sk + fy * fy) * Svv;
 
   // Generalised eigenproblem S z = mu N z, N = I + Au^T Au + Av^T Av (|x|^2 for x(z)).
   const MatC Nrm = MatC::Identity() + Au.transpose() * Au + Av.transpose() * Av;
@@ -530,10 +567,18 @@ EpnpResult<Scalar> epnp_with_control_points(const PinholeCamera<Scalar>& cam, co
   };
   std::array<Eigen::Matrix<Scalar, 3, C>, C> done;
   int n_done = 0;
+  // Minima found so far; a later candidate whose iterate comes within 1e-3 (relative) of one is
+  // in the same basin and would only converge to it again (distinct minima, e.g. the mirror
+  // solutions below, lie 1e-1 apart). This halves the Gauss-Newton work at N >= 6.
+  std::array<VecC, 2 * C> minima;
+  int n_minima = 0;
+  const Scalar merge = Scalar(1e-3);
   for (int N = 0; N < C; ++N) {
     VecC beta = candidates[static_cast<std::size_t>(N)];
     if (!all_finite(beta)) continue;
-    sys.gauss_newton(beta, opt.gauss_newton_iterations, opt.gauss_newton_step_tolerance);
+    if (sys.gauss_newton(beta, opt.gauss_newton_iterations, opt.gauss_newton_step_tolerance, minima.data(), n_minima, merge))
+      continue;
+    minima[static_cast<std::size_t>(n_minima++)] = beta;
     Eigen::Matrix<Scalar, 3, C> ctrl_cam = control_points_of(beta);
     if constexpr (C == 4) {
       // The six distances fix the control tetrahedron only up to reflection, and under weak
@@ -546,7 +591,10 @@ EpnpResult<Scalar> epnp_with_control_points(const PinholeCamera<Scalar>& cam, co
         const VecC z = Z * beta;
         const VecC z_flip = VecC::Constant(Scalar(2) * z(0)) - z;
         VecC beta_flip = Qv.transpose() * (llt.matrixL().transpose() * z_flip);
-        sys.gauss_newton(beta_flip, opt.gauss_newton_iterations, opt.gauss_newton_step_tolerance);
+        if (sys.gauss_newton(beta_flip, opt.gauss_newton_iterations, opt.gauss_newton_step_tolerance, minima.data(),
+                             n_minima, merge))
+          continue;  // its mirror was found (and scored) already
+        minima[static_cast<std::size_t>(n_minima++)] = beta_flip;
         const Eigen::Matrix<Scalar, 3, C> ctrl_flip = control_points_of(beta_flip);
         if (all_finite(ctrl_flip) && same_handedness(ctrl_flip)) ctrl_cam = ctrl_flip;
       }
