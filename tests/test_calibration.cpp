@@ -197,7 +197,7 @@ struct NotAScore {
 };
 }  // namespace
 
-TEST_CASE("a user score plugs into the calibrator; the contract trait rejects a broken one", "[scores]") {
+TEST_CASE("a user score plugs into the calibrator, the contract trait rejects a broken one", "[scores]") {
   STATIC_REQUIRE(is_nonconformity_score<TraceScore>::value);
   STATIC_REQUIRE(is_nonconformity_score<MahalanobisScore>::value);
   STATIC_REQUIRE_FALSE(is_nonconformity_score<NotAScore>::value);
@@ -213,7 +213,7 @@ TEST_CASE("a user score plugs into the calibrator; the contract trait rejects a 
   REQUIRE(std::count_if(s.begin(), s.end(), [&](double v) { return v <= q.quantile; }) >= 90);
 }
 
-TEST_CASE("coverage by simulation lies in the binomial band around [1-eps, 1-eps+1/(n+1))", "[calibration][coverage]") {
+TEST_CASE("coverage by simulation lies in the binomial band around 1-eps to 1-eps+1/(n+1)", "[calibration][coverage]") {
   // One fresh calibration set and one fresh test instance per repetition: the covered indicators
   // are then i.i.d. Bernoulli with p = rank/(n+1) in the guaranteed band.
   SyntheticDetector det;
@@ -248,7 +248,7 @@ TEST_CASE("coverage by simulation lies in the binomial band around [1-eps, 1-eps
   run(ScaleNormalizedScore{}, 20, 0.1);
 }
 
-TEST_CASE("infinite quantile gives whole-plane regions; radius cap", "[calibration]") {
+TEST_CASE("infinite quantile gives whole-plane regions, radius cap", "[calibration]") {
   const KeypointGaussian<double> p(Eigen::Vector2d(1, 2), Eigen::Matrix2d::Identity() * 4.0);
   const auto q = conformal_quantile(std::vector<double>{1.0, 2.0, 3.0}, 0.1);  // rank 4 > 3
   REQUIRE_FALSE(q.finite);
@@ -298,4 +298,61 @@ TEST_CASE("bad input throws conformal_pose::invalid_argument naming the problem"
   REQUIRE_THROWS_WITH(c.calibrate({a, b}), Contains("keypoints"));
   REQUIRE_THROWS_WITH(KeypointRegion<double>::ball(m, -1.0), Contains("radius"));
   REQUIRE_THROWS_WITH(KeypointCalibrator<MahalanobisScore>::regions(a.predictions, double(NAN)), Contains("NaN"));
+}
+
+// Regressions found by fuzz/fuzz_core_calibration.cpp (inputs in tests/fuzz_corpus/fuzz_core_calibration/).
+TEST_CASE("fuzz: a ball whose shape r^2 I is not representable is refused, not NaN membership", "[keypoints][fuzz]") {
+  const Eigen::Vector2d c(320.0, 240.0);
+  // r^2 = inf: every membership test was NaN, so the centre itself was "outside".
+  CHECK_THROWS_AS(KeypointRegion<double>::ball(c, 1e200), conformal_pose::invalid_argument);
+  // r^2 = 0 (underflow): a division by zero in the membership test.
+  CHECK_THROWS_AS(KeypointRegion<double>::ball(c, 1e-200), conformal_pose::invalid_argument);
+  // Large but representable: the centre is inside, a point 2 radii away is not.
+  const auto k = KeypointRegion<double>::ball(c, 1e60);
+  CHECK(k.contains(c));
+  CHECK_FALSE(k.contains(c + Eigen::Vector2d(2e60, 0.0)));
+  CHECK(k.max_radius() == Approx(1e60));
+  CHECK(k.equivalent_radius() == Approx(1e60));
+  // A radius cap outside the range is refused too.
+  auto u = KeypointRegion<double>::unbounded(c, RegionShape::Ball);
+  CHECK_THROWS_AS(u.cap_radius(1e200), conformal_pose::invalid_argument);
+}
+
+TEST_CASE("fuzz: a covariance whose determinant over/underflows is refused", "[keypoints][fuzz]") {
+  const Eigen::Vector2d m(0.0, 0.0);
+  CHECK_THROWS_AS(KeypointGaussian<double>(m, Eigen::Matrix2d::Identity() * 1e200), conformal_pose::invalid_argument);
+  CHECK_THROWS_AS(KeypointGaussian<double>(m, Eigen::Matrix2d::Identity() * 1e-160), conformal_pose::invalid_argument);
+  Eigen::Matrix2d S;
+  S << 1e300, 0.0, 0.0, 1e-310;  // det 1e-10, but the inverse's entry 1e310 overflows
+  CHECK_THROWS_AS(KeypointGaussian<double>(m, S), conformal_pose::invalid_argument);
+  S << 1e150, 0.0, 0.0, 1e-150;  // det 1, inverse finite: fine
+  CHECK_NOTHROW(KeypointGaussian<double>(m, S));
+}
+
+TEST_CASE("fuzz: Mahalanobis score of a distant keypoint is large, not NaN read as 0", "[scores][fuzz]") {
+  Eigen::Matrix2d S;
+  S << 1.0, 0.5, 0.5, 1.0;
+  const KeypointGaussian<double> g(Eigen::Vector2d::Zero(), S);
+  const Eigen::Vector2d far(1e200, 1e200);
+  // The adjugate form gave S11 d0^2 - 2 S01 d0 d1 + S00 d1^2 = inf - inf = NaN, clamped to 0.
+  const double s = MahalanobisScore::score(g, far);
+  // d^T S^-1 d for d = a (1, 1): 2 a^2 / (1 + 0.5) -> sqrt(4/3) a.
+  CHECK(s == Approx(std::sqrt(4.0 / 3.0) * 1e200).epsilon(1e-12));
+  const auto k = MahalanobisScore::region(g, 3.0);
+  CHECK_FALSE(k.contains(far));
+  CHECK(k.mahalanobis_squared(Eigen::Vector2d(1.0, 1.0)) == Approx(4.0 / 3.0 / 9.0));
+  // The ball scores divide before the norm: |d| = 1.4e308 overflows, |d| / sqrt(det) does not.
+  const KeypointGaussian<double> wide(Eigen::Vector2d::Zero(), Eigen::Matrix2d::Identity() * 1e100);
+  const Eigen::Vector2d huge(1e308, 1e308);
+  CHECK(PaperDetScore::score(wide, huge) == Approx(std::sqrt(2.0) * 1e208).epsilon(1e-12));
+  CHECK(EuclideanScore::score(wide, Eigen::Vector2d(1e200, 1e200)) == Approx(std::sqrt(2.0) * 1e200).epsilon(1e-12));
+}
+
+TEST_CASE("fuzz: conformal_rank refuses n >= 2^53 instead of returning a rank above n + 1", "[calibration][fuzz]") {
+  // n = 15333583363383131652, eps = 1e-150 returned k = 15333583363383132160 > n + 1.
+  CHECK_THROWS_AS(conformal_rank(std::size_t(15333583363383131652ull), 1e-150), conformal_pose::invalid_argument);
+  CHECK_THROWS_AS(conformal_rank(~std::size_t(0), 0.5, QuantileRule::Paper), conformal_pose::invalid_argument);
+  const std::size_t big = (std::size_t(1) << 53) - 2;  // n + 1 = 2^53 - 1, exact in double
+  CHECK(conformal_rank(big, 1e-150) == big + 1);
+  CHECK(conformal_rank(big, 0.5) == (big + 1) / 2 + 1);
 }

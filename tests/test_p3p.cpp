@@ -349,3 +349,29 @@ TEST_CASE("p3p float instantiation recovers the ground truth at float precision"
   CHECK(to_gt.back() < 1e-3);
   CHECK(to_double.back() < 1e-3);
 }
+
+TEST_CASE("solve_p3p returns only rotations, even for extreme side ratios", "[p3p][fuzz]") {
+  // Regression (fuzz_core_pose, tests/fuzz_corpus/fuzz_core_pose/regression_p3p_far_point_not_rotation):
+  // two points 5 cm apart and one 10 m to 1e10 m away, arbitrary rays. The residual acceptance test
+  // is relative to the longest side, so it used to admit depths that do not fit the short sides and
+  // returned Y X^-1 with |R^T R - I| up to 1e5 (about half of all solutions here).
+  auto rng = cp_test::rng_for_test();
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  int solutions = 0, not_rotation = 0;
+  for (int trial = 0; trial < 3000; ++trial) {
+    const std::array<Vec3, 3> X{Vec3(0.05 * u(rng), 0.05 * u(rng), 0.05 * u(rng)),
+                                Vec3(0.05 * u(rng), 0.05 * u(rng), 0.05 * u(rng)),
+                                Vec3(0.05 * u(rng), 0.05 * u(rng), std::pow(10.0, 1.0 + 9.0 * std::abs(u(rng))))};
+    std::array<Vec3, 3> y;
+    for (Vec3& r : y) r = Vec3(0.3 * u(rng), 0.3 * u(rng), 1.0).normalized();
+    std::array<cp::Pose<double>, 4> sols;
+    const int n = cp::solve_p3p(y, X, sols);
+    for (int k = 0; k < n; ++k) {
+      ++solutions;
+      const double orth = (sols[k].R.transpose() * sols[k].R - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff();
+      if (!(orth < 1e-6 && sols[k].R.determinant() > 0.0)) ++not_rotation;
+    }
+  }
+  CHECK(solutions > 100);  // the scenes do have solutions: the check below is not vacuous
+  CHECK(not_rotation == 0);
+}

@@ -16,3 +16,6 @@ cmake -S . -B build-asan -DCONFORMAL_POSE_SANITIZE=ON -DCONFORMAL_POSE_BUILD_BEN
 cmake --build build-asan -j"$jobs"
 (cd build-asan && ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
    ctest --output-on-failure -j"$jobs" -E 'consumer_')
+
+# libFuzzer targets (clang-14, ASan + UBSan): regression corpus, then 45 s of fuzzing per target.
+bash tools/run-fuzz.sh 45

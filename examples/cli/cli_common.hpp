@@ -4,6 +4,8 @@
 #pragma once
 
 #include <cmath>
+#include <iostream>
+#include <iterator>
 #include <map>
 #include <optional>
 #include <stdexcept>
@@ -228,7 +230,12 @@ inline conformal_pose::QuantileRule rule_option(const Args& a) {
                                                                     : conformal_pose::QuantileRule::Paper;
 }
 
-std::string read_stdin();
+/// All of stdin; an error when it holds only whitespace.
+inline std::string read_stdin() {
+  std::string s((std::istreambuf_iterator<char>(std::cin)), std::istreambuf_iterator<char>());
+  if (s.find_first_not_of(" \t\r\n") == std::string::npos) throw CliError("stdin: empty input, expected a JSON object");
+  return s;
+}
 
 /// A subcommand reads stdin, writes its whole JSON answer to stdout at the end, and throws
 /// CliError (or conformal_pose::invalid_argument) on bad input. argv[0] is the subcommand.

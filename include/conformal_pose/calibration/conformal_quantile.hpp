@@ -61,6 +61,9 @@ inline void check_epsilon(double eps) {
 inline std::size_t conformal_rank(std::size_t n, double epsilon, QuantileRule rule = QuantileRule::Exact) {
   detail::check_epsilon(epsilon);
   if (n == 0) detail::throw_invalid("calibration set is empty (n = 0)");
+  // The rank arithmetic is in double: exact for n + 1 <= 2^53 only. Beyond, (n+1)(1-eps) rounds and
+  // the rank could exceed n + 1 (or overflow size_t). No calibration set is that large.
+  if (n >= (std::size_t(1) << 53)) detail::throw_invalid("calibration set too large for exact ranks (n >= 2^53)", n);
   const double n1 = static_cast<double>(n) + 1.0;
   if (rule == QuantileRule::Exact) {
     // (n+1)(1-eps) = (n+1) - (n+1) eps: the second form keeps eps's digits.

@@ -2,7 +2,10 @@
 /// A keypoint predictor's output for one keypoint: a 2D Gaussian (mean, covariance) in pixels.
 #pragma once
 
+#include <cmath>
+#include <limits>
 #include <string>
+#include <type_traits>
 #include <vector>
 
 #include <Eigen/Core>
@@ -25,6 +28,40 @@ void check_spd2(const Eigen::Matrix<Scalar, 2, 2>& cov, const std::string& what)
   const Scalar det = cov(0, 0) * cov(1, 1) - cov(0, 1) * cov(1, 0);
   if (!(cov(0, 0) > Scalar(0)) || !(det > Scalar(0)))
     throw_invalid(what + " is not positive definite (determinant " + to_string(det) + ")", cov(0, 0));
+  // Downstream code divides by det (W = Sigma^-1, Mahalanobis forms) and takes its roots (radii):
+  // a determinant that overflowed, or underflowed below the normal range, or an inverse with
+  // an infinite entry, would turn into silent infinities, zeros and NaNs there.
+  if (!std::isfinite(static_cast<double>(det)) || !(det >= std::numeric_limits<Scalar>::min()) ||
+      !std::isfinite(static_cast<double>(scale / det)))
+    throw_invalid(what + " is outside the floating-point range (determinant " + to_string(det) +
+                      ", largest entry " + to_string(scale) + ")",
+                  det);
+}
+
+/// L^-1 d for the Cholesky factor S = L L^T of an SPD 2x2 S: |L^-1 d|^2 = d^T S^-1 d without the
+/// overflow of the adjugate form (S11 d0^2 - 2 S01 d0 d1 + S00 d1^2, which turns into inf - inf = NaN
+/// for a distant d) and without dividing by det.
+template <class Scalar>
+Eigen::Matrix<Scalar, 2, 1> whiten2(const Eigen::Matrix<Scalar, 2, 2>& S, const Eigen::Matrix<Scalar, 2, 1>& d) {
+  using std::sqrt;
+  const Scalar l00 = sqrt(S(0, 0));
+  const Scalar l10 = S(0, 1) / l00;
+  const Scalar r = S(1, 1) - l10 * l10;
+  const Scalar l11 = sqrt(r > Scalar(0) ? r : Scalar(0));
+  const Scalar y0 = d(0) / l00;
+  return Eigen::Matrix<Scalar, 2, 1>(y0, (d(1) - l10 * y0) / l11);
+}
+
+/// sqrt(a^2 + b^2) without overflow or underflow of the squares (std::hypot for double and float,
+/// the plain formula for other scalars such as autodiff types).
+template <class Scalar>
+Scalar hypot2(const Scalar& a, const Scalar& b) {
+  if constexpr (std::is_floating_point<Scalar>::value) {
+    return std::hypot(a, b);
+  } else {
+    using std::sqrt;
+    return sqrt(a * a + b * b);
+  }
 }
 
 }  // namespace detail

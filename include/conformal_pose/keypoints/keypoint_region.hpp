@@ -30,6 +30,9 @@ class KeypointRegion {
     if (!detail::all_finite(center)) detail::throw_invalid("keypoint region center is not finite");
     if (!(radius > Scalar(0)) || !std::isfinite(static_cast<double>(radius)))
       detail::throw_invalid("keypoint region radius must be positive and finite", radius);
+    // The shape r^2 I and its determinant r^4 must be representable (r within ~[1e-77, 1e77] px for
+    // double): r^2 = inf would make every membership test NaN, r^2 = 0 a division by zero.
+    detail::check_spd2(Matrix2(Matrix2::Identity() * radius * radius), "keypoint region shape (radius^2 I)");
     KeypointRegion k;
     k.center_ = center;
     k.shape_ = Matrix2::Identity() * radius * radius;
@@ -68,9 +71,7 @@ class KeypointRegion {
   /// (x - c)^T S^-1 (x - c); 0 for an unbounded region.
   Scalar mahalanobis_squared(const Vector2& x) const {
     if (!bounded_) return Scalar(0);
-    const Vector2 d = x - center_;
-    const Scalar det = shape_(0, 0) * shape_(1, 1) - shape_(0, 1) * shape_(0, 1);
-    return (shape_(1, 1) * d(0) * d(0) - Scalar(2) * shape_(0, 1) * d(0) * d(1) + shape_(0, 0) * d(1) * d(1)) / det;
+    return detail::whiten2(shape_, Vector2(x - center_)).squaredNorm();
   }
   bool contains(const Vector2& x) const { return mahalanobis_squared(x) <= Scalar(1); }
 
@@ -78,26 +79,39 @@ class KeypointRegion {
   Scalar equivalent_radius() const {
     if (!bounded_) return std::numeric_limits<Scalar>::infinity();
     using std::sqrt;
-    return sqrt(sqrt(shape_(0, 0) * shape_(1, 1) - shape_(0, 1) * shape_(0, 1)));
+    // det(S)^(1/4) = sqrt(l00 l11) with S = L L^T: no overflow of the determinant.
+    const Scalar l00 = sqrt(shape_(0, 0));
+    const Scalar l10 = shape_(0, 1) / l00;
+    const Scalar r = shape_(1, 1) - l10 * l10;
+    return sqrt(l00 * sqrt(r > Scalar(0) ? r : Scalar(0)));
   }
   /// Largest semi-axis sqrt(lambda_max(S)).
   Scalar max_radius() const {
     if (!bounded_) return std::numeric_limits<Scalar>::infinity();
     using std::sqrt;
-    const Scalar m = Scalar(0.5) * (shape_(0, 0) + shape_(1, 1));
-    const Scalar h = Scalar(0.5) * (shape_(0, 0) - shape_(1, 1));
-    return sqrt(m + sqrt(h * h + shape_(0, 1) * shape_(0, 1)));
+    // Halves before sums and hypot: the entries may be near the top of the floating-point range.
+    const Scalar m = Scalar(0.5) * shape_(0, 0) + Scalar(0.5) * shape_(1, 1);
+    const Scalar h = Scalar(0.5) * shape_(0, 0) - Scalar(0.5) * shape_(1, 1);
+    return sqrt(m + detail::hypot2(h, shape_(0, 1)));
   }
   /// Shrinks the region (keeping its shape) so that max_radius() <= cap. The paper caps at the image diagonal.
   void cap_radius(Scalar cap) {
-    if (!(cap > Scalar(0))) detail::throw_invalid("radius cap must be positive", cap);
+    if (!(cap > Scalar(0)) || !std::isfinite(static_cast<double>(cap)))
+      detail::throw_invalid("radius cap must be positive and finite", cap);
+    detail::check_spd2(Matrix2(Matrix2::Identity() * cap * cap), "radius cap (cap^2 I)");
     if (!bounded_) {
       shape_ = Matrix2::Identity() * cap * cap;
       bounded_ = true;
       return;
     }
     const Scalar r = max_radius();
-    if (r > cap) shape_ *= (cap / r) * (cap / r);
+    if (r > cap) {
+      Matrix2 capped = shape_ * ((cap / r) * (cap / r));
+      // A very elongated ellipse capped hard can leave the representable range (its minor axis
+      // underflows): refuse rather than return a degenerate region.
+      detail::check_spd2(capped, "capped keypoint region shape");
+      shape_ = capped;
+    }
   }
 
  private:

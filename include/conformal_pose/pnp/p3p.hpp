@@ -20,6 +20,7 @@
 #include <limits>
 
 #include <Eigen/Core>
+#include <Eigen/Geometry>  // cross products, determinants
 
 #include "conformal_pose/camera/pinhole.hpp"
 #include "conformal_pose/core/common.hpp"
@@ -314,6 +315,12 @@ int solve_p3p(const std::array<Eigen::Matrix<Scalar, 3, 1>, 3>& bearings,
     sol.R = Y * X_inv;
     sol.t = P1 - sol.R * points[0];
     if (!detail::all_finite(sol.R) || !detail::all_finite(sol.t)) continue;
+    // The residual test above is relative to the largest squared side: with extreme side ratios
+    // (found by fuzz_core_pose: one point 7e9 m away, two 5 cm apart) it admits depths that do not
+    // fit the short sides, and Y X^-1 is then no rotation, hence no solution.
+    if (!((sol.R.transpose() * sol.R - Mat3::Identity()).cwiseAbs().maxCoeff() <= Scalar(10) * sqrt(eps)) ||
+        !(sol.R.determinant() > Scalar(0)))
+      continue;
     ++count;
   }
   return count;

@@ -7,6 +7,7 @@
 #include <cmath>
 
 #include <Eigen/Core>
+#include <Eigen/Geometry>  // cross products, determinants (pulls in LU and SVD)
 #include <Eigen/SVD>
 
 #include "conformal_pose/core/common.hpp"

@@ -20,6 +20,7 @@
 #pragma once
 
 #include <cmath>
+#include <limits>
 #include <type_traits>
 #include <utility>
 
@@ -38,7 +39,10 @@ struct PaperDetScore {
   template <class Scalar>
   static Scalar score(const KeypointGaussian<Scalar>& p, const Eigen::Matrix<Scalar, 2, 1>& x_gt) {
     using std::sqrt;
-    return (x_gt - p.mean()).norm() / sqrt(p.det());
+    // Divide before the norm: |d| alone can overflow where |d| / sqrt(det) does not.
+    const Scalar s = sqrt(p.det());
+    const Eigen::Matrix<Scalar, 2, 1> d = x_gt - p.mean();
+    return detail::hypot2(Scalar(d(0) / s), Scalar(d(1) / s));
   }
   template <class Scalar>
   static Scalar radius(const KeypointGaussian<Scalar>& p, Scalar q) {
@@ -54,7 +58,9 @@ struct ScaleNormalizedScore {
   template <class Scalar>
   static Scalar score(const KeypointGaussian<Scalar>& p, const Eigen::Matrix<Scalar, 2, 1>& x_gt) {
     using std::sqrt;
-    return (x_gt - p.mean()).norm() / sqrt(sqrt(p.det()));
+    const Scalar s = sqrt(sqrt(p.det()));
+    const Eigen::Matrix<Scalar, 2, 1> d = x_gt - p.mean();
+    return detail::hypot2(Scalar(d(0) / s), Scalar(d(1) / s));
   }
   template <class Scalar>
   static Scalar radius(const KeypointGaussian<Scalar>& p, Scalar q) {
@@ -69,11 +75,10 @@ struct MahalanobisScore {
   static constexpr RegionShape shape = RegionShape::Ellipse;
   template <class Scalar>
   static Scalar score(const KeypointGaussian<Scalar>& p, const Eigen::Matrix<Scalar, 2, 1>& x_gt) {
-    using std::sqrt;
-    const Eigen::Matrix<Scalar, 2, 1> d = x_gt - p.mean();
-    const Eigen::Matrix<Scalar, 2, 2>& S = p.cov();
-    const Scalar m2 = (S(1, 1) * d(0) * d(0) - Scalar(2) * S(0, 1) * d(0) * d(1) + S(0, 0) * d(1) * d(1)) / p.det();
-    return sqrt(m2 > Scalar(0) ? m2 : Scalar(0));
+    // |L^-1 d| with Sigma = L L^T: the adjugate form overflowed to inf - inf = NaN for a distant
+    // keypoint, and NaN then read as a score of 0 (covered).
+    const Eigen::Matrix<Scalar, 2, 1> y = detail::whiten2(p.cov(), Eigen::Matrix<Scalar, 2, 1>(x_gt - p.mean()));
+    return detail::hypot2(y(0), y(1));
   }
   template <class Scalar>
   static KeypointRegion<Scalar> region(const KeypointGaussian<Scalar>& p, Scalar q) {
@@ -89,7 +94,8 @@ struct EuclideanScore {
   static constexpr RegionShape shape = RegionShape::Ball;
   template <class Scalar>
   static Scalar score(const KeypointGaussian<Scalar>& p, const Eigen::Matrix<Scalar, 2, 1>& x_gt) {
-    return (x_gt - p.mean()).norm();
+    const Eigen::Matrix<Scalar, 2, 1> d = x_gt - p.mean();
+    return detail::hypot2(d(0), d(1));
   }
   template <class Scalar>
   static Scalar radius(const KeypointGaussian<Scalar>&, Scalar q) {
@@ -161,6 +167,9 @@ Scalar instance_score(const KeypointPrediction<Scalar>& prediction, const Points
     const Eigen::Matrix<Scalar, 2, 1> x = keypoints_gt[n];
     if (!detail::all_finite(x)) detail::throw_invalid("ground-truth keypoint " + detail::to_string(n) + " is not finite");
     const Scalar s = Score::score(prediction[n], x);
+    // A NaN score (a user score, or an overflow inside one) must not read as "covered": max()
+    // with NaN would silently skip it. Score it +inf, the conservative value.
+    if (std::isnan(static_cast<double>(s))) return std::numeric_limits<Scalar>::infinity();
     if (s > m) m = s;
   }
   return m;

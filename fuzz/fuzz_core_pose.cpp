@@ -1,0 +1,248 @@
+// libFuzzer target: the pose side of the core API fed hostile doubles and degenerate geometry:
+// epnp, solve_p3p, refine_pose, the IFT (fast and generic), make_pose_region, calibrate_pose_scales,
+// DeterministicPoseRegion::estimate and mean_reprojection_error_px.
+// Allowed outcomes: conformal_pose::invalid_argument, a result whose status is not success, or a
+// success whose every number is finite (rotations orthonormal, volumes >= 0). Anything else aborts.
+#include <array>
+#include <cmath>
+#include <vector>
+
+#include "conformal_pose/camera/pinhole.hpp"
+#include "conformal_pose/ift/ift.hpp"
+#include "conformal_pose/ift/ift_fast.hpp"
+#include "conformal_pose/metrics/metrics.hpp"
+#include "conformal_pose/pipeline/deterministic_region.hpp"
+#include "conformal_pose/pnp/epnp.hpp"
+#include "conformal_pose/pnp/p3p.hpp"
+#include "conformal_pose/pnp/refine.hpp"
+#include "conformal_pose/propagation/pose_region.hpp"
+#include "conformal_pose/scores/nonconformity_scores.hpp"
+#include "conformal_pose/rotation/so3.hpp"
+#include "fuzz_common.hpp"
+
+namespace cp = conformal_pose;
+using cp_fuzz::require;
+using cp_fuzz::require_finite;
+using cp_fuzz::require_rotation;
+
+namespace {
+
+struct Scene {
+  cp::PinholeCamera<double> cam{572.4114, 573.57043, 325.2611, 242.04899};
+  std::vector<Eigen::Vector3d> points;
+  std::vector<Eigen::Vector2d> keypoints;
+  std::vector<Eigen::Matrix2d> covs;  // SPD (construction checked), one per keypoint
+  cp::KeypointPrediction<double> predictions;
+  cp::KeypointRegions<double> regions;
+  cp::Pose<double> truth;
+};
+
+Scene decode(cp_fuzz::Reader& in) {
+  Scene s;
+  if (in.byte() < 64) {
+    try {
+      s.cam = cp::PinholeCamera<double>(in.real(600, 500), in.real(600, 500), in.real(320, 300), in.real(240, 200),
+                                        in.flag() ? 0.0 : in.real(0, 1));
+    } catch (const cp::invalid_argument&) {
+    }
+  }
+  const std::size_t N = in.integer<std::size_t>(0, 12);
+  const std::uint8_t layout = in.byte() % 8;
+  const double scale = in.flag() ? 0.05 : in.real(0.05, 0.05);
+  for (std::size_t n = 0; n < N; ++n) {
+    Eigen::Vector3d p(in.real(0, 1), in.real(0, 1), in.real(0, 1));
+    switch (layout) {
+      case 1: p.z() = 0.0; break;                                  // planar
+      case 2: p.y() = p.z() = 0.0; break;                          // collinear
+      case 3: if (n > 0) p = s.points[0] / scale; break;           // coincident
+      case 4: if (n % 2 == 1) p = s.points[n - 1] / scale; break;  // duplicated pairs
+      case 5: p.z() *= 1e-9; break;                                // nearly planar
+      default: break;
+    }
+    s.points.push_back(p * scale);
+  }
+  const Eigen::Vector3d w(in.real(0, 3), in.real(0, 3), in.real(0, 3));
+  s.truth.R = cp::so3_exp(w);
+  if (!cp::detail::all_finite(s.truth.R)) s.truth.R.setIdentity();
+  s.truth.t = Eigen::Vector3d(in.real(0, 0.1), in.real(0, 0.1), in.real(0.8, 0.5));
+  const bool raw_pixels = in.byte() < 32;
+  for (std::size_t n = 0; n < N; ++n) {
+    const Eigen::Vector3d pc = s.truth.transform(s.points[n]);
+    Eigen::Vector2d x = raw_pixels ? Eigen::Vector2d(in.real(320, 320), in.real(240, 240)) : s.cam(pc);
+    x += Eigen::Vector2d(in.real(0, 2), in.real(0, 2));
+    s.keypoints.push_back(x);
+  }
+  const bool balls = in.flag();
+  for (std::size_t n = 0; n < N; ++n) {
+    Eigen::Matrix2d S;
+    S << in.real(4, 3), 0.0, 0.0, in.real(4, 3);
+    if (in.flag()) S(0, 1) = S(1, 0) = in.real(0, 1);
+    const double q = in.flag() ? 3.0 : in.real(3, 3);
+    try {
+      if (balls) {
+        s.regions.push_back(cp::KeypointRegion<double>::ball(s.keypoints[n], std::sqrt(std::abs(S(0, 0))) * q));
+        s.covs.push_back(s.regions.back().shape());
+        s.predictions.emplace_back(s.keypoints[n], s.regions.back().shape());
+      } else {
+        s.predictions.emplace_back(s.keypoints[n], S);
+        s.covs.push_back(S);
+        s.regions.push_back(cp::score_region<cp::MahalanobisScore>(s.predictions.back(), q));
+      }
+    } catch (const cp::invalid_argument&) {
+      // Keep sizes consistent with a harmless fallback; the hostile value was exercised.
+      const Eigen::Vector2d c = cp::detail::all_finite(s.keypoints[n]) ? s.keypoints[n] : Eigen::Vector2d::Zero();
+      s.keypoints[n] = c;
+      s.predictions.resize(n);
+      s.regions.resize(n);
+      s.covs.resize(n);
+      s.predictions.emplace_back(c, Eigen::Matrix2d::Identity());
+      s.regions.push_back(cp::KeypointRegion<double>::ball(c, 3.0));
+      s.covs.push_back(Eigen::Matrix2d::Identity() * 9.0);
+    }
+  }
+  return s;
+}
+
+template <class Loss>
+std::vector<cp::PinholeReprojectionTerm<Loss>> terms_for(const Scene& s, const Loss& loss) {
+  std::vector<cp::PinholeReprojectionTerm<Loss>> t(s.points.size());
+  for (std::size_t n = 0; n < t.size(); ++n) {
+    t[n].z = s.points[n];
+    t[n].W = s.covs[n].inverse();
+    t[n].camera = s.cam;
+    t[n].loss = loss;
+  }
+  return t;
+}
+
+void check_ift(const cp::IftResult& r, std::size_t n, const char* what) {
+  if (!r.ok()) return;
+  require(r.J_pose_keypoints.cols() == static_cast<Eigen::Index>(2 * n), std::string(what) + ": J size");
+  require_finite(r.J_pose_keypoints, what);
+  require_finite(r.H_yy, what);
+  require_finite(r.condition_number, what);
+  require_finite(r.gradient_norm, what);
+}
+
+template <class Param>
+void check_region(const cp::PoseRegion<Param>& r, const char* what) {
+  if (!r.ok()) return;
+  require_rotation(r.pose.R, what);
+  require_finite(r.pose.t, what);
+  require_finite(r.covariance, what);
+  for (const cp::Ellipsoid3* e : {&r.rotation, &r.translation}) {
+    require_finite(e->center, what);
+    require_finite(e->shape, what);
+    require(!std::isnan(e->scale) && e->scale > 0.0, std::string(what) + ": scale NaN or not positive");
+    if (r.status == cp::PoseRegionStatus::Success) {
+      require(e->bounded(), std::string(what) + ": Success but unbounded");
+      const double v = e->volume();
+      require(std::isfinite(v) && v >= 0.0, std::string(what) + ": volume not finite");
+      require_finite(e->semi_axes(), what);
+    }
+  }
+}
+
+template <class Param, class Loss>
+void fuzz_pipeline(const Scene& s, cp_fuzz::Reader& in, const Loss& loss) {
+  typename cp::DeterministicPoseRegion<Param, Loss>::Options opt;
+  opt.loss = loss;
+  const std::uint8_t rule = in.byte() % 3;
+  opt.region.rule = rule == 0 ? cp::RegionRule::Unit : rule == 1 ? cp::RegionRule::Linearized : cp::RegionRule::PoseConformal;
+  if (rule == 2) opt.region.scales = {in.real(3, 3), in.real(3, 3)};
+  if (in.flag()) opt.hessian = cp::HessianMode::GaussNewton;
+  try {
+    cp::DeterministicPoseRegion<Param, Loss> est(s.cam, s.points, opt);
+    cp::Pose<double> init = s.truth;
+    const bool use_init = in.byte() < 40;
+    const auto& r = in.flag() ? est.estimate(s.predictions, s.regions, use_init ? &init : nullptr)
+                              : est.estimate(s.regions, use_init ? &init : nullptr);
+    if (!r.ok()) return;
+    require_rotation(r.pose().R, "pipeline pose");
+    require_finite(r.pose().t, "pipeline pose");
+    require_finite(r.refine.cost, "pipeline refine cost");
+    require_finite(r.refine.gradient_norm, "pipeline gradient");
+    check_ift(r.ift, s.points.size(), "pipeline IFT");
+    require(r.ift.ok() && r.refine.ok(), "pipeline success without IFT / refine success");
+    check_region(r.region, "pipeline region");
+    const auto rec = cp::make_pose_calibration_record(r.region, s.truth);
+    const auto c = cp::calibrate_pose_scales({rec, rec, rec}, 0.5);
+    require(!std::isnan(c.scales.rotation) && !std::isnan(c.scales.translation), "pose scales NaN");
+    const auto J = cp::to_parameterization<Param>(r.ift.J_pose_keypoints, r.pose().R);
+    if (r.region.status == cp::PoseRegionStatus::Success) require_finite(J, "J_param");
+  } catch (const cp::invalid_argument&) {
+  }
+}
+
+void fuzz_solvers(const Scene& s, cp_fuzz::Reader& in) {
+  const std::size_t N = s.points.size();
+  // EPnP, weighted or not.
+  std::vector<double> weights(N);
+  for (auto& w : weights) w = in.flag() ? 1.0 : in.real(1, 1);
+  cp::EpnpResult<double> e;
+  try {
+    e = cp::epnp(s.cam, s.points, s.keypoints, in.flag() ? &weights : nullptr);
+    if (e.ok()) {
+      require_rotation(e.pose.R, "epnp pose");
+      require_finite(e.pose.t, "epnp pose");
+      require_finite(e.reprojection_rms_px, "epnp rms");
+    }
+  } catch (const cp::invalid_argument&) {
+  }
+  // P3P on the first three.
+  if (N >= 3) {
+    std::array<Eigen::Vector2d, 3> px{s.keypoints[0], s.keypoints[1], s.keypoints[2]};
+    std::array<Eigen::Vector3d, 3> pts{s.points[0], s.points[1], s.points[2]};
+    std::array<cp::Pose<double>, 4> sols;
+    const int k = cp::solve_p3p(s.cam, px, pts, sols);
+    require(k >= 0 && k <= 4, "p3p solution count");
+    for (int i = 0; i < k; ++i) {
+      require_rotation(sols[static_cast<std::size_t>(i)].R, "p3p pose");
+      require_finite(sols[static_cast<std::size_t>(i)].t, "p3p pose");
+    }
+  }
+  // LM refinement from EPnP or the truth, then both IFT paths at the refined pose.
+  const cp::HuberLoss huber(in.flag() ? 1.345 : std::abs(in.real(1, 1)) + 1e-3);
+  const auto terms = terms_for(s, huber);
+  cp::Pose<double> start = e.ok() && in.flag() ? e.pose : s.truth;
+  if (in.byte() < 16) start.t = Eigen::Vector3d(in.real(0, 1), in.real(0, 1), in.real(0, 1));
+  try {
+    const auto r = cp::refine_pose(terms, s.keypoints, start);
+    if (!r.ok()) return;
+    require_rotation(r.pose.R, "refine pose");
+    require_finite(r.pose.t, "refine pose");
+    require_finite(r.cost, "refine cost");
+    require_finite(r.gradient_norm, "refine gradient");
+    const auto fast = cp::ift_jacobian_fast(terms, r.pose, s.keypoints);
+    check_ift(fast, N, "IFT fast");
+    if (in.flag()) {
+      const auto generic = cp::ift_jacobian(terms, r.pose, s.keypoints);
+      check_ift(generic, N, "IFT generic");
+    }
+    if (fast.ok()) {
+      cp::PoseRegionOptions po;
+      po.rule = in.flag() ? cp::RegionRule::Linearized : cp::RegionRule::Unit;
+      check_region(cp::make_pose_region<cp::Tangent>(r.pose, fast.J_pose_keypoints, s.regions, po), "region tangent");
+      check_region(cp::make_pose_region<cp::EulerZYX>(r.pose, fast.J_pose_keypoints, s.regions, po), "region euler");
+      check_region(cp::make_pose_region<cp::AxisAngle>(r.pose, fast.J_pose_keypoints, s.regions, po), "region axis-angle");
+    }
+    const double err = cp::mean_reprojection_error_px(s.cam, r.pose, s.points, s.keypoints);
+    require(!std::isnan(err) && err >= 0.0, "mean_reprojection_error_px NaN or negative");
+  } catch (const cp::invalid_argument&) {
+  }
+}
+
+}  // namespace
+
+extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
+  if (size == 0) return 0;
+  const std::uint8_t what = data[0];  // the first byte picks the entry point (seed names say which)
+  cp_fuzz::Reader in(data + 1, size - 1);
+  const Scene s = decode(in);
+  switch (what % 3) {
+    case 0: fuzz_solvers(s, in); break;
+    case 1: fuzz_pipeline<cp::Tangent>(s, in, cp::HuberLoss(1.345)); break;
+    default: fuzz_pipeline<cp::EulerZYX>(s, in, cp::QuadraticLoss{}); break;
+  }
+  return 0;
+}
