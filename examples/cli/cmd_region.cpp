@@ -89,9 +89,11 @@ int run_region(int argc, char** argv) {
       o["rotation_region"] = ellipsoid_json(r.region.rotation, "volume_deg3");
       o["translation_region"] = ellipsoid_json(r.region.translation, "volume_m3");
       if (r.region.near_singularity)
-        o["warnings"] = ojson::array({std::string(Param::name) + " chart within " +
+        o["warnings"] = ojson::array({std::string(Param::name) + " region reaches within " +
+                                      std::to_string(region_options.singularity_warning_deg) +
+                                      " deg of the chart's singularity (its centre is " +
                                       std::to_string(r.region.singularity_margin_deg) +
-                                      " deg of its singularity: its volume is not meaningful; use --rotation tangent"});
+                                      " deg away): its volume is not meaningful; use --rotation tangent"});
       if (!conformal_pose::detail::all_finite(J) || !conformal_pose::detail::all_finite(r.region.covariance))
         throw CliError("pose region: result is not finite");
       return o;

@@ -29,6 +29,7 @@
 /// joins the candidates.
 #pragma once
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <cstddef>
@@ -63,7 +64,10 @@ struct EpnpOptions {
   /// converges quadratically, so the pose is then exact to ~tolerance^2 (4e-11 for double);
   /// with noise the remaining change is ~tolerance (6e-6 m at 1 m), far below the noise's
   /// effect (1e-3..1e-2 m at 1 px) and refined away by the LM that follows EPnP.
-  Scalar gauss_newton_step_tolerance = std::cbrt(std::numeric_limits<Scalar>::epsilon());
+  /// For float, cbrt(eps) = 4.9e-3 stopped too early and the duplicate filter (10x this, relative to
+  /// the depth-dominated control points) merged distinct minima 0.3 rad apart: 1e-5 at most
+  /// (tests/test_properties.cpp, "float EPnP picks a candidate as good as double's").
+  Scalar gauss_newton_step_tolerance = std::min(std::cbrt(std::numeric_limits<Scalar>::epsilon()), Scalar(1e-5));
 };
 
 template <class Scalar>

@@ -13,6 +13,7 @@
 ///    whatever the nonlinearity (see calibrate_pose_scales).
 #pragma once
 
+#include <cmath>
 #include <limits>
 #include <string>
 #include <vector>
@@ -64,7 +65,8 @@ struct PoseRegionOptions {
   RegionRule rule = RegionRule::Unit;
   PoseScales scales{};               ///< used by PoseConformal only
   bool linearized_min_volume = true;  ///< refine p_n towards the min-volume outer ellipsoid
-  /// A rotation region closer than this to the chart's singularity is flagged near_singularity.
+  /// A rotation region that may come closer than this to the chart's singularity (its centre's
+  /// margin minus its largest semi-axis, in degrees) is flagged near_singularity; unbounded ones too.
   double singularity_warning_deg = 5.0;
   /// Closer than this (degrees) the chart counts as singular: status Singular, no region. Floating
   /// point never lands exactly on pitch = 90, so "at" the singularity needs a tolerance.
@@ -153,6 +155,7 @@ PoseRegion<Param> make_pose_region(const Pose<double>& pose_hat, const Matrix6Xd
     out.status = PoseRegionStatus::Unbounded;
     out.message = "a keypoint region is the whole plane (infinite conformal quantile): the pose region is unbounded";
     out.rotation.scale = out.translation.scale = std::numeric_limits<double>::infinity();
+    if (std::isfinite(out.singularity_margin_deg)) out.near_singularity = true;  // all of R^3 reaches it
     return out;
   }
   const Matrix6d A = J_param_local<Param>(pose_hat.R);
@@ -162,15 +165,17 @@ PoseRegion<Param> make_pose_region(const Pose<double>& pose_hat, const Matrix6Xd
                   detail::to_string(out.singularity_margin_deg) + " deg); use the tangent parameterization";
     return out;
   }
-  const Matrix6Xd J = A * J_local;
-  out.covariance = propagate_covariance(J, regions);
+  // Sigma = (A J) Sigma_x (A J)^T = A (J Sigma_x J^T) A^T: the same matrix without a 6 x 2N temporary
+  // (no heap allocation on the default path; tests/test_no_allocation.cpp).
+  out.covariance = A * propagate_covariance(J_local, regions) * A.transpose();
+  out.covariance = (0.5 * (out.covariance + out.covariance.transpose())).eval();
   out.rotation.shape = out.covariance.template topLeftCorner<3, 3>();
   out.translation.shape = out.covariance.template bottomRightCorner<3, 3>();
 
   if (options.rule == RegionRule::Linearized) {
     std::vector<Eigen::Matrix3d> QR(regions.size()), Qt(regions.size());
     for (std::size_t n = 0; n < regions.size(); ++n) {
-      const Eigen::Matrix<double, 6, 2> Jn = J.middleCols<2>(2 * static_cast<Eigen::Index>(n));
+      const Eigen::Matrix<double, 6, 2> Jn = A * J_local.middleCols<2>(2 * static_cast<Eigen::Index>(n));
       QR[n] = Jn.topRows<3>() * regions[n].shape() * Jn.topRows<3>().transpose();
       Qt[n] = Jn.bottomRows<3>() * regions[n].shape() * Jn.bottomRows<3>().transpose();
     }
@@ -185,12 +190,21 @@ PoseRegion<Param> make_pose_region(const Pose<double>& pose_hat, const Matrix6Xd
     if (!out.rotation.bounded() || !out.translation.bounded()) {
       out.status = PoseRegionStatus::Unbounded;
       out.message = "pose-conformal scale is infinite (calibration set too small for epsilon)";
+      if (std::isfinite(out.singularity_margin_deg)) out.near_singularity = true;
       return out;
     }
   }
   if (!detail::is_spd3(out.rotation.shape) || !detail::is_spd3(out.translation.shape)) {
     out.status = PoseRegionStatus::Degenerate;
     out.message = "propagated covariance block is not positive definite (rank-deficient Jacobian)";
+  }
+  // The warning is about the REGION, not only its centre: the singular set lies at chart distance
+  // singularity_margin_deg from the centre, and no point of the ellipsoid is farther from the centre
+  // than its largest semi-axis sqrt(c lambda_max), so a region that may come within the warning
+  // distance is flagged (a wide region at pitch 70 can cross pitch 90, where Euler angles fold).
+  if (std::isfinite(out.singularity_margin_deg) && detail::all_finite(out.rotation.shape)) {
+    const double reach = out.rotation.semi_axes()(2);
+    if (!(out.singularity_margin_deg - reach >= options.singularity_warning_deg)) out.near_singularity = true;
   }
   return out;
 }
