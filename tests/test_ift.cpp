@@ -430,7 +430,7 @@ TEST_CASE("condition-number estimate agrees with the eigen-decomposition", "[ift
   }
 }
 
-TEST_CASE("local chart: polynomial rotation matches Exp to second order; retract/difference invert", "[ift]") {
+TEST_CASE("local chart: polynomial rotation matches Exp to second order, retract/difference invert", "[ift]") {
   auto rng = cp_test::rng_for_test();
   const Eigen::Matrix3d R_hat = cp_test::random_rotation(rng);
   const Eigen::Vector3d d(0.3, -0.2, 0.1);

@@ -17,6 +17,7 @@
 /// u1, v1, u2, v2, ... Closed-form fast path for the built-in pinhole terms: ift/ift_fast.hpp.
 #pragma once
 
+#include <algorithm>
 #include <cmath>
 #include <cstddef>
 #include <limits>
@@ -138,25 +139,26 @@ void term_second_derivatives(const Term& term, const Eigen::Matrix3d& R_hat, con
 /// if S is not numerically positive definite.
 inline bool spd_inverse6(const Matrix6d& S, Matrix6d& S_inv) {
   double L[6][6] = {};
+  double inv_diag[6];  // 1 / L_jj: multiplications instead of 21 divisions on the critical path
   for (int j = 0; j < 6; ++j) {
     double d = S(j, j);
     for (int k = 0; k < j; ++k) d -= L[j][k] * L[j][k];
     if (!(d > 0.0)) return false;
     L[j][j] = std::sqrt(d);
-    const double inv = 1.0 / L[j][j];
+    inv_diag[j] = 1.0 / L[j][j];
     for (int i = j + 1; i < 6; ++i) {
       double v = S(i, j);
       for (int k = 0; k < j; ++k) v -= L[i][k] * L[j][k];
-      L[i][j] = v * inv;
+      L[i][j] = v * inv_diag[j];
     }
   }
   double Li[6][6] = {};  // L^-1, lower triangular
   for (int j = 0; j < 6; ++j) {
-    Li[j][j] = 1.0 / L[j][j];
+    Li[j][j] = inv_diag[j];
     for (int i = j + 1; i < 6; ++i) {
       double v = 0.0;
       for (int k = j; k < i; ++k) v -= L[i][k] * Li[k][j];
-      Li[i][j] = v / L[i][i];
+      Li[i][j] = v * inv_diag[i];
     }
   }
   for (int i = 0; i < 6; ++i)
@@ -175,16 +177,41 @@ inline bool spd_inverse6(const Matrix6d& S, Matrix6d& S_inv) {
 /// below lambda_2 and inverse iteration converges in one or two steps. About 0.2 us, against
 /// several for SelfAdjointEigenSolver (IftOptions::exact_condition_number).
 inline void extreme_eigenvalues_spd(const Matrix6d& S, const Matrix6d& S_inv, double& lmin, double& lmax) {
+  // Plain arrays and a max-norm rescale (no square root or division per step): the iterates
+  // only need to stay in range, the Rayleigh quotient at the end is scale-free.
   auto top = [](const Matrix6d& A, int iters) {
-    Eigen::Index k = 0;
-    A.colwise().squaredNorm().maxCoeff(&k);
-    Vector6d v = A.col(k);
-    Vector6d w = A * v;
-    for (int i = 0; i < iters; ++i) {
-      v = w / w.norm();
-      w.noalias() = A * v;
+    double a[6][6];
+    int k = 0;
+    double best = -1.0;
+    for (int c = 0; c < 6; ++c) {
+      double n2 = 0.0;
+      for (int r = 0; r < 6; ++r) {
+        a[r][c] = A(r, c);
+        n2 += A(r, c) * A(r, c);
+      }
+      if (n2 > best) {
+        best = n2;
+        k = c;
+      }
     }
-    return v.dot(w) / v.squaredNorm();
+    double v[6], w[6];
+    for (int r = 0; r < 6; ++r) v[r] = a[r][k];
+    for (int it = 0;; ++it) {
+      for (int r = 0; r < 6; ++r)
+        w[r] = a[r][0] * v[0] + a[r][1] * v[1] + a[r][2] * v[2] + a[r][3] * v[3] + a[r][4] * v[4] + a[r][5] * v[5];
+      if (it == iters) break;
+      double m = 0.0;
+      for (int r = 0; r < 6; ++r) m = std::max(m, std::abs(w[r]));
+      if (!(m > 0.0)) break;
+      const double im = 1.0 / m;
+      for (int r = 0; r < 6; ++r) v[r] = w[r] * im;
+    }
+    double vw = 0.0, vv = 0.0;
+    for (int r = 0; r < 6; ++r) {
+      vw += v[r] * w[r];
+      vv += v[r] * v[r];
+    }
+    return vw / vv;
   };
   lmax = top(S, 3);
   const double inv_min = top(S_inv, 5);
@@ -202,7 +229,8 @@ inline void ift_finish(IftResult& out, const Vector6d& gradient, double gradient
   out.gradient_norm = gradient.norm();
   out.gradient_scale = gradient_scale;
   out.condition_number = std::numeric_limits<double>::infinity();
-  if (!all_finite(gradient) || !all_finite(out.H_yy) || !all_finite(out.J_pose_keypoints)) {
+  // gradient_scale sums |H_yx| entrywise: finite iff H_yx is (short of overflow), without a pass over J.
+  if (!all_finite(gradient) || !all_finite(out.H_yy) || !std::isfinite(gradient_scale)) {
     refuse(IftStatus::NonFinite, "non-finite gradient or second derivatives at the pose");
     return;
   }
@@ -270,10 +298,11 @@ inline bool pose_and_keypoints_finite(const Pose<double>& pose, const Eigen::Vec
   return true;
 }
 
-inline void ift_prepare(IftResult& out, std::size_t n) {
+/// zero_jacobian = false for the paths that write every H_yx block anyway.
+inline void ift_prepare(IftResult& out, std::size_t n, bool zero_jacobian = true) {
   const Eigen::Index cols = static_cast<Eigen::Index>(2 * n);
   if (out.J_pose_keypoints.cols() != cols) out.J_pose_keypoints.resize(6, cols);
-  out.J_pose_keypoints.setZero();
+  if (zero_jacobian) out.J_pose_keypoints.setZero();
   out.H_yy.setZero();
 }
 
@@ -294,7 +323,7 @@ template <class Term>
 void ift_jacobian(const Term* terms, const Eigen::Vector2d* keypoints, std::size_t n, const Pose<double>& pose_hat,
                   IftResult& out, const IftOptions& options = {}) {
   CONFORMAL_POSE_CHECK_OBJECTIVE_TERM(Term, double);
-  detail::ift_prepare(out, n);
+  detail::ift_prepare(out, n, false);
   if (!detail::pose_and_keypoints_finite(pose_hat, keypoints, n)) {
     detail::ift_refuse_non_finite_input(out);
     return;

@@ -13,7 +13,9 @@
 /// generic autodiff path of ift/ift.hpp to rounding.
 #pragma once
 
+#include <cmath>
 #include <cstddef>
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -36,37 +38,189 @@ using PinholeReprojectionTerm = ReprojectionTerm<PinholeCamera<double>, Loss>;
 
 namespace detail {
 
-/// Per-term pieces shared by the IFT and the refiner.
-template <class Loss>
-struct ReprojectionTermDerivatives {
-  PinholePoint pt;
-  Eigen::Matrix2d W;  ///< symmetric part of the term's weight
-  Eigen::Vector2d w;  ///< W r
-  double s = 0.0, rho = 0.0, rho1 = 0.0, rho2 = 0.0;
+/// Sums over the terms of one linearization at the chart origin: cost, gradient, the upper
+/// triangle of H_yy in 3x3 blocks (dd: delta-delta, dt: delta-t, tt: t-t) and the gradient scale.
+struct ChartSums {
+  double cost = 0.0;
+  double g[6] = {};
+  double dd[6] = {};  ///< (00, 01, 02, 11, 12, 22)
+  double dt[9] = {};  ///< row-major, rows delta, columns t
+  double tt[6] = {};  ///< (00, 01, 02, 11, 12, 22)
+  double scale = 0.0;
 
-  /// Returns false if the point is not in front of the camera.
-  bool compute(const PinholeReprojectionTerm<Loss>& term, const Eigen::Matrix3d& R, const Eigen::Vector3d& t,
-               const Eigen::Vector2d& x) {
-    if (!project_pinhole(term.camera, R, t, term.z, x, pt)) return false;
-    W(0, 0) = term.W(0, 0);
-    W(1, 1) = term.W(1, 1);
-    W(0, 1) = W(1, 0) = 0.5 * (term.W(0, 1) + term.W(1, 0));
-    w.noalias() = W * pt.r;
-    s = pt.r.dot(w);
-    rho = term.loss(s);
-    rho1 = term.loss.d1(s);
-    rho2 = term.loss.d2(s);
-    return true;
-  }
-  /// p-space gradient of the term: 2 rho' J_pi^T W r.
-  Eigen::Vector3d gradient_p() const { return (2.0 * rho1) * (pt.J_pi_p.transpose() * w); }
-  /// d2 rho / dr2 = 2 rho' W + c w w^T (c = 4 rho'' for the exact Hessian).
-  Eigen::Matrix2d middle(double c) const {
-    Eigen::Matrix2d M2 = (2.0 * rho1) * W;
-    if (c != 0.0) M2.noalias() += c * (w * w.transpose());
-    return M2;
+  void store(Vector6d& gradient, Matrix6d& H) const {
+    for (int k = 0; k < 6; ++k) gradient(k) = g[k];
+    const int up[3][3] = {{0, 1, 2}, {1, 3, 4}, {2, 4, 5}};
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j) {
+        H(i, j) = dd[up[i][j]];
+        H(3 + i, 3 + j) = tt[up[i][j]];
+        H(i, 3 + j) = H(3 + j, i) = dt[3 * i + j];
+      }
   }
 };
+
+/// Which Hessian one linearization accumulates (the gradient and H_yx are always exact).
+enum class TermHessian {
+  Exact,        ///< d2O/dy2 (file header)
+  GaussNewton,  ///< without the residual curvature 2 rho' sum_k w_k d2r_k/dy2 (HessianMode::GaussNewton)
+  Irls,         ///< Gauss-Newton with rho'' clamped at 0: PSD, for the refiner far from the minimum
+};
+
+/// Adds term (z, W) with keypoint x at pose (R, t) to `sums`; writes d2O_n/dy dx_n (6x2,
+/// column-major) to `hyx` unless null. Returns false (nothing added) if the point is not in
+/// front of the camera. Closed form in the camera's normalized plane, m = (X/Z, Y/Z):
+///   pixel r = K2 m + c - x, K2 = [fx s; 0 fy], w = W r, w' = K2^T w (= dO/dm / 2 rho'),
+///   N = dm/dp = 1/Z [1 0 -m0; 0 1 -m1], p-space gradient a = 2 rho' N^T w',
+///   p-space Hessian Q = N^T (K2^T M K2) N + 2 rho' sum_k w'_k d2m_k/dp2, M = 2 rho' W + c w w^T,
+///   and with G = dp/dy = [-[q]x | I] (q = R z): dO_n/dy = G^T a,
+///   d2O_n/dy2 = G^T Q G + sum_j a_j d2p_j/ddelta2 (ift/local_chart.hpp),
+///   d2O_n/dy dx_n = -G^T N^T K2^T (2 rho' W + 4 rho'' w w^T).
+/// sum_k w'_k d2m_k/dp2 = -(gamma e3^T + e3 gamma^T)/Z^2 + 2 (w'.m)/Z^2 e3 e3^T, gamma = (w', 0),
+/// i.e. its entries (0,2), (1,2), (2,2) are -a0/Z, -a1/Z, -2 a2/Z after the factor 2 rho'.
+/// Everything is written out in scalars: small Eigen products cost more than the arithmetic here.
+template <TermHessian kMode, class Loss>
+inline bool add_reprojection_term(const PinholeReprojectionTerm<Loss>& term, const Eigen::Matrix3d& R,
+                                  const Eigen::Vector3d& t, const Eigen::Vector2d& x, ChartSums& sums, double* hyx,
+                                  double* depth = nullptr) {
+  const PinholeCamera<double>& cam = term.camera;
+  const double z0 = term.z(0), z1 = term.z(1), z2 = term.z(2);
+  const double q0 = R(0, 0) * z0 + R(0, 1) * z1 + R(0, 2) * z2;
+  const double q1 = R(1, 0) * z0 + R(1, 1) * z1 + R(1, 2) * z2;
+  const double q2 = R(2, 0) * z0 + R(2, 1) * z1 + R(2, 2) * z2;
+  const double Z = q2 + t(2);
+  if (depth) *depth = Z;
+  if (!(Z > 0.0)) return false;
+  const double iz = 1.0 / Z;
+  const double m0 = (q0 + t(0)) * iz, m1 = (q1 + t(1)) * iz;
+  const double fx = cam.fx(), fy = cam.fy(), sk = cam.skew();
+  const double r0 = fx * m0 + sk * m1 + cam.cx() - x(0), r1 = fy * m1 + cam.cy() - x(1);
+  const double W00 = term.W(0, 0), W11 = term.W(1, 1), W01 = 0.5 * (term.W(0, 1) + term.W(1, 0));
+  const double w0 = W00 * r0 + W01 * r1, w1 = W01 * r0 + W11 * r1;
+  const double s = r0 * w0 + r1 * w1;
+  const double rho1 = term.loss.d1(s), rho2 = term.loss.d2(s);
+  sums.cost += term.loss(s);
+  const double k = 2.0 * rho1;
+  const double wp0 = fx * w0, wp1 = sk * w0 + fy * w1;  // w' = K2^T w
+  const double wm = wp0 * m0 + wp1 * m1;
+  const double a0 = k * iz * wp0, a1 = k * iz * wp1, a2 = -k * iz * wm;  // p-space gradient
+  // Gradient: G^T a = (q x a, a).
+  const double g0 = q1 * a2 - q2 * a1, g1 = q2 * a0 - q0 * a2, g2 = q0 * a1 - q1 * a0;
+  sums.g[0] += g0;
+  sums.g[1] += g1;
+  sums.g[2] += g2;
+  sums.g[3] += a0;
+  sums.g[4] += a1;
+  sums.g[5] += a2;
+  double scale = std::abs(g0) + std::abs(g1) + std::abs(g2) + std::abs(a0) + std::abs(a1) + std::abs(a2);
+
+  // Mixed block: C = N^T K2^T Mx (3x2), Mx = 2 rho' W + 4 rho'' w w^T; d2O/dy dx = -(q x C_j, C_j).
+  const double c_true = 4.0 * rho2;
+  const double Mx00 = k * W00 + c_true * w0 * w0, Mx01 = k * W01 + c_true * w0 * w1, Mx11 = k * W11 + c_true * w1 * w1;
+  {
+    // P = K2^T Mx, C = N^T P.
+    const double P00 = fx * Mx00, P01 = fx * Mx01;
+    const double P10 = sk * Mx00 + fy * Mx01, P11 = sk * Mx01 + fy * Mx11;
+    double h[12];
+    for (int j = 0; j < 2; ++j) {
+      const double c0 = iz * (j == 0 ? P00 : P01), c1 = iz * (j == 0 ? P10 : P11);
+      const double c2 = -(m0 * c0 + m1 * c1);
+      double* col = h + 6 * j;
+      col[0] = -(q1 * c2 - q2 * c1);
+      col[1] = -(q2 * c0 - q0 * c2);
+      col[2] = -(q0 * c1 - q1 * c0);
+      col[3] = -c0;
+      col[4] = -c1;
+      col[5] = -c2;
+    }
+    for (int e = 0; e < 12; ++e) scale += std::abs(h[e]);
+    if (hyx)
+      for (int e = 0; e < 12; ++e) hyx[e] = h[e];
+  }
+  sums.scale += scale;
+
+  // Hessian middle in the normalized plane: Mn = K2^T M K2, M = Mx (exact rho'') or clamped.
+  double M00 = Mx00, M01 = Mx01, M11 = Mx11;
+  if (kMode == TermHessian::Irls && c_true < 0.0) {
+    M00 = k * W00;
+    M01 = k * W01;
+    M11 = k * W11;
+  }
+  const double Mn00 = fx * fx * M00;
+  const double Mn01 = fx * (sk * M00 + fy * M01);
+  const double Mn11 = sk * sk * M00 + 2.0 * sk * fy * M01 + fy * fy * M11;
+  // Q = N^T Mn N = 1/Z^2 [Mn, -Mn m; -(Mn m)^T, m^T Mn m] (symmetric), plus the curvature.
+  const double iz2 = iz * iz;
+  const double b0 = Mn00 * m0 + Mn01 * m1, b1 = Mn01 * m0 + Mn11 * m1;
+  double Q00 = iz2 * Mn00, Q01 = iz2 * Mn01, Q11 = iz2 * Mn11;
+  double Q02 = -iz2 * b0, Q12 = -iz2 * b1, Q22 = iz2 * (m0 * b0 + m1 * b1);
+  if (kMode == TermHessian::Exact) {
+    Q02 -= a0 * iz;
+    Q12 -= a1 * iz;
+    Q22 -= 2.0 * a2 * iz;
+  }
+  sums.tt[0] += Q00;
+  sums.tt[1] += Q01;
+  sums.tt[2] += Q02;
+  sums.tt[3] += Q11;
+  sums.tt[4] += Q12;
+  sums.tt[5] += Q22;
+  // dt = [q]x Q (column j = q x Q_j); dd = [q]x Q [q]x^T, entry (i, j) = (q x P_i)_j with P = dt
+  // (rows P_i).
+  const double P00 = q1 * Q02 - q2 * Q01, P01 = q1 * Q12 - q2 * Q11, P02 = q1 * Q22 - q2 * Q12;
+  const double P10 = q2 * Q00 - q0 * Q02, P11 = q2 * Q01 - q0 * Q12, P12 = q2 * Q02 - q0 * Q22;
+  const double P20 = q0 * Q01 - q1 * Q00, P21 = q0 * Q11 - q1 * Q01, P22 = q0 * Q12 - q1 * Q02;
+  sums.dt[0] += P00;
+  sums.dt[1] += P01;
+  sums.dt[2] += P02;
+  sums.dt[3] += P10;
+  sums.dt[4] += P11;
+  sums.dt[5] += P12;
+  sums.dt[6] += P20;
+  sums.dt[7] += P21;
+  sums.dt[8] += P22;
+  double d00 = q1 * P02 - q2 * P01, d01 = q2 * P00 - q0 * P02, d02 = q0 * P01 - q1 * P00;
+  double d11 = q2 * P10 - q0 * P12, d12 = q0 * P11 - q1 * P10, d22 = q0 * P21 - q1 * P20;
+  if (kMode == TermHessian::Exact) {
+    // sum_j a_j d2p_j/ddelta2 = 1/2 (a q^T + q a^T) - (a.q) I
+    const double aq = a0 * q0 + a1 * q1 + a2 * q2;
+    d00 += a0 * q0 - aq;
+    d11 += a1 * q1 - aq;
+    d22 += a2 * q2 - aq;
+    d01 += 0.5 * (a0 * q1 + q0 * a1);
+    d02 += 0.5 * (a0 * q2 + q0 * a2);
+    d12 += 0.5 * (a1 * q2 + q1 * a2);
+  }
+  sums.dd[0] += d00;
+  sums.dd[1] += d01;
+  sums.dd[2] += d02;
+  sums.dd[3] += d11;
+  sums.dd[4] += d12;
+  sums.dd[5] += d22;
+  return true;
+}
+
+/// Fast IFT body on validated input: accumulates every term, then the shared tail.
+template <TermHessian kMode, class Loss>
+void ift_fast_accumulate(const PinholeReprojectionTerm<Loss>* terms, const Eigen::Vector2d* keypoints, std::size_t n,
+                         const Pose<double>& pose_hat, IftResult& out, const IftOptions& options) {
+  ChartSums sums;
+  double* J = out.J_pose_keypoints.data();
+  for (std::size_t i = 0; i < n; ++i) {
+    double depth = 0.0;
+    if (!add_reprojection_term<kMode>(terms[i], pose_hat.R, pose_hat.t, keypoints[i], sums, J + 12 * i, &depth)) {
+      out.status = IftStatus::PointBehindCamera;
+      out.message = "point " + detail::to_string(i) + " has depth " + detail::to_string(depth) + " <= 0 under the pose";
+      out.gradient_norm = std::numeric_limits<double>::infinity();
+      out.condition_number = std::numeric_limits<double>::infinity();
+      out.J_pose_keypoints.setConstant(std::numeric_limits<double>::quiet_NaN());
+      return;
+    }
+  }
+  Vector6d gradient;
+  sums.store(gradient, out.H_yy);
+  ift_finish(out, gradient, sums.scale, options);
+}
 
 }  // namespace detail
 
@@ -76,44 +230,15 @@ template <class Loss>
 void ift_jacobian_fast(const PinholeReprojectionTerm<Loss>* terms, const Eigen::Vector2d* keypoints, std::size_t n,
                        const Pose<double>& pose_hat, IftResult& out, const IftOptions& options = {},
                        HessianMode mode = HessianMode::Exact) {
-  detail::ift_prepare(out, n);
+  detail::ift_prepare(out, n, false);
   if (!detail::pose_and_keypoints_finite(pose_hat, keypoints, n)) {
     detail::ift_refuse_non_finite_input(out);
     return;
   }
-  Vector6d gradient = Vector6d::Zero();
-  double scale = 0.0;
-  detail::ChartHessianAccumulator acc;
-  detail::ReprojectionTermDerivatives<Loss> td;
-  for (std::size_t i = 0; i < n; ++i) {
-    if (!td.compute(terms[i], pose_hat.R, pose_hat.t, keypoints[i])) {
-      out.status = IftStatus::PointBehindCamera;
-      out.message = "point " + detail::to_string(i) + " has depth " + detail::to_string(td.pt.p(2)) +
-                    " <= 0 under the pose";
-      out.gradient_norm = std::numeric_limits<double>::infinity();
-      out.condition_number = std::numeric_limits<double>::infinity();
-      out.J_pose_keypoints.setConstant(std::numeric_limits<double>::quiet_NaN());
-      return;
-    }
-    const Eigen::Vector3d& q = td.pt.q;
-    const Eigen::Vector3d a = td.gradient_p();
-    const Vector6d gi = detail::chart_pullback(q, a);
-    gradient += gi;
-    // C = J_pi^T (d2 rho / dr2): p-space mixed block, since dr/dx = -I.
-    const Eigen::Matrix<double, 3, 2> C = td.pt.J_pi_p.transpose() * td.middle(4.0 * td.rho2);
-    Eigen::Matrix3d Q = C * td.pt.J_pi_p;
-    if (mode == HessianMode::Exact) {
-      Q.noalias() += (2.0 * td.rho1) * detail::pinhole_projection_curvature(terms[i].camera, td.pt.p, td.w);
-      acc.add_rotation_curvature(q, a);
-    }
-    acc.add(q, Q);
-    auto block = out.J_pose_keypoints.template middleCols<2>(static_cast<Eigen::Index>(2 * i));
-    block.col(0) = -detail::chart_pullback(q, C.col(0));
-    block.col(1) = -detail::chart_pullback(q, C.col(1));
-    scale += gi.cwiseAbs().sum() + block.cwiseAbs().sum();
-  }
-  acc.store(out.H_yy);
-  detail::ift_finish(out, gradient, scale, options);
+  if (mode == HessianMode::Exact)
+    detail::ift_fast_accumulate<detail::TermHessian::Exact>(terms, keypoints, n, pose_hat, out, options);
+  else
+    detail::ift_fast_accumulate<detail::TermHessian::GaussNewton>(terms, keypoints, n, pose_hat, out, options);
 }
 
 template <class Loss>

@@ -76,6 +76,9 @@ class DeterministicPoseRegion {
     }
     keypoints_.resize(points_.size());
     epnp_weights_.resize(points_.size());
+    const Eigen::Index cols = 2 * static_cast<Eigen::Index>(points_.size());
+    result_.ift.J_pose_keypoints.resize(6, cols);
+    hyx_spare_.resize(6, cols);
   }
 
   /// Keypoints = prediction means, W_n = Sigma_n^-1 (whitened Huber), Sigma_x = region shapes.
@@ -139,13 +142,24 @@ class DeterministicPoseRegion {
       }
       start = e.pose;
     }
-    r.refine = refine_pose(terms_.data(), keypoints_.data(), terms_.size(), start, options_.refine);
+    // The refiner's last linearization is at the returned pose; when it used the exact Hessian
+    // it holds all the fast IFT needs (same closed form, bit for bit), so only the solve remains.
+    detail::LmEvaluation last;
+    r.refine = detail::refine_pose_linearized(terms_.data(), keypoints_.data(), terms_.size(), start, options_.refine,
+                                              &last, r.ift.J_pose_keypoints.data(), hyx_spare_.data());
     if (!r.refine.ok()) {
       r.status = PipelineStatus::RefinementFailed;
       r.message = "refinement: " + std::string(to_string(r.refine.status)) + (r.refine.message.empty() ? "" : ": " + r.refine.message);
       return r;
     }
-    ift_jacobian_fast(terms_.data(), keypoints_.data(), terms_.size(), r.refine.pose, r.ift, options_.ift, options_.hessian);
+    if (options_.hessian == HessianMode::Exact && last.exact) {
+      if (last.hyx != r.ift.J_pose_keypoints.data()) r.ift.J_pose_keypoints.swap(hyx_spare_);
+      r.ift.H_yy = last.H;
+      detail::ift_finish(r.ift, last.g, last.gradient_scale, options_.ift);
+    } else {
+      ift_jacobian_fast(terms_.data(), keypoints_.data(), terms_.size(), r.refine.pose, r.ift, options_.ift,
+                        options_.hessian);
+    }
     if (!r.ift.ok()) {
       r.status = PipelineStatus::IftFailed;
       r.message = "IFT: " + r.ift.message;
@@ -167,6 +181,7 @@ class DeterministicPoseRegion {
   std::vector<PinholeReprojectionTerm<Loss>> terms_;
   std::vector<Eigen::Vector2d> keypoints_;
   std::vector<double> epnp_weights_;
+  Eigen::Matrix<double, 6, Eigen::Dynamic> hyx_spare_;  ///< second H_yx buffer for the refiner (workspace)
   Result result_;
 };
 

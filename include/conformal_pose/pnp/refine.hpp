@@ -6,14 +6,16 @@
 /// weighting), propose R <- Exp(delta) R, t <- t + dt, accept iff the EXACT objective decreases
 /// (Nielsen's lambda update). g is always the exact gradient dO/dy, so the reported gradient_norm
 /// is the one the IFT checks (ift/ift.hpp) at the returned pose.
-/// - refine_pose: built-in ReprojectionTerm<PinholeCamera<double>, Loss>, closed form, no heap
-///   allocation. H is the robust Gauss-Newton (IRLS) model
+/// - refine_pose: built-in ReprojectionTerm<PinholeCamera<double>, Loss>, closed form
+///   (ift/ift_fast.hpp), no heap allocation. H is the robust Gauss-Newton (IRLS) model
 ///   sum_n G^T J_pi^T (2 rho' W + max(4 rho'', 0) w w^T) J_pi G  (w = W r; PSD: the negative
 ///   rho'' of Huber/Cauchy would make it indefinite, cf. Triggs et al. 2000, "Bundle adjustment,
 ///   a modern synthesis", sec. 4.3) while the cost still falls fast, then the exact Hessian once
 ///   a step lowers the cost by less than 1% (and back to IRLS if the damped exact Hessian is not
 ///   positive definite or a step fails): Gauss-Newton alone converges only linearly on noisy
-///   data, and the gradient test below asks for ~machine precision.
+///   data, and the gradient test below asks for ~machine precision. (Exact Newton from the start
+///   saves ~0.2 steps on average from an EPnP start but lands zero-noise scenes less deep below
+///   the tolerance; not worth it.)
 /// - refine_pose_generic: any objective-term type (pnp/objective.hpp); Newton-LM with the exact
 ///   gradient and Hessian from the nested autodiff of ift/ift.hpp. No depth check (the term
 ///   knows its camera, the refiner does not).
@@ -32,6 +34,7 @@
 #include <cstddef>
 #include <limits>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <Eigen/Cholesky>
@@ -82,9 +85,11 @@ struct LmEvaluation {
   bool exact = false;
   double gradient_scale = 0.0;  ///< sum_n |dO_n/dy|_1 + |d2O_n/dy dx_n|_1 (x 1 px)
   std::size_t bad_index = 0;    ///< point behind the camera when an evaluation returns false
+  /// Optional 6 x 2N column-major storage for d2O_n/dy dx_n (the IFT's H_yx), built-in model only.
+  double* hyx = nullptr;
 };
 
-/// Built-in reprojection terms, closed form.
+/// Built-in reprojection terms, closed form (ift/ift_fast.hpp).
 template <class Loss>
 struct ReprojectionLmModel {
   const PinholeReprojectionTerm<Loss>* terms;
@@ -92,49 +97,25 @@ struct ReprojectionLmModel {
   std::size_t n;
   static constexpr bool has_gauss_newton = true;
 
-  bool cost(const Eigen::Matrix3d& R, const Eigen::Vector3d& t, double& c, std::size_t& bad) const {
-    c = 0.0;
-    ReprojectionTermDerivatives<Loss> td;
-    for (std::size_t i = 0; i < n; ++i) {
-      if (!td.compute(terms[i], R, t, keypoints[i])) {
-        bad = i;
-        return false;
-      }
-      c += td.rho;
-    }
-    return std::isfinite(c);
-  }
-
   /// exact: d2O/dy2; otherwise the IRLS model sum_n G^T J_pi^T (2 rho' W + max(4 rho'', 0) w w^T) J_pi G.
   bool linearize(const Eigen::Matrix3d& R, const Eigen::Vector3d& t, bool exact, LmEvaluation& e) const {
-    e.cost = 0.0;
-    e.g.setZero();
-    e.gradient_scale = 0.0;
-    e.exact = exact;
-    ChartHessianAccumulator acc;
-    ReprojectionTermDerivatives<Loss> td;
+    return exact ? run<TermHessian::Exact>(R, t, e) : run<TermHessian::Irls>(R, t, e);
+  }
+
+ private:
+  template <TermHessian kMode>
+  bool run(const Eigen::Matrix3d& R, const Eigen::Vector3d& t, LmEvaluation& e) const {
+    ChartSums sums;
+    e.exact = kMode == TermHessian::Exact;
     for (std::size_t i = 0; i < n; ++i) {
-      if (!td.compute(terms[i], R, t, keypoints[i])) {
+      if (!add_reprojection_term<kMode>(terms[i], R, t, keypoints[i], sums, e.hyx ? e.hyx + 12 * i : nullptr)) {
         e.bad_index = i;
         return false;
       }
-      e.cost += td.rho;
-      const Eigen::Vector3d a = td.gradient_p();
-      const Vector6d gi = chart_pullback(td.pt.q, a);
-      e.g += gi;
-      const double c = exact ? 4.0 * td.rho2 : std::max(4.0 * td.rho2, 0.0);
-      const Eigen::Matrix<double, 3, 2> C = td.pt.J_pi_p.transpose() * td.middle(c);
-      // |d2O_n/dy dx_n|_1 = |G^T C|_1 (1 px keypoint shift), see the file header.
-      e.gradient_scale += gi.cwiseAbs().sum() + chart_pullback(td.pt.q, C.col(0)).cwiseAbs().sum() +
-                          chart_pullback(td.pt.q, C.col(1)).cwiseAbs().sum();
-      Eigen::Matrix3d Q = C * td.pt.J_pi_p;
-      if (exact) {
-        Q.noalias() += (2.0 * td.rho1) * pinhole_projection_curvature(terms[i].camera, td.pt.p, td.w);
-        acc.add_rotation_curvature(td.pt.q, a);
-      }
-      acc.add(td.pt.q, Q);
     }
-    acc.store(e.H);
+    e.cost = sums.cost;
+    e.gradient_scale = sums.scale;
+    sums.store(e.g, e.H);
     return std::isfinite(e.cost);
   }
 };
@@ -146,13 +127,6 @@ struct GenericLmModel {
   const Eigen::Vector2d* keypoints;
   std::size_t n;
   static constexpr bool has_gauss_newton = false;
-
-  bool cost(const Eigen::Matrix3d& R, const Eigen::Vector3d& t, double& c, std::size_t& bad) const {
-    c = 0.0;
-    bad = n;
-    for (std::size_t i = 0; i < n; ++i) c += terms[i](R, t, keypoints[i]);
-    return std::isfinite(c);
-  }
 
   bool linearize(const Eigen::Matrix3d& R, const Eigen::Vector3d& t, bool, LmEvaluation& e) const {
     e.cost = 0.0;
@@ -201,10 +175,13 @@ inline Matrix6d damped(const Matrix6d& H, double lambda) {
 
 template <class Model>
 RefineResult<double> levenberg_marquardt(const Model& model, const Pose<double>& initial, const RefineOptions& opt,
-                                         bool model_checks_depth) {
+                                         bool model_checks_depth, LmEvaluation* final_evaluation = nullptr,
+                                         double* hyx_a = nullptr, double* hyx_b = nullptr) {
   RefineResult<double> res;
   res.pose = initial;
   LmEvaluation cur, probe;
+  cur.hyx = hyx_a;
+  probe.hyx = hyx_b;
   // Gauss-Newton (IRLS) model while far from the minimum, where it is robust; damped exact
   // Newton once the cost has settled (relative decrease below kSwitchToNewton), because the
   // tight gradient test needs its quadratic convergence when the residuals are not zero.
@@ -268,11 +245,8 @@ RefineResult<double> levenberg_marquardt(const Model& model, const Pose<double>&
       const bool next_exact = use_exact || !(cur.cost - probe.cost > kSwitchToNewton * cur.cost);
       res.pose.R = R_new;
       res.pose.t = t_new;
-      if (next_exact != probe.exact && Model::has_gauss_newton) {
-        model.linearize(R_new, t_new, next_exact, cur);
-      } else {
-        cur = probe;
-      }
+      std::swap(cur, probe);  // swaps the H_yx storage along with the evaluation
+      if (next_exact != cur.exact && Model::has_gauss_newton) model.linearize(R_new, t_new, next_exact, cur);
       use_exact = next_exact;
     } else {
       lambda *= nu;
@@ -284,6 +258,7 @@ RefineResult<double> levenberg_marquardt(const Model& model, const Pose<double>&
     }
   }
   res.iterations = it;
+  if (final_evaluation) *final_evaluation = cur;
   res.cost = cur.cost;
   res.gradient_norm = cur.g.norm();
   if (converged(cur)) {
@@ -319,21 +294,36 @@ inline bool refine_precheck(const Eigen::Vector2d* keypoints, std::size_t n, con
 
 }  // namespace detail
 
+namespace detail {
+
+/// refine_pose that also hands back its last linearization (at the returned pose) and, when
+/// hyx_a / hyx_b (each 12 n doubles) are given, that linearization's d2O/dy dx in one of them
+/// (`final_evaluation.hyx` says which): with `final_evaluation.exact` this is everything the fast
+/// IFT computes at that pose, so the pipeline does not linearize twice.
+template <class Loss>
+RefineResult<double> refine_pose_linearized(const PinholeReprojectionTerm<Loss>* terms, const Eigen::Vector2d* keypoints,
+                                            std::size_t n, const Pose<double>& initial, const RefineOptions& options,
+                                            LmEvaluation* final_evaluation, double* hyx_a, double* hyx_b) {
+  RefineResult<double> res;
+  if (!refine_precheck(keypoints, n, initial, res)) return res;
+  for (std::size_t i = 0; i < n; ++i) {
+    if (!all_finite(terms[i].z) || !all_finite(terms[i].W)) {
+      res.status = PnpStatus::NonFiniteInput;
+      res.message = "non-finite object point or weight in term " + to_string(i);
+      return res;
+    }
+  }
+  const ReprojectionLmModel<Loss> model{terms, keypoints, n};
+  return levenberg_marquardt(model, initial, options, true, final_evaluation, hyx_a, hyx_b);
+}
+
+}  // namespace detail
+
 /// LM refinement on built-in pinhole reprojection terms (`terms[i]` pairs with `keypoints[i]`).
 template <class Loss>
 RefineResult<double> refine_pose(const PinholeReprojectionTerm<Loss>* terms, const Eigen::Vector2d* keypoints,
                                  std::size_t n, const Pose<double>& initial, const RefineOptions& options = {}) {
-  RefineResult<double> res;
-  if (!detail::refine_precheck(keypoints, n, initial, res)) return res;
-  for (std::size_t i = 0; i < n; ++i) {
-    if (!detail::all_finite(terms[i].z) || !detail::all_finite(terms[i].W)) {
-      res.status = PnpStatus::NonFiniteInput;
-      res.message = "non-finite object point or weight in term " + detail::to_string(i);
-      return res;
-    }
-  }
-  const detail::ReprojectionLmModel<Loss> model{terms, keypoints, n};
-  return detail::levenberg_marquardt(model, initial, options, true);
+  return detail::refine_pose_linearized(terms, keypoints, n, initial, options, nullptr, nullptr, nullptr);
 }
 
 template <class Loss>
