@@ -62,6 +62,22 @@ if(Qhull_FOUND)
   target_link_libraries(conformal_pose_baselines INTERFACE conformal_pose Qhull::qhull_r)
 endif()
 
+# The peers that tests and benchmarks compare against: OpenCV (solvePnP, P3P) when installed, and
+# qhull through the baselines target.
+if(CONFORMAL_POSE_BUILD_TESTS OR CONFORMAL_POSE_BUILD_BENCHMARKS)
+  find_package(OpenCV QUIET COMPONENTS core calib3d)
+endif()
+function(conformal_pose_link_peers target)
+  if(OpenCV_FOUND)
+    target_link_libraries(${target} PRIVATE ${OpenCV_LIBS})
+    target_include_directories(${target} SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
+    target_compile_definitions(${target} PRIVATE CONFORMAL_POSE_HAVE_OPENCV=1)
+  endif()
+  if(TARGET conformal_pose::baselines)
+    target_link_libraries(${target} PRIVATE conformal_pose::baselines)
+  endif()
+endfunction()
+
 if(CONFORMAL_POSE_BUILD_EXAMPLES)
   add_subdirectory(examples)
 endif()

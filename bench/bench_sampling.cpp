@@ -21,6 +21,7 @@
 
 #include "conformal_pose/baselines/monte_carlo.hpp"
 #include "conformal_pose/baselines/ransag.hpp"
+#include "conformal_pose/evaluation/geometry_data.hpp"
 #include "conformal_pose/pipeline/deterministic_region.hpp"
 
 #ifdef CONFORMAL_POSE_HAVE_OPENCV
@@ -40,7 +41,7 @@ struct Instance {
 
 Instance duck_instance() {
   Instance in;
-  in.camera = cp::PinholeCamera<double>(572.4114, 573.57043, 325.2611, 242.04899);
+  in.camera = cp::evaluation::linemod_camera();
   in.points = {{0.04476286697387695, 0.0008715333143870036, 0.021882333755493165},
                {0.02085076713562012, -0.012663866678873698, 0.026419733683268228},
                {0.021275400161743164, 0.012862500190734863, 0.026390300750732423},
@@ -61,7 +62,7 @@ Instance duck_instance() {
 
 Instance synthetic9_instance() {
   Instance in;
-  in.camera = cp::PinholeCamera<double>(572.4114, 573.57043, 325.2611, 242.04899);
+  in.camera = cp::evaluation::linemod_camera();
   std::mt19937_64 rng(2025);
   std::uniform_real_distribution<double> u(-1.0, 1.0);
   std::normal_distribution<double> g(0.0, 1.0);

@@ -1,7 +1,6 @@
 # One executable per test_*.cpp (one test file per header family), registered with catch_discover_tests.
 find_package(Catch2 2 REQUIRED)
 include(Catch)
-find_package(OpenCV QUIET COMPONENTS core calib3d)
 find_package(nlohmann_json 3 QUIET)
 
 add_library(conformal_pose_catch_main STATIC catch_main.cpp)
@@ -14,6 +13,11 @@ target_compile_definitions(conformal_pose_catch_main PUBLIC
 file(GLOB CONFORMAL_POSE_TEST_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/test_*.cpp)
 foreach(src ${CONFORMAL_POSE_TEST_SOURCES})
   get_filename_component(name ${src} NAME_WE)
+  # catch_discover_tests splits or merges ctest entries whose Catch2 name holds '[', ']' or ';'.
+  file(STRINGS ${src} bad_names REGEX "TEST_CASE\\(\"[^\"]*[][;]")
+  if(bad_names)
+    message(FATAL_ERROR "${src}: a test name holds '[', ']' or ';', which ctest registration cannot keep: ${bad_names}")
+  endif()
   if(name MATCHES "^test_cli" AND NOT TARGET conformal-pose)
     continue()  # the tool is built with the examples
   endif()
@@ -23,15 +27,7 @@ foreach(src ${CONFORMAL_POSE_TEST_SOURCES})
     add_dependencies(${name} conformal-pose)
   endif()
   target_link_libraries(${name} PRIVATE conformal_pose_catch_main)
-  # Peers we test against: OpenCV (solvePnP, P3P) and qhull through the baselines target.
-  if(OpenCV_FOUND)
-    target_link_libraries(${name} PRIVATE ${OpenCV_LIBS})
-    target_include_directories(${name} SYSTEM PRIVATE ${OpenCV_INCLUDE_DIRS})
-    target_compile_definitions(${name} PRIVATE CONFORMAL_POSE_HAVE_OPENCV=1)
-  endif()
-  if(TARGET conformal_pose::baselines)
-    target_link_libraries(${name} PRIVATE conformal_pose::baselines)
-  endif()
+  conformal_pose_link_peers(${name})
   if(TARGET nlohmann_json::nlohmann_json)
     target_link_libraries(${name} PRIVATE nlohmann_json::nlohmann_json)
   endif()

@@ -294,7 +294,7 @@ TEST_CASE("evaluation is deterministic for a seed, whatever the thread count", "
   CHECK(a["methods"]["ransag-5000"].dump() != d["methods"]["ransag-5000"].dump());
 }
 
-TEST_CASE("SPEED results are keyed by fold; report and figures name the simulated detector", "[evaluation][report]") {
+TEST_CASE("SPEED results are keyed by fold, report and figures name the simulated detector", "[evaluation][report]") {
   const auto splits = ev::make_speed_replica(cp_test::seed_from_test_name(), 120, 6);
   const auto r = cp_eval::evaluate("speed", splits, all_methods_small());
   const cp_eval::ojson j = cp_eval::results_json(r);

@@ -112,7 +112,7 @@ TEST_CASE("volumes, scales and membership of an ellipsoid", "[propagation]") {
   REQUIRE(std::isinf(e.volume()));
 }
 
-TEST_CASE("rotation coordinates: tangent covariance is (180/pi)^2 the radian one; Euler uses its Jacobian", "[propagation]") {
+TEST_CASE("rotation coordinates: tangent covariance is (180/pi)^2 the radian one, Euler uses its Jacobian", "[propagation]") {
   auto rng = cp_test::rng_for_test();
   const auto regions = random_ellipses(rng, 6);
   const Matrix6Xd J = Matrix6Xd::Random(6, 12) * 1e-3;

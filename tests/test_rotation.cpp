@@ -77,7 +77,7 @@ Eigen::Matrix3d autodiff_J(const Eigen::Matrix3d& R_hat) {
 
 // ---------------------------------------------------------------- wrap_degrees / euler_zyx
 
-TEMPLATE_TEST_CASE("wrap_degrees maps into (-180, 180]", "[rotation][euler]", double, float) {
+TEMPLATE_TEST_CASE("wrap_degrees maps into (-180, 180), 180 included", "[rotation][euler]", double, float) {
   using S = TestType;
   CHECK(cp::wrap_degrees(S(180)) == S(180));
   CHECK(cp::wrap_degrees(S(-180)) == S(180));
