@@ -57,6 +57,10 @@ Eigen::Matrix<Scalar, 2, 1> whiten2(const Eigen::Matrix<Scalar, 2, 2>& S, const 
 template <class Scalar>
 Scalar hypot2(const Scalar& a, const Scalar& b) {
   if constexpr (std::is_floating_point<Scalar>::value) {
+    // std::hypot is ~10x slower than the plain formula (glibc's is correctly rounded), so use it
+    // only where a^2 + b^2 over- or underflows (and for NaN, which fails both comparisons).
+    const Scalar s2 = a * a + b * b;
+    if (s2 >= std::numeric_limits<Scalar>::min() && s2 <= std::numeric_limits<Scalar>::max()) return std::sqrt(s2);
     return std::hypot(a, b);
   } else {
     using std::sqrt;
