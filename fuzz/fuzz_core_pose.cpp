@@ -202,7 +202,16 @@ void fuzz_solvers(const Scene& s, cp_fuzz::Reader& in) {
     }
   }
   // LM refinement from EPnP or the truth, then both IFT paths at the refined pose.
-  const cp::HuberLoss huber(in.flag() ? 1.345 : std::abs(in.real(1, 1)) + 1e-3);
+  const double delta = in.flag() ? 1.345 : std::abs(in.real(1, 1)) + 1e-3;
+  if (!std::isfinite(delta)) {  // refusing it is the contract (invalid_argument), not a crash
+    try {
+      const cp::HuberLoss bad(delta);
+      cp_fuzz::fail("HuberLoss accepted a non-finite delta");
+    } catch (const cp::invalid_argument&) {
+    }
+    return;
+  }
+  const cp::HuberLoss huber(delta);
   const auto terms = terms_for(s, huber);
   cp::Pose<double> start = e.ok() && in.flag() ? e.pose : s.truth;
   if (in.byte() < 16) start.t = Eigen::Vector3d(in.real(0, 1), in.real(0, 1), in.real(0, 1));

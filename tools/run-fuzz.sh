@@ -4,7 +4,7 @@
 # (every file must pass), then fuzzes for a bounded time from a writable copy of that corpus in
 # build-fuzz/corpus/<target>/. Any crash, contract violation (abort), timeout (-timeout=10: a hang),
 # leak, OOM or sanitizer report makes the script exit non-zero; the failing input is written to
-# build-fuzz/artifacts/. Usage: bash tools/run-fuzz.sh [seconds-per-target, default 45]
+# build-fuzz/artifacts/. Usage: bash tools/run-fuzz.sh [seconds-per-target, default 45; 0 = corpus only]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 seconds="${1:-45}"
@@ -42,6 +42,7 @@ run() {
       || { tail -50 "$out/logs/$t.regression.log"; echo "[$t] REGRESSION CORPUS FAILED"; return 1; }
     echo "[$t] regression corpus: ${#files[@]} inputs pass"
   fi
+  [ "$seconds" -gt 0 ] || return 0  # 0: replay the regression corpus only
   mkdir -p "$work"
   [ -d "$corpus" ] && cp -n "$corpus"/* "$work"/ 2>/dev/null || true
   "$bin" "${common[@]}" -max_total_time="$seconds" "$work" >"$out/logs/$t.fuzz.log" 2>&1 \

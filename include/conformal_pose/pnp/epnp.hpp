@@ -659,6 +659,13 @@ EpnpResult<Scalar> epnp_with_control_points(const PinholeCamera<Scalar>& cam, co
     return res;
   }
   res.reprojection_rms_px = sqrt(best_err / w2_sum);
+  if (!std::isfinite(static_cast<double>(res.reprojection_rms_px))) {
+    // Found by fuzz_core_pose: reprojection errors (or the weights) so large that their weighted
+    // sum of squares overflows. The pose cannot be judged, so it is no success.
+    res.status = PnpStatus::NonFiniteInput;
+    res.message = "EPnP reprojection error is not finite (pixel or weight magnitudes overflow)";
+    return res;
+  }
   res.status = best_in_front ? PnpStatus::Success : PnpStatus::PointBehindCamera;
   res.message = best_in_front ? "" : "an object point has non-positive depth under the EPnP pose";
   return res;
