@@ -112,6 +112,43 @@ TEST_CASE("volumes, scales and membership of an ellipsoid", "[propagation]") {
   REQUIRE(std::isinf(e.volume()));
 }
 
+TEST_CASE("ellipsoid volume stays exact when c^1.5 or det(Shape) leave the double range", "[propagation]") {
+  const double k = 4.0 / 3.0 * 3.14159265358979323846;
+  Ellipsoid3 e;
+  // c^1.5 = 1e300, det = 1e-450 (underflows to 0 on its own): volume k 1e75.
+  e.scale = 1e200;
+  e.shape = Eigen::Matrix3d::Identity() * 1e-150;
+  CHECK(e.volume() == Approx(k * 1e75).epsilon(1e-12));
+  // c^1.5 = 1e-450 (underflows), det = 1e600 (overflows): volume k 1e-150.
+  e.scale = 1e-300;
+  e.shape = Eigen::Matrix3d::Identity() * 1e200;
+  CHECK(e.volume() == Approx(k * 1e-150).epsilon(1e-12));
+  // A volume beyond the double range is +inf, never NaN; a singular shape has volume 0.
+  e.scale = 1e300;
+  e.shape = Eigen::Matrix3d::Identity();
+  CHECK(std::isinf(e.volume()));
+  e.shape = Eigen::Vector3d(1.0, 1.0, 0.0).asDiagonal();
+  CHECK(e.volume() == 0.0);
+}
+
+TEST_CASE("a pose-conformal scale whose region volume overflows is Unbounded, not Success", "[propagation]") {
+  auto rng = cp_test::rng_for_test();
+  const auto regions = random_ellipses(rng, 6);
+  const Matrix6Xd J = Matrix6Xd::Random(6, 12) * 1e-3;
+  PoseRegionOptions o;
+  o.rule = RegionRule::PoseConformal;
+  o.scales = {9.0, 9.0};
+  const auto ok = make_pose_region<Tangent>(Pose<double>{}, J, regions, o);
+  REQUIRE(ok.status == PoseRegionStatus::Success);
+  REQUIRE(std::isfinite(ok.rotation.volume()));
+  o.scales = {1e300, 9.0};  // (1e300)^1.5 overflows whatever the shape
+  const auto big = make_pose_region<Tangent>(Pose<double>{}, J, regions, o);
+  REQUIRE(big.status == PoseRegionStatus::Unbounded);
+  CHECK_FALSE(big.message.empty());
+  CHECK(std::isinf(big.rotation.volume()));
+  CHECK(std::isinf(big.translation.volume()));
+}
+
 TEST_CASE("rotation coordinates: tangent covariance is (180/pi)^2 the radian one, Euler uses its Jacobian", "[propagation]") {
   auto rng = cp_test::rng_for_test();
   const auto regions = random_ellipses(rng, 6);
@@ -151,6 +188,7 @@ TEST_CASE("Euler chart: flagged near pitch 90, Singular at 90, tangent stays fin
   const auto at = make_pose_region<EulerZYX>(p, J, regions);
   REQUIRE(at.status == PoseRegionStatus::Singular);
   REQUIRE_FALSE(at.ok());
+  CHECK(std::isinf(at.rotation.volume()));  // no region: never the default unit ball's 4.19
   const auto tan = make_pose_region<Tangent>(p, J, regions);
   REQUIRE(tan.status == PoseRegionStatus::Success);
   REQUIRE_FALSE(tan.near_singularity);

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The whole test suite: install what is missing, build (warnings are errors), run ctest, then build
-# and run the suite again under AddressSanitizer + UndefinedBehaviorSanitizer.
+# and run the suite again under AddressSanitizer + UndefinedBehaviorSanitizer, then the fuzzers.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash tools/install-deps.sh
@@ -17,6 +17,5 @@ cmake --build build-asan -j"$jobs"
 (cd build-asan && ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
    ctest --output-on-failure -j"$jobs" -E 'consumer_')
 
-# libFuzzer targets (clang-14, ASan + UBSan): the regression corpus only. Open fuzz findings in the
-# pose path (issue 6) still fail a timed run; `bash tools/run-fuzz.sh 45` runs one.
-bash tools/run-fuzz.sh 0
+# libFuzzer targets (clang-14, ASan + UBSan): the regression corpus, then 45 s of fuzzing each.
+bash tools/run-fuzz.sh 45

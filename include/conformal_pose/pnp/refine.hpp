@@ -116,7 +116,9 @@ struct ReprojectionLmModel {
     e.cost = sums.cost;
     e.gradient_scale = sums.scale;
     sums.store(e.g, e.H);
-    return std::isfinite(e.cost);
+    // A finite cost can still have an overflowing gradient or Hessian (a point at 1e-300 depth):
+    // such a linearization is unusable, never a converged one.
+    return std::isfinite(e.cost) && std::isfinite(e.gradient_scale) && all_finite(e.g) && all_finite(e.H);
   }
 };
 
@@ -146,7 +148,7 @@ struct GenericLmModel {
       e.H += h.leftCols<6>();
     }
     e.H = (0.5 * (e.H + e.H.transpose())).eval();
-    return std::isfinite(e.cost) && all_finite(e.g) && all_finite(e.H);
+    return std::isfinite(e.cost) && std::isfinite(e.gradient_scale) && all_finite(e.g) && all_finite(e.H);
   }
 };
 
@@ -198,8 +200,10 @@ RefineResult<double> levenberg_marquardt(const Model& model, const Pose<double>&
     res.gradient_norm = std::numeric_limits<double>::quiet_NaN();
     return res;
   }
+  // Finite by construction (linearize refuses otherwise); the isfinite keeps inf <= inf out.
   auto converged = [&opt](const LmEvaluation& e) {
-    return e.g.norm() <= opt.gradient_tolerance * e.gradient_scale;
+    const double gn = e.g.norm();
+    return std::isfinite(gn) && gn <= opt.gradient_tolerance * e.gradient_scale;
   };
   double lambda = opt.initial_lambda, nu = 2.0;
   bool stalled = false;
@@ -261,6 +265,15 @@ RefineResult<double> levenberg_marquardt(const Model& model, const Pose<double>&
   if (final_evaluation) *final_evaluation = cur;
   res.cost = cur.cost;
   res.gradient_norm = cur.g.norm();
+  if (!std::isfinite(cur.cost) || !std::isfinite(res.gradient_norm) || !all_finite(cur.H)) {
+    // A re-linearization at an accepted pose (model switch) overflowed: no usable result.
+    res.status = PnpStatus::NonFiniteInput;
+    res.message = "objective, gradient or Hessian not finite at the current pose after " + to_string(it) +
+                  " iterations (extreme input scale)";
+    res.cost = std::numeric_limits<double>::quiet_NaN();
+    res.gradient_norm = std::numeric_limits<double>::quiet_NaN();
+    return res;
+  }
   if (converged(cur)) {
     res.status = PnpStatus::Success;
   } else {

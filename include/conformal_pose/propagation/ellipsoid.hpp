@@ -32,11 +32,24 @@ struct Ellipsoid3 {
     if (!bounded()) return true;
     return mahalanobis_squared(offset) <= scale;
   }
-  /// 4/3 pi c^(3/2) sqrt(det Shape).
+  /// 4/3 pi c^(3/2) sqrt(det Shape); 0 for a singular or indefinite shape. When c^(3/2) or det
+  /// Shape leaves the double range on its own (c = 1e300, entries of 1e-120) the product is formed
+  /// in logarithms from the eigenvalues, so the result is +inf only if the volume itself is.
   double volume() const {
     if (!bounded()) return std::numeric_limits<double>::infinity();
+    const double k = 4.0 / 3.0 * Constants<double>::pi();
     const double det = shape.determinant();
-    return 4.0 / 3.0 * Constants<double>::pi() * std::pow(scale, 1.5) * std::sqrt(det > 0.0 ? det : 0.0);
+    const double c32 = std::pow(scale, 1.5);
+    if (std::isnormal(det) && std::isnormal(c32)) {
+      if (det < 0.0) return 0.0;
+      const double v = k * c32 * std::sqrt(det);
+      if (std::isnormal(v)) return v;
+    }
+    if (!detail::all_finite(shape)) return std::numeric_limits<double>::quiet_NaN();
+    const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(shape, Eigen::EigenvaluesOnly);
+    if (!(es.eigenvalues().minCoeff() > 0.0)) return 0.0;
+    const double log_v = std::log(k) + 1.5 * std::log(scale) + 0.5 * es.eigenvalues().array().log().sum();
+    return std::exp(log_v);
   }
   /// Semi-axis lengths sqrt(c lambda_i), ascending.
   Eigen::Vector3d semi_axes() const;

@@ -41,7 +41,7 @@ inline const char* to_string(RegionRule r) {
 
 enum class PoseRegionStatus {
   Success,
-  Unbounded,   ///< a keypoint region (or a pose scale) is infinite: the region is all of R^3
+  Unbounded,   ///< a keypoint region or pose scale is infinite, or the volume overflows: all of R^3
   Singular,    ///< the rotation chart is singular at the estimate (Euler pitch = +-90)
   Degenerate,  ///< a propagated block is not positive definite (J rank-deficient)
 };
@@ -163,6 +163,8 @@ PoseRegion<Param> make_pose_region(const Pose<double>& pose_hat, const Matrix6Xd
     out.status = PoseRegionStatus::Singular;
     out.message = std::string(Param::name) + " chart is singular at the estimate (margin " +
                   detail::to_string(out.singularity_margin_deg) + " deg); use the tangent parameterization";
+    // No region was formed: unbounded ellipsoids (volume +inf), never the default unit ball.
+    out.rotation.scale = out.translation.scale = std::numeric_limits<double>::infinity();
     return out;
   }
   // Sigma = (A J) Sigma_x (A J)^T = A (J Sigma_x J^T) A^T: the same matrix without a 6 x 2N temporary
@@ -197,6 +199,16 @@ PoseRegion<Param> make_pose_region(const Pose<double>& pose_hat, const Matrix6Xd
   if (!detail::is_spd3(out.rotation.shape) || !detail::is_spd3(out.translation.shape)) {
     out.status = PoseRegionStatus::Degenerate;
     out.message = "propagated covariance block is not positive definite (rank-deficient Jacobian)";
+  } else if (!std::isfinite(out.rotation.volume()) || !std::isfinite(out.translation.volume())) {
+    // Finite shape and scale whose volume exceeds the double range (a scale of 1e300, keypoint
+    // regions of 1e150 px): no usable bound, reported as unbounded rather than as +inf volume.
+    out.status = PoseRegionStatus::Unbounded;
+    out.message = "region volume overflows the double range (rotation " + detail::to_string(out.rotation.volume()) +
+                  ", translation " + detail::to_string(out.translation.volume()) +
+                  "): reported as all of R^3";
+    out.rotation.scale = out.translation.scale = std::numeric_limits<double>::infinity();
+    if (std::isfinite(out.singularity_margin_deg)) out.near_singularity = true;
+    return out;
   }
   // The warning is about the REGION, not only its centre: the singular set lies at chart distance
   // singularity_margin_deg from the centre, and no point of the ellipsoid is farther from the centre
