@@ -109,6 +109,38 @@ void BM_IFT_Autodiff(benchmark::State& state) {
   counters(state, N, ok, runs);
 }
 
+// The same cost written the plain way a user might: constants promoted with T(c), R * z.cast<T>(),
+// T(1) / Z. Identical numbers; shows what times_constant (core/scalar.hpp) buys under nested autodiff.
+struct PlainTerm {
+  Term term;
+  template <class T>
+  T operator()(const Eigen::Matrix<T, 3, 3>& R, const Eigen::Matrix<T, 3, 1>& t, const Eigen::Matrix<T, 2, 1>& x) const {
+    const Eigen::Matrix<T, 3, 1> p = R * term.z.template cast<T>() + t;
+    const T iz = T(1) / p(2);
+    const cp::PinholeCamera<double>& c = term.camera;
+    const Eigen::Matrix<T, 2, 1> r(T(c.fx()) * p(0) * iz + T(c.skew()) * p(1) * iz + T(c.cx()) - x(0),
+                                   T(c.fy()) * p(1) * iz + T(c.cy()) - x(1));
+    const Eigen::Matrix<T, 2, 2> W = term.W.template cast<T>();
+    return term.loss(T((r.transpose() * W * r)(0, 0)));
+  }
+};
+
+void BM_IFT_Autodiff_PlainTerm(benchmark::State& state) {
+  const int N = static_cast<int>(state.range(0));
+  const auto& s = scene(N);
+  std::vector<PlainTerm> plain;
+  for (const auto& t : s.terms) plain.push_back(PlainTerm{t});
+  cp::IftResult out;
+  double ok = 0, runs = 0;
+  for (auto _ : state) {
+    cp::ift_jacobian(plain, s.solution, s.keypoints, out);
+    benchmark::DoNotOptimize(out.J_pose_keypoints.data());
+    ok += out.ok();
+    ++runs;
+  }
+  counters(state, N, ok, runs);
+}
+
 struct Whole {
   const std::vector<Term>* terms;
   template <class T>
@@ -174,6 +206,7 @@ void sizes(benchmark::internal::Benchmark* b) {
 BENCHMARK(BM_IFT_Fast)->Apply(sizes);
 BENCHMARK(BM_IFT_Fast_GaussNewton)->Apply(sizes);
 BENCHMARK(BM_IFT_Autodiff)->Apply(sizes);
+BENCHMARK(BM_IFT_Autodiff_PlainTerm)->Arg(8)->Arg(9)->Arg(16);
 BENCHMARK(BM_IFT_Dynamic)->Arg(4)->Arg(8)->Arg(16);
 BENCHMARK(BM_Refine_LM)->Apply(sizes);
 BENCHMARK(BM_Refine_LM_Generic)->Arg(8)->Arg(9)->Arg(16);

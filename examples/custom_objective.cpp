@@ -20,9 +20,14 @@ struct DistortedCauchyTerm {
   template <class T>
   T operator()(const Eigen::Matrix<T, 3, 3>& R, const Eigen::Matrix<T, 3, 1>& t, const Eigen::Matrix<T, 2, 1>& x) const {
     using std::log;
-    const Eigen::Matrix<T, 2, 1> r = camera(Eigen::Matrix<T, 3, 1>(R * z.cast<T>() + t)) - x;
-    const T s = r.squaredNorm() * T(inv_sigma2);
-    return T(c * c / 2) * log(T(1) + s / T(c * c));
+    // times_constant(x, c) is x * c; under the IFT's nested autodiff it scales the stored numbers
+    // instead of paying the product rule for a constant (x * T(c) is right too, about 5x slower).
+    Eigen::Matrix<T, 3, 1> p;
+    for (int i = 0; i < 3; ++i)
+      p(i) = times_constant(R(i, 0), z(0)) + times_constant(R(i, 1), z(1)) + times_constant(R(i, 2), z(2)) + t(i);
+    const Eigen::Matrix<T, 2, 1> r = camera(p) - x;
+    const T s = times_constant(r.squaredNorm(), inv_sigma2);
+    return times_constant(log(T(1) + times_constant(s, 1.0 / (c * c))), c * c / 2);
   }
 };
 

@@ -1,5 +1,6 @@
 // Tests for ift/ift.hpp, ift/ift_fast.hpp and ift/local_chart.hpp. The one that matters: the
 // IFT Jacobian against central differences of the solver itself.
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <random>
@@ -447,4 +448,62 @@ TEST_CASE("local chart: polynomial rotation matches Exp to second order, retract
   cp::Vector6d y;
   y << 0.1, -0.3, 0.2, 0.01, -0.02, 0.03;
   CHECK(cp_test::near(cp::chart_difference(cp::chart_retract(p, y), p), y, 1e-12));
+}
+
+TEST_CASE("seeded rotation jet equals the polynomial chart evaluated in nested autodiff", "[ift]") {
+  using Outer = cp::detail::IftOuter;
+  using Inner = cp::detail::IftInner;
+  auto rng = cp_test::rng_for_test();
+  const Eigen::Matrix3d R_hat = cp_test::random_rotation(rng);
+  Eigen::Matrix<Outer, 3, 1> d;
+  for (int i = 0; i < 3; ++i) {
+    d(i).value() = Inner(0.0, 8, i);
+    d(i).derivatives().setZero();
+    d(i).derivatives()(i) = Inner(1.0);
+  }
+  const Eigen::Matrix<Outer, 3, 3> evaluated = cp::chart_rotation(d, R_hat);
+  const Eigen::Matrix<Outer, 3, 3> seeded = cp::detail::seed_chart_rotation<Outer>(R_hat, 8);
+  double worst = 0.0, largest_second = 0.0;
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) {
+      const Outer& a = evaluated(i, j);
+      const Outer& b = seeded(i, j);
+      worst = std::max(worst, std::abs(a.value().value() - b.value().value()));
+      worst = std::max(worst, (a.value().derivatives() - b.value().derivatives()).cwiseAbs().maxCoeff());
+      for (int k = 0; k < 6; ++k) {
+        worst = std::max(worst, std::abs(a.derivatives()(k).value() - b.derivatives()(k).value()));
+        worst = std::max(worst, (a.derivatives()(k).derivatives() - b.derivatives()(k).derivatives()).cwiseAbs().maxCoeff());
+        largest_second = std::max(largest_second, b.derivatives()(k).derivatives().cwiseAbs().maxCoeff());
+      }
+    }
+  CHECK(worst < 1e-15);
+  CHECK(largest_second > 0.1);  // the second-order part is really there
+}
+
+TEST_CASE("times_constant equals x * T(c) in value and every derivative, at any nesting", "[ift]") {
+  using Outer = cp::detail::IftOuter;
+  using Inner = cp::detail::IftInner;
+  CHECK(cp::times_constant(3.0, -0.25) == -0.75);
+  CHECK(cp::times_constant(3.0f, 0.5) == 1.5f);
+  const Inner a(2.0, 8, 3);
+  const Inner ia = cp::times_constant(a * a, 1.5);  // an expression argument
+  CHECK(ia.value() == 6.0);
+  CHECK(ia.derivatives()(3) == 6.0);
+  CHECK(ia.derivatives().cwiseAbs().sum() == 6.0);
+  Outer o;
+  o.value() = Inner(2.0, 8, 1);
+  o.derivatives().setZero();
+  o.derivatives()(4) = Inner(1.0, 8, 1);  // a nonzero second derivative d2/dy4 dv1 = 1
+  const Outer p = o * o;
+  const Outer lhs = cp::times_constant(p, -3.0);
+  const Outer rhs = p * Outer(-3.0);
+  CHECK(lhs.value().value() == rhs.value().value());
+  CHECK(lhs.value().derivatives() == rhs.value().derivatives());
+  double second = 0.0;
+  for (int k = 0; k < 6; ++k) {
+    CHECK(lhs.derivatives()(k).value() == rhs.derivatives()(k).value());
+    CHECK(lhs.derivatives()(k).derivatives() == rhs.derivatives()(k).derivatives());
+    second += std::abs(lhs.derivatives()(k).derivatives().sum());
+  }
+  CHECK(second > 0.0);
 }

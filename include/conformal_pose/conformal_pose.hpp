@@ -5,6 +5,7 @@
 
 #include "conformal_pose/core/common.hpp"
 #include "conformal_pose/core/pose.hpp"
+#include "conformal_pose/core/scalar.hpp"
 
 // 1. predictions and their calibrated regions
 #include "conformal_pose/keypoints/keypoint_gaussian.hpp"

@@ -9,6 +9,7 @@
 #include <Eigen/Core>
 
 #include "conformal_pose/core/common.hpp"
+#include "conformal_pose/core/scalar.hpp"
 
 namespace conformal_pose {
 
@@ -34,9 +35,11 @@ class PinholeCamera {
 
   template <class T>
   Eigen::Matrix<T, 2, 1> operator()(const Eigen::Matrix<T, 3, 1>& p) const {
-    const T iz = T(1) / p(2);
+    // 1.0 / z, not T(1) / z: autodiff then applies d(1/z) = -dz / z^2 without a quotient rule.
+    const T iz = 1.0 / p(2);
     const T x = p(0) * iz, y = p(1) * iz;
-    return Eigen::Matrix<T, 2, 1>(T(fx_) * x + T(skew_) * y + T(cx_), T(fy_) * y + T(cy_));
+    return Eigen::Matrix<T, 2, 1>(times_constant(x, fx_) + times_constant(y, skew_) + T(cx_),
+                                  times_constant(y, fy_) + T(cy_));
   }
   /// d pi / d p_cam at p (2x3). Closed form for the fast path.
   Eigen::Matrix<Scalar, 2, 3> jacobian(const Eigen::Matrix<Scalar, 3, 1>& p) const {

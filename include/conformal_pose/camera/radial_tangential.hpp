@@ -45,15 +45,16 @@ class RadialTangentialCamera {
 
   template <class T>
   Eigen::Matrix<T, 2, 1> operator()(const Eigen::Matrix<T, 3, 1>& p) const {
-    const T iz = T(1) / p(2);
+    // Constants by times_constant and 1.0 / z (see core/scalar.hpp): cheap under nested autodiff.
+    const T iz = 1.0 / p(2);
     const T x = p(0) * iz, y = p(1) * iz;
     const T x2 = x * x, y2 = y * y, xy = x * y;
     const T r2 = x2 + y2;
-    const T L = T(1) + r2 * (T(d_(0)) + r2 * (T(d_(1)) + r2 * T(d_(4))));
-    const T xd = x * L + T(Scalar(2) * d_(2)) * xy + T(d_(3)) * (r2 + T(2) * x2);
-    const T yd = y * L + T(d_(2)) * (r2 + T(2) * y2) + T(Scalar(2) * d_(3)) * xy;
-    return Eigen::Matrix<T, 2, 1>(T(pinhole_.fx()) * xd + T(pinhole_.skew()) * yd + T(pinhole_.cx()),
-                                  T(pinhole_.fy()) * yd + T(pinhole_.cy()));
+    const T L = T(1) + r2 * (T(d_(0)) + r2 * (T(d_(1)) + times_constant(r2, d_(4))));
+    const T xd = x * L + times_constant(xy, Scalar(2) * d_(2)) + times_constant(r2 + times_constant(x2, 2.0), d_(3));
+    const T yd = y * L + times_constant(r2 + times_constant(y2, 2.0), d_(2)) + times_constant(xy, Scalar(2) * d_(3));
+    return Eigen::Matrix<T, 2, 1>(times_constant(xd, pinhole_.fx()) + times_constant(yd, pinhole_.skew()) + T(pinhole_.cx()),
+                                  times_constant(yd, pinhole_.fy()) + T(pinhole_.cy()));
   }
 
   /// d pi / d p_cam at p (2x3), closed form: d(u,v)/d(x',y') * d(x',y')/d(x,y) * d(x,y)/dp.

@@ -52,6 +52,17 @@ bool all_finite(const Eigen::MatrixBase<Derived>& m) {
 
 }  // namespace detail
 
+/// On the hot kernels that evaluate a user's term in nested autodiff (ift/ift.hpp): inline every
+/// call inside the function, Eigen's expression kernels included. Without it GCC's inlining of
+/// those kernels depends on what else the translation unit instantiates, and the same code ran
+/// 2-3x slower in a larger file (bench_ift). Define CONFORMAL_POSE_NO_FLATTEN to opt out (for
+/// a term that calls something large).
+#if !defined(CONFORMAL_POSE_NO_FLATTEN) && (defined(__GNUC__) || defined(__clang__))
+#define CONFORMAL_POSE_FLATTEN __attribute__((flatten))
+#else
+#define CONFORMAL_POSE_FLATTEN
+#endif
+
 /// Internal invariants; compiled out under NDEBUG. Never used to check user input.
 #ifdef NDEBUG
 #define CONFORMAL_POSE_ASSERT(expr) ((void)0)

@@ -10,7 +10,10 @@
 /// For O = sum_n O_n(y, x_n) each term touches only its own x_n, so H_yx is block-diagonal in
 /// columns: block n = d2 O_n / dy dx_n (6x2), and H_yy = sum_n d2 O_n / dy2. One term at a time,
 /// AutoDiffScalar<Matrix<AutoDiffScalar<Matrix<double,8,1>>,6,1>> (inner: 6 pose + 2 keypoint
-/// variables, outer: the 6 pose variables) yields the 6x8 block [d2O_n/dy2 | d2O_n/dy dx_n].
+/// variables, outer: the 6 pose variables) yields the 6x8 block [d2O_n/dy2 | d2O_n/dy dx_n]. The
+/// rotation enters as its exact second-order jet at delta = 0 (detail::seed_chart_rotation), so
+/// only the term itself is evaluated in nested arithmetic; terms should scale by plain constants
+/// with times_constant (core/scalar.hpp), which is several times cheaper than x * T(c) here.
 /// The theorem holds only at a stationary point of the SAME O with H_yy nonsingular, so the
 /// result refuses (status) when |dO/dy| is not small, H_yy is ill-conditioned (or indefinite:
 /// not a minimum), or anything is non-finite. Rows of J: delta (rad) then t (m); columns
@@ -102,32 +105,24 @@ using IftOuter = Eigen::AutoDiffScalar<Eigen::Matrix<IftInner, 6, 1>>;
 /// Value, gradient (8: y then x_n) and the 6x8 rows [d2/dy2 | d2/dy dx_n] of one term at the
 /// chart origin around (R_hat, t_hat).
 template <class Term>
-void term_second_derivatives(const Term& term, const Eigen::Matrix3d& R_hat, const Eigen::Vector3d& t_hat,
+CONFORMAL_POSE_FLATTEN void term_second_derivatives(const Term& term, const Eigen::Matrix3d& R_hat, const Eigen::Vector3d& t_hat,
                              const Eigen::Vector2d& x, double& value, Eigen::Matrix<double, 8, 1>& grad,
                              Eigen::Matrix<double, 6, 8>& hess_rows) {
   CONFORMAL_POSE_CHECK_OBJECTIVE_TERM(Term, IftOuter);
   using Outer = IftOuter;
   using Inner = IftInner;
-  Eigen::Matrix<Outer, 3, 1> d;
   Eigen::Matrix<Outer, 3, 1> t;
   Eigen::Matrix<Outer, 2, 1> xv;
-  for (int i = 0; i < 6; ++i) {
-    Outer v;
-    v.value() = Inner(i < 3 ? 0.0 : t_hat(i - 3), 8, i);
-    v.derivatives().setZero();
-    v.derivatives()(i) = Inner(1.0);
-    if (i < 3)
-      d(i) = v;
-    else
-      t(i - 3) = v;
+  for (int i = 0; i < 3; ++i) {
+    t(i).value() = Inner(t_hat(i), 8, 3 + i);
+    t(i).derivatives().setZero();
+    t(i).derivatives()(3 + i) = Inner(1.0);
   }
   for (int j = 0; j < 2; ++j) {
-    Outer v;
-    v.value() = Inner(x(j), 8, 6 + j);
-    v.derivatives().setZero();
-    xv(j) = v;
+    xv(j).value() = Inner(x(j), 8, 6 + j);
+    xv(j).derivatives().setZero();
   }
-  const Eigen::Matrix<Outer, 3, 3> R = chart_rotation(d, R_hat);
+  const Eigen::Matrix<Outer, 3, 3> R = seed_chart_rotation<Outer>(R_hat, 8);
   const Outer o = term(R, t, xv);
   value = o.value().value();
   grad = o.value().derivatives();
@@ -414,15 +409,10 @@ void ift_jacobian_dynamic(const Objective& objective, const Pose<double>& pose_h
     return;
   }
   const int nv = static_cast<int>(6 + 2 * n);
-  Eigen::Matrix<Outer, 3, 1> d, t;
-  for (int i = 0; i < 6; ++i) {
-    Outer v;
-    v.value() = Inner(i < 3 ? 0.0 : pose_hat.t(i - 3), nv, i);
-    for (int k = 0; k < 6; ++k) v.derivatives()(k) = Inner(k == i ? 1.0 : 0.0, Eigen::VectorXd::Zero(nv));
-    if (i < 3)
-      d(i) = v;
-    else
-      t(i - 3) = v;
+  Eigen::Matrix<Outer, 3, 1> t;
+  for (int i = 0; i < 3; ++i) {
+    t(i).value() = Inner(pose_hat.t(i), nv, 3 + i);
+    for (int k = 0; k < 6; ++k) t(i).derivatives()(k) = Inner(k == 3 + i ? 1.0 : 0.0, Eigen::VectorXd::Zero(nv));
   }
   Eigen::Matrix<Outer, Eigen::Dynamic, 1> x_all(static_cast<Eigen::Index>(2 * n));
   for (std::size_t j = 0; j < 2 * n; ++j) {
@@ -431,7 +421,7 @@ void ift_jacobian_dynamic(const Objective& objective, const Pose<double>& pose_h
     for (int k = 0; k < 6; ++k) v.derivatives()(k) = Inner(0.0, Eigen::VectorXd::Zero(nv));
     x_all(static_cast<Eigen::Index>(j)) = v;
   }
-  const Eigen::Matrix<Outer, 3, 3> R = chart_rotation(d, pose_hat.R);
+  const Eigen::Matrix<Outer, 3, 3> R = detail::seed_chart_rotation<Outer>(pose_hat.R, nv);
   const Outer o = objective(R, t, x_all);
   Vector6d gradient;
   const Eigen::VectorXd& g = o.value().derivatives();

@@ -1,6 +1,6 @@
 /// @file
-/// The left local chart y = (delta, t) around a pose, and closed-form first and second derivatives
-/// of the pinhole reprojection residual in it (shared by pnp/refine.hpp and ift/ift_fast.hpp).
+/// The left local chart y = (delta, t) around a pose: retraction, difference, and the rotation's
+/// second-order polynomial that every derivative at the chart origin is taken through.
 ///
 /// Chart (design.md 2.5, 2.7): R = Exp(delta) R_hat, t = t_hat + dt, delta in RADIANS. For first
 /// and second derivatives at delta = 0 the rotation is evaluated as the polynomial
@@ -72,84 +72,39 @@ Eigen::Matrix<Scalar, 6, 1> chart_difference(const Pose<Scalar>& pose, const Pos
 
 namespace detail {
 
-/// One pinhole reprojection at the chart origin: p-space pieces only (the chart enters through
-/// G = dp/dy = [-[q]x | I], applied by ChartHessianAccumulator and chart_pullback).
-struct PinholePoint {
-  Eigen::Vector3d q;  ///< R z
-  Eigen::Vector3d p;  ///< q + t (camera frame)
-  Eigen::Vector2d r;  ///< pi(p) - x (pixels)
-  Eigen::Matrix<double, 2, 3> J_pi_p;
-};
-
-/// Fills `pt`; returns false (derivatives unset) when the point is not in front of the camera.
-inline bool project_pinhole(const PinholeCamera<double>& cam, const Eigen::Matrix3d& R, const Eigen::Vector3d& t,
-                            const Eigen::Vector3d& z, const Eigen::Vector2d& x, PinholePoint& pt) {
-  pt.q.noalias() = R * z;
-  pt.p = pt.q + t;
-  if (!(pt.p(2) > 0.0)) return false;
-  const double iz = 1.0 / pt.p(2);
-  const double xn = pt.p(0) * iz, yn = pt.p(1) * iz;
-  const double u = cam.fx() * xn + cam.skew() * yn;
-  pt.r = Eigen::Vector2d(u + cam.cx() - x(0), cam.fy() * yn + cam.cy() - x(1));
-  pt.J_pi_p << cam.fx() * iz, cam.skew() * iz, -u * iz, 0.0, cam.fy() * iz, -cam.fy() * yn * iz;
-  return true;
+/// The second-order jet of R(delta) = (I + [delta]x + 1/2 [delta]x^2) R_hat at delta = 0, as a
+/// nested autodiff matrix (outer: 6 chart variables, delta first; inner: `inner_size` variables,
+/// delta first), written in closed form instead of evaluated through chart_rotation:
+///   R = R_hat,  dR/ddelta_a = [e_a]x R_hat,
+///   d2R/ddelta_a ddelta_b = (1/2 (e_a e_b^T + e_b e_a^T) - [a == b] I) R_hat   ([d]x^2 = d d^T - |d|^2 I).
+/// Identical numbers (test_ift compares them with the evaluated polynomial); it saves the 45
+/// nested products of chart_rotation, about a third of a reprojection term's cost.
+template <class Outer>
+Eigen::Matrix<Outer, 3, 3> seed_chart_rotation(const Eigen::Matrix3d& R_hat, Eigen::Index inner_size) {
+  using Inner = typename Outer::Scalar;
+  using InnerDer = typename Inner::DerType;
+  static_assert(Outer::DerType::RowsAtCompileTime == 6, "outer derivatives are the 6 chart variables");
+  Eigen::Matrix3d dR[3];
+  for (int a = 0; a < 3; ++a) dR[a] = hat(Eigen::Vector3d(Eigen::Vector3d::Unit(a))) * R_hat;
+  Eigen::Matrix<Outer, 3, 3> R;
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) {
+      Outer& o = R(i, j);
+      o.value().value() = R_hat(i, j);
+      o.value().derivatives() = InnerDer::Zero(inner_size);
+      for (int a = 0; a < 3; ++a) o.value().derivatives()(a) = dR[a](i, j);
+      for (int a = 0; a < 6; ++a) {
+        Inner& d = o.derivatives()(a);
+        d.derivatives() = InnerDer::Zero(inner_size);
+        d.value() = a < 3 ? dR[a](i, j) : 0.0;
+        if (a >= 3) continue;
+        for (int b = 0; b < 3; ++b)
+          d.derivatives()(b) = 0.5 * ((i == a ? R_hat(b, j) : 0.0) + (i == b ? R_hat(a, j) : 0.0)) -
+                               (a == b ? R_hat(i, j) : 0.0);
+      }
+    }
+  return R;
 }
-
-/// sum_k w_k d2 pi_k / dp2 (3x3, symmetric) at p; formula in the file header.
-inline Eigen::Matrix3d pinhole_projection_curvature(const PinholeCamera<double>& cam, const Eigen::Vector3d& p,
-                                                    const Eigen::Vector2d& w) {
-  const double iz = 1.0 / p(2);
-  const double iz2 = iz * iz;
-  const double a0 = cam.fx() * p(0) + cam.skew() * p(1);
-  const double a1 = cam.fy() * p(1);
-  // gamma = w0 alpha_0 + w1 alpha_1, alpha_0 = (fx, s, 0), alpha_1 = (0, fy, 0)
-  const double g0 = w(0) * cam.fx();
-  const double g1 = w(0) * cam.skew() + w(1) * cam.fy();
-  Eigen::Matrix3d M;
-  M << 0.0, 0.0, -g0 * iz2, 0.0, 0.0, -g1 * iz2, -g0 * iz2, -g1 * iz2, 2.0 * (w(0) * a0 + w(1) * a1) * iz2 * iz;
-  return M;
-}
-
-/// G^T v for v in p-space: (q x v, v), with G = dp/dy = [-[q]x | I] (so (-[q]x)^T v = q x v).
-inline Vector6d chart_pullback(const Eigen::Vector3d& q, const Eigen::Vector3d& v) {
-  Vector6d out;
-  out.head<3>() = q.cross(v);
-  out.tail<3>() = v;
-  return out;
-}
-
-/// Accumulates sum_n G_n^T Q_n G_n + sum_n sum_j a_nj d2p_j/ddelta2 block by block (3x3 each),
-/// Q_n a p-space Hessian and a_n a p-space gradient (d2p/ddelta2 in the file header).
-struct ChartHessianAccumulator {
-  Eigen::Matrix3d dd = Eigen::Matrix3d::Zero(), dt = Eigen::Matrix3d::Zero(), tt = Eigen::Matrix3d::Zero();
-
-  void clear() {
-    dd.setZero();
-    dt.setZero();
-    tt.setZero();
-  }
-  void add(const Eigen::Vector3d& q, const Eigen::Matrix3d& Q) {
-    Eigen::Matrix3d A;  // -[q]x
-    A << 0.0, q(2), -q(1), -q(2), 0.0, q(0), q(1), -q(0), 0.0;
-    const Eigen::Matrix3d QA = Q * A;
-    dd.noalias() += A.transpose() * QA;
-    dt.noalias() += QA.transpose();
-    tt += Q;
-  }
-  /// sum_j a_j d2 p_j / d delta2 = 1/2 (a q^T + q a^T) - (a.q) I
-  void add_rotation_curvature(const Eigen::Vector3d& q, const Eigen::Vector3d& a) {
-    const double aq = a.dot(q);
-    for (int i = 0; i < 3; ++i)
-      for (int j = 0; j < 3; ++j) dd(i, j) += 0.5 * (a(i) * q(j) + q(i) * a(j));
-    dd.diagonal().array() -= aq;
-  }
-  void store(Matrix6d& H) const {
-    H.block<3, 3>(0, 0) = 0.5 * (dd + dd.transpose());
-    H.block<3, 3>(0, 3) = dt;
-    H.block<3, 3>(3, 0) = dt.transpose();
-    H.block<3, 3>(3, 3) = 0.5 * (tt + tt.transpose());
-  }
-};
 
 }  // namespace detail
 }  // namespace conformal_pose

@@ -14,7 +14,9 @@
 /// \endcode
 /// R is handed in as (I + [d]x + 1/2 [d]x^2) R_hat with d the (autodiff) tangent increment: it is
 /// orthogonal to second order, which is all the first and second derivatives at d = 0 need. A term
-/// must therefore not rely on R being exactly orthogonal (no R^T as R^-1 tricks).
+/// must therefore not rely on R being exactly orthogonal (no R^T as R^-1 tricks). Speed: multiply
+/// by plain constants with times_constant(x, c) (core/scalar.hpp) and divide as 1.0 / x; under the
+/// IFT's nested autodiff `x * T(c)` pays a full product rule for c (bench_ift measures both).
 ///
 /// Loss contract: `template <class T> T operator()(const T& s) const` on the squared whitened norm
 /// s >= 0, plus `double d1(double s)` and `double d2(double s)` (rho', rho'') for the fast path.
@@ -29,6 +31,7 @@
 #include "conformal_pose/camera/camera_contract.hpp"
 #include "conformal_pose/camera/pinhole.hpp"
 #include "conformal_pose/core/common.hpp"
+#include "conformal_pose/core/scalar.hpp"
 
 namespace conformal_pose {
 
@@ -36,7 +39,7 @@ namespace conformal_pose {
 struct QuadraticLoss {
   template <class T>
   T operator()(const T& s) const {
-    return s / T(2);
+    return times_constant(s, 0.5);
   }
   double d1(double) const { return 0.5; }
   double d2(double) const { return 0.0; }
@@ -53,8 +56,8 @@ struct HuberLoss {
   template <class T>
   T operator()(const T& s) const {
     using std::sqrt;
-    if (s <= T(delta * delta)) return s / T(2);
-    return T(delta) * (sqrt(s) - T(delta / 2));
+    if (s <= T(delta * delta)) return times_constant(s, 0.5);
+    return times_constant(sqrt(s) - T(delta / 2), delta);
   }
   double d1(double s) const { return s <= delta * delta ? 0.5 : delta / (2.0 * std::sqrt(s)); }
   double d2(double s) const { return s <= delta * delta ? 0.0 : -delta / (4.0 * s * std::sqrt(s)); }
@@ -70,7 +73,7 @@ struct CauchyLoss {
   template <class T>
   T operator()(const T& s) const {
     using std::log;
-    return T(c * c / 2) * log(T(1) + s / T(c * c));
+    return times_constant(log(T(1) + times_constant(s, 1.0 / (c * c))), c * c / 2);
   }
   double d1(double s) const { return 0.5 / (1.0 + s / (c * c)); }
   double d2(double s) const {
@@ -90,9 +93,15 @@ struct ReprojectionTerm {
   template <class T>
   T operator()(const Eigen::Matrix<T, 3, 3>& R, const Eigen::Matrix<T, 3, 1>& t, const Eigen::Matrix<T, 2, 1>& x) const {
     CONFORMAL_POSE_CHECK_CAMERA(Camera, T);
-    const Eigen::Matrix<T, 3, 1> p = R * z.template cast<T>() + t;
+    // Constants enter through times_constant (core/scalar.hpp): plain scaling, not the full
+    // product rule of x * T(c), which is what makes this term cheap under nested autodiff.
+    Eigen::Matrix<T, 3, 1> p;
+    for (int i = 0; i < 3; ++i)
+      p(i) = times_constant(R(i, 0), z(0)) + times_constant(R(i, 1), z(1)) + times_constant(R(i, 2), z(2)) + t(i);
     const Eigen::Matrix<T, 2, 1> r = camera(p) - x;
-    const T s = r(0) * (T(W(0, 0)) * r(0) + T(W(0, 1)) * r(1)) + r(1) * (T(W(1, 0)) * r(0) + T(W(1, 1)) * r(1));
+    // r^T W r = r0 (W00 r0 + (W01 + W10) r1) + W11 r1^2: two full products instead of three.
+    const T s = r(0) * (times_constant(r(0), W(0, 0)) + times_constant(r(1), W(0, 1) + W(1, 0))) +
+                times_constant(r(1) * r(1), W(1, 1));
     return loss(s);
   }
 };
