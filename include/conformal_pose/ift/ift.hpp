@@ -169,48 +169,59 @@ inline bool spd_inverse6(const Matrix6d& S, Matrix6d& S_inv) {
 /// its largest column. A Rayleigh quotient never exceeds the eigenvalue it converges to, so the
 /// estimate lmax / lmin is a lower bound of the condition number; S has unit diagonal here, so
 /// 1 <= lmax <= 6 and even the start is within 6x. For degenerate geometry lambda_min is far
-/// below lambda_2 and inverse iteration converges in one or two steps. About 0.2 us, against
+/// below lambda_2 and inverse iteration converges in one or two steps. About 0.1 us, against
 /// several for SelfAdjointEigenSolver (IftOptions::exact_condition_number).
 inline void extreme_eigenvalues_spd(const Matrix6d& S, const Matrix6d& S_inv, double& lmin, double& lmax) {
-  // Plain arrays and a max-norm rescale (no square root or division per step): the iterates
-  // only need to stay in range, the Rayleigh quotient at the end is scale-free.
-  auto top = [](const Matrix6d& A, int iters) {
-    double a[6][6];
-    int k = 0;
-    double best = -1.0;
-    for (int c = 0; c < 6; ++c) {
-      double n2 = 0.0;
-      for (int r = 0; r < 6; ++r) {
-        a[r][c] = A(r, c);
-        n2 += A(r, c) * A(r, c);
-      }
-      if (n2 > best) {
-        best = n2;
-        k = c;
-      }
+  // Both iterations run in one loop: two independent dependency chains, so the latency of one
+  // matrix-vector product hides the other's. No rescaling per step: S^-1 is first divided by its
+  // largest entry m (a diagonal entry, since |a_ij| <= sqrt(a_ii a_jj) for SPD), after which both
+  // matrices have entries in [-1, 1], largest eigenvalue in [1, 6], and six products grow a vector
+  // by at most 6^6. The Rayleigh quotient at the end is scale-free.
+  constexpr int kStepsS = 3, kStepsInv = 5;
+  double a[6][6], b[6][6];
+  double m = 0.0;
+  for (int c = 0; c < 6; ++c) m = std::max(m, S_inv(c, c));
+  const double im = m > 0.0 ? 1.0 / m : 1.0;
+  int ka = 0, kb = 0;
+  double best_a = -1.0, best_b = -1.0;
+  for (int c = 0; c < 6; ++c) {
+    double na = 0.0, nb = 0.0;
+    for (int r = 0; r < 6; ++r) {
+      a[r][c] = S(r, c);
+      b[r][c] = S_inv(r, c) * im;
+      na += a[r][c] * a[r][c];
+      nb += b[r][c] * b[r][c];
     }
-    double v[6], w[6];
-    for (int r = 0; r < 6; ++r) v[r] = a[r][k];
-    for (int it = 0;; ++it) {
+    if (na > best_a) best_a = na, ka = c;
+    if (nb > best_b) best_b = nb, kb = c;
+  }
+  double v[6], u[6], w[6], z[6];
+  for (int r = 0; r < 6; ++r) {
+    v[r] = a[r][ka];
+    u[r] = b[r][kb];
+  }
+  for (int it = 0; it <= kStepsInv; ++it) {
+    for (int r = 0; r < 6; ++r)
+      z[r] = b[r][0] * u[0] + b[r][1] * u[1] + b[r][2] * u[2] + b[r][3] * u[3] + b[r][4] * u[4] + b[r][5] * u[5];
+    if (it <= kStepsS)
       for (int r = 0; r < 6; ++r)
         w[r] = a[r][0] * v[0] + a[r][1] * v[1] + a[r][2] * v[2] + a[r][3] * v[3] + a[r][4] * v[4] + a[r][5] * v[5];
-      if (it == iters) break;
-      double m = 0.0;
-      for (int r = 0; r < 6; ++r) m = std::max(m, std::abs(w[r]));
-      if (!(m > 0.0)) break;
-      const double im = 1.0 / m;
-      for (int r = 0; r < 6; ++r) v[r] = w[r] * im;
-    }
-    double vw = 0.0, vv = 0.0;
+    if (it < kStepsInv)
+      for (int r = 0; r < 6; ++r) u[r] = z[r];
+    if (it < kStepsS)
+      for (int r = 0; r < 6; ++r) v[r] = w[r];
+  }
+  auto rayleigh = [](const double* x, const double* Ax) {
+    double xy = 0.0, xx = 0.0;
     for (int r = 0; r < 6; ++r) {
-      vw += v[r] * w[r];
-      vv += v[r] * v[r];
+      xy += x[r] * Ax[r];
+      xx += x[r] * x[r];
     }
-    return vw / vv;
+    return xy / xx;
   };
-  lmax = top(S, 3);
-  const double inv_min = top(S_inv, 5);
-  lmin = inv_min > 0.0 ? 1.0 / inv_min : 0.0;
+  lmax = rayleigh(v, w);
+  const double inv_min = rayleigh(u, z) * m;
+  lmin = inv_min > 0.0 && std::isfinite(inv_min) ? 1.0 / inv_min : 0.0;
 }
 
 /// Shared tail of every path: `out.H_yy` set and `out.J_pose_keypoints` holding H_yx on entry;
