@@ -204,6 +204,25 @@ TEST_CASE("refine_pose statuses: NaN, too few points, behind the camera, iterati
   behind.t = -scene.pose.t;
   CHECK(cp::refine_pose(terms, x, behind).status == cp::PnpStatus::PointBehindCamera);
 
+  // A point at depth 1e-300 with X/Z and Y/Z of order 1: the cost is finite but d2/dt2 ~ (fx/Z)^2
+  // overflows. That is NonFiniteInput, never Success, and never blamed on a point behind the camera.
+  {
+    std::vector<Term<cp::HuberLoss>> tiny_terms = terms;
+    std::vector<Eigen::Vector2d> tiny_x = x;
+    cp::Pose<double> at_origin;  // R = I, t = 0: camera frame = object frame
+    for (std::size_t i = 0; i < tiny_terms.size(); ++i) {
+      tiny_terms[i].z = scene.pose.transform(scene.points_obj[i]);
+      tiny_x[i] = cam(tiny_terms[i].z) + Eigen::Vector2d(0.5, -0.5);
+    }
+    tiny_terms[3].z = Eigen::Vector3d(1e-300, 2e-300, 1e-300);
+    const auto r = cp::refine_pose(tiny_terms, tiny_x, at_origin);
+    CHECK(r.status == cp::PnpStatus::NonFiniteInput);
+    CHECK(r.message.find("behind") == std::string::npos);
+    CHECK_FALSE(r.ok());
+    const auto g = cp::refine_pose_generic(tiny_terms, tiny_x, at_origin);
+    CHECK_FALSE(g.ok());
+  }
+
   cp::RefineOptions one;
   one.max_iterations = 1;
   const auto lim = cp::refine_pose(terms, x, start, one);

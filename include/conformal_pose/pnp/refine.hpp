@@ -107,6 +107,7 @@ struct ReprojectionLmModel {
   bool run(const Eigen::Matrix3d& R, const Eigen::Vector3d& t, LmEvaluation& e) const {
     ChartSums sums;
     e.exact = kMode == TermHessian::Exact;
+    e.bad_index = n;  // n: no point behind the camera (a failure is then a non-finite value)
     for (std::size_t i = 0; i < n; ++i) {
       if (!add_reprojection_term<kMode>(terms[i], R, t, keypoints[i], sums, e.hyx ? e.hyx + 12 * i : nullptr)) {
         e.bad_index = i;
@@ -194,7 +195,7 @@ RefineResult<double> levenberg_marquardt(const Model& model, const Pose<double>&
       res.message = "point " + to_string(cur.bad_index) + " is behind the camera at the initial pose";
     } else {
       res.status = PnpStatus::NonFiniteInput;
-      res.message = "objective is not finite at the initial pose";
+      res.message = "objective or its derivatives not finite at the initial pose (a point at depth ~0, or extreme scale)";
     }
     res.cost = std::numeric_limits<double>::quiet_NaN();
     res.gradient_norm = std::numeric_limits<double>::quiet_NaN();
