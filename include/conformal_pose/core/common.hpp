@@ -55,9 +55,19 @@ bool all_finite(const Eigen::MatrixBase<Derived>& m) {
 /// On the hot kernels that evaluate a user's term in nested autodiff (ift/ift.hpp): inline every
 /// call inside the function, Eigen's expression kernels included. Without it GCC's inlining of
 /// those kernels depends on what else the translation unit instantiates, and the same code ran
-/// 2-3x slower in a larger file (bench_ift). Define CONFORMAL_POSE_NO_FLATTEN to opt out (for
-/// a term that calls something large).
-#if !defined(CONFORMAL_POSE_NO_FLATTEN) && (defined(__GNUC__) || defined(__clang__))
+/// 2-3x slower in a larger file (bench_ift). Only in optimised builds without AddressSanitizer:
+/// under GCC's ASan + UBSan at -O1 -g the flattened function took over half an hour to compile
+/// (examples/custom_objective.cpp; 3 min without). Define CONFORMAL_POSE_NO_FLATTEN to opt out
+/// (for a term that calls something large).
+#if defined(__SANITIZE_ADDRESS__)
+#define CONFORMAL_POSE_DETAIL_ASAN 1
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+#define CONFORMAL_POSE_DETAIL_ASAN 1
+#endif
+#endif
+#if !defined(CONFORMAL_POSE_NO_FLATTEN) && !defined(CONFORMAL_POSE_DETAIL_ASAN) && defined(__OPTIMIZE__) && \
+    (defined(__GNUC__) || defined(__clang__))
 #define CONFORMAL_POSE_FLATTEN __attribute__((flatten))
 #else
 #define CONFORMAL_POSE_FLATTEN
