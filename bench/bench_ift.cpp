@@ -110,7 +110,8 @@ void BM_IFT_Autodiff(benchmark::State& state) {
 }
 
 // The same cost written the plain way a user might: constants promoted with T(c), R * z.cast<T>(),
-// T(1) / Z. Identical numbers; shows what times_constant (core/scalar.hpp) buys under nested autodiff.
+// T(1) / Z. The same cost up to rounding; shows what times_constant (core/scalar.hpp) and 1.0 / Z buy
+// under nested autodiff.
 struct PlainTerm {
   Term term;
   template <class T>

@@ -21,7 +21,8 @@ struct DistortedCauchyTerm {
   T operator()(const Eigen::Matrix<T, 3, 3>& R, const Eigen::Matrix<T, 3, 1>& t, const Eigen::Matrix<T, 2, 1>& x) const {
     using std::log;
     // times_constant(x, c) is x * c; under the IFT's nested autodiff it scales the stored numbers
-    // instead of paying the product rule for a constant (x * T(c) is right too, about 5x slower).
+    // instead of paying the product rule for a constant (x * T(c) is right too; bench_ift measures
+    // the built-in term written that way at 2.5x the time).
     Eigen::Matrix<T, 3, 1> p;
     for (int i = 0; i < 3; ++i)
       p(i) = times_constant(R(i, 0), z(0)) + times_constant(R(i, 1), z(1)) + times_constant(R(i, 2), z(2)) + t(i);
