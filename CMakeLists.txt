@@ -12,6 +12,13 @@ option(CONFORMAL_POSE_BUILD_BENCHMARKS "Build the Google Benchmark programs" ${C
 option(CONFORMAL_POSE_BUILD_EXAMPLES "Build the examples and the conformal-pose tool" ${CONFORMAL_POSE_IS_TOP_LEVEL})
 option(CONFORMAL_POSE_INSTALL "Generate the install target" ${CONFORMAL_POSE_IS_TOP_LEVEL})
 option(CONFORMAL_POSE_SANITIZE "Build tests and tools with AddressSanitizer + UBSan" OFF)
+# The Python module (python/: pybind11 + numpy) defaults ON when this is the top-level project and
+# both are found; consumers that add_subdirectory() or find_package() this library never look for Python.
+set(CONFORMAL_POSE_PYTHON_DEPS_FOUND OFF)
+if(CONFORMAL_POSE_IS_TOP_LEVEL)
+  include(${CMAKE_CURRENT_SOURCE_DIR}/python/conformal_pose_python.cmake)
+endif()
+option(CONFORMAL_POSE_BUILD_PYTHON "Build the Python module conformal_pose (pybind11, numpy)" ${CONFORMAL_POSE_PYTHON_DEPS_FOUND})
 
 include(GNUInstallDirs)
 
@@ -30,7 +37,10 @@ target_link_libraries(conformal_pose INTERFACE Eigen3::Eigen)
 
 if(CONFORMAL_POSE_INSTALL)
   include(CMakePackageConfigHelpers)
-  install(DIRECTORY include/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+  # The core alone: Eigen is its only dependency. The baselines (qhull) and the evaluation replicas
+  # are components of this repository's applications, not of the installed library.
+  install(DIRECTORY include/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}
+          PATTERN "baselines" EXCLUDE PATTERN "evaluation" EXCLUDE)
   install(TARGETS conformal_pose EXPORT conformal_poseTargets)
   set(CONFORMAL_POSE_CMAKE_DIR ${CMAKE_INSTALL_DATADIR}/cmake/conformal_pose)
   install(EXPORT conformal_poseTargets NAMESPACE conformal_pose::
@@ -62,6 +72,11 @@ if(Qhull_FOUND)
   target_link_libraries(conformal_pose_baselines INTERFACE conformal_pose Qhull::qhull_r)
 endif()
 
+# The seeded LM-O / SPEED replicas (simulated detector on real geometry): the evaluation's component.
+add_library(conformal_pose_evaluation INTERFACE)
+add_library(conformal_pose::evaluation ALIAS conformal_pose_evaluation)
+target_link_libraries(conformal_pose_evaluation INTERFACE conformal_pose)
+
 # The peers that tests and benchmarks compare against: OpenCV (solvePnP, P3P) when installed, and
 # qhull through the baselines target.
 if(CONFORMAL_POSE_BUILD_TESTS OR CONFORMAL_POSE_BUILD_BENCHMARKS)
@@ -87,4 +102,7 @@ if(CONFORMAL_POSE_BUILD_TESTS)
 endif()
 if(CONFORMAL_POSE_BUILD_BENCHMARKS)
   add_subdirectory(bench)
+endif()
+if(CONFORMAL_POSE_BUILD_PYTHON)
+  add_subdirectory(python)
 endif()

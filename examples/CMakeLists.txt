@@ -3,7 +3,7 @@ find_package(nlohmann_json 3 REQUIRED)
 
 file(GLOB CONFORMAL_POSE_CLI_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cli/*.cpp)
 add_executable(conformal-pose ${CONFORMAL_POSE_CLI_SOURCES})
-target_link_libraries(conformal-pose PRIVATE conformal_pose conformal_pose_dev_flags nlohmann_json::nlohmann_json)
+target_link_libraries(conformal-pose PRIVATE conformal_pose::evaluation conformal_pose_dev_flags nlohmann_json::nlohmann_json)
 if(TARGET conformal_pose::baselines)
   target_link_libraries(conformal-pose PRIVATE conformal_pose::baselines)
   target_compile_definitions(conformal-pose PRIVATE CONFORMAL_POSE_HAVE_BASELINES=1)

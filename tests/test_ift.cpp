@@ -10,8 +10,8 @@
 #include <unsupported/Eigen/AutoDiff>
 
 #include "conformal_pose/ift/ift.hpp"
-#include "conformal_pose/ift/ift_fast.hpp"
-#include "conformal_pose/ift/local_chart.hpp"
+#include "conformal_pose/ift/ift_dynamic.hpp"
+#include "conformal_pose/rotation/tangent_chart.hpp"
 #include "conformal_pose/pnp/refine.hpp"
 #include "test_util.hpp"
 
@@ -170,7 +170,7 @@ TEMPLATE_TEST_CASE("IFT Jacobian equals central differences of the solver", "[if
   for (int N : {4, 8, 16, 64}) {
     CAPTURE(N);
     const auto s = solved_problem(rng, N, loss);
-    const auto ift = cp::ift_jacobian_fast(s.terms, s.pose, s.pb.keypoints);
+    const auto ift = cp::ift_jacobian_fast(s.terms, s.pb.keypoints, s.pose);
     REQUIRE(ift.status == cp::IftStatus::Success);
     // The residual is not zero, so the curvature term matters (checked in the GN test below).
     REQUIRE(whitened_norms(s.terms, s.pb.keypoints, s.pose)[0] > 1e-3);
@@ -185,7 +185,7 @@ TEMPLATE_TEST_CASE("IFT Jacobian equals central differences of the solver", "[if
       const auto rm = cp::refine_pose(s.terms, xm, s.pose, tight());
       REQUIRE(rp.ok());
       REQUIRE(rm.ok());
-      J_fd.col(j) = (cp::chart_difference(rp.pose, s.pose) - cp::chart_difference(rm.pose, s.pose)) / (2.0 * h);
+      J_fd.col(j) = (cp::tangent_difference(rp.pose, s.pose) - cp::tangent_difference(rm.pose, s.pose)) / (2.0 * h);
     }
     const double err = row_relative_error(ift.J_pose_keypoints, J_fd);
     CAPTURE(err);
@@ -200,8 +200,8 @@ TEMPLATE_TEST_CASE("generic nested-autodiff IFT equals the exact fast path", "[i
   for (int N : {4, 8, 16, 64}) {
     CAPTURE(N);
     const auto s = solved_problem(rng, N, loss);
-    const auto fast = cp::ift_jacobian_fast(s.terms, s.pose, s.pb.keypoints);
-    const auto gen = cp::ift_jacobian(s.terms, s.pose, s.pb.keypoints);
+    const auto fast = cp::ift_jacobian_fast(s.terms, s.pb.keypoints, s.pose);
+    const auto gen = cp::ift_jacobian(s.terms, s.pb.keypoints, s.pose);
     REQUIRE(fast.ok());
     REQUIRE(gen.ok());
     CHECK(row_relative_error(gen.J_pose_keypoints, fast.J_pose_keypoints) < 1e-9);
@@ -214,8 +214,8 @@ TEST_CASE("dynamic-size fallback equals the generic path", "[ift]") {
   auto rng = cp_test::rng_for_test();
   for (int N : {4, 8}) {
     const auto s = solved_problem(rng, N, cp::HuberLoss(1.345));
-    const auto gen = cp::ift_jacobian(s.terms, s.pose, s.pb.keypoints);
-    const auto dyn = cp::ift_jacobian_dynamic(WholeObjective<cp::HuberLoss>{&s.terms}, s.pose, s.pb.keypoints);
+    const auto gen = cp::ift_jacobian(s.terms, s.pb.keypoints, s.pose);
+    const auto dyn = cp::ift_jacobian_dynamic(WholeObjective<cp::HuberLoss>{&s.terms}, s.pb.keypoints, s.pose);
     REQUIRE(gen.ok());
     REQUIRE(dyn.ok());
     CHECK(row_relative_error(dyn.J_pose_keypoints, gen.J_pose_keypoints) < 1e-9);
@@ -258,8 +258,8 @@ TEMPLATE_TEST_CASE("Gauss-Newton differs from exact by exactly the residual-curv
   const TestType loss = make_loss<TestType>();
   for (int N : {4, 16}) {
     const auto s = solved_problem(rng, N, loss);
-    const auto ex = cp::ift_jacobian_fast(s.terms, s.pose, s.pb.keypoints, {}, cp::HessianMode::Exact);
-    const auto gn = cp::ift_jacobian_fast(s.terms, s.pose, s.pb.keypoints, {}, cp::HessianMode::GaussNewton);
+    const auto ex = cp::ift_jacobian_fast(s.terms, s.pb.keypoints, s.pose, {}, cp::HessianKind::Exact);
+    const auto gn = cp::ift_jacobian_fast(s.terms, s.pb.keypoints, s.pose, {}, cp::HessianKind::GaussNewton);
     REQUIRE(ex.ok());
     REQUIRE(gn.ok());
     // The documented term: sum_n 2 rho'(s_n) sum_k (W_n r_n)_k d2 r_nk / dy2.
@@ -286,7 +286,7 @@ TEST_CASE("first-order property: pose(x + w) ~ pose(x) + J w", "[ift]") {
   auto rng = cp_test::rng_for_test();
   std::normal_distribution<double> n01(0.0, 1.0);
   const auto s = solved_problem(rng, 9, cp::HuberLoss(1.345));
-  const auto ift = cp::ift_jacobian_fast(s.terms, s.pose, s.pb.keypoints);
+  const auto ift = cp::ift_jacobian_fast(s.terms, s.pb.keypoints, s.pose);
   REQUIRE(ift.ok());
   Eigen::VectorXd w(18);
   for (int j = 0; j < 18; ++j) w(j) = n01(rng);
@@ -296,7 +296,7 @@ TEST_CASE("first-order property: pose(x + w) ~ pose(x) + J w", "[ift]") {
     for (int j = 0; j < 18; ++j) x[j / 2](j % 2) += scale * w(j);
     const auto r = cp::refine_pose(s.terms, x, s.pose, tight());
     REQUIRE(r.ok());
-    const cp::Vector6d dy = cp::chart_difference(r.pose, s.pose);
+    const cp::Vector6d dy = cp::tangent_difference(r.pose, s.pose);
     const cp::Vector6d lin = ift.J_pose_keypoints * (scale * w);
     const double err = (dy - lin).norm();
     CAPTURE(scale, err, lin.norm());
@@ -311,8 +311,8 @@ TEST_CASE("IFT refuses at a non-stationary pose", "[ift]") {
   const auto s = solved_problem(rng, 8, cp::CauchyLoss(2.0));
   cp::Pose<double> off = s.pose;
   off.t(0) += 1e-3;
-  const auto fast = cp::ift_jacobian_fast(s.terms, off, s.pb.keypoints);
-  const auto gen = cp::ift_jacobian(s.terms, off, s.pb.keypoints);
+  const auto fast = cp::ift_jacobian_fast(s.terms, s.pb.keypoints, off);
+  const auto gen = cp::ift_jacobian(s.terms, s.pb.keypoints, off);
   for (const auto* r : {&fast, &gen}) {
     CHECK(r->status == cp::IftStatus::NotStationary);
     CHECK(r->gradient_norm > 1e-6 * r->gradient_scale);
@@ -323,12 +323,12 @@ TEST_CASE("IFT refuses at a non-stationary pose", "[ift]") {
   // A looser option accepts the same pose.
   cp::IftOptions loose;
   loose.max_gradient_norm = 2.0 * fast.gradient_norm / fast.gradient_scale;
-  CHECK(cp::ift_jacobian_fast(s.terms, off, s.pb.keypoints, loose).ok());
+  CHECK(cp::ift_jacobian_fast(s.terms, s.pb.keypoints, off, loose).ok());
   cp::IftOptions absolute;
   absolute.relative_gradient_test = false;
   absolute.max_gradient_norm = 0.5 * fast.gradient_norm;
-  CHECK(cp::ift_jacobian_fast(s.terms, s.pose, s.pb.keypoints, absolute).ok());  // solved pose: ~0
-  CHECK(cp::ift_jacobian_fast(s.terms, off, s.pb.keypoints, absolute).status == cp::IftStatus::NotStationary);
+  CHECK(cp::ift_jacobian_fast(s.terms, s.pb.keypoints, s.pose, absolute).ok());  // solved pose: ~0
+  CHECK(cp::ift_jacobian_fast(s.terms, s.pb.keypoints, off, absolute).status == cp::IftStatus::NotStationary);
 }
 
 TEST_CASE("refine_pose output passes the IFT stationarity test at every N", "[ift]") {
@@ -339,7 +339,7 @@ TEST_CASE("refine_pose output passes the IFT stationarity test at every N", "[if
     const auto terms = make_terms(pb, cp::HuberLoss(1.345));
     const auto res = cp::refine_pose(terms, pb.keypoints, pb.scene.pose);  // default options
     REQUIRE(res.ok());
-    const auto ift = cp::ift_jacobian_fast(terms, res.pose, pb.keypoints);
+    const auto ift = cp::ift_jacobian_fast(terms, pb.keypoints, res.pose);
     CAPTURE(ift.message);
     CHECK(ift.ok());
     CHECK(std::abs(ift.gradient_norm - res.gradient_norm) <= 1e-6 * ift.gradient_scale);
@@ -372,8 +372,8 @@ TEST_CASE("IFT refuses degenerate geometry with the condition number", "[ift]") 
     for (bool exact_cond : {false, true}) {
       cp::IftOptions opt;
       opt.exact_condition_number = exact_cond;
-      const auto fast = cp::ift_jacobian_fast(terms, pose, x, opt);
-      const auto gen = cp::ift_jacobian(terms, pose, x, opt);
+      const auto fast = cp::ift_jacobian_fast(terms, x, pose, opt);
+      const auto gen = cp::ift_jacobian(terms, x, pose, opt);
       for (const auto* r : {&fast, &gen}) {
         CHECK(r->status == cp::IftStatus::IllConditioned);
         CHECK(r->condition_number > 1e12);
@@ -390,7 +390,7 @@ TEST_CASE("IFT never returns NaN with Success, and flags non-finite input", "[if
   for (int rep = 0; rep < 30; ++rep) {
     const int N = 3 + rep % 7;
     const auto s = solved_problem(rng, N, cp::CauchyLoss(2.0));
-    cp::ift_jacobian_fast(s.terms, s.pose, s.pb.keypoints, out);
+    cp::ift_jacobian_fast(s.terms, s.pb.keypoints, s.pose, out);
     if (out.ok()) {
       CHECK(cp::detail::all_finite(out.J_pose_keypoints));
       CHECK(std::isfinite(out.condition_number));
@@ -400,20 +400,20 @@ TEST_CASE("IFT never returns NaN with Success, and flags non-finite input", "[if
     }
   }
   const auto s = solved_problem(rng, 8, cp::HuberLoss(1.345));
-  cp::ift_jacobian_fast(s.terms, s.pose, s.pb.keypoints, out);
+  cp::ift_jacobian_fast(s.terms, s.pb.keypoints, s.pose, out);
   REQUIRE(out.ok());
   const double* storage = out.J_pose_keypoints.data();
-  cp::ift_jacobian_fast(s.terms, s.pose, s.pb.keypoints, out);
+  cp::ift_jacobian_fast(s.terms, s.pb.keypoints, s.pose, out);
   CHECK(out.J_pose_keypoints.data() == storage);
 
   auto bad = s.pb.keypoints;
   bad[3](1) = std::numeric_limits<double>::quiet_NaN();
-  CHECK(cp::ift_jacobian_fast(s.terms, s.pose, bad).status == cp::IftStatus::NonFinite);
-  CHECK(cp::ift_jacobian(s.terms, s.pose, bad).status == cp::IftStatus::NonFinite);
+  CHECK(cp::ift_jacobian_fast(s.terms, bad, s.pose).status == cp::IftStatus::NonFinite);
+  CHECK(cp::ift_jacobian(s.terms, bad, s.pose).status == cp::IftStatus::NonFinite);
   cp::Pose<double> behind = s.pose;
   behind.t(2) = -1.0;
-  CHECK(cp::ift_jacobian_fast(s.terms, behind, s.pb.keypoints).status == cp::IftStatus::PointBehindCamera);
-  CHECK_THROWS_AS(cp::ift_jacobian(s.terms, s.pose, std::vector<Eigen::Vector2d>(3)), cp::invalid_argument);
+  CHECK(cp::ift_jacobian_fast(s.terms, s.pb.keypoints, behind).status == cp::IftStatus::PointBehindCamera);
+  CHECK_THROWS_AS(cp::ift_jacobian(s.terms, std::vector<Eigen::Vector2d>(3), s.pose), cp::invalid_argument);
 }
 
 TEST_CASE("condition-number estimate agrees with the eigen-decomposition", "[ift]") {
@@ -422,8 +422,8 @@ TEST_CASE("condition-number estimate agrees with the eigen-decomposition", "[ift
     const auto s = solved_problem(rng, 6 + rep, cp::QuadraticLoss{});
     cp::IftOptions ex;
     ex.exact_condition_number = true;
-    const auto a = cp::ift_jacobian_fast(s.terms, s.pose, s.pb.keypoints);
-    const auto b = cp::ift_jacobian_fast(s.terms, s.pose, s.pb.keypoints, ex);
+    const auto a = cp::ift_jacobian_fast(s.terms, s.pb.keypoints, s.pose);
+    const auto b = cp::ift_jacobian_fast(s.terms, s.pb.keypoints, s.pose, ex);
     REQUIRE(a.ok());
     REQUIRE(b.ok());
     CHECK(a.condition_number <= b.condition_number * (1.0 + 1e-12));  // a lower bound
@@ -437,7 +437,7 @@ TEST_CASE("local chart: polynomial rotation matches Exp to second order, retract
   const Eigen::Vector3d d(0.3, -0.2, 0.1);
   for (double eps : {1e-2, 1e-3}) {
     const Eigen::Vector3d de = eps * d;
-    const double err = (cp::chart_rotation(de, R_hat) - cp::so3_exp(de) * R_hat).cwiseAbs().maxCoeff();
+    const double err = (cp::tangent_rotation_polynomial(de, R_hat) - cp::so3_exp(de) * R_hat).cwiseAbs().maxCoeff();
     CAPTURE(eps, err);
     CHECK(err < 0.1 * eps * eps);  // third order: |d|^3 / 6 ~ 0.02 eps^3 << 0.1 eps^2
     CHECK(err > 0.0);
@@ -447,12 +447,12 @@ TEST_CASE("local chart: polynomial rotation matches Exp to second order, retract
   p.t = Eigen::Vector3d(0.1, 0.2, 1.0);
   cp::Vector6d y;
   y << 0.1, -0.3, 0.2, 0.01, -0.02, 0.03;
-  CHECK(cp_test::near(cp::chart_difference(cp::chart_retract(p, y), p), y, 1e-12));
+  CHECK(cp_test::near(cp::tangent_difference(cp::tangent_retract(p, y), p), y, 1e-12));
 }
 
 TEST_CASE("seeded rotation jet equals the polynomial chart evaluated in nested autodiff", "[ift]") {
-  using Outer = cp::detail::IftOuter;
-  using Inner = cp::detail::IftInner;
+  using Outer = cp::detail::JetOuter;
+  using Inner = cp::detail::JetInner;
   auto rng = cp_test::rng_for_test();
   const Eigen::Matrix3d R_hat = cp_test::random_rotation(rng);
   Eigen::Matrix<Outer, 3, 1> d;
@@ -461,7 +461,7 @@ TEST_CASE("seeded rotation jet equals the polynomial chart evaluated in nested a
     d(i).derivatives().setZero();
     d(i).derivatives()(i) = Inner(1.0);
   }
-  const Eigen::Matrix<Outer, 3, 3> evaluated = cp::chart_rotation(d, R_hat);
+  const Eigen::Matrix<Outer, 3, 3> evaluated = cp::tangent_rotation_polynomial(d, R_hat);
   const Eigen::Matrix<Outer, 3, 3> seeded = cp::detail::seed_chart_rotation<Outer>(R_hat, 8);
   double worst = 0.0, largest_second = 0.0;
   for (int i = 0; i < 3; ++i)
@@ -481,8 +481,8 @@ TEST_CASE("seeded rotation jet equals the polynomial chart evaluated in nested a
 }
 
 TEST_CASE("times_constant equals x * T(c) in value and every derivative, at any nesting", "[ift]") {
-  using Outer = cp::detail::IftOuter;
-  using Inner = cp::detail::IftInner;
+  using Outer = cp::detail::JetOuter;
+  using Inner = cp::detail::JetInner;
   CHECK(cp::times_constant(3.0, -0.25) == -0.75);
   CHECK(cp::times_constant(3.0f, 0.5) == 1.5f);
   const Inner a(2.0, 8, 3);

@@ -37,7 +37,7 @@ inline void eigen_assert_failed(const char* expr) {
 
 #include "conformal_pose/calibration/keypoint_calibrator.hpp"
 #include "conformal_pose/ift/ift.hpp"
-#include "conformal_pose/ift/ift_fast.hpp"
+#include "conformal_pose/ift/ift.hpp"
 #include "conformal_pose/pipeline/deterministic_region.hpp"
 #include "conformal_pose/pnp/epnp.hpp"
 #include "conformal_pose/pnp/refine.hpp"
@@ -211,7 +211,7 @@ TEST_CASE("fixed-size hot paths do not allocate", "[allocation]") {
     cp::IftResult out;
     cp::ift_jacobian_fast(s.terms.data(), s.x.data(), n, r.pose, out);  // warm-up: sizes J
     REQUIRE(out.ok());
-    for (cp::HessianMode mode : {cp::HessianMode::Exact, cp::HessianMode::GaussNewton}) {
+    for (cp::HessianKind mode : {cp::HessianKind::Exact, cp::HessianKind::GaussNewton}) {
       const Allocations ai = count_allocations([&] { cp::ift_jacobian_fast(s.terms.data(), s.x.data(), n, r.pose, out, {}, mode); });
       REQUIRE(out.ok());
       CHECK(ai.news == 0);

@@ -6,8 +6,8 @@
 
 #include <Eigen/Core>
 
-#include "conformal_pose/ift/ift_fast.hpp"
-#include "conformal_pose/ift/local_chart.hpp"
+#include "conformal_pose/ift/ift.hpp"
+#include "conformal_pose/rotation/tangent_chart.hpp"
 #include "conformal_pose/pnp/refine.hpp"
 #include "test_util.hpp"
 
@@ -43,7 +43,7 @@ cp::Pose<double> perturbed(const cp::Pose<double>& p, std::mt19937_64& rng, doub
   for (int i = 0; i < 6; ++i) dy(i) = n01(rng);
   dy.head<3>() *= rot_rad / dy.head<3>().norm();
   dy.tail<3>() *= trans_m / dy.tail<3>().norm();
-  return cp::chart_retract(p, dy);
+  return cp::tangent_retract(p, dy);
 }
 
 std::vector<Eigen::Vector2d> noisy(const std::vector<Eigen::Vector2d>& x, std::mt19937_64& rng, double sigma) {
@@ -99,7 +99,7 @@ TEMPLATE_TEST_CASE("generic (autodiff Newton-LM) path equals the fast path on no
     CHECK(std::abs(fast.cost - gen.cost) <= 1e-12 * fast.cost);
     CHECK(fast.cost > 1e-3);  // noisy: a real non-zero residual minimum
     // The reported gradient norm is the IFT's, at the same pose.
-    const auto ift = cp::ift_jacobian_fast(terms, fast.pose, x);
+    const auto ift = cp::ift_jacobian_fast(terms, x, fast.pose);
     CHECK(std::abs(ift.gradient_norm - fast.gradient_norm) <= 1e-9 + 1e-6 * fast.gradient_norm);
   }
 }
@@ -122,7 +122,7 @@ TEST_CASE("refined pose is a stationary point: every small chart step raises the
     for (double sgn : {-1.0, 1.0}) {
       cp::Vector6d dy = cp::Vector6d::Zero();
       dy(i) = sgn * 1e-5;
-      CHECK(cost(cp::chart_retract(res.pose, dy)) > res.cost);
+      CHECK(cost(cp::tangent_retract(res.pose, dy)) > res.cost);
     }
 }
 

@@ -11,6 +11,8 @@
 #include "conformal_pose/calibration/keypoint_calibrator.hpp"
 #include "conformal_pose/camera/pinhole.hpp"
 #include "conformal_pose/pipeline/deterministic_region.hpp"
+#include "conformal_pose/pipeline/pose_calibration.hpp"
+#include "conformal_pose/pipeline/pose_estimator.hpp"
 #include "conformal_pose/rotation/euler_zyx.hpp"
 #include "conformal_pose/rotation/parameterization.hpp"
 
@@ -32,9 +34,9 @@ inline conformal_pose::Pose<double> pose(const json& j, const std::string& path)
   conformal_pose::Pose<double> p;
   p.R = mat<3, 3>(field(j, "R", path), join(path, "R"));
   p.t = vec<3>(field(j, "t_m", path), join(path, "t_m"));
-  const double orth = (p.R.transpose() * p.R - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff();
-  if (orth > 1e-6 || p.R.determinant() < 0.0)
-    throw CliError(join(path, "R") + ": not a rotation matrix (max |R^T R - I| = " + std::to_string(orth) + ")");
+  if (!conformal_pose::is_rotation(p.R))
+    throw CliError(join(path, "R") + ": not a rotation matrix (max |R^T R - I| = " +
+                   std::to_string(conformal_pose::orthonormality_error(p.R)) + ", det " + std::to_string(p.R.determinant()) + ")");
   return p;
 }
 
@@ -79,13 +81,21 @@ inline double quantile_option(const Args& a, std::string& score) {
   return v;
 }
 
-/// Calls f(ParamTag{}) for --rotation.
+/// The --rotation values: the parameterizations' own names.
+inline std::vector<std::string> rotation_names() {
+  return {conformal_pose::EulerZYX::name, conformal_pose::Tangent::name, conformal_pose::AxisAngle::name};
+}
+
+/// --rotation (default tangent), checked against rotation_names().
+inline std::string rotation_option(const Args& a) { return a.choice("rotation", conformal_pose::Tangent::name, rotation_names()); }
+
+/// Calls f(ParamTag{}) for a name from rotation_names().
 template <class F>
 auto with_rotation(const std::string& name, F&& f) {
-  if (name == "euler-zyx") return f(conformal_pose::EulerZYX{});
-  if (name == "tangent") return f(conformal_pose::Tangent{});
-  if (name == "axis-angle") return f(conformal_pose::AxisAngle{});
-  throw CliError("--rotation: '" + name + "' is not one of euler-zyx|tangent|axis-angle");
+  if (name == conformal_pose::EulerZYX::name) return f(conformal_pose::EulerZYX{});
+  if (name == conformal_pose::Tangent::name) return f(conformal_pose::Tangent{});
+  if (name == conformal_pose::AxisAngle::name) return f(conformal_pose::AxisAngle{});
+  throw CliError("--rotation: '" + name + "' is not a rotation parameterization");
 }
 
 /// Calls f(loss) for --loss / --huber-delta.

@@ -1,4 +1,5 @@
-// conformal-pose calibrate-pose: the PoseConformal scales c_R, c_t from ground-truth poses.
+// conformal-pose calibrate-pose: the PoseConformal scales c_R, c_t from ground-truth poses, plus the
+// Joint scale (and its block weights) and the JointProduct scales from the same instances.
 #include <iostream>
 
 #include "cli_pose.hpp"
@@ -8,7 +9,7 @@ namespace cp_cli {
 int run_calibrate_pose(int argc, char** argv) {
   const Args args(argc, argv, 1, {"epsilon", "quantile", "calibration", "score", "rotation", "loss", "huber-delta"});
   const double eps = epsilon_option(args);
-  const std::string rotation = args.choice("rotation", "tangent", {"euler-zyx", "tangent", "axis-angle"});
+  const std::string rotation = rotation_option(args);
   std::string score = args.choice("score", "mahalanobis", score_names());
   const double q = quantile_option(args, score);
   if (!std::isfinite(q)) throw CliError("--calibration: the keypoint quantile is infinite; no pose scale can be calibrated");
@@ -34,18 +35,12 @@ int run_calibrate_pose(int argc, char** argv) {
     using Param = decltype(param);
     return with_loss(args, [&](auto loss) {
       using Loss = decltype(loss);
-      typename conformal_pose::DeterministicPoseRegion<Param, Loss>::Options opt;
-      opt.loss = loss;
-      conformal_pose::DeterministicPoseRegion<Param, Loss> est(cam, points, opt);
-      std::vector<conformal_pose::PoseCalibrationRecord> records;
-      for (std::size_t i = 0; i < preds.size(); ++i) {
-        const auto regions = regions_from(preds[i], q, score);
-        const auto& r = est.estimate(preds[i], regions);
-        // A failed instance scores +inf: conservative, and keeps the ranks exchangeable.
-        records.push_back(r.ok() ? conformal_pose::make_pose_calibration_record(r.region, poses[i])
-                                 : conformal_pose::PoseCalibrationRecord{});
-      }
-      return conformal_pose::calibrate_pose_scales(records, eps);
+      conformal_pose::PoseEstimator<conformal_pose::PinholeObjective<Loss>, conformal_pose::EpnpInitializer> est(
+          conformal_pose::PinholeObjective<Loss>(cam, points, loss), conformal_pose::EpnpInitializer(cam, points));
+      std::vector<conformal_pose::KeypointRegions<double>> regions;
+      regions.reserve(preds.size());
+      for (const auto& p : preds) regions.push_back(regions_from(p, q, score));
+      return conformal_pose::calibrate_pose_scales<Param>(est, preds, regions, poses, eps);
     });
   });
 
@@ -55,6 +50,12 @@ int run_calibrate_pose(int argc, char** argv) {
   out["rotation_scale"] = cal.rotation.finite ? ojson(cal.scales.rotation) : ojson(nullptr);
   out["translation_scale"] = cal.translation.finite ? ojson(cal.scales.translation) : ojson(nullptr);
   out["finite"] = cal.finite;
+  // Joint rule (design.md 9): c, and the block weights fitted on the first half of the instances.
+  out["joint_scale"] = cal.joint.finite ? ojson(cal.joint.scale.scale) : ojson(nullptr);
+  out["joint_block_weights"] = ojson::array({cal.joint.scale.rotation_weight, cal.joint.scale.translation_weight});
+  const auto or_null = [](double v) { return std::isfinite(v) ? ojson(v) : ojson(nullptr); };
+  out["joint_product_scales"] =
+      ojson::array({or_null(cal.joint_product.scales.rotation), or_null(cal.joint_product.scales.translation)});
   out["rotation"] = rotation;
   out["score"] = score;
   out["failed_instances"] = cal.invalid;

@@ -12,6 +12,12 @@
 ///  - ours-pose-conformal: MahalanobisScore ellipses, PoseConformal scales calibrated on the same
 ///    calibration split (one scale per chart: Euler ZYX for eta_R, tangent for eta_R_tangent; the
 ///    translation scale is the same in both).
+///  - ours-joint: MahalanobisScore ellipses, Joint rule (design.md 9): the 6-D ellipsoid of the full
+///    Sigma_y with blocks pre-weighted on the first half of the calibration split and the joint
+///    quantile on the other half (calibrate_joint_scale, one per chart like pose-conformal). eta_R,
+///    eta_t and the volumes are its block shadows; eta_pose tests the 6-D ellipsoid (tangent chart).
+///  - ours-joint-product: MahalanobisScore ellipses, JointProduct rule: both block ellipsoids at the
+///    scales of one quantile of max(s_R / m_R, s_t / m_t) (calibrate_joint_product_scales).
 ///  - ransag-5000: RANSAG (Yang & Pavone 2023) over the paper-unit balls; regions = convex hulls of the
 ///    kept samples in unwrapped Euler ZYX (deg^3), tangent coordinates about the average (deg^3, for
 ///    eta_R_tangent) and translation (m^3). Fewer than 4 kept samples: no hull, the region is Out.
@@ -19,6 +25,9 @@
 ///    regions), the same weighted Huber PnP re-solved from the deterministic estimate, sample
 ///    covariance ellipsoids at scale 1. Like the paper's Unit rule this is a first-order error
 ///    ellipsoid, not a coverage claim; its keypoint "regions" are the 1-sigma ellipses it samples from.
+///
+/// eta_pose (every method): the true rotation (tangent chart) AND translation in the regions, neither
+/// Out; for the product-form methods that is both blocks, for ours-joint the 6-D ellipsoid.
 ///
 /// Every instance of every method is seeded from (seed, method, split, image), so results do not
 /// depend on the number of threads or their scheduling.
@@ -50,7 +59,8 @@
 #include "conformal_pose/calibration/keypoint_calibrator.hpp"
 #include "conformal_pose/evaluation/replica.hpp"
 #include "conformal_pose/metrics/metrics.hpp"
-#include "conformal_pose/pipeline/deterministic_region.hpp"
+#include "conformal_pose/pipeline/pose_calibration.hpp"
+#include "conformal_pose/pipeline/pose_estimator.hpp"
 #include "conformal_pose/propagation/pose_region.hpp"
 #include "conformal_pose/rotation/euler_zyx.hpp"
 #include "conformal_pose/rotation/parameterization.hpp"
@@ -68,8 +78,8 @@ namespace cp_eval {
 namespace cp = conformal_pose;
 namespace ev = conformal_pose::evaluation;
 
-enum class Method : int { PaperUnit = 0, OursLinearized, OursPoseConformal, Ransag, MonteCarlo };
-inline constexpr std::size_t kMethodCount = 5;
+enum class Method : int { PaperUnit = 0, OursLinearized, OursPoseConformal, Ransag, MonteCarlo, OursJoint, OursJointProduct };
+inline constexpr std::size_t kMethodCount = 7;
 
 inline const char* method_name(Method m) {
   switch (m) {
@@ -78,13 +88,16 @@ inline const char* method_name(Method m) {
     case Method::OursPoseConformal: return "ours-pose-conformal";
     case Method::Ransag: return "ransag-5000";
     case Method::MonteCarlo: return "monte-carlo-1000";
+    case Method::OursJoint: return "ours-joint";
+    case Method::OursJointProduct: return "ours-joint-product";
   }
   return "unknown";
 }
 
 inline const std::vector<Method>& all_methods() {
-  static const std::vector<Method> m{Method::PaperUnit, Method::OursLinearized, Method::OursPoseConformal,
-                                     Method::Ransag, Method::MonteCarlo};
+  static const std::vector<Method> m{Method::PaperUnit,  Method::OursLinearized,   Method::OursPoseConformal,
+                                     Method::OursJoint,  Method::OursJointProduct, Method::Ransag,
+                                     Method::MonteCarlo};
   return m;
 }
 
@@ -132,7 +145,8 @@ struct MethodSplitResult {
 struct SplitCalibration {
   cp::ConformalQuantile<double> paper_det;    ///< PaperDetScore quantile (paper-unit, RANSAG)
   cp::ConformalQuantile<double> mahalanobis;  ///< MahalanobisScore quantile (ours-*)
-  std::optional<cp::PoseScaleCalibration> pose_euler, pose_tangent;  ///< when ours-pose-conformal runs
+  /// When ours-pose-conformal, ours-joint or ours-joint-product runs (the joint scales are inside).
+  std::optional<cp::PoseScaleCalibration> pose_euler, pose_tangent;
 };
 
 struct SplitResult {
@@ -161,7 +175,7 @@ struct EvaluationResult {
   }
 };
 
-namespace detail {
+namespace impl {
 
 inline constexpr std::uint64_t kStreamRansag = 0x52414E534147ull;
 inline constexpr std::uint64_t kStreamMonteCarlo = 0x4D43ull;
@@ -191,18 +205,15 @@ cp::KeypointRegions<double> keypoint_regions(const cp::KeypointPrediction<double
   return cp::KeypointCalibrator<Score>::regions(p, q, options);
 }
 
-using Estimator = cp::DeterministicPoseRegion<cp::EulerZYX, cp::HuberLoss>;
+using Estimator = cp::PoseEstimator<cp::PinholeObjective<cp::HuberLoss>, cp::EpnpInitializer>;
 
-inline Estimator make_estimator(const ev::ReplicaSplit& split, const ev::ReplicaImage& any, const EvaluationOptions& o,
-                                cp::PoseRegionOptions region) {
-  Estimator::Options opt;
-  opt.loss = cp::HuberLoss(o.huber_delta);
-  opt.region = region;
-  return Estimator(split.camera, any.keypoints_3d, opt);
+inline Estimator make_estimator(const ev::ReplicaSplit& split, const ev::ReplicaImage& any, const EvaluationOptions& o) {
+  return Estimator(cp::PinholeObjective<cp::HuberLoss>(split.camera, any.keypoints_3d, cp::HuberLoss(o.huber_delta)),
+                   cp::EpnpInitializer(split.camera, any.keypoints_3d));
 }
 
-/// The deterministic pipeline's outcome in both charts. The tangent region is built from the same
-/// IFT Jacobian (no second solve) and with the tangent chart's own scales.
+/// The deterministic pipeline's outcome in both charts, from one solve: a failed stage (this call's,
+/// never a previous image's) leaves pose_ok false and the image counts as a failure.
 struct DeterministicOutcome {
   bool pose_ok = false;
   cp::Pose<double> pose;
@@ -211,16 +222,17 @@ struct DeterministicOutcome {
   cp::PoseRegion<cp::Tangent> tangent;
 };
 
-inline DeterministicOutcome deterministic_outcome(const Estimator::Result& r, const cp::KeypointRegions<double>& regions,
+inline DeterministicOutcome deterministic_outcome(const cp::PoseSolution& s, cp::PoseRegion<cp::EulerZYX> euler,
+                                                  const cp::KeypointRegions<double>& regions,
                                                   const cp::PoseRegionOptions& tangent_options) {
   DeterministicOutcome o;
-  o.pose_ok = r.refine.ok() && r.ift.ok();
+  o.pose_ok = s.ok();
   if (!o.pose_ok) return o;
-  o.pose = r.refine.pose;
-  o.euler_ok = r.ok();
-  if (o.euler_ok) o.euler = r.region;
-  o.tangent = cp::make_pose_region<cp::Tangent>(r.refine.pose, r.ift.J_pose_keypoints, regions, tangent_options);
-  o.tangent_ok = o.tangent.ok();
+  o.pose = s.pose();
+  o.euler = std::move(euler);
+  o.euler_ok = o.euler.formed();
+  o.tangent = cp::make_pose_region<cp::Tangent>(s, regions, tangent_options);
+  o.tangent_ok = o.tangent.formed();
   return o;
 }
 
@@ -236,6 +248,7 @@ inline void record_pose(const DeterministicOutcome& o, const ev::ReplicaImage& i
     r.rot_volume = o.euler.rotation.volume();
   }
   if (o.tangent_ok) {
+    r.pose_inside = o.tangent.contains(im.pose_gt);  // the 6-D ellipsoid for the Joint rule
     r.rot_inside_tangent = o.tangent.contains_rotation(im.pose_gt.R);
     r.rot_volume_tangent = o.tangent.rotation.volume();
     r.trans_inside = o.tangent.contains_translation(im.pose_gt.t);
@@ -253,35 +266,37 @@ inline void record_keypoints(const cp::KeypointRegions<double>& regions, const e
 }
 
 /// Pose-conformal scales from the calibration split: the Mahalanobis regions of each calibration
-/// image, the same pipeline, and the exact quantile of the true errors' Mahalanobis radii.
+/// image, one solve, the records in both charts, and the exact quantile of the true errors.
 inline void calibrate_pose(const ev::ReplicaSplit& split, const EvaluationOptions& o, SplitCalibration& c) {
-  Estimator est = make_estimator(split, split.calibration.front(), o, cp::PoseRegionOptions{});
+  Estimator est = make_estimator(split, split.calibration.front(), o);
   std::vector<cp::PoseCalibrationRecord> euler, tangent;
   euler.reserve(split.calibration.size());
   tangent.reserve(split.calibration.size());
   for (const auto& im : split.calibration) {
     const auto regions = keypoint_regions<cp::MahalanobisScore>(im.predictions, c.mahalanobis.quantile);
-    const DeterministicOutcome out = deterministic_outcome(est.estimate(im.predictions, regions), regions, {});
-    euler.push_back(out.euler_ok ? cp::make_pose_calibration_record(out.euler, im.pose_gt) : cp::PoseCalibrationRecord{});
-    tangent.push_back(out.tangent_ok ? cp::make_pose_calibration_record(out.tangent, im.pose_gt)
-                                     : cp::PoseCalibrationRecord{});
+    const cp::PoseSolution& s = est.estimate(im.predictions);
+    euler.push_back(cp::pose_calibration_record<cp::EulerZYX>(s, regions, im.pose_gt));
+    tangent.push_back(cp::pose_calibration_record<cp::Tangent>(s, regions, im.pose_gt));
   }
   c.pose_euler = cp::calibrate_pose_scales(euler, o.epsilon);
   c.pose_tangent = cp::calibrate_pose_scales(tangent, o.epsilon);
 }
 
 inline SplitCalibration calibrate_split(const ev::ReplicaSplit& split, const EvaluationOptions& o) {
-  if (split.calibration.empty()) cp::detail::throw_invalid("split " + split.name + " has no calibration images");
+  if (split.calibration.empty()) throw cp::invalid_argument("split " + split.name + " has no calibration images");
   SplitCalibration c;
   const auto inst = calibration_instances(split.calibration);
   c.paper_det = cp::KeypointCalibrator<cp::PaperDetScore>(o.epsilon).calibrate(inst);
   c.mahalanobis = cp::KeypointCalibrator<cp::MahalanobisScore>(o.epsilon).calibrate(inst);
-  if (std::find(o.methods.begin(), o.methods.end(), Method::OursPoseConformal) != o.methods.end())
-    calibrate_pose(split, o, c);
+  for (Method m : {Method::OursPoseConformal, Method::OursJoint, Method::OursJointProduct})
+    if (std::find(o.methods.begin(), o.methods.end(), m) != o.methods.end()) {
+      calibrate_pose(split, o, c);
+      break;
+    }
   return c;
 }
 
-/// paper-unit, ours-linearized, ours-pose-conformal.
+/// paper-unit, ours-linearized, ours-pose-conformal, ours-joint, ours-joint-product.
 inline void run_deterministic(Method m, const ev::ReplicaSplit& split, const SplitCalibration& c,
                               const EvaluationOptions& o, MethodSplitResult& out) {
   cp::PoseRegionOptions euler_opt, tangent_opt;
@@ -291,7 +306,17 @@ inline void run_deterministic(Method m, const ev::ReplicaSplit& split, const Spl
     euler_opt.scales = c.pose_euler->scales;
     tangent_opt.scales = c.pose_tangent->scales;
   }
-  Estimator est = make_estimator(split, split.test.front(), o, euler_opt);
+  if (m == Method::OursJoint) {
+    euler_opt.rule = tangent_opt.rule = cp::RegionRule::Joint;
+    euler_opt.joint_scale = c.pose_euler->joint.scale;
+    tangent_opt.joint_scale = c.pose_tangent->joint.scale;
+  }
+  if (m == Method::OursJointProduct) {
+    euler_opt.rule = tangent_opt.rule = cp::RegionRule::JointProduct;
+    euler_opt.joint_product_scales = c.pose_euler->joint_product.scales;
+    tangent_opt.joint_product_scales = c.pose_tangent->joint_product.scales;
+  }
+  Estimator est = make_estimator(split, split.test.front(), o);
   cp::RegionOptions paper_cap;
   paper_cap.radius_cap_px = image_diagonal_px(split);
   for (const auto& im : split.test) {
@@ -300,9 +325,10 @@ inline void run_deterministic(Method m, const ev::ReplicaSplit& split, const Spl
     const cp::KeypointRegions<double> regions =
         m == Method::PaperUnit ? keypoint_regions<cp::PaperDetScore>(im.predictions, c.paper_det.quantile, paper_cap)
                                : keypoint_regions<cp::MahalanobisScore>(im.predictions, c.mahalanobis.quantile);
-    const Estimator::Result& res = est.estimate(im.predictions, regions);
+    const cp::PoseSolution& s = est.estimate(im.predictions);
+    cp::PoseRegion<cp::EulerZYX> euler = cp::make_pose_region<cp::EulerZYX>(s, regions, euler_opt);
     r.microseconds = microseconds_since(t0);
-    const DeterministicOutcome d = deterministic_outcome(res, regions, tangent_opt);
+    const DeterministicOutcome d = deterministic_outcome(s, std::move(euler), regions, tangent_opt);
     record_keypoints(regions, im, r);
     record_pose(d, im, split, r);
     if (!d.euler_ok && !d.tangent_ok) ++out.failures;
@@ -365,11 +391,11 @@ inline void run_ransag(const ev::ReplicaSplit& split, std::size_t split_index, c
   }
 }
 
-inline bool ellipsoid_usable(const cp::Ellipsoid3& e) { return cp::detail::is_spd3(e.shape); }
+inline bool ellipsoid_usable(const cp::Ellipsoid3& e) { return cp::is_positive_definite(e.shape); }
 
 inline void run_monte_carlo(const ev::ReplicaSplit& split, std::size_t split_index, const EvaluationOptions& o,
                             MethodSplitResult& out) {
-  Estimator est = make_estimator(split, split.test.front(), o, cp::PoseRegionOptions{});
+  Estimator est = make_estimator(split, split.test.front(), o);
   const std::vector<Eigen::Vector3d>& pts = split.test.front().keypoints_3d;
   const double k = cp::Constants<double>::deg_per_rad();
   for (const auto& im : split.test) {
@@ -379,7 +405,7 @@ inline void run_monte_carlo(const ev::ReplicaSplit& split, std::size_t split_ind
     const auto t0 = Clock::now();
     // The 1-sigma ellipses of the predicted Gaussians: what is sampled, at scale 1.
     const cp::KeypointRegions<double> regions = keypoint_regions<cp::MahalanobisScore>(im.predictions, 1.0);
-    const Estimator::Result& nominal = est.estimate(im.predictions, regions);
+    const cp::PoseSolution& nominal = est.estimate(im.predictions);
     std::optional<cp::MonteCarloResult> mc;
     if (nominal.refine.ok()) {
       cp::MonteCarloOptions mo;
@@ -430,7 +456,9 @@ inline void run_method(Method m, const ev::ReplicaSplit& split, std::size_t spli
   switch (m) {
     case Method::PaperUnit:
     case Method::OursLinearized:
-    case Method::OursPoseConformal: run_deterministic(m, split, c, o, out); break;
+    case Method::OursPoseConformal:
+    case Method::OursJoint:
+    case Method::OursJointProduct: run_deterministic(m, split, c, o, out); break;
 #ifdef CONFORMAL_POSE_HAVE_BASELINES
     case Method::Ransag: run_ransag(split, split_index, c, o, out); break;
     case Method::MonteCarlo: run_monte_carlo(split, split_index, o, out); break;
@@ -438,7 +466,7 @@ inline void run_method(Method m, const ev::ReplicaSplit& split, std::size_t spli
     case Method::Ransag:
     case Method::MonteCarlo:
       (void)split_index;
-      cp::detail::throw_invalid(std::string(method_name(m)) + " needs the sampling baselines (qhull), not built");
+      throw cp::invalid_argument(std::string(method_name(m)) + " needs the sampling baselines (qhull), not built");
 #endif
   }
   out.seconds = microseconds_since(t0) * 1e-6;
@@ -480,21 +508,21 @@ inline double method_cost(Method m) {
   }
 }
 
-}  // namespace detail
+}  // namespace impl
 
 /// Evaluates every selected method on every split. Throws invalid_argument on bad options or splits
 /// without calibration/test images.
 inline EvaluationResult evaluate(const std::string& dataset, const std::vector<ev::ReplicaSplit>& splits,
                                  const EvaluationOptions& options) {
-  cp::detail::check_epsilon(options.epsilon);
-  if (splits.empty()) cp::detail::throw_invalid("evaluate: no splits");
-  if (options.methods.empty()) cp::detail::throw_invalid("evaluate: no methods selected");
-  if (options.ransag_trials == 0) cp::detail::throw_invalid("evaluate: ransag_trials must be positive");
-  if (options.monte_carlo_draws < 2) cp::detail::throw_invalid("evaluate: monte_carlo_draws must be >= 2");
+  cp::check_epsilon(options.epsilon);
+  if (splits.empty()) throw cp::invalid_argument("evaluate: no splits");
+  if (options.methods.empty()) throw cp::invalid_argument("evaluate: no methods selected");
+  if (options.ransag_trials == 0) throw cp::invalid_argument("evaluate: ransag_trials must be positive");
+  if (options.monte_carlo_draws < 2) throw cp::invalid_argument("evaluate: monte_carlo_draws must be >= 2");
   for (const auto& s : splits)
     if (s.calibration.empty() || s.test.empty())
-      cp::detail::throw_invalid("evaluate: split " + s.name + " needs calibration and test images");
-  const auto t0 = detail::Clock::now();
+      throw cp::invalid_argument("evaluate: split " + s.name + " needs calibration and test images");
+  const auto t0 = impl::Clock::now();
   EvaluationResult res;
   res.dataset = dataset;
   res.epsilon = options.epsilon;
@@ -509,7 +537,7 @@ inline EvaluationResult evaluate(const std::string& dataset, const std::vector<e
     std::lock_guard<std::mutex> lock(progress_mutex);
     options.progress(line);
   };
-  const auto elapsed = [&] { return detail::microseconds_since(t0) * 1e-6; };
+  const auto elapsed = [&] { return impl::microseconds_since(t0) * 1e-6; };
   const auto fmt = [](double v) {
     std::ostringstream os;
     os.setf(std::ios::fixed);
@@ -518,11 +546,11 @@ inline EvaluationResult evaluate(const std::string& dataset, const std::vector<e
     return os.str();
   };
 
-  detail::parallel_for(splits.size(), options.threads, [&](std::size_t i) {
+  impl::parallel_for(splits.size(), options.threads, [&](std::size_t i) {
     res.splits[i].name = splits[i].name;
     res.splits[i].calibration_images = splits[i].calibration.size();
     res.splits[i].test_images = splits[i].test.size();
-    res.splits[i].calibration = detail::calibrate_split(splits[i], options);
+    res.splits[i].calibration = impl::calibrate_split(splits[i], options);
   });
   progress("[" + dataset + "] calibrated " + std::to_string(splits.size()) + " splits (elapsed " + fmt(elapsed()) + " s)");
 
@@ -530,13 +558,13 @@ inline EvaluationResult evaluate(const std::string& dataset, const std::vector<e
   for (std::size_t i = 0; i < splits.size(); ++i)
     for (Method m : options.methods) jobs.emplace_back(i, m);
   std::stable_sort(jobs.begin(), jobs.end(), [](const auto& a, const auto& b) {
-    return detail::method_cost(a.second) > detail::method_cost(b.second);
+    return impl::method_cost(a.second) > impl::method_cost(b.second);
   });
-  detail::parallel_for(jobs.size(), options.threads, [&](std::size_t j) {
+  impl::parallel_for(jobs.size(), options.threads, [&](std::size_t j) {
     const std::size_t i = jobs[j].first;
     const Method m = jobs[j].second;
     MethodSplitResult& out = res.splits[i].methods[std::size_t(m)];
-    detail::run_method(m, splits[i], i, res.splits[i].calibration, options, out);
+    impl::run_method(m, splits[i], i, res.splits[i].calibration, options, out);
     progress("[" + dataset + "] " + splits[i].name + " " + method_name(m) + ": " + std::to_string(splits[i].test.size()) +
              " instances in " + fmt(out.seconds) + " s (elapsed " + fmt(elapsed()) + " s)");
   });
@@ -547,17 +575,17 @@ inline EvaluationResult evaluate(const std::string& dataset, const std::vector<e
 /// One point of the coverage-vs-eps figure: mean over splits of the cheap deterministic methods.
 struct CoveragePoint {
   double epsilon = 0.0;
-  cp::MethodSummary paper_unit, pose_conformal;
+  cp::MethodSummary paper_unit, pose_conformal, joint;
 };
 
-/// eps = 0.05, 0.10, ..., 0.50 (paper-unit and ours-pose-conformal only).
+/// eps = 0.05, 0.10, ..., 0.50 (paper-unit, ours-pose-conformal and ours-joint only).
 inline std::vector<CoveragePoint> coverage_sweep(const std::string& dataset, const std::vector<ev::ReplicaSplit>& splits,
                                                  const EvaluationOptions& base) {
   std::vector<CoveragePoint> out;
   for (int k = 1; k <= 10; ++k) {
     EvaluationOptions o = base;
     o.epsilon = 0.05 * k;
-    o.methods = {Method::PaperUnit, Method::OursPoseConformal};
+    o.methods = {Method::PaperUnit, Method::OursPoseConformal, Method::OursJoint};
     auto user_progress = base.progress;
     o.progress = nullptr;
     const EvaluationResult r = evaluate(dataset, splits, o);
@@ -565,6 +593,7 @@ inline std::vector<CoveragePoint> coverage_sweep(const std::string& dataset, con
     p.epsilon = o.epsilon;
     p.paper_unit = r.mean(Method::PaperUnit);
     p.pose_conformal = r.mean(Method::OursPoseConformal);
+    p.joint = r.mean(Method::OursJoint);
     out.push_back(p);
     if (user_progress) {
       std::ostringstream os;

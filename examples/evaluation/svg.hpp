@@ -264,7 +264,8 @@ inline std::string box_translation_volume(const EvaluationResult& r) {
   return d.str();
 }
 
-/// eta_kpt, eta_R, eta_t of paper-unit (solid) and ours-pose-conformal (dashed) against eps; dotted: 1 - eps.
+/// eta_kpt, eta_R, eta_t of paper-unit (solid) and ours-pose-conformal (dashed), the whole-pose coverage
+/// eta_pose of ours-pose-conformal (dashed) and ours-joint (solid) against eps; dotted: 1 - eps.
 inline std::string coverage_vs_epsilon(const std::vector<CoveragePoint>& pts, const std::string& dataset,
                                        std::uint64_t seed) {
   const double mx = 70, my = 50;
@@ -279,7 +280,7 @@ inline std::string coverage_vs_epsilon(const std::vector<CoveragePoint>& pts, co
   double lo = 0.4;
   for (const auto& p : pts)
     for (double v : {p.paper_unit.eta_kpt, p.paper_unit.eta_R, p.paper_unit.eta_t, p.pose_conformal.eta_kpt,
-                     p.pose_conformal.eta_R, p.pose_conformal.eta_t})
+                     p.pose_conformal.eta_R, p.pose_conformal.eta_t, p.pose_conformal.eta_pose, p.joint.eta_pose})
       lo = std::min(lo, std::floor(v * 10.0) / 10.0);
   pn.y0 = lo;
   pn.y1 = 1.0;
@@ -301,6 +302,8 @@ inline std::string coverage_vs_epsilon(const std::vector<CoveragePoint>& pts, co
       {"pose-conformal eta_kpt", [](const CoveragePoint& p) { return p.pose_conformal.eta_kpt; }, 0, true},
       {"pose-conformal eta_R", [](const CoveragePoint& p) { return p.pose_conformal.eta_R; }, 1, true},
       {"pose-conformal eta_t", [](const CoveragePoint& p) { return p.pose_conformal.eta_t; }, 2, true},
+      {"pose-conformal eta_pose", [](const CoveragePoint& p) { return p.pose_conformal.eta_pose; }, 3, true},
+      {"joint eta_pose", [](const CoveragePoint& p) { return p.joint.eta_pose; }, 4, false},
   };
   double ly = my + 10;
   for (const Curve& c : curves) {

@@ -1,20 +1,14 @@
 /// @file
-/// Umbrella header: the whole deterministic pipeline, in pipeline order. Baselines (qhull) and the
+/// Umbrella header: the whole deterministic pipeline, in layer order (design.md 7). Baselines (qhull) and the
 /// evaluation replicas are not included; include them from baselines/ and evaluation/.
 #pragma once
 
 #include "conformal_pose/core/common.hpp"
 #include "conformal_pose/core/pose.hpp"
 #include "conformal_pose/core/scalar.hpp"
+#include "conformal_pose/core/types.hpp"
 
-// 1. predictions and their calibrated regions
-#include "conformal_pose/keypoints/keypoint_gaussian.hpp"
-#include "conformal_pose/keypoints/keypoint_region.hpp"
-#include "conformal_pose/scores/nonconformity_scores.hpp"
-#include "conformal_pose/calibration/conformal_quantile.hpp"
-#include "conformal_pose/calibration/keypoint_calibrator.hpp"
-
-// 2. geometry
+// 1. geometry
 #include "conformal_pose/camera/camera_contract.hpp"
 #include "conformal_pose/camera/pinhole.hpp"
 #include "conformal_pose/camera/radial_tangential.hpp"
@@ -22,26 +16,44 @@
 #include "conformal_pose/rotation/euler_zyx.hpp"
 #include "conformal_pose/rotation/axis_angle.hpp"
 #include "conformal_pose/rotation/parameterization.hpp"
+#include "conformal_pose/rotation/tangent_chart.hpp"
 
-// 3. PnP
+// 2. predictions, their calibrated regions, and the pose-scale calibration
+#include "conformal_pose/keypoints/keypoint_gaussian.hpp"
+#include "conformal_pose/keypoints/keypoint_region.hpp"
+#include "conformal_pose/scores/nonconformity_scores.hpp"
+#include "conformal_pose/calibration/conformal_quantile.hpp"
+#include "conformal_pose/calibration/keypoint_calibrator.hpp"
+#include "conformal_pose/calibration/pose_scale_calibration.hpp"
+
+// 3. the objective and its linearization (what pnp/ and ift/ consume)
+#include "conformal_pose/objective/losses.hpp"
+#include "conformal_pose/objective/reprojection_term.hpp"
+#include "conformal_pose/objective/linearization.hpp"
+#include "conformal_pose/objective/pose_objective.hpp"
+#include "conformal_pose/objective/pinhole_objective.hpp"
+#include "conformal_pose/objective/term_objective.hpp"
+
+// 4. PnP (initializers, refinement) and implicit differentiation
 #include "conformal_pose/pnp/pnp_status.hpp"
-#include "conformal_pose/pnp/objective.hpp"
 #include "conformal_pose/pnp/p3p.hpp"
 #include "conformal_pose/pnp/epnp.hpp"
+#include "conformal_pose/pnp/initializers.hpp"
 #include "conformal_pose/pnp/refine.hpp"
-
-// 4. implicit differentiation
-#include "conformal_pose/ift/local_chart.hpp"
 #include "conformal_pose/ift/ift.hpp"
-#include "conformal_pose/ift/ift_fast.hpp"
+#include "conformal_pose/ift/ift_dynamic.hpp"
 
 // 5. pose regions
 #include "conformal_pose/propagation/ellipsoid.hpp"
 #include "conformal_pose/propagation/pose_covariance.hpp"
+#include "conformal_pose/propagation/joint_region.hpp"
 #include "conformal_pose/propagation/pose_region.hpp"
 
-// 6. everything chained
+// 6. the estimator, and the classic pipeline
+#include "conformal_pose/pipeline/pose_estimator.hpp"
+#include "conformal_pose/pipeline/pose_calibration.hpp"
 #include "conformal_pose/pipeline/deterministic_region.hpp"
+#include "conformal_pose/pipeline/batch.hpp"
 
 // 7. evaluation metrics
 #include "conformal_pose/metrics/metrics.hpp"

@@ -43,10 +43,10 @@
 #include "conformal_pose/camera/pinhole.hpp"
 #include "conformal_pose/core/common.hpp"
 #include "conformal_pose/core/pose.hpp"
-#include "conformal_pose/ift/ift_fast.hpp"
+#include "conformal_pose/ift/ift.hpp"
 #include "conformal_pose/keypoints/keypoint_gaussian.hpp"
 #include "conformal_pose/keypoints/keypoint_region.hpp"
-#include "conformal_pose/pnp/objective.hpp"
+#include "conformal_pose/objective/pinhole_objective.hpp"
 #include "conformal_pose/pnp/refine.hpp"
 #include "conformal_pose/propagation/ellipsoid.hpp"
 #include "conformal_pose/rotation/euler_zyx.hpp"
@@ -139,17 +139,17 @@ MonteCarloResult monte_carlo_pose(const PinholeCamera<double>& camera, const std
     if (!detail::all_finite(object_points[n]))
       detail::throw_invalid("monte_carlo_pose: object point " + detail::to_string(n) + " is not finite");
 
-  std::vector<PinholeReprojectionTerm<Loss>> terms(N);
-  std::vector<Eigen::Matrix2d> L(N);
+  // The same objective and weights as the deterministic estimate (PoseEstimator::observe).
+  PinholeObjective<Loss> objective(camera, object_points, loss);
+  std::vector<Eigen::Matrix2d> W(N), L(N);
   for (std::size_t n = 0; n < N; ++n) {
     const Eigen::Matrix2d& S = gaussians[n].cov();
-    terms[n].z = object_points[n];
-    terms[n].camera = camera;
-    terms[n].loss = loss;
-    terms[n].W = S.inverse();
+    double unused_epnp_weight = 0.0;
+    weight_from_covariance(S, W[n], unused_epnp_weight);
     const double l00 = std::sqrt(S(0, 0)), l10 = S(0, 1) / l00;
     L[n] << l00, 0.0, l10, std::sqrt(S(1, 1) - l10 * l10);
   }
+  RefineWorkspace workspace;
   std::vector<Eigen::Vector2d> x(N);
 
   MonteCarloResult res;
@@ -166,8 +166,9 @@ MonteCarloResult monte_carlo_pose(const PinholeCamera<double>& camera, const std
     for (std::size_t n = 0; n < N; ++n) {
       const double z0 = normal(rng), z1 = normal(rng);
       x[n] = gaussians[n].mean() + L[n] * Eigen::Vector2d(z0, z1);
+      objective.observe(n, x[n], W[n]);
     }
-    const RefineResult<double> r = refine_pose(terms.data(), x.data(), N, nominal, options.refine);
+    const RefineResult<double> r = refine_pose(objective, nominal, options.refine, workspace);
     if (!r.ok()) {
       ++res.failed;
       continue;

@@ -39,6 +39,7 @@
 #include "conformal_pose/camera/pinhole.hpp"
 #include "conformal_pose/core/common.hpp"
 #include "conformal_pose/core/pose.hpp"
+#include "conformal_pose/core/random.hpp"
 #include "conformal_pose/keypoints/keypoint_region.hpp"
 #include "conformal_pose/pnp/p3p.hpp"
 #include "conformal_pose/rotation/euler_zyx.hpp"
@@ -54,7 +55,7 @@ enum class RadiusSampling {
 namespace detail {
 
 /// [0, 1) with 53 random bits.
-inline double unit_uniform(std::mt19937_64& rng) { return static_cast<double>(rng() >> 11) * 0x1.0p-53; }
+inline double unit_uniform(std::mt19937_64& rng) { return uniform01_from_bits(rng()); }
 
 /// Uniform integer in [0, n), n < 2^32, by the multiply-shift of the top 32 bits (Lemire 2019
 /// without the rejection step: bias below n / 2^32, i.e. < 3e-9 for N <= 10 keypoints).

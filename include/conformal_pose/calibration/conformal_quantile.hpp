@@ -51,15 +51,16 @@ inline double snap_to_integer(double v) {
   return std::abs(v - r) <= tol ? r : v;
 }
 
-inline void check_epsilon(double eps) {
-  if (!(eps > 0.0 && eps < 1.0)) throw_invalid("epsilon must lie in (0, 1)", eps);
-}
-
 }  // namespace detail
+
+/// Throws conformal_pose::invalid_argument unless 0 < eps < 1 (every calibration entry point calls it).
+inline void check_epsilon(double eps) {
+  if (!(eps > 0.0 && eps < 1.0)) detail::throw_invalid("epsilon must lie in (0, 1)", eps);
+}
 
 /// The 1-based ascending rank k that the rule selects among n scores; n + 1 means infinite.
 inline std::size_t conformal_rank(std::size_t n, double epsilon, QuantileRule rule = QuantileRule::Exact) {
-  detail::check_epsilon(epsilon);
+  check_epsilon(epsilon);
   if (n == 0) detail::throw_invalid("calibration set is empty (n = 0)");
   // The rank arithmetic is in double: exact for n + 1 <= 2^53 only. Beyond, (n+1)(1-eps) rounds and
   // the rank could exceed n + 1 (or overflow size_t). No calibration set is that large.
@@ -81,7 +82,7 @@ inline std::size_t conformal_rank(std::size_t n, double epsilon, QuantileRule ru
 template <class Scalar>
 ConformalQuantile<Scalar> conformal_quantile(std::vector<Scalar> scores, double epsilon,
                                              QuantileRule rule = QuantileRule::Exact) {
-  detail::check_epsilon(epsilon);
+  check_epsilon(epsilon);
   if (scores.empty()) detail::throw_invalid("calibration set is empty (n = 0)");
   for (std::size_t i = 0; i < scores.size(); ++i)
     if (std::isnan(static_cast<double>(scores[i]))) detail::throw_invalid("calibration score " + detail::to_string(i) + " is NaN");

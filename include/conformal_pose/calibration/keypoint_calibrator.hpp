@@ -36,7 +36,7 @@ class KeypointCalibrator {
   using Scalar = Scalar_;
 
   explicit KeypointCalibrator(double epsilon, QuantileRule rule = QuantileRule::Exact) : epsilon_(epsilon), rule_(rule) {
-    detail::check_epsilon(epsilon);
+    check_epsilon(epsilon);
   }
 
   /// Instance scores a_i = max_n phi_n, in input order.

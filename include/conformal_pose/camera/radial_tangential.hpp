@@ -77,6 +77,41 @@ class RadialTangentialCamera {
     return J_uv_d * J_d_n * J_n_p;
   }
 
+  /// The undistorted normalized point (x, y) = (X/Z, Y/Z) whose projection is `pixel`: Newton on
+  /// the 2x2 distortion map from the distorted normalized point, started at it. Returns false (and
+  /// leaves the last iterate) if it does not converge to 1e-12 relative within `max_iterations` or
+  /// leaves the monotonic zone (det of the distortion Jacobian <= 0): that pixel has no unique
+  /// undistortion. Same map as cv::undistortPoints, solved to convergence (tests/test_camera.cpp).
+  bool undistort(const Eigen::Matrix<Scalar, 2, 1>& pixel, Eigen::Matrix<Scalar, 2, 1>& normalized,
+                 int max_iterations = 20) const {
+    using std::abs;
+    const Scalar k1 = d_(0), k2 = d_(1), p1 = d_(2), p2 = d_(3), k3 = d_(4);
+    // Distorted normalized point from the pixel: invert the upper-triangular K2 = [fx s; 0 fy].
+    const Scalar yd = (pixel(1) - pinhole_.cy()) / pinhole_.fy();
+    const Scalar xd = (pixel(0) - pinhole_.cx() - pinhole_.skew() * yd) / pinhole_.fx();
+    Scalar x = xd, y = yd;
+    for (int it = 0; it < max_iterations; ++it) {
+      const Scalar r2 = x * x + y * y;
+      const Scalar L = Scalar(1) + r2 * (k1 + r2 * (k2 + r2 * k3));
+      const Scalar dL = k1 + r2 * (Scalar(2) * k2 + Scalar(3) * k3 * r2);
+      const Scalar fx_ = x * L + Scalar(2) * p1 * x * y + p2 * (r2 + Scalar(2) * x * x) - xd;
+      const Scalar fy_ = y * L + p1 * (r2 + Scalar(2) * y * y) + Scalar(2) * p2 * x * y - yd;
+      const Scalar a = L + Scalar(2) * x * x * dL + Scalar(2) * p1 * y + Scalar(6) * p2 * x;
+      const Scalar b = Scalar(2) * x * y * dL + Scalar(2) * p1 * x + Scalar(2) * p2 * y;
+      const Scalar d = L + Scalar(2) * y * y * dL + Scalar(6) * p1 * y + Scalar(2) * p2 * x;
+      const Scalar det = a * d - b * b;
+      if (!(det > Scalar(0))) break;
+      const Scalar sx = (d * fx_ - b * fy_) / det, sy = (a * fy_ - b * fx_) / det;
+      x -= sx;
+      y -= sy;
+      normalized << x, y;
+      if (!std::isfinite(static_cast<double>(x)) || !std::isfinite(static_cast<double>(y))) return false;
+      if (abs(sx) + abs(sy) <= Scalar(1e-12) * (Scalar(1) + abs(x) + abs(y))) return true;
+    }
+    normalized << x, y;
+    return false;
+  }
+
   template <class T>
   static bool in_front(const Eigen::Matrix<T, 3, 1>& p) {
     return p(2) > T(0);

@@ -42,6 +42,10 @@ template <class T>
 }
 [[noreturn]] inline void throw_invalid(const std::string& what) { throw invalid_argument(what); }
 
+}  // namespace detail
+
+/// True when every entry of m is finite (no NaN, no inf). Public: applications validate their own
+/// data with it, the library its inputs.
 template <class Derived>
 bool all_finite(const Eigen::MatrixBase<Derived>& m) {
   for (Eigen::Index j = 0; j < m.cols(); ++j)
@@ -50,6 +54,8 @@ bool all_finite(const Eigen::MatrixBase<Derived>& m) {
   return true;
 }
 
+namespace detail {
+using ::conformal_pose::all_finite;
 }  // namespace detail
 
 /// On the hot kernels that evaluate a user's term in nested autodiff (ift/ift.hpp): inline every

@@ -26,6 +26,7 @@
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 
+#include "conformal_pose/core/random.hpp"
 #include "conformal_pose/camera/pinhole.hpp"
 #include "conformal_pose/core/common.hpp"
 #include "conformal_pose/core/pose.hpp"
@@ -64,7 +65,7 @@ class PortableRandom {
 
   std::uint64_t bits() { return engine_(); }
   /// [0, 1) on the 2^-53 grid.
-  double uniform01() { return static_cast<double>(bits() >> 11) * kTwoPowMinus53; }
+  double uniform01() { return uniform01_from_bits(bits()); }
   double uniform(double lo, double hi) { return lo + (hi - lo) * uniform01(); }
   /// Uniform integer in [0, n), unbiased (rejection of the incomplete last block).
   std::uint64_t index(std::uint64_t n) {
@@ -105,7 +106,6 @@ class PortableRandom {
   }
 
  private:
-  static constexpr double kTwoPowMinus53 = 1.0 / 9007199254740992.0;
   std::mt19937_64 engine_;
   bool has_spare_ = false;
   double spare_ = 0.0;

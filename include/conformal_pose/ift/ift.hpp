@@ -1,23 +1,29 @@
 /// @file
 /// Implicit-function-theorem Jacobian of the PnP solution w.r.t. the keypoints (design.md 2.7),
-/// for any objective: nested fixed-size autodiff per term, or dynamic autodiff for a whole objective.
+/// from one linearization of any PoseObjective (objective/pose_objective.hpp).
 ///
-/// Derivation. The solver returns y* = argmin_y O(y; x), y = (delta, t) in the left chart
-/// R = Exp(delta) R_hat, t = t_hat + dt (ift/local_chart.hpp), x = (u1, v1, u2, v2, ..) in pixels.
+/// Derivation. The solver returns y* = argmin_y O(y; x), y = (delta, t) in the tangent chart
+/// R = Exp(delta) R_hat, t = t_hat + dt (rotation/tangent_chart.hpp), x = (u1, v1, u2, v2, ..) in pixels.
 /// At the minimum f(y*, x) := dO/dy (y*, x) = 0. If H_yy = d2O/dy2 is nonsingular, the implicit
 /// function theorem gives a smooth y*(x) near x with
 ///   df/dy dy*/dx + df/dx = 0   =>   J = dy*/dx = -H_yy^-1 H_yx,   H_yx = d2O/dy dx  (6 x 2N).
 /// For O = sum_n O_n(y, x_n) each term touches only its own x_n, so H_yx is block-diagonal in
-/// columns: block n = d2 O_n / dy dx_n (6x2), and H_yy = sum_n d2 O_n / dy2. One term at a time,
-/// AutoDiffScalar<Matrix<AutoDiffScalar<Matrix<double,8,1>>,6,1>> (inner: 6 pose + 2 keypoint
-/// variables, outer: the 6 pose variables) yields the 6x8 block [d2O_n/dy2 | d2O_n/dy dx_n]. The
-/// rotation enters as its exact second-order jet at delta = 0 (detail::seed_chart_rotation), so
-/// only the term itself is evaluated in nested arithmetic; terms should scale by plain constants
-/// with times_constant (core/scalar.hpp), which is several times cheaper than x * T(c) here.
+/// columns: block n = d2 O_n / dy dx_n (6x2), and H_yy = sum_n d2 O_n / dy2: exactly what a
+/// Linearization with H_yx holds (closed form for PinholeObjective, nested autodiff for
+/// TermObjective, dynamic autodiff for a whole objective in ift/ift_dynamic.hpp).
 /// The theorem holds only at a stationary point of the SAME O with H_yy nonsingular, so the
 /// result refuses (status) when |dO/dy| is not small, H_yy is ill-conditioned (or indefinite:
 /// not a minimum), or anything is non-finite. Rows of J: delta (rad) then t (m); columns
-/// u1, v1, u2, v2, ... Closed-form fast path for the built-in pinhole terms: ift/ift_fast.hpp.
+/// u1, v1, u2, v2, ...
+///
+/// Usage:
+/// \code
+///   RefineWorkspace ws;  ws.last.with_H_yx = true;
+///   RefineResult<double> fit = refine_pose(objective, start, {}, ws);
+///   IftResult ift;
+///   if (fit.ok() && ws.last.exact()) ift_from_linearization(ws.last, ift);  // no second pass
+///   else ift_jacobian(objective, fit.pose, ift);                           // linearizes itself
+/// \endcode
 #pragma once
 
 #include <algorithm>
@@ -29,15 +35,17 @@
 #include <utility>
 #include <vector>
 
-#include <Eigen/Core>
 #include <Eigen/Cholesky>
+#include <Eigen/Core>
 #include <Eigen/Eigenvalues>
-#include <unsupported/Eigen/AutoDiff>
 
 #include "conformal_pose/core/common.hpp"
 #include "conformal_pose/core/pose.hpp"
-#include "conformal_pose/ift/local_chart.hpp"
-#include "conformal_pose/pnp/objective.hpp"
+#include "conformal_pose/core/types.hpp"
+#include "conformal_pose/objective/linearization.hpp"
+#include "conformal_pose/objective/pinhole_objective.hpp"
+#include "conformal_pose/objective/pose_objective.hpp"
+#include "conformal_pose/objective/term_objective.hpp"
 
 namespace conformal_pose {
 
@@ -60,7 +68,8 @@ enum class IftStatus {
   NotStationary,   ///< gradient at the given pose is not ~0: the theorem does not apply
   IllConditioned,  ///< H_yy singular, indefinite or with condition number above the option
   NonFinite,       ///< NaN/inf in the pose, keypoints, derivatives or the solution
-  PointBehindCamera,  ///< fast path only: a point has depth <= 0 under the pose
+  PointBehindCamera,  ///< a point has depth <= 0 under the pose (objectives that check depth)
+  NotRun,             ///< the stage did not run (an earlier stage failed)
 };
 
 inline const char* to_string(IftStatus s) {
@@ -70,12 +79,13 @@ inline const char* to_string(IftStatus s) {
     case IftStatus::IllConditioned: return "ill-conditioned";
     case IftStatus::NonFinite: return "non-finite";
     case IftStatus::PointBehindCamera: return "point behind camera";
+    case IftStatus::NotRun: return "not run";
   }
   return "unknown";
 }
 
 struct IftResult {
-  IftStatus status = IftStatus::NonFinite;
+  IftStatus status = IftStatus::NotRun;
   std::string message;  ///< empty on success
   /// dy*/dx, 6 x 2N. Rows: delta (rad) then t (m); columns u1, v1, u2, v2, ... Filled with NaN
   /// unless status == Success.
@@ -95,39 +105,19 @@ struct IftResult {
   /// terms, |dO/dy|_1 + |H_yx|_1.
   double gradient_scale = 0.0;
   bool ok() const { return status == IftStatus::Success; }
+  /// Back to "not run": J NaN (storage kept), H_yy zero, condition number and gradient norm inf.
+  void reset(IftStatus s = IftStatus::NotRun, std::string why = "not run") {
+    status = s;
+    message = std::move(why);
+    J_pose_keypoints.setConstant(std::numeric_limits<double>::quiet_NaN());
+    H_yy.setZero();
+    condition_number = std::numeric_limits<double>::infinity();
+    gradient_norm = std::numeric_limits<double>::infinity();
+    gradient_scale = 0.0;
+  }
 };
 
 namespace detail {
-
-using IftInner = Eigen::AutoDiffScalar<Eigen::Matrix<double, 8, 1>>;
-using IftOuter = Eigen::AutoDiffScalar<Eigen::Matrix<IftInner, 6, 1>>;
-
-/// Value, gradient (8: y then x_n) and the 6x8 rows [d2/dy2 | d2/dy dx_n] of one term at the
-/// chart origin around (R_hat, t_hat).
-template <class Term>
-CONFORMAL_POSE_FLATTEN void term_second_derivatives(const Term& term, const Eigen::Matrix3d& R_hat, const Eigen::Vector3d& t_hat,
-                             const Eigen::Vector2d& x, double& value, Eigen::Matrix<double, 8, 1>& grad,
-                             Eigen::Matrix<double, 6, 8>& hess_rows) {
-  CONFORMAL_POSE_CHECK_OBJECTIVE_TERM(Term, IftOuter);
-  using Outer = IftOuter;
-  using Inner = IftInner;
-  Eigen::Matrix<Outer, 3, 1> t;
-  Eigen::Matrix<Outer, 2, 1> xv;
-  for (int i = 0; i < 3; ++i) {
-    t(i).value() = Inner(t_hat(i), 8, 3 + i);
-    t(i).derivatives().setZero();
-    t(i).derivatives()(3 + i) = Inner(1.0);
-  }
-  for (int j = 0; j < 2; ++j) {
-    xv(j).value() = Inner(x(j), 8, 6 + j);
-    xv(j).derivatives().setZero();
-  }
-  const Eigen::Matrix<Outer, 3, 3> R = seed_chart_rotation<Outer>(R_hat, 8);
-  const Outer o = term(R, t, xv);
-  value = o.value().value();
-  grad = o.value().derivatives();
-  for (int i = 0; i < 6; ++i) hess_rows.row(i) = o.derivatives()(i).derivatives().transpose();
-}
 
 /// Inverse of an SPD 6x6 matrix by Cholesky, S = L L^T, S^-1 = L^-T L^-1, in plain fixed
 /// loops (Eigen's matrix-RHS triangular solve takes its blocked path even at 6x6). Returns false
@@ -304,159 +294,112 @@ inline bool pose_and_keypoints_finite(const Pose<double>& pose, const Eigen::Vec
   return true;
 }
 
-/// zero_jacobian = false for the paths that write every H_yx block anyway.
-inline void ift_prepare(IftResult& out, std::size_t n, bool zero_jacobian = true) {
-  const Eigen::Index cols = static_cast<Eigen::Index>(2 * n);
-  if (out.J_pose_keypoints.cols() != cols) out.J_pose_keypoints.resize(6, cols);
-  if (zero_jacobian) out.J_pose_keypoints.setZero();
-  out.H_yy.setZero();
-}
-
-inline void ift_refuse_non_finite_input(IftResult& out) {
-  out.status = IftStatus::NonFinite;
-  out.message = "non-finite pose or keypoint";
-  out.gradient_norm = std::numeric_limits<double>::infinity();
-  out.condition_number = std::numeric_limits<double>::infinity();
-  out.J_pose_keypoints.setConstant(std::numeric_limits<double>::quiet_NaN());
+inline void ift_refuse_non_finite_input(IftResult& out, std::size_t n) {
+  if (out.J_pose_keypoints.cols() != static_cast<Eigen::Index>(2 * n)) out.J_pose_keypoints.resize(6, static_cast<Eigen::Index>(2 * n));
+  out.reset(IftStatus::NonFinite, "non-finite pose or keypoint");
 }
 
 }  // namespace detail
 
-/// Generic IFT for any objective-term type (contract in pnp/objective.hpp); writes into `out`,
-/// reusing its J storage when the size matches (no allocation on success in a hot loop).
-/// `terms[n]` pairs with `keypoints[n]`.
+/// J = -H_yy^-1 H_yx from a linearization at the pose (objective/linearization.hpp), with the
+/// refusals above. `lin` must hold H_yx (with_H_yx) and an Exact or GaussNewton H_yy (the
+/// RobustGaussNewton model is a solver aid, not a derivative: invalid_argument). The H_yx storage
+/// is MOVED into out.J_pose_keypoints (swapped with J's old storage, no allocation): lin.H_yx holds
+/// J's old storage afterwards (any size, any values).
+inline void ift_from_linearization(Linearization& lin, IftResult& out, const IftOptions& options = {}) {
+  if (lin.kind == HessianKind::RobustGaussNewton)
+    detail::throw_invalid("ift_from_linearization: the robust Gauss-Newton model is not a Hessian of the objective");
+  if (!lin.with_H_yx) detail::throw_invalid("ift_from_linearization: the linearization holds no H_yx (set with_H_yx)");
+  out.J_pose_keypoints.swap(lin.H_yx);  // lin.H_yx now holds J's old storage, resized by its next prepare() if needed
+  if (!lin.ok()) {
+    if (lin.status == LinearizationStatus::PointBehindCamera)
+      out.reset(IftStatus::PointBehindCamera, "point " + detail::to_string(lin.bad_index) + " has depth " +
+                                                  detail::to_string(lin.bad_depth) + " <= 0 under the pose");
+    else
+      out.reset(IftStatus::NonFinite, "non-finite objective or derivatives at the pose (" +
+                                          std::string(to_string(lin.status)) + ")");
+    return;
+  }
+  out.H_yy = lin.H_yy;
+  detail::ift_finish(out, lin.gradient, lin.gradient_scale, options);
+}
+
+/// The IFT on any PoseObjective at `pose_hat`: one linearization of the requested kind (Exact, or
+/// GaussNewton where the objective has it), then the solve. Reuses out's J storage.
+template <class Objective, class = std::enable_if_t<is_pose_objective<Objective>::value>>
+void ift_jacobian(const Objective& objective, const Pose<double>& pose_hat, IftResult& out, const IftOptions& options = {},
+                  HessianKind kind = HessianKind::Exact) {
+  if (kind == HessianKind::RobustGaussNewton)
+    detail::throw_invalid("ift_jacobian: HessianKind::RobustGaussNewton is not a Hessian of the objective");
+  if (!all_finite(pose_hat.R) || !all_finite(pose_hat.t)) {
+    detail::ift_refuse_non_finite_input(out, objective.size());
+    return;
+  }
+  Linearization lin;
+  lin.with_H_yx = true;
+  lin.H_yx.swap(out.J_pose_keypoints);  // reuse J's storage for H_yx
+  objective.linearize(pose_hat, kind, lin);
+  ift_from_linearization(lin, out, options);
+}
+
+/// Closed-form IFT for the built-in pinhole terms on arrays (terms[n] pairs with keypoints[n]),
+/// Exact or GaussNewton H_yy. Refusals as above, plus PointBehindCamera.
+template <class Loss>
+void ift_jacobian_fast(const PinholeReprojectionTerm<Loss>* terms, const Eigen::Vector2d* keypoints, std::size_t n,
+                       const Pose<double>& pose_hat, IftResult& out, const IftOptions& options = {},
+                       HessianKind kind = HessianKind::Exact) {
+  if (!detail::pose_and_keypoints_finite(pose_hat, keypoints, n)) {
+    detail::ift_refuse_non_finite_input(out, n);
+    return;
+  }
+  ift_jacobian(PinholeTermsView<Loss>{terms, keypoints, n}, pose_hat, out, options, kind);
+}
+
+template <class Loss>
+void ift_jacobian_fast(const std::vector<PinholeReprojectionTerm<Loss>>& terms, const std::vector<Eigen::Vector2d>& keypoints,
+                       const Pose<double>& pose_hat, IftResult& out, const IftOptions& options = {},
+                       HessianKind kind = HessianKind::Exact) {
+  if (terms.size() != keypoints.size())
+    detail::throw_invalid("ift_jacobian_fast: terms and keypoints differ in size; keypoints.size()", keypoints.size());
+  ift_jacobian_fast(terms.data(), keypoints.data(), terms.size(), pose_hat, out, options, kind);
+}
+
+template <class Loss>
+IftResult ift_jacobian_fast(const std::vector<PinholeReprojectionTerm<Loss>>& terms,
+                            const std::vector<Eigen::Vector2d>& keypoints, const Pose<double>& pose_hat,
+                            const IftOptions& options = {}, HessianKind kind = HessianKind::Exact) {
+  IftResult out;
+  ift_jacobian_fast(terms, keypoints, pose_hat, out, options, kind);
+  return out;
+}
+
+/// Generic IFT for any objective-term type (objective/reprojection_term.hpp) through the autodiff
+/// adapter; writes into `out`, reusing its J storage (no allocation in a hot loop).
 template <class Term>
 void ift_jacobian(const Term* terms, const Eigen::Vector2d* keypoints, std::size_t n, const Pose<double>& pose_hat,
                   IftResult& out, const IftOptions& options = {}) {
   CONFORMAL_POSE_CHECK_OBJECTIVE_TERM(Term, double);
-  detail::ift_prepare(out, n, false);
   if (!detail::pose_and_keypoints_finite(pose_hat, keypoints, n)) {
-    detail::ift_refuse_non_finite_input(out);
+    detail::ift_refuse_non_finite_input(out, n);
     return;
   }
-  Vector6d gradient = Vector6d::Zero();
-  double value = 0.0, scale = 0.0;
-  Eigen::Matrix<double, 8, 1> g;
-  Eigen::Matrix<double, 6, 8> h;
-  for (std::size_t i = 0; i < n; ++i) {
-    detail::term_second_derivatives(terms[i], pose_hat.R, pose_hat.t, keypoints[i], value, g, h);
-    gradient += g.head<6>();
-    scale += g.head<6>().cwiseAbs().sum() + h.rightCols<2>().cwiseAbs().sum();
-    out.H_yy += h.leftCols<6>();
-    out.J_pose_keypoints.middleCols<2>(static_cast<Eigen::Index>(2 * i)) = h.rightCols<2>();
-  }
-  detail::ift_finish(out, gradient, scale, options);
+  ift_jacobian(TermObjectiveView<Term>{terms, keypoints, n}, pose_hat, out, options);
 }
 
-/// Vector form writing into a caller-provided result (storage reused). Throws
-/// conformal_pose::invalid_argument when the sizes differ.
+/// Vector form (terms, keypoints, pose); throws invalid_argument when the sizes differ.
 template <class Term>
-void ift_jacobian(const std::vector<Term>& terms, const Pose<double>& pose_hat,
-                  const std::vector<Eigen::Vector2d>& keypoints, IftResult& out, const IftOptions& options = {}) {
+void ift_jacobian(const std::vector<Term>& terms, const std::vector<Eigen::Vector2d>& keypoints,
+                  const Pose<double>& pose_hat, IftResult& out, const IftOptions& options = {}) {
   if (terms.size() != keypoints.size())
     detail::throw_invalid("ift_jacobian: terms and keypoints differ in size; keypoints.size()", keypoints.size());
   ift_jacobian(terms.data(), keypoints.data(), terms.size(), pose_hat, out, options);
 }
 
 template <class Term>
-IftResult ift_jacobian(const std::vector<Term>& terms, const Pose<double>& pose_hat,
-                       const std::vector<Eigen::Vector2d>& keypoints, const IftOptions& options = {}) {
+IftResult ift_jacobian(const std::vector<Term>& terms, const std::vector<Eigen::Vector2d>& keypoints,
+                       const Pose<double>& pose_hat, const IftOptions& options = {}) {
   IftResult out;
-  ift_jacobian(terms, pose_hat, keypoints, out, options);
-  return out;
-}
-
-/// Whole-objective contract for objectives that do not split into per-keypoint terms:
-/// \code
-///   struct MyObjective {
-///     template <class T>
-///     T operator()(const Eigen::Matrix<T,3,3>& R, const Eigen::Matrix<T,3,1>& t,
-///                  const Eigen::Matrix<T,Eigen::Dynamic,1>& x_all) const;  // x_all = (u1,v1,u2,v2,..)
-///   };
-/// \endcode
-/// Differentiated with dynamic-size autodiff over all 6 + 2N variables: O(N^2) per call and
-/// allocating; about two orders of magnitude slower than the per-term path.
-template <class Objective, class T, class = void>
-struct is_whole_objective : std::false_type {};
-template <class Objective, class T>
-struct is_whole_objective<
-    Objective, T,
-    std::void_t<decltype(std::declval<const Objective&>()(std::declval<const Eigen::Matrix<T, 3, 3>&>(),
-                                                         std::declval<const Eigen::Matrix<T, 3, 1>&>(),
-                                                         std::declval<const Eigen::Matrix<T, Eigen::Dynamic, 1>&>()))>>
-    : std::is_convertible<decltype(std::declval<const Objective&>()(
-                              std::declval<const Eigen::Matrix<T, 3, 3>&>(), std::declval<const Eigen::Matrix<T, 3, 1>&>(),
-                              std::declval<const Eigen::Matrix<T, Eigen::Dynamic, 1>&>())),
-                          T> {};
-
-namespace detail {
-using IftDynInner = Eigen::AutoDiffScalar<Eigen::VectorXd>;
-using IftDynOuter = Eigen::AutoDiffScalar<Eigen::Matrix<IftDynInner, 6, 1>>;
-}  // namespace detail
-
-}  // namespace conformal_pose
-
-#define CONFORMAL_POSE_CHECK_WHOLE_OBJECTIVE(Objective, T)                                              \
-  static_assert(::conformal_pose::is_whole_objective<Objective, T>::value,                              \
-                "whole objective is missing `template <class T> T operator()(const Eigen::Matrix<T,3,3>& R, " \
-                "const Eigen::Matrix<T,3,1>& t, const Eigen::Matrix<T,Eigen::Dynamic,1>& x_all) const` "  \
-                "(see ift/ift.hpp)")
-
-namespace conformal_pose {
-
-/// Dynamic-size fallback for a whole objective (contract above). Same result layout and refusals.
-template <class Objective>
-void ift_jacobian_dynamic(const Objective& objective, const Pose<double>& pose_hat,
-                          const std::vector<Eigen::Vector2d>& keypoints, IftResult& out,
-                          const IftOptions& options = {}) {
-  CONFORMAL_POSE_CHECK_WHOLE_OBJECTIVE(Objective, double);
-  CONFORMAL_POSE_CHECK_WHOLE_OBJECTIVE(Objective, detail::IftDynOuter);
-  using Outer = detail::IftDynOuter;
-  using Inner = detail::IftDynInner;
-  const std::size_t n = keypoints.size();
-  detail::ift_prepare(out, n);
-  if (!detail::pose_and_keypoints_finite(pose_hat, keypoints.data(), n)) {
-    detail::ift_refuse_non_finite_input(out);
-    return;
-  }
-  const int nv = static_cast<int>(6 + 2 * n);
-  Eigen::Matrix<Outer, 3, 1> t;
-  for (int i = 0; i < 3; ++i) {
-    t(i).value() = Inner(pose_hat.t(i), nv, 3 + i);
-    for (int k = 0; k < 6; ++k) t(i).derivatives()(k) = Inner(k == 3 + i ? 1.0 : 0.0, Eigen::VectorXd::Zero(nv));
-  }
-  Eigen::Matrix<Outer, Eigen::Dynamic, 1> x_all(static_cast<Eigen::Index>(2 * n));
-  for (std::size_t j = 0; j < 2 * n; ++j) {
-    Outer v;
-    v.value() = Inner(keypoints[j / 2](static_cast<Eigen::Index>(j % 2)), nv, static_cast<int>(6 + j));
-    for (int k = 0; k < 6; ++k) v.derivatives()(k) = Inner(0.0, Eigen::VectorXd::Zero(nv));
-    x_all(static_cast<Eigen::Index>(j)) = v;
-  }
-  const Eigen::Matrix<Outer, 3, 3> R = detail::seed_chart_rotation<Outer>(pose_hat.R, nv);
-  const Outer o = objective(R, t, x_all);
-  Vector6d gradient;
-  const Eigen::VectorXd& g = o.value().derivatives();
-  if (g.size() != nv) {
-    // The objective ignored every variable (a constant): derivatives are all zero.
-    gradient.setZero();
-  } else {
-    gradient = g.head<6>();
-  }
-  for (int i = 0; i < 6; ++i) {
-    const Eigen::VectorXd& row = o.derivatives()(i).derivatives();
-    if (row.size() != nv) continue;  // zero row
-    out.H_yy.row(i) = row.head<6>().transpose();
-    out.J_pose_keypoints.row(i) = row.tail(nv - 6).transpose();
-  }
-  const double scale = gradient.cwiseAbs().sum() + out.J_pose_keypoints.cwiseAbs().sum();
-  detail::ift_finish(out, gradient, scale, options);
-}
-
-template <class Objective>
-IftResult ift_jacobian_dynamic(const Objective& objective, const Pose<double>& pose_hat,
-                               const std::vector<Eigen::Vector2d>& keypoints, const IftOptions& options = {}) {
-  IftResult out;
-  ift_jacobian_dynamic(objective, pose_hat, keypoints, out, options);
+  ift_jacobian(terms, keypoints, pose_hat, out, options);
   return out;
 }
 

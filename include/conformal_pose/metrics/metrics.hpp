@@ -1,6 +1,6 @@
 /// @file
 /// The evaluation metrics of the paper (sec. 4.2): Acc, eta_kpt, region radius, eta_R / eta_t with the
-/// volume threshold tau, V_R / V_t, plus Clopper-Pearson binomial intervals to judge coverage figures.
+/// volume threshold tau, V_R / V_t, eta_pose (design.md 9: rotation AND translation covered), plus Clopper-Pearson binomial intervals to judge coverage figures.
 ///
 /// Every function is pure. Pose-region membership and volumes are computed elsewhere (propagation/,
 /// baselines/); the metrics receive them as booleans and numbers, so that each method is scored by the
@@ -128,6 +128,9 @@ struct InstanceRecord {
   /// Volume of the tangent-chart region, deg^3, when the method has one of its own; when absent the
   /// Out rule of eta_R_tangent uses `rot_volume`.
   std::optional<double> rot_volume_tangent;
+  /// The whole pose inside the method's pose region (a joint 6-D region tests that itself); when
+  /// absent, eta_pose uses rot_inside_tangent && trans_inside (the two blocks as a product).
+  std::optional<bool> pose_inside;
   double microseconds = 0.0;  ///< time the method spent on this instance
 };
 
@@ -140,6 +143,8 @@ struct MethodSummary {
   double eta_R = 0.0;
   double eta_t = 0.0;
   double eta_R_tangent = 0.0;
+  /// Share with the whole pose covered (rotation in the tangent chart) and neither block Out.
+  double eta_pose = 0.0;
   std::optional<double> V_R_1e3deg3;  ///< mean in-tau rotation volume / 1e3; absent when every region is Out
   std::optional<double> V_t_1em3m3;   ///< mean in-tau translation volume / 1e-3; absent when every region is Out
   std::size_t out_R = 0;
@@ -176,6 +181,8 @@ class MethodMetrics {
     rot_covered_ += (r.rot_inside && !out_r) ? 1 : 0;
     trans_covered_ += (r.trans_inside && !out_t) ? 1 : 0;
     rot_tangent_covered_ += (r.rot_inside_tangent && !out_r_tangent) ? 1 : 0;
+    const bool pose_in = r.pose_inside ? *r.pose_inside : (r.rot_inside_tangent && r.trans_inside);
+    pose_covered_ += (pose_in && !out_r_tangent && !out_t) ? 1 : 0;
     if (out_r) {
       ++out_R_;
     } else {
@@ -201,6 +208,7 @@ class MethodMetrics {
     rot_covered_ += o.rot_covered_;
     trans_covered_ += o.trans_covered_;
     rot_tangent_covered_ += o.rot_tangent_covered_;
+    pose_covered_ += o.pose_covered_;
     out_R_ += o.out_R_;
     out_t_ += o.out_t_;
     rot_in_tau_ += o.rot_in_tau_;
@@ -225,6 +233,7 @@ class MethodMetrics {
     s.eta_R = static_cast<double>(rot_covered_) / n;
     s.eta_t = static_cast<double>(trans_covered_) / n;
     s.eta_R_tangent = static_cast<double>(rot_tangent_covered_) / n;
+    s.eta_pose = static_cast<double>(pose_covered_) / n;
     if (rot_in_tau_ > 0) s.V_R_1e3deg3 = rot_volume_sum_ / static_cast<double>(rot_in_tau_) / 1e3;
     if (trans_in_tau_ > 0) s.V_t_1em3m3 = trans_volume_sum_ / static_cast<double>(trans_in_tau_) / 1e-3;
     s.out_R = out_R_;
@@ -243,7 +252,7 @@ class MethodMetrics {
 
   VolumeThresholds tau_;
   std::size_t instances_ = 0, accurate_ = 0, kpt_covered_ = 0, rot_covered_ = 0, trans_covered_ = 0,
-              rot_tangent_covered_ = 0, out_R_ = 0, out_t_ = 0, rot_in_tau_ = 0, trans_in_tau_ = 0;
+              rot_tangent_covered_ = 0, pose_covered_ = 0, out_R_ = 0, out_t_ = 0, rot_in_tau_ = 0, trans_in_tau_ = 0;
   double radius_sum_ = 0.0, rot_volume_sum_ = 0.0, trans_volume_sum_ = 0.0, microseconds_sum_ = 0.0;
 };
 
@@ -264,6 +273,7 @@ inline MethodSummary mean_over_objects(const std::vector<MethodSummary>& per_obj
     m.eta_R += s.eta_R;
     m.eta_t += s.eta_t;
     m.eta_R_tangent += s.eta_R_tangent;
+    m.eta_pose += s.eta_pose;
     if (s.V_R_1e3deg3) {
       vr += *s.V_R_1e3deg3;
       ++nvr;
@@ -284,6 +294,7 @@ inline MethodSummary mean_over_objects(const std::vector<MethodSummary>& per_obj
   m.eta_R /= k;
   m.eta_t /= k;
   m.eta_R_tangent /= k;
+  m.eta_pose /= k;
   if (nvr > 0) m.V_R_1e3deg3 = vr / static_cast<double>(nvr);
   if (nvt > 0) m.V_t_1em3m3 = vt / static_cast<double>(nvt);
   m.us_per_instance = us / static_cast<double>(m.instances);

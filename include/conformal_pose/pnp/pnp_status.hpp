@@ -11,6 +11,7 @@ enum class PnpStatus {
   PointBehindCamera,  ///< a point has depth <= 0 under the solution
   NoConvergence,      ///< iteration limit reached with the gradient not small
   NonFiniteInput,     ///< NaN or inf in points, keypoints, weights or the initial pose
+  NotRun,             ///< the stage did not run (an earlier stage failed, or nothing was asked)
 };
 
 inline const char* to_string(PnpStatus s) {
@@ -21,6 +22,7 @@ inline const char* to_string(PnpStatus s) {
     case PnpStatus::PointBehindCamera: return "point behind camera";
     case PnpStatus::NoConvergence: return "no convergence";
     case PnpStatus::NonFiniteInput: return "non-finite input";
+    case PnpStatus::NotRun: return "not run";
   }
   return "unknown";
 }

@@ -60,14 +60,13 @@ inline Eigen::Vector3d Ellipsoid3::semi_axes() const {
   return (es.eigenvalues().cwiseMax(0.0) * scale).cwiseSqrt();
 }
 
-namespace detail {
-/// SPD check of a 3x3 by LLT plus a relative eigenvalue floor.
-inline bool is_spd3(const Eigen::Matrix3d& m, double rel_floor = 1e-14) {
+/// Whether a 3x3 is symmetric positive definite to within a relative eigenvalue floor (finite,
+/// largest eigenvalue positive, smallest above rel_floor times the largest): a usable ellipsoid shape.
+inline bool is_positive_definite(const Eigen::Matrix3d& m, double rel_floor = 1e-14) {
   if (!all_finite(m)) return false;
   const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(m, Eigen::EigenvaluesOnly);
   const double hi = es.eigenvalues().maxCoeff(), lo = es.eigenvalues().minCoeff();
   return hi > 0.0 && lo > rel_floor * hi;
 }
-}  // namespace detail
 
 }  // namespace conformal_pose

@@ -2,7 +2,7 @@
 /// First-order propagation of the keypoint regions to the pose (paper eq. 13, design.md 2.8).
 ///
 /// Derivation. The IFT (ift/) gives J = dy*/dx at the estimate, rows (delta [rad], t [m]) of the
-/// left chart R = Exp(delta) R_hat, columns (u1, v1, u2, v2, ...). The user's rotation coordinates
+/// tangent chart R = Exp(delta) R_hat, columns (u1, v1, u2, v2, ...). The user's rotation coordinates
 /// c (degrees) relate to delta by c = c_hat + P (180/pi) delta + O(delta^2), P = Param::J_param_tangent,
 /// so with A = blockdiag(P 180/pi, I3)
 ///   J_param = A J,        Sigma_y = J_param Sigma_x J_param^T = sum_n J_n S_n J_n^T,
@@ -16,27 +16,25 @@
 #include <Eigen/Core>
 
 #include "conformal_pose/core/common.hpp"
+#include "conformal_pose/core/types.hpp"
 #include "conformal_pose/keypoints/keypoint_region.hpp"
 #include "conformal_pose/rotation/parameterization.hpp"
 
 namespace conformal_pose {
 
-using Matrix6d = Eigen::Matrix<double, 6, 6>;
-using Matrix6Xd = Eigen::Matrix<double, 6, Eigen::Dynamic>;
-
-/// A = blockdiag(P (180/pi), I3): local chart (rad, m) -> (Param degrees, m).
+/// A = blockdiag(P (180/pi), I3) = d(Param degrees, m) / d(tangent rad, m) at R_hat.
 template <class Param>
-Matrix6d J_param_local(const Eigen::Matrix3d& R_hat) {
+Matrix6d J_pose_param_tangent(const Eigen::Matrix3d& R_hat) {
   CONFORMAL_POSE_CHECK_ROTATION_PARAMETERIZATION(Param);
   Matrix6d A = Matrix6d::Identity();
   A.topLeftCorner<3, 3>() = Param::J_param_tangent(R_hat) * Constants<double>::deg_per_rad();
   return A;
 }
 
-/// J_param = A J_local (6 x 2N).
+/// J_param = A J_tangent (6 x 2N): the IFT Jacobian with rotation rows in Param degrees.
 template <class Param>
-Matrix6Xd to_parameterization(const Matrix6Xd& J_local, const Eigen::Matrix3d& R_hat) {
-  return J_param_local<Param>(R_hat) * J_local;
+Matrix6Xd to_parameterization(const Matrix6Xd& J_tangent, const Eigen::Matrix3d& R_hat) {
+  return J_pose_param_tangent<Param>(R_hat) * J_tangent;
 }
 
 /// Sigma_y = sum_n J_n S_n J_n^T with S_n the keypoint regions' shapes (throws on a size mismatch

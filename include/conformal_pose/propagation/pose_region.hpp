@@ -11,6 +11,17 @@
 ///  - PoseConformal: Sigma_b scaled by c_b, the exact conformal quantile of s_i = d_i^T Sigma_b,i^-1 d_i
 ///    over a calibration set with true pose errors d_i: coverage >= 1 - eps per block, finite-sample,
 ///    whatever the nonlinearity (see calibrate_pose_scales).
+///  - Joint (design.md 9): the 6-D ellipsoid {d : d^T (D Sigma D)^-1 d <= c} of the full Sigma (the
+///    rotation-translation correlation kept), D = diag(sqrt(w_R) I3, sqrt(w_t) I3), with c and w_b from
+///    calibrate_joint_scale: P(whole pose in it) >= 1 - eps, finite-sample. `joint` holds it;
+///    `rotation` / `translation` hold its shadows (block shape Sigma_bb at scale c w_b), so every
+///    consumer of the two blocks keeps working; contains() tests the 6-D ellipsoid.
+///  - JointProduct: the product of the two block ellipsoids at the scales c m_R, c m_t of
+///    calibrate_joint_product_scales: P(both blocks) >= 1 - eps; smaller blocks than the shadows.
+/// Chart: the joint rules are computed in chart Param throughout (shape A Sigma A^T, error
+/// Param::error), which is consistent as long as the scales were calibrated in the same chart (the
+/// guarantee needs only exchangeability, not a particular chart); the CLI refuses a calibration file
+/// of another chart. Tangent is recommended (no singularity, no wrap of the Euler error).
 #pragma once
 
 #include <cmath>
@@ -21,20 +32,25 @@
 #include <Eigen/Core>
 #include <Eigen/LU>
 
-#include "conformal_pose/calibration/conformal_quantile.hpp"
+#include "conformal_pose/calibration/pose_scale_calibration.hpp"
 #include "conformal_pose/core/pose.hpp"
+#include "conformal_pose/core/types.hpp"
+#include "conformal_pose/keypoints/keypoint_region.hpp"
 #include "conformal_pose/propagation/ellipsoid.hpp"
+#include "conformal_pose/propagation/joint_region.hpp"
 #include "conformal_pose/propagation/pose_covariance.hpp"
 #include "conformal_pose/rotation/parameterization.hpp"
 
 namespace conformal_pose {
 
-enum class RegionRule { Unit, Linearized, PoseConformal };
+enum class RegionRule { Unit, Linearized, PoseConformal, Joint, JointProduct };
 inline const char* to_string(RegionRule r) {
   switch (r) {
     case RegionRule::Unit: return "unit";
     case RegionRule::Linearized: return "linearized";
     case RegionRule::PoseConformal: return "pose-conformal";
+    case RegionRule::Joint: return "joint";
+    case RegionRule::JointProduct: return "joint-product";
   }
   return "unknown";
 }
@@ -42,6 +58,7 @@ inline const char* to_string(RegionRule r) {
 enum class PoseRegionStatus {
   Success,
   Unbounded,   ///< a keypoint region or pose scale is infinite, or the volume overflows: all of R^3
+  NotRun,      ///< no region was made (the estimate it would be about failed)
   Singular,    ///< the rotation chart is singular at the estimate (Euler pitch = +-90)
   Degenerate,  ///< a propagated block is not positive definite (J rank-deficient)
 };
@@ -51,19 +68,16 @@ inline const char* to_string(PoseRegionStatus s) {
     case PoseRegionStatus::Unbounded: return "unbounded";
     case PoseRegionStatus::Singular: return "singular rotation chart";
     case PoseRegionStatus::Degenerate: return "degenerate covariance";
+    case PoseRegionStatus::NotRun: return "not run";
   }
   return "unknown";
 }
 
-/// Per-block scales c_R, c_t for the PoseConformal rule (from calibrate_pose_scales).
-struct PoseScales {
-  double rotation = 1.0;
-  double translation = 1.0;
-};
-
 struct PoseRegionOptions {
   RegionRule rule = RegionRule::Unit;
   PoseScales scales{};               ///< used by PoseConformal only
+  JointScale joint_scale{};          ///< used by Joint only (calibrate_joint_scale)
+  PoseScales joint_product_scales{}; ///< used by JointProduct only (calibrate_joint_product_scales)
   bool linearized_min_volume = true;  ///< refine p_n towards the min-volume outer ellipsoid
   /// A rotation region that may come closer than this to the chart's singularity (its centre's
   /// margin minus its largest semi-axis, in degrees) is flagged near_singularity; unbounded ones too.
@@ -76,23 +90,41 @@ struct PoseRegionOptions {
 template <class Param>
 struct PoseRegion {
   CONFORMAL_POSE_CHECK_ROTATION_PARAMETERIZATION(Param);
-  PoseRegionStatus status = PoseRegionStatus::Success;
-  std::string message;
+  PoseRegionStatus status = PoseRegionStatus::NotRun;
+  std::string message = "not run";
   RegionRule rule = RegionRule::Unit;
   Pose<double> pose;           ///< the estimate: the regions' centre
   Ellipsoid3 rotation;         ///< in Param coordinates, degrees; center = Param::center(R_hat)
   Ellipsoid3 translation;      ///< metres; center = t_hat
   Matrix6d covariance = Matrix6d::Zero();  ///< Sigma_y in (Param deg, m)
+  /// The 6-D region of the Joint rule (centre = (Param::center(R_hat), t_hat)); for the other rules
+  /// only its centre is set and contains() tests the two blocks.
+  Ellipsoid6 joint;
   double singularity_margin_deg = std::numeric_limits<double>::infinity();
   bool near_singularity = false;
 
-  bool ok() const { return status == PoseRegionStatus::Success || status == PoseRegionStatus::Unbounded; }
+  /// A bounded region was made (Success). Unbounded, Singular, Degenerate and NotRun are not ok.
+  bool ok() const { return status == PoseRegionStatus::Success; }
+  /// The region is all of R^3 (infinite quantile or scale, overflowing volume): it holds every pose.
+  bool unbounded() const { return status == PoseRegionStatus::Unbounded; }
+  /// A region exists, bounded or not: what membership tests need (an unbounded one contains all).
+  bool formed() const { return ok() || unbounded(); }
 
   /// Rotation coordinates of R relative to the estimate (what the ellipsoid is about).
   Eigen::Vector3d rotation_offset(const Eigen::Matrix3d& R) const { return Param::error(R, pose.R); }
-  bool contains_rotation(const Eigen::Matrix3d& R) const { return ok() && rotation.contains_offset(rotation_offset(R)); }
-  bool contains_translation(const Eigen::Vector3d& t) const { return ok() && translation.contains_offset(t - pose.t); }
-  bool contains(const Pose<double>& p) const { return contains_rotation(p.R) && contains_translation(p.t); }
+  bool contains_rotation(const Eigen::Matrix3d& R) const { return formed() && rotation.contains_offset(rotation_offset(R)); }
+  bool contains_translation(const Eigen::Vector3d& t) const { return formed() && translation.contains_offset(t - pose.t); }
+  /// The 6-D offset (Param::error(R, R_hat), t - t_hat) the joint ellipsoid is about.
+  Vector6d pose_offset(const Pose<double>& p) const {
+    Vector6d d;
+    d << rotation_offset(p.R), p.t - pose.t;
+    return d;
+  }
+  /// The whole pose: in the 6-D ellipsoid for the Joint rule, in both blocks otherwise.
+  bool contains(const Pose<double>& p) const {
+    if (rule == RegionRule::Joint) return formed() && joint.contains_offset(pose_offset(p));
+    return contains_rotation(p.R) && contains_translation(p.t);
+  }
   /// sqrt of the Mahalanobis distance of a pose in each block's *shape* (scale ignored).
   double rotation_radius(const Eigen::Matrix3d& R) const { return std::sqrt(rotation.mahalanobis_squared(rotation_offset(R))); }
   double translation_radius(const Eigen::Vector3d& t) const { return std::sqrt(translation.mahalanobis_squared(t - pose.t)); }
@@ -134,31 +166,34 @@ inline Eigen::Matrix3d minkowski_outer(const std::vector<Eigen::Matrix3d>& Q, bo
 
 }  // namespace detail
 
-/// The pose region from the IFT Jacobian in the local chart (rows delta [rad], t [m]).
+/// The pose region from the IFT Jacobian in the tangent chart (rows delta [rad], t [m]).
 template <class Param>
-PoseRegion<Param> make_pose_region(const Pose<double>& pose_hat, const Matrix6Xd& J_local,
+PoseRegion<Param> make_pose_region(const Pose<double>& pose_hat, const Matrix6Xd& J_tangent,
                                    const KeypointRegions<double>& regions, const PoseRegionOptions& options = {}) {
   PoseRegion<Param> out;
+  out.status = PoseRegionStatus::Success;
+  out.message.clear();
   out.rule = options.rule;
   out.pose = pose_hat;
   out.rotation.center = Param::center(pose_hat.R);
   out.translation.center = pose_hat.t;
+  out.joint.center << out.rotation.center, pose_hat.t;
   out.singularity_margin_deg = Param::singularity_margin_deg(pose_hat.R);
   out.near_singularity = out.singularity_margin_deg < options.singularity_warning_deg;
-  if (J_local.cols() != 2 * static_cast<Eigen::Index>(regions.size()))
-    detail::throw_invalid("Jacobian columns do not match 2 x keypoint regions", J_local.cols());
-  if (!detail::all_finite(J_local)) detail::throw_invalid("IFT Jacobian is not finite");
+  if (J_tangent.cols() != 2 * static_cast<Eigen::Index>(regions.size()))
+    detail::throw_invalid("Jacobian columns do not match 2 x keypoint regions", J_tangent.cols());
+  if (!detail::all_finite(J_tangent)) detail::throw_invalid("IFT Jacobian is not finite");
 
   bool unbounded = false;
   for (const auto& k : regions) unbounded = unbounded || !k.bounded();
   if (unbounded) {
     out.status = PoseRegionStatus::Unbounded;
     out.message = "a keypoint region is the whole plane (infinite conformal quantile): the pose region is unbounded";
-    out.rotation.scale = out.translation.scale = std::numeric_limits<double>::infinity();
+    out.rotation.scale = out.translation.scale = out.joint.scale = std::numeric_limits<double>::infinity();
     if (std::isfinite(out.singularity_margin_deg)) out.near_singularity = true;  // all of R^3 reaches it
     return out;
   }
-  const Matrix6d A = J_param_local<Param>(pose_hat.R);
+  const Matrix6d A = J_pose_param_tangent<Param>(pose_hat.R);
   if (!(out.singularity_margin_deg > options.singular_below_deg) || !detail::all_finite(A)) {
     out.status = PoseRegionStatus::Singular;
     out.message = std::string(Param::name) + " chart is singular at the estimate (margin " +
@@ -169,7 +204,7 @@ PoseRegion<Param> make_pose_region(const Pose<double>& pose_hat, const Matrix6Xd
   }
   // Sigma = (A J) Sigma_x (A J)^T = A (J Sigma_x J^T) A^T: the same matrix without a 6 x 2N temporary
   // (no heap allocation on the default path; tests/test_no_allocation.cpp).
-  out.covariance = A * propagate_covariance(J_local, regions) * A.transpose();
+  out.covariance = A * propagate_covariance(J_tangent, regions) * A.transpose();
   out.covariance = (0.5 * (out.covariance + out.covariance.transpose())).eval();
   out.rotation.shape = out.covariance.template topLeftCorner<3, 3>();
   out.translation.shape = out.covariance.template bottomRightCorner<3, 3>();
@@ -177,7 +212,7 @@ PoseRegion<Param> make_pose_region(const Pose<double>& pose_hat, const Matrix6Xd
   if (options.rule == RegionRule::Linearized) {
     std::vector<Eigen::Matrix3d> QR(regions.size()), Qt(regions.size());
     for (std::size_t n = 0; n < regions.size(); ++n) {
-      const Eigen::Matrix<double, 6, 2> Jn = A * J_local.middleCols<2>(2 * static_cast<Eigen::Index>(n));
+      const Eigen::Matrix<double, 6, 2> Jn = A * J_tangent.middleCols<2>(2 * static_cast<Eigen::Index>(n));
       QR[n] = Jn.topRows<3>() * regions[n].shape() * Jn.topRows<3>().transpose();
       Qt[n] = Jn.bottomRows<3>() * regions[n].shape() * Jn.bottomRows<3>().transpose();
     }
@@ -195,18 +230,55 @@ PoseRegion<Param> make_pose_region(const Pose<double>& pose_hat, const Matrix6Xd
       if (std::isfinite(out.singularity_margin_deg)) out.near_singularity = true;
       return out;
     }
+  } else if (options.rule == RegionRule::Joint) {
+    const JointScale& j = options.joint_scale;
+    if (!(j.scale > 0.0) || std::isnan(j.scale))
+      detail::throw_invalid("joint scale must be positive (+inf allowed)", j.scale);
+    if (!(j.rotation_weight > 0.0) || !std::isfinite(j.rotation_weight) || !(j.translation_weight > 0.0) ||
+        !std::isfinite(j.translation_weight))
+      detail::throw_invalid("joint block weights must be positive and finite", j.rotation_weight);
+    Vector6d root_w;
+    root_w << Eigen::Vector3d::Constant(std::sqrt(j.rotation_weight)),
+        Eigen::Vector3d::Constant(std::sqrt(j.translation_weight));
+    out.joint.shape = root_w.asDiagonal() * out.covariance * root_w.asDiagonal();
+    out.joint.scale = j.scale;
+    // The shadows: block shapes stay Sigma_bb (as for every rule), the weight moves into the scale.
+    out.rotation.scale = j.scale * j.rotation_weight;
+    out.translation.scale = j.scale * j.translation_weight;
+    if (!out.joint.bounded()) {
+      out.status = PoseRegionStatus::Unbounded;
+      out.message = "joint scale is infinite (calibration set too small for epsilon)";
+      out.rotation.scale = out.translation.scale = std::numeric_limits<double>::infinity();
+      if (std::isfinite(out.singularity_margin_deg)) out.near_singularity = true;
+      return out;
+    }
+  } else if (options.rule == RegionRule::JointProduct) {
+    const PoseScales& p = options.joint_product_scales;
+    if (!(p.rotation > 0.0) || !(p.translation > 0.0) || std::isnan(p.rotation) || std::isnan(p.translation))
+      detail::throw_invalid("joint-product scales must be positive (+inf allowed)", p.rotation);
+    out.rotation.scale = p.rotation;
+    out.translation.scale = p.translation;
+    if (!out.rotation.bounded() || !out.translation.bounded()) {
+      out.status = PoseRegionStatus::Unbounded;
+      out.message = "joint-product scale is infinite (calibration set too small for epsilon)";
+      out.rotation.scale = out.translation.scale = std::numeric_limits<double>::infinity();
+      if (std::isfinite(out.singularity_margin_deg)) out.near_singularity = true;
+      return out;
+    }
   }
-  if (!detail::is_spd3(out.rotation.shape) || !detail::is_spd3(out.translation.shape)) {
+  if (!is_positive_definite(out.rotation.shape) || !is_positive_definite(out.translation.shape) ||
+      (options.rule == RegionRule::Joint && !is_positive_definite(out.covariance))) {
     out.status = PoseRegionStatus::Degenerate;
     out.message = "propagated covariance block is not positive definite (rank-deficient Jacobian)";
-  } else if (!std::isfinite(out.rotation.volume()) || !std::isfinite(out.translation.volume())) {
+  } else if (!std::isfinite(out.rotation.volume()) || !std::isfinite(out.translation.volume()) ||
+             (options.rule == RegionRule::Joint && !std::isfinite(out.joint.volume()))) {
     // Finite shape and scale whose volume exceeds the double range (a scale of 1e300, keypoint
     // regions of 1e150 px): no usable bound, reported as unbounded rather than as +inf volume.
     out.status = PoseRegionStatus::Unbounded;
     out.message = "region volume overflows the double range (rotation " + detail::to_string(out.rotation.volume()) +
                   ", translation " + detail::to_string(out.translation.volume()) +
                   "): reported as all of R^3";
-    out.rotation.scale = out.translation.scale = std::numeric_limits<double>::infinity();
+    out.rotation.scale = out.translation.scale = out.joint.scale = std::numeric_limits<double>::infinity();
     if (std::isfinite(out.singularity_margin_deg)) out.near_singularity = true;
     return out;
   }
@@ -221,17 +293,10 @@ PoseRegion<Param> make_pose_region(const Pose<double>& pose_hat, const Matrix6Xd
   return out;
 }
 
-/// One calibration instance for the PoseConformal rule: the Unit-rule shapes and the true errors.
-struct PoseCalibrationRecord {
-  bool valid = false;  ///< false if the pipeline failed on this instance: it scores +inf (conservative)
-  Eigen::Matrix3d shape_rotation = Eigen::Matrix3d::Identity();
-  Eigen::Matrix3d shape_translation = Eigen::Matrix3d::Identity();
-  Eigen::Vector3d error_rotation = Eigen::Vector3d::Zero();     ///< Param::error(R_gt, R_hat), degrees
-  Eigen::Vector3d error_translation = Eigen::Vector3d::Zero();  ///< t_gt - t_hat, metres
-};
-
-/// The record of one calibration instance; uses the propagated covariance (the Unit shapes) whatever
-/// rule `region` was built with.
+/// The record of one calibration instance (calibration/pose_scale_calibration.hpp); uses the
+/// propagated covariance (the Unit shapes, and the full 6x6 for the joint rules) whatever rule
+/// `region` was built with. A region that is
+/// not Success gives an invalid record, which scores +inf (conservative).
 template <class Param>
 PoseCalibrationRecord make_pose_calibration_record(const PoseRegion<Param>& region, const Pose<double>& pose_gt) {
   PoseCalibrationRecord r;
@@ -239,53 +304,10 @@ PoseCalibrationRecord make_pose_calibration_record(const PoseRegion<Param>& regi
   if (!r.valid) return r;
   r.shape_rotation = region.covariance.template topLeftCorner<3, 3>();
   r.shape_translation = region.covariance.template bottomRightCorner<3, 3>();
+  r.shape_pose = region.covariance;
   r.error_rotation = region.rotation_offset(pose_gt.R);
   r.error_translation = pose_gt.t - region.pose.t;
   return r;
-}
-
-struct PoseScaleCalibration {
-  double epsilon = 0.1;
-  std::size_t n = 0;
-  ConformalQuantile<double> rotation, translation;
-  PoseScales scales;  ///< +inf where not finite
-  bool finite = false;
-  std::size_t invalid = 0;  ///< calibration instances on which the pipeline failed (scored +inf)
-};
-
-/// c_b = exact conformal quantile of s_i = d_i^T Shape_i^-1 d_i, per block. Since the keypoint
-/// quantile q scales every Shape_i by the same factor, c_b Shape is independent of q: one split
-/// serves both calibrations without breaking exchangeability.
-inline PoseScaleCalibration calibrate_pose_scales(const std::vector<PoseCalibrationRecord>& records, double epsilon,
-                                                  QuantileRule rule = QuantileRule::Exact) {
-  detail::check_epsilon(epsilon);
-  if (records.empty()) detail::throw_invalid("pose calibration set is empty (n = 0)");
-  std::vector<double> sR, st;
-  sR.reserve(records.size());
-  st.reserve(records.size());
-  PoseScaleCalibration c;
-  const double inf = std::numeric_limits<double>::infinity();
-  for (const auto& r : records) {
-    if (!r.valid) {
-      ++c.invalid;
-      sR.push_back(inf);
-      st.push_back(inf);
-      continue;
-    }
-    const Eigen::LDLT<Eigen::Matrix3d> lR(r.shape_rotation), lt(r.shape_translation);
-    const double a = r.error_rotation.dot(lR.solve(r.error_rotation));
-    const double b = r.error_translation.dot(lt.solve(r.error_translation));
-    sR.push_back(std::isfinite(a) ? a : inf);
-    st.push_back(std::isfinite(b) ? b : inf);
-  }
-  c.epsilon = epsilon;
-  c.n = records.size();
-  c.rotation = conformal_quantile(sR, epsilon, rule);
-  c.translation = conformal_quantile(st, epsilon, rule);
-  c.scales.rotation = c.rotation.quantile;
-  c.scales.translation = c.translation.quantile;
-  c.finite = c.rotation.finite && c.translation.finite;
-  return c;
 }
 
 }  // namespace conformal_pose

@@ -85,4 +85,17 @@ Eigen::Matrix<Scalar, 3, 3> project_to_so3(const Eigen::Matrix<Scalar, 3, 3>& M)
   return svd.matrixU() * D * svd.matrixV().transpose();
 }
 
+/// max |R^T R - I| (entrywise): how far a matrix is from orthonormal.
+template <class Scalar>
+Scalar orthonormality_error(const Eigen::Matrix<Scalar, 3, 3>& R) {
+  return (R.transpose() * R - Eigen::Matrix<Scalar, 3, 3>::Identity()).cwiseAbs().maxCoeff();
+}
+
+/// A rotation to within `tolerance`: finite, orthonormal to max |R^T R - I| <= tolerance, det > 0.
+/// The one test every entry point that takes a pose applies (refiner, estimator, CLI).
+template <class Scalar>
+bool is_rotation(const Eigen::Matrix<Scalar, 3, 3>& R, Scalar tolerance = Scalar(1e-6)) {
+  return all_finite(R) && orthonormality_error(R) <= tolerance && R.determinant() > Scalar(0);
+}
+
 }  // namespace conformal_pose

@@ -80,10 +80,9 @@ struct MahalanobisScore {
     const Eigen::Matrix<Scalar, 2, 1> y = detail::whiten2(p.cov(), Eigen::Matrix<Scalar, 2, 1>(x_gt - p.mean()));
     return detail::hypot2(y(0), y(1));
   }
+  /// q finite and positive (score_region checks it, and maps q = +inf to the whole plane).
   template <class Scalar>
   static KeypointRegion<Scalar> region(const KeypointGaussian<Scalar>& p, Scalar q) {
-    if (!std::isfinite(static_cast<double>(q))) return KeypointRegion<Scalar>::unbounded(p.mean(), shape);
-    if (!(q > Scalar(0))) detail::throw_invalid("quantile must be positive for a region", q);
     return KeypointRegion<Scalar>::ellipse(p.mean(), p.cov() * q * q);
   }
 };
@@ -145,11 +144,12 @@ struct is_nonconformity_score
 template <class Score, class Scalar>
 KeypointRegion<Scalar> score_region(const KeypointGaussian<Scalar>& p, Scalar q) {
   CONFORMAL_POSE_CHECK_SCORE(Score);
+  // One quantile check for every score: +inf is the whole plane, anything else must be positive.
+  if (!std::isfinite(static_cast<double>(q))) return KeypointRegion<Scalar>::unbounded(p.mean(), Score::shape);
+  if (!(q > Scalar(0))) detail::throw_invalid("quantile must be positive for a region", q);
   if constexpr (detail::has_region<Score>::value) {
     return Score::region(p, q);
   } else {
-    if (!std::isfinite(static_cast<double>(q))) return KeypointRegion<Scalar>::unbounded(p.mean(), Score::shape);
-    if (!(q > Scalar(0))) detail::throw_invalid("quantile must be positive for a region", q);
     return KeypointRegion<Scalar>::ball(p.mean(), Score::radius(p, q));
   }
 }

@@ -1,40 +1,45 @@
 /// @file
-/// Closed-form IFT Jacobian for the built-in ReprojectionTerm<PinholeCamera<double>, Loss>: no
-/// autodiff, fixed-size 6x6 accumulation, no allocation when the caller's result is reused.
+/// The built-in objective in closed form: PinholeReprojectionTerm (objective/reprojection_term.hpp)
+/// on a pinhole camera, every HessianKind, no autodiff, fixed-size accumulation, no allocation.
 ///
-/// Per term (design.md 2.7), with r = pi(R z + t) - x, J = dr/dy (2x6, ift/local_chart.hpp),
+/// Per term (design.md 2.7), with r = pi(R z + t) - x, J = dr/dy (2x6, rotation/tangent_chart.hpp),
 /// W symmetric, s = r^T W r, w = W r, g = J^T w, rho' = rho'(s), rho'' = rho''(s):
 ///   dO_n/dy      = 2 rho' g
 ///   d2O_n/dy2    = 2 rho' (J^T W J + sum_k w_k d2r_k/dy2) + 4 rho'' g g^T
 ///   d2O_n/dy dx_n = -2 rho' J^T W - 4 rho'' g w^T       (dr/dx_n = -I, r affine in x: d2r/dydx = 0)
-/// H_yx is therefore exact from first-order Jacobians. HessianMode::GaussNewton drops the
+/// H_yx is therefore exact from first-order Jacobians. HessianKind::GaussNewton drops the
 /// curvature term 2 rho' sum_k w_k d2r_k/dy2 from H_yy (and only there): cheaper, exact at zero
-/// residual, about 1e-3 relative off at 1.5 px noise. HessianMode::Exact keeps it and matches the
-/// generic autodiff path of ift/ift.hpp to rounding.
+/// residual, about 1e-3 relative off at 1.5 px noise. RobustGaussNewton also clamps rho'' at 0
+/// (PSD: the negative rho'' of Huber/Cauchy would make it indefinite; Triggs et al. 2000, "Bundle
+/// adjustment, a modern synthesis", sec. 4.3). HessianKind::Exact matches the nested-autodiff
+/// TermObjective of the same term to rounding (test_ift).
+///
+/// Usage:
+/// \code
+///   PinholeObjective<HuberLoss> objective(camera, object_points, HuberLoss(1.345));
+///   for (n ...) objective.observe(n, keypoint[n], Sigma[n].inverse());
+///   Linearization lin;
+///   objective.linearize(pose, HessianKind::Exact, lin);
+/// \endcode
 #pragma once
 
 #include <cmath>
 #include <cstddef>
-#include <limits>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <Eigen/Core>
 
 #include "conformal_pose/camera/pinhole.hpp"
-#include "conformal_pose/ift/ift.hpp"
-#include "conformal_pose/ift/local_chart.hpp"
-#include "conformal_pose/pnp/objective.hpp"
+#include "conformal_pose/core/common.hpp"
+#include "conformal_pose/core/pose.hpp"
+#include "conformal_pose/core/types.hpp"
+#include "conformal_pose/objective/linearization.hpp"
+#include "conformal_pose/objective/pose_objective.hpp"
+#include "conformal_pose/objective/reprojection_term.hpp"
 
 namespace conformal_pose {
-
-enum class HessianMode {
-  Exact,        ///< full d2O/dy2, including sum_k (W r)_k d2 r_k / dy2
-  GaussNewton,  ///< drops that residual-curvature term (see the file header)
-};
-
-template <class Loss>
-using PinholeReprojectionTerm = ReprojectionTerm<PinholeCamera<double>, Loss>;
 
 namespace detail {
 
@@ -60,13 +65,6 @@ struct ChartSums {
   }
 };
 
-/// Which Hessian one linearization accumulates (the gradient and H_yx are always exact).
-enum class TermHessian {
-  Exact,        ///< d2O/dy2 (file header)
-  GaussNewton,  ///< without the residual curvature 2 rho' sum_k w_k d2r_k/dy2 (HessianMode::GaussNewton)
-  Irls,         ///< Gauss-Newton with rho'' clamped at 0: PSD, for the refiner far from the minimum
-};
-
 /// Adds term (z, W) with keypoint x at pose (R, t) to `sums`; writes d2O_n/dy dx_n (6x2,
 /// column-major) to `hyx` unless null. Returns false (nothing added) if the point is not in
 /// front of the camera. Closed form in the camera's normalized plane, m = (X/Z, Y/Z):
@@ -74,12 +72,12 @@ enum class TermHessian {
 ///   N = dm/dp = 1/Z [1 0 -m0; 0 1 -m1], p-space gradient a = 2 rho' N^T w',
 ///   p-space Hessian Q = N^T (K2^T M K2) N + 2 rho' sum_k w'_k d2m_k/dp2, M = 2 rho' W + c w w^T,
 ///   and with G = dp/dy = [-[q]x | I] (q = R z): dO_n/dy = G^T a,
-///   d2O_n/dy2 = G^T Q G + sum_j a_j d2p_j/ddelta2 (ift/local_chart.hpp),
+///   d2O_n/dy2 = G^T Q G + sum_j a_j d2p_j/ddelta2 (rotation/tangent_chart.hpp),
 ///   d2O_n/dy dx_n = -G^T N^T K2^T (2 rho' W + 4 rho'' w w^T).
 /// sum_k w'_k d2m_k/dp2 = -(gamma e3^T + e3 gamma^T)/Z^2 + 2 (w'.m)/Z^2 e3 e3^T, gamma = (w', 0),
 /// i.e. its entries (0,2), (1,2), (2,2) are -a0/Z, -a1/Z, -2 a2/Z after the factor 2 rho'.
 /// Everything is written out in scalars: small Eigen products cost more than the arithmetic here.
-template <TermHessian kMode, class Loss>
+template <HessianKind kMode, class Loss>
 inline bool add_reprojection_term(const PinholeReprojectionTerm<Loss>& term, const Eigen::Matrix3d& R,
                                   const Eigen::Vector3d& t, const Eigen::Vector2d& x, ChartSums& sums, double* hyx,
                                   double* depth = nullptr) {
@@ -141,7 +139,7 @@ inline bool add_reprojection_term(const PinholeReprojectionTerm<Loss>& term, con
 
   // Hessian middle in the normalized plane: Mn = K2^T M K2, M = Mx (exact rho'') or clamped.
   double M00 = Mx00, M01 = Mx01, M11 = Mx11;
-  if (kMode == TermHessian::Irls && c_true < 0.0) {
+  if (kMode == HessianKind::RobustGaussNewton && c_true < 0.0) {
     M00 = k * W00;
     M01 = k * W01;
     M11 = k * W11;
@@ -154,7 +152,7 @@ inline bool add_reprojection_term(const PinholeReprojectionTerm<Loss>& term, con
   const double b0 = Mn00 * m0 + Mn01 * m1, b1 = Mn01 * m0 + Mn11 * m1;
   double Q00 = iz2 * Mn00, Q01 = iz2 * Mn01, Q11 = iz2 * Mn11;
   double Q02 = -iz2 * b0, Q12 = -iz2 * b1, Q22 = iz2 * (m0 * b0 + m1 * b1);
-  if (kMode == TermHessian::Exact) {
+  if (kMode == HessianKind::Exact) {
     Q02 -= a0 * iz;
     Q12 -= a1 * iz;
     Q22 -= 2.0 * a2 * iz;
@@ -181,7 +179,7 @@ inline bool add_reprojection_term(const PinholeReprojectionTerm<Loss>& term, con
   sums.dt[8] += P22;
   double d00 = q1 * P02 - q2 * P01, d01 = q2 * P00 - q0 * P02, d02 = q0 * P01 - q1 * P00;
   double d11 = q2 * P10 - q0 * P12, d12 = q0 * P11 - q1 * P10, d22 = q0 * P21 - q1 * P20;
-  if (kMode == TermHessian::Exact) {
+  if (kMode == HessianKind::Exact) {
     // sum_j a_j d2p_j/ddelta2 = 1/2 (a q^T + q a^T) - (a.q) I
     const double aq = a0 * q0 + a1 * q1 + a2 * q2;
     d00 += a0 * q0 - aq;
@@ -200,63 +198,84 @@ inline bool add_reprojection_term(const PinholeReprojectionTerm<Loss>& term, con
   return true;
 }
 
-/// Fast IFT body on validated input: accumulates every term, then the shared tail.
-template <TermHessian kMode, class Loss>
-void ift_fast_accumulate(const PinholeReprojectionTerm<Loss>* terms, const Eigen::Vector2d* keypoints, std::size_t n,
-                         const Pose<double>& pose_hat, IftResult& out, const IftOptions& options) {
+/// All terms at (R, t) with the Hessian kind fixed at compile time.
+template <HessianKind kMode, class Loss>
+bool linearize_pinhole_terms(const PinholeReprojectionTerm<Loss>* terms, const Eigen::Vector2d* keypoints, std::size_t n,
+                             const Pose<double>& pose, Linearization& out) {
+  out.prepare(n, kMode);
   ChartSums sums;
-  double* J = out.J_pose_keypoints.data();
+  double* hyx = out.with_H_yx ? out.H_yx.data() : nullptr;
   for (std::size_t i = 0; i < n; ++i) {
     double depth = 0.0;
-    if (!add_reprojection_term<kMode>(terms[i], pose_hat.R, pose_hat.t, keypoints[i], sums, J + 12 * i, &depth)) {
-      out.status = IftStatus::PointBehindCamera;
-      out.message = "point " + detail::to_string(i) + " has depth " + detail::to_string(depth) + " <= 0 under the pose";
-      out.gradient_norm = std::numeric_limits<double>::infinity();
-      out.condition_number = std::numeric_limits<double>::infinity();
-      out.J_pose_keypoints.setConstant(std::numeric_limits<double>::quiet_NaN());
-      return;
-    }
+    if (!add_reprojection_term<kMode>(terms[i], pose.R, pose.t, keypoints[i], sums, hyx ? hyx + 12 * i : nullptr, &depth))
+      return out.fail_behind_camera(i, depth);
   }
-  Vector6d gradient;
-  sums.store(gradient, out.H_yy);
-  ift_finish(out, gradient, sums.scale, options);
+  out.cost = sums.cost;
+  out.gradient_scale = sums.scale;
+  sums.store(out.gradient, out.H_yy);
+  return out.finish();
 }
 
 }  // namespace detail
 
-/// Fast IFT into a caller-provided result (J storage reused when the size matches).
-/// Refusals as in ift/ift.hpp, plus PointBehindCamera.
+/// Non-owning view of built-in pinhole terms and their keypoints (terms[n] pairs with keypoints[n]):
+/// a PoseObjective over arrays the caller owns.
 template <class Loss>
-void ift_jacobian_fast(const PinholeReprojectionTerm<Loss>* terms, const Eigen::Vector2d* keypoints, std::size_t n,
-                       const Pose<double>& pose_hat, IftResult& out, const IftOptions& options = {},
-                       HessianMode mode = HessianMode::Exact) {
-  detail::ift_prepare(out, n, false);
-  if (!detail::pose_and_keypoints_finite(pose_hat, keypoints, n)) {
-    detail::ift_refuse_non_finite_input(out);
-    return;
+struct PinholeTermsView {
+  const PinholeReprojectionTerm<Loss>* terms = nullptr;
+  const Eigen::Vector2d* keypoints = nullptr;
+  std::size_t n = 0;
+  static constexpr bool has_gauss_newton = true;
+
+  std::size_t size() const { return n; }
+  bool linearize(const Pose<double>& pose, HessianKind kind, Linearization& out) const {
+    switch (kind) {
+      case HessianKind::Exact: return detail::linearize_pinhole_terms<HessianKind::Exact>(terms, keypoints, n, pose, out);
+      case HessianKind::GaussNewton:
+        return detail::linearize_pinhole_terms<HessianKind::GaussNewton>(terms, keypoints, n, pose, out);
+      case HessianKind::RobustGaussNewton:
+        return detail::linearize_pinhole_terms<HessianKind::RobustGaussNewton>(terms, keypoints, n, pose, out);
+    }
+    return false;
   }
-  if (mode == HessianMode::Exact)
-    detail::ift_fast_accumulate<detail::TermHessian::Exact>(terms, keypoints, n, pose_hat, out, options);
-  else
-    detail::ift_fast_accumulate<detail::TermHessian::GaussNewton>(terms, keypoints, n, pose_hat, out, options);
-}
+};
 
-template <class Loss>
-void ift_jacobian_fast(const std::vector<PinholeReprojectionTerm<Loss>>& terms, const Pose<double>& pose_hat,
-                       const std::vector<Eigen::Vector2d>& keypoints, IftResult& out, const IftOptions& options = {},
-                       HessianMode mode = HessianMode::Exact) {
-  if (terms.size() != keypoints.size())
-    detail::throw_invalid("ift_jacobian_fast: terms and keypoints differ in size; keypoints.size()", keypoints.size());
-  ift_jacobian_fast(terms.data(), keypoints.data(), terms.size(), pose_hat, out, options, mode);
-}
+/// The built-in objective, owning its terms and keypoints: O = sum_n rho(r_n^T W_n r_n) on a pinhole
+/// camera. Construct once per object; observe() the keypoints and weights of each image.
+template <class Loss = HuberLoss>
+class PinholeObjective {
+ public:
+  using Term = PinholeReprojectionTerm<Loss>;
+  static constexpr bool has_gauss_newton = true;
 
-template <class Loss>
-IftResult ift_jacobian_fast(const std::vector<PinholeReprojectionTerm<Loss>>& terms, const Pose<double>& pose_hat,
-                            const std::vector<Eigen::Vector2d>& keypoints, const IftOptions& options = {},
-                            HessianMode mode = HessianMode::Exact) {
-  IftResult out;
-  ift_jacobian_fast(terms, pose_hat, keypoints, out, options, mode);
-  return out;
-}
+  PinholeObjective(const PinholeCamera<double>& camera, const std::vector<Eigen::Vector3d>& object_points,
+                   const Loss& loss = Loss{})
+      : camera_(camera), terms_(object_points.size()), keypoints_(object_points.size(), Eigen::Vector2d::Zero()) {
+    for (std::size_t n = 0; n < object_points.size(); ++n) {
+      if (!all_finite(object_points[n])) detail::throw_invalid("object point " + detail::to_string(n) + " is not finite");
+      terms_[n].z = object_points[n];
+      terms_[n].camera = camera;
+      terms_[n].loss = loss;
+    }
+  }
+
+  std::size_t size() const { return terms_.size(); }
+  /// Keypoint n (pixels) and its weight W = Sigma_n^-1 (symmetric positive definite, 1/px^2).
+  void observe(std::size_t n, const Eigen::Vector2d& x, const Eigen::Matrix2d& W) {
+    keypoints_.at(n) = x;
+    terms_[n].W = W;
+  }
+  bool linearize(const Pose<double>& pose, HessianKind kind, Linearization& out) const { return view().linearize(pose, kind, out); }
+
+  PinholeTermsView<Loss> view() const { return {terms_.data(), keypoints_.data(), terms_.size()}; }
+  const PinholeCamera<double>& camera() const { return camera_; }
+  const std::vector<Term>& terms() const { return terms_; }
+  const std::vector<Eigen::Vector2d>& keypoints() const { return keypoints_; }
+
+ private:
+  PinholeCamera<double> camera_;
+  std::vector<Term> terms_;
+  std::vector<Eigen::Vector2d> keypoints_;
+};
 
 }  // namespace conformal_pose

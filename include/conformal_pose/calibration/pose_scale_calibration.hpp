@@ -1,0 +1,264 @@
+/// @file
+/// The PoseConformal scales (design.md 2.8): on a calibration set with ground-truth poses,
+/// s_i = d_i^T Shape_i^-1 d_i per block (rotation, translation), with d_i the true pose error and
+/// Shape_i the propagated covariance block, and c_b = the exact conformal quantile of the s_i.
+/// Coverage >= 1 - eps per block, finite-sample, whatever the nonlinearity of the estimator. The
+/// records come from pose regions (propagation/pose_region.hpp: make_pose_calibration_record).
+///
+/// The joint rules (design.md 9) use the same records, with the full 6x6 shape and the 6-D error:
+///  - Joint: s_i = d_i^T Sigma'_i^-1 d_i, d_i = (rotation error, t_gt - t_hat) in (chart deg, m),
+///    Sigma'_i = D Sigma_i D, D = diag(sqrt(w_R) I3, sqrt(w_t) I3); c = exact conformal quantile of s.
+///    P(d in {d^T Sigma'^-1 d <= c}) >= 1 - eps for the whole pose, finite-sample.
+///    Block weights w_b: by default fitted on a held-out part (the first floor(n/2) records) as the
+///    median of that block's score (over the chi^2_3 median), and c is taken on the rest only.
+///    Why rescale (measured, see calibrate_joint_scale): without it the 6-D score of an instance is
+///    dominated by the block whose shape is the more optimistic one (its s_b is larger), so c is
+///    set by that block alone and the OTHER block's projection, at the same c, swells by the ratio of
+///    the two blocks' mis-scalings. With w_b that ratio is removed first; the price is a quantile
+///    on n - floor(n/2) records, whose conservative rank k/(m+1) costs < 1/(m+1) in coverage.
+///    w_b are a function of the held-out records only, so the remaining records and a test instance
+///    stay exchangeable and the guarantee holds exactly (rank band on m = n - floor(n/2)).
+///  - JointProduct: u_i = max(s_R,i / m_R, s_t,i / m_t) with m_b fitted on the same held-out part,
+///    c = exact conformal quantile of u on the rest; block scales c m_R, c m_t. A test pose has u <= c
+///    iff both blocks hold it, so P(both) >= 1 - eps, finite-sample.
+/// With fewer than 2 records nothing is held out and w_b = m_b = 1 (a constant: still valid).
+#pragma once
+
+#include <cmath>
+#include <algorithm>
+#include <cstddef>
+#include <limits>
+#include <vector>
+
+#include <Eigen/Cholesky>
+#include <Eigen/Core>
+
+#include "conformal_pose/calibration/conformal_quantile.hpp"
+#include "conformal_pose/core/common.hpp"
+#include "conformal_pose/core/types.hpp"
+
+namespace conformal_pose {
+
+/// Per-block scales c_R, c_t for the PoseConformal rule (from calibrate_pose_scales).
+struct PoseScales {
+  double rotation = 1.0;
+  double translation = 1.0;
+};
+
+/// One calibration instance for the PoseConformal rule: the Unit-rule shapes and the true errors.
+struct PoseCalibrationRecord {
+  bool valid = false;  ///< false if the pipeline failed on this instance: it scores +inf (conservative)
+  Eigen::Matrix3d shape_rotation = Eigen::Matrix3d::Identity();
+  Eigen::Matrix3d shape_translation = Eigen::Matrix3d::Identity();
+  Eigen::Vector3d error_rotation = Eigen::Vector3d::Zero();     ///< Param::error(R_gt, R_hat), degrees
+  Eigen::Vector3d error_translation = Eigen::Vector3d::Zero();  ///< t_gt - t_hat, metres
+  /// The full propagated covariance Sigma_y in (chart deg, m), rotation-translation correlation
+  /// included (the joint rules). Zero means "not given" (a record made by hand with the two blocks
+  /// only): pose_shape() then falls back to blockdiag(shape_rotation, shape_translation).
+  Matrix6d shape_pose = Matrix6d::Zero();
+
+  Matrix6d pose_shape() const {
+    if (!shape_pose.isZero(0.0)) return shape_pose;
+    Matrix6d S = Matrix6d::Zero();
+    S.topLeftCorner<3, 3>() = shape_rotation;
+    S.bottomRightCorner<3, 3>() = shape_translation;
+    return S;
+  }
+  /// The 6-D true error (rotation chart error, then t_gt - t_hat).
+  Vector6d error() const {
+    Vector6d d;
+    d << error_rotation, error_translation;
+    return d;
+  }
+};
+
+/// The Joint rule's calibrated region parameters: {d : d^T (D Sigma D)^-1 d <= scale},
+/// D = diag(sqrt(rotation_weight) I3, sqrt(translation_weight) I3). Its projections onto the blocks
+/// are the block shapes Sigma_bb at scales scale * weight_b. scale = +inf: the region is all of R^6.
+struct JointScale {
+  double scale = 1.0;
+  double rotation_weight = 1.0;
+  double translation_weight = 1.0;
+};
+
+struct JointCalibrationOptions {
+  /// Joint only: rescale the blocks by weights fitted on a held-out part first (the kept default,
+  /// see the file comment). JointProduct always holds out (its normalisation needs it).
+  bool prescale_blocks = true;
+  QuantileRule rule = QuantileRule::Exact;
+};
+
+struct JointScaleCalibration {
+  double epsilon = 0.1;
+  std::size_t n = 0;           ///< all records
+  std::size_t held_out = 0;    ///< records used for the block weights only (the first ones)
+  ConformalQuantile<double> quantile;  ///< on the n - held_out others
+  JointScale scale{std::numeric_limits<double>::infinity(), 1.0, 1.0};
+  bool finite = false;
+  std::size_t invalid = 0;
+};
+
+struct JointProductCalibration {
+  double epsilon = 0.1;
+  std::size_t n = 0;
+  std::size_t held_out = 0;
+  double normalization_rotation = 1.0, normalization_translation = 1.0;  ///< m_R, m_t
+  ConformalQuantile<double> quantile;  ///< of max(s_R / m_R, s_t / m_t) on the n - held_out others
+  PoseScales scales{std::numeric_limits<double>::infinity(), std::numeric_limits<double>::infinity()};  ///< c m_R, c m_t
+  bool finite = false;
+  std::size_t invalid = 0;
+};
+
+struct PoseScaleCalibration {
+  double epsilon = 0.1;
+  std::size_t n = 0;
+  ConformalQuantile<double> rotation, translation;
+  PoseScales scales;  ///< +inf where not finite
+  bool finite = false;
+  std::size_t invalid = 0;  ///< calibration instances on which the pipeline failed (scored +inf)
+  JointScaleCalibration joint;            ///< the Joint rule, from the same records
+  JointProductCalibration joint_product;  ///< the JointProduct rule, from the same records
+};
+
+namespace detail {
+
+inline double finite_or_inf(double v) { return std::isfinite(v) && v >= 0.0 ? v : std::numeric_limits<double>::infinity(); }
+
+/// d^T S^-1 d; +inf when S is not positive definite or the result is not finite.
+template <int N>
+double mahalanobis_or_inf(const Eigen::Matrix<double, N, N>& S, const Eigen::Matrix<double, N, 1>& d) {
+  if (!all_finite(S) || !all_finite(d)) return std::numeric_limits<double>::infinity();
+  const Eigen::LLT<Eigen::Matrix<double, N, N>> llt(S);
+  if (llt.info() != Eigen::Success) return std::numeric_limits<double>::infinity();
+  return finite_or_inf(d.dot(llt.solve(d)));
+}
+
+/// Per-block scores (s_R, s_t) of a record; +inf for an invalid one.
+inline Eigen::Vector2d block_scores(const PoseCalibrationRecord& r) {
+  const double inf = std::numeric_limits<double>::infinity();
+  if (!r.valid) return Eigen::Vector2d(inf, inf);
+  return Eigen::Vector2d(mahalanobis_or_inf<3>(r.shape_rotation, r.error_rotation),
+                         mahalanobis_or_inf<3>(r.shape_translation, r.error_translation));
+}
+
+/// How many leading records fit the block weights / normalisations: floor(n/2), none below n = 2.
+inline std::size_t joint_held_out(std::size_t n) { return n < 2 ? 0 : n / 2; }
+
+/// A block's normalisation from the held-out records: median of its score over the chi^2_3 median
+/// (2.366), so that 1 means "the shape is right". Not finite or not positive: 1 (a constant).
+inline double block_normalization(const std::vector<PoseCalibrationRecord>& records, std::size_t held_out, int block) {
+  if (held_out == 0) return 1.0;
+  std::vector<double> s;
+  s.reserve(held_out);
+  for (std::size_t i = 0; i < held_out; ++i) s.push_back(block_scores(records[i])(block));
+  auto mid = s.begin() + static_cast<std::ptrdiff_t>((held_out - 1) / 2);
+  std::nth_element(s.begin(), mid, s.end());
+  const double m = *mid / 2.365973884375338;
+  return std::isfinite(m) && m > 0.0 ? m : 1.0;
+}
+
+}  // namespace detail
+
+/// The Joint rule's scale (see the file comment). Throws on an empty set or eps outside (0, 1).
+inline JointScaleCalibration calibrate_joint_scale(const std::vector<PoseCalibrationRecord>& records, double epsilon,
+                                                   const JointCalibrationOptions& options = {}) {
+  check_epsilon(epsilon);
+  if (records.empty()) detail::throw_invalid("pose calibration set is empty (n = 0)");
+  JointScaleCalibration c;
+  c.epsilon = epsilon;
+  c.n = records.size();
+  c.held_out = options.prescale_blocks ? detail::joint_held_out(c.n) : 0;
+  JointScale w;
+  w.rotation_weight = detail::block_normalization(records, c.held_out, 0);
+  w.translation_weight = detail::block_normalization(records, c.held_out, 1);
+  Vector6d d_inv;  // D^-1: s' = (D^-1 d)^T Sigma^-1 (D^-1 d)
+  d_inv << Eigen::Vector3d::Constant(1.0 / std::sqrt(w.rotation_weight)),
+      Eigen::Vector3d::Constant(1.0 / std::sqrt(w.translation_weight));
+  std::vector<double> s;
+  s.reserve(c.n - c.held_out);
+  for (std::size_t i = c.held_out; i < c.n; ++i) {
+    const PoseCalibrationRecord& r = records[i];
+    if (!r.valid) {
+      ++c.invalid;
+      s.push_back(std::numeric_limits<double>::infinity());
+      continue;
+    }
+    const Vector6d e = r.error().cwiseProduct(d_inv);
+    s.push_back(detail::mahalanobis_or_inf<6>(r.pose_shape(), e));
+  }
+  for (std::size_t i = 0; i < c.held_out; ++i) c.invalid += records[i].valid ? 0 : 1;
+  c.quantile = conformal_quantile(s, epsilon, options.rule);
+  w.scale = c.quantile.finite ? c.quantile.quantile : std::numeric_limits<double>::infinity();
+  c.scale = w;
+  c.finite = c.quantile.finite;
+  return c;
+}
+
+/// The JointProduct rule's block scales (see the file comment). Throws on an empty set or eps outside (0, 1).
+inline JointProductCalibration calibrate_joint_product_scales(const std::vector<PoseCalibrationRecord>& records,
+                                                              double epsilon, QuantileRule rule = QuantileRule::Exact) {
+  check_epsilon(epsilon);
+  if (records.empty()) detail::throw_invalid("pose calibration set is empty (n = 0)");
+  JointProductCalibration c;
+  c.epsilon = epsilon;
+  c.n = records.size();
+  c.held_out = detail::joint_held_out(c.n);
+  c.normalization_rotation = detail::block_normalization(records, c.held_out, 0);
+  c.normalization_translation = detail::block_normalization(records, c.held_out, 1);
+  std::vector<double> u;
+  u.reserve(c.n - c.held_out);
+  for (std::size_t i = 0; i < c.n; ++i) {
+    if (!records[i].valid) ++c.invalid;
+    if (i < c.held_out) continue;
+    const Eigen::Vector2d sb = detail::block_scores(records[i]);
+    u.push_back(std::max(sb(0) / c.normalization_rotation, sb(1) / c.normalization_translation));
+  }
+  c.quantile = conformal_quantile(u, epsilon, rule);
+  c.finite = c.quantile.finite;
+  const double q = c.finite ? c.quantile.quantile : std::numeric_limits<double>::infinity();
+  c.scales.rotation = detail::finite_or_inf(q * c.normalization_rotation);
+  c.scales.translation = detail::finite_or_inf(q * c.normalization_translation);
+  c.finite = c.finite && std::isfinite(c.scales.rotation) && std::isfinite(c.scales.translation);
+  return c;
+}
+
+/// c_b = exact conformal quantile of s_i = d_i^T Shape_i^-1 d_i, per block. Since the keypoint
+/// quantile q scales every Shape_i by the same factor, c_b Shape is independent of q: one split
+/// serves both calibrations without breaking exchangeability.
+inline PoseScaleCalibration calibrate_pose_scales(const std::vector<PoseCalibrationRecord>& records, double epsilon,
+                                                  QuantileRule rule = QuantileRule::Exact) {
+  check_epsilon(epsilon);
+  if (records.empty()) detail::throw_invalid("pose calibration set is empty (n = 0)");
+  std::vector<double> sR, st;
+  sR.reserve(records.size());
+  st.reserve(records.size());
+  PoseScaleCalibration c;
+  const double inf = std::numeric_limits<double>::infinity();
+  for (const auto& r : records) {
+    if (!r.valid) {
+      ++c.invalid;
+      sR.push_back(inf);
+      st.push_back(inf);
+      continue;
+    }
+    const Eigen::LDLT<Eigen::Matrix3d> lR(r.shape_rotation), lt(r.shape_translation);
+    const double a = r.error_rotation.dot(lR.solve(r.error_rotation));
+    const double b = r.error_translation.dot(lt.solve(r.error_translation));
+    sR.push_back(std::isfinite(a) ? a : inf);
+    st.push_back(std::isfinite(b) ? b : inf);
+  }
+  c.epsilon = epsilon;
+  c.n = records.size();
+  c.rotation = conformal_quantile(sR, epsilon, rule);
+  c.translation = conformal_quantile(st, epsilon, rule);
+  c.scales.rotation = c.rotation.quantile;
+  c.scales.translation = c.translation.quantile;
+  c.finite = c.rotation.finite && c.translation.finite;
+  JointCalibrationOptions jo;
+  jo.rule = rule;
+  c.joint = calibrate_joint_scale(records, epsilon, jo);
+  c.joint_product = calibrate_joint_product_scales(records, epsilon, rule);
+  return c;
+}
+
+}  // namespace conformal_pose

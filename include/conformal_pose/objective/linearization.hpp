@@ -1,0 +1,100 @@
+/// @file
+/// One linearization of a PnP objective at a pose: what the LM refiner (pnp/refine.hpp) steps on
+/// and what the IFT (ift/ift.hpp) differentiates, so that both see the same numbers.
+///
+/// At the tangent chart's origin around a pose (rotation/tangent_chart.hpp: R = Exp(delta) R_hat,
+/// t = t_hat + dt, delta in radians), for O(y; x) = sum_n O_n(y, x_n):
+///   cost = O,  gradient = dO/dy (6),  H_yy = d2O/dy2 (6x6, or a model of it: `kind`),
+///   H_yx = d2O/dy dx (6 x 2N, column pair n = d2O_n/dy dx_n), filled only when `with_H_yx`,
+///   gradient_scale = sum_n (|dO_n/dy|_1 + |d2O_n/dy dx_n|_1 * 1 px)  (entrywise 1-norms),
+/// the scale of the relative stationarity tests of both the refiner and the IFT. The gradient and
+/// H_yx are always exact; only H_yy depends on `kind`.
+#pragma once
+
+#include <cmath>
+#include <cstddef>
+#include <limits>
+
+#include <Eigen/Core>
+
+#include "conformal_pose/core/types.hpp"
+
+namespace conformal_pose {
+
+/// Which H_yy a linearization holds.
+enum class HessianKind {
+  Exact,              ///< d2O/dy2
+  GaussNewton,        ///< without the residual curvature 2 rho' sum_k w_k d2r_k/dy2 (exact at zero residual)
+  RobustGaussNewton,  ///< Gauss-Newton with rho'' clamped at 0 (IRLS): PSD, the refiner's model far from the minimum
+};
+inline const char* to_string(HessianKind k) {
+  switch (k) {
+    case HessianKind::Exact: return "exact";
+    case HessianKind::GaussNewton: return "gauss-newton";
+    case HessianKind::RobustGaussNewton: return "robust gauss-newton";
+  }
+  return "unknown";
+}
+
+enum class LinearizationStatus {
+  Success,
+  PointBehindCamera,  ///< correspondence `bad_index` has depth <= 0 under the pose (`bad_depth`)
+  NonFinite,          ///< a cost, derivative or scale is NaN or inf (overflow, a point at depth ~0)
+  NotRun,             ///< never linearized (a fresh object)
+};
+inline const char* to_string(LinearizationStatus s) {
+  switch (s) {
+    case LinearizationStatus::Success: return "success";
+    case LinearizationStatus::PointBehindCamera: return "point behind camera";
+    case LinearizationStatus::NonFinite: return "non-finite";
+    case LinearizationStatus::NotRun: return "not run";
+  }
+  return "unknown";
+}
+
+struct Linearization {
+  LinearizationStatus status = LinearizationStatus::NotRun;
+  HessianKind kind = HessianKind::Exact;
+  double cost = 0.0;
+  Vector6d gradient = Vector6d::Zero();
+  Matrix6d H_yy = Matrix6d::Zero();
+  double gradient_scale = 0.0;
+  /// Set by the caller: fill H_yx (sized 6 x 2N by `prepare`).
+  bool with_H_yx = false;
+  Matrix6Xd H_yx;
+  std::size_t bad_index = 0;  ///< with PointBehindCamera: the correspondence
+  double bad_depth = std::numeric_limits<double>::quiet_NaN();
+
+  bool ok() const { return status == LinearizationStatus::Success; }
+  bool exact() const { return kind == HessianKind::Exact; }
+
+  /// Resets the sums for n correspondences and the requested kind (no allocation when H_yx already
+  /// has the size). Every objective's linearize() starts with this.
+  void prepare(std::size_t n, HessianKind k) {
+    kind = k;
+    status = LinearizationStatus::NotRun;
+    cost = 0.0;
+    gradient.setZero();
+    H_yy.setZero();
+    gradient_scale = 0.0;
+    bad_index = 0;
+    bad_depth = std::numeric_limits<double>::quiet_NaN();
+    if (with_H_yx && H_yx.cols() != static_cast<Eigen::Index>(2 * n)) H_yx.resize(6, static_cast<Eigen::Index>(2 * n));
+  }
+
+  /// Ends a linearization: Success only if everything is finite (a finite cost can still have an
+  /// overflowing gradient or Hessian: a point at depth 1e-300).
+  bool finish() {
+    const bool finite = std::isfinite(cost) && std::isfinite(gradient_scale) && gradient.allFinite() && H_yy.allFinite();
+    status = finite ? LinearizationStatus::Success : LinearizationStatus::NonFinite;
+    return finite;
+  }
+  bool fail_behind_camera(std::size_t index, double depth) {
+    status = LinearizationStatus::PointBehindCamera;
+    bad_index = index;
+    bad_depth = depth;
+    return false;
+  }
+};
+
+}  // namespace conformal_pose

@@ -1,0 +1,59 @@
+/// @file
+/// The PoseConformal calibration loop over an estimator (design.md 2.8): for every calibration
+/// instance, the estimate from its predictions, the Unit-rule region in chart Param (the shapes), and
+/// the true pose error; then the exact conformal quantile per block (calibration/pose_scale_calibration.hpp).
+/// A failed instance scores +inf: conservative, and it keeps the ranks exchangeable.
+#pragma once
+
+#include <cstddef>
+#include <vector>
+
+#include "conformal_pose/calibration/pose_scale_calibration.hpp"
+#include "conformal_pose/core/common.hpp"
+#include "conformal_pose/core/pose.hpp"
+#include "conformal_pose/keypoints/keypoint_gaussian.hpp"
+#include "conformal_pose/keypoints/keypoint_region.hpp"
+#include "conformal_pose/pipeline/pose_estimator.hpp"
+#include "conformal_pose/propagation/pose_region.hpp"
+
+namespace conformal_pose {
+
+/// The record of one solved calibration instance in chart Param (invalid unless the solution and
+/// its region succeeded).
+template <class Param>
+PoseCalibrationRecord pose_calibration_record(const PoseSolution& solution, const KeypointRegions<double>& regions,
+                                              const Pose<double>& pose_gt) {
+  if (!solution.ift.ok()) return PoseCalibrationRecord{};
+  return make_pose_calibration_record(make_pose_region<Param>(solution, regions), pose_gt);
+}
+
+/// One estimate per instance (predictions[i] with keypoint regions regions[i] and truth poses_gt[i]).
+template <class Param, class Estimator>
+std::vector<PoseCalibrationRecord> pose_calibration_records(Estimator& estimator,
+                                                            const std::vector<KeypointPrediction<double>>& predictions,
+                                                            const std::vector<KeypointRegions<double>>& regions,
+                                                            const std::vector<Pose<double>>& poses_gt) {
+  if (regions.size() != predictions.size() || poses_gt.size() != predictions.size())
+    detail::throw_invalid("pose calibration: predictions, regions and poses_gt differ in size (" +
+                              detail::to_string(predictions.size()) + ", " + detail::to_string(regions.size()) + ", " +
+                              detail::to_string(poses_gt.size()) + ")");
+  std::vector<PoseCalibrationRecord> records;
+  records.reserve(predictions.size());
+  for (std::size_t i = 0; i < predictions.size(); ++i) {
+    const PoseSolution& s = estimator.estimate(predictions[i]);
+    records.push_back(pose_calibration_record<Param>(s, regions[i], poses_gt[i]));
+  }
+  return records;
+}
+
+/// c_R, c_t for chart Param from a calibration set (see pose_calibration_records).
+template <class Param, class Estimator>
+PoseScaleCalibration calibrate_pose_scales(Estimator& estimator, const std::vector<KeypointPrediction<double>>& predictions,
+                                           const std::vector<KeypointRegions<double>>& regions,
+                                           const std::vector<Pose<double>>& poses_gt, double epsilon,
+                                           QuantileRule rule = QuantileRule::Exact) {
+  check_epsilon(epsilon);
+  return calibrate_pose_scales(pose_calibration_records<Param>(estimator, predictions, regions, poses_gt), epsilon, rule);
+}
+
+}  // namespace conformal_pose

@@ -1,0 +1,253 @@
+/// @file
+/// The estimator: initializer -> LM refinement -> IFT, over any PoseObjective and any initializer
+/// policy (design.md 7), then pose regions for any chart and rule from the same solution.
+///
+/// One linearization feeds both the solver and the derivative: the refiner's last linearization
+/// at the returned pose (exact Hessian and H_yx) is what the IFT solves with, so the region costs
+/// no second pass over the keypoints. Every call fills the whole Solution anew: a stage that did
+/// not run says "not run" (PnpStatus::NotRun, IftStatus::NotRun, PoseRegionStatus::NotRun), never
+/// the previous call's result.
+///
+/// Usage:
+/// \code
+///   PoseEstimator<PinholeObjective<HuberLoss>, EpnpInitializer> estimator(
+///       PinholeObjective<HuberLoss>(camera, points, HuberLoss(1.345)), EpnpInitializer(camera, points));
+///   const auto& solution = estimator.estimate(predictions);      // W_n = Sigma_n^-1
+///   if (solution.ok()) {
+///     PoseRegion<Tangent> tangent = estimator.region<Tangent>(regions, {});       // as many as wanted
+///     PoseRegion<EulerZYX> euler = estimator.region<EulerZYX>(regions, options);
+///   }
+/// \endcode
+/// Pitfalls: the solution is a reference into the estimator, overwritten by the next call (copy it
+/// to keep it); an estimator is not thread-safe (use one per thread, or estimate_batch).
+#pragma once
+
+#include <cmath>
+#include <cstddef>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "conformal_pose/core/common.hpp"
+#include "conformal_pose/core/pose.hpp"
+#include "conformal_pose/core/types.hpp"
+#include "conformal_pose/ift/ift.hpp"
+#include "conformal_pose/keypoints/keypoint_gaussian.hpp"
+#include "conformal_pose/keypoints/keypoint_region.hpp"
+#include "conformal_pose/objective/linearization.hpp"
+#include "conformal_pose/objective/pose_objective.hpp"
+#include "conformal_pose/pnp/initializers.hpp"
+#include "conformal_pose/pnp/pnp_status.hpp"
+#include "conformal_pose/pnp/refine.hpp"
+#include "conformal_pose/propagation/pose_region.hpp"
+#include "conformal_pose/rotation/so3.hpp"
+
+namespace conformal_pose {
+
+enum class PipelineStatus {
+  Success,
+  InitializationFailed,  ///< the initializer failed (see init_status); no initial pose was given
+  RefinementFailed,      ///< LM did not reach a stationary point (see refine.status)
+  IftFailed,             ///< the IFT refused (see ift.status): not stationary or ill-conditioned
+  RegionFailed,          ///< the region is singular or degenerate (see region.status); Unbounded is Success
+};
+inline const char* to_string(PipelineStatus s) {
+  switch (s) {
+    case PipelineStatus::Success: return "success";
+    case PipelineStatus::InitializationFailed: return "initialization failed";
+    case PipelineStatus::RefinementFailed: return "refinement failed";
+    case PipelineStatus::IftFailed: return "IFT failed";
+    case PipelineStatus::RegionFailed: return "region failed";
+  }
+  return "unknown";
+}
+
+struct EstimatorOptions {
+  RefineOptions refine{};
+  IftOptions ift{};
+  /// H_yy of the IFT: Exact (default) or GaussNewton (objectives that have it).
+  HessianKind hessian = HessianKind::Exact;
+};
+
+/// One call's outcome, every stage. Reset at the start of every call.
+struct PoseSolution {
+  PipelineStatus status = PipelineStatus::InitializationFailed;
+  std::string message = "not run";
+  PnpStatus init_status = PnpStatus::NotRun;
+  const char* init_message = "not run";  ///< static text from the initializer
+  Pose<double> initial_pose;             ///< where the refiner started (identity if it did not)
+  RefineResult<double> refine;           ///< status NotRun when initialization failed
+  IftResult ift;                         ///< J_pose_keypoints, H_yy; status NotRun when refinement failed
+
+  bool ok() const { return status == PipelineStatus::Success; }
+  /// The refined pose of THIS call: converged only when refine.ok(); identity when it did not run.
+  const Pose<double>& pose() const { return refine.pose; }
+  /// dy*/dx (6 x 2N, rows tangent delta [rad] then t [m]); NaN unless ift.ok().
+  const Matrix6Xd& J_pose_keypoints() const { return ift.J_pose_keypoints; }
+  const Matrix6d& H_yy() const { return ift.H_yy; }
+
+  /// Back to "nothing ran" (keeps the storage of J).
+  void reset() {
+    status = PipelineStatus::InitializationFailed;
+    message = "not run";
+    init_status = PnpStatus::NotRun;
+    init_message = "not run";
+    initial_pose = Pose<double>{};
+    refine.reset();
+    ift.reset();
+  }
+};
+
+template <class Objective, class Initializer>
+class PoseEstimator {
+  CONFORMAL_POSE_CHECK_POSE_OBJECTIVE(Objective);
+  CONFORMAL_POSE_CHECK_INITIALIZER(Initializer);
+
+ public:
+  using Options = EstimatorOptions;
+  using Solution = PoseSolution;
+
+  PoseEstimator(Objective objective, Initializer initializer, Options options = {})
+      : objective_(std::move(objective)), initializer_(std::move(initializer)), options_(options) {
+    const std::size_t n = objective_.size();
+    keypoints_.assign(n, Eigen::Vector2d::Zero());
+    weights_.assign(n, 1.0);
+    workspace_.last.with_H_yx = true;
+    solution_.ift.J_pose_keypoints.resize(6, static_cast<Eigen::Index>(2 * n));
+    solution_.reset();
+  }
+
+  std::size_t size() const { return objective_.size(); }
+
+  /// Keypoints = prediction means, W_n = Sigma_n^-1.
+  const Solution& estimate(const KeypointPrediction<double>& predictions, const Pose<double>* initial = nullptr) {
+    observe(predictions);
+    return solve(initial);
+  }
+  /// Ready-made regions (e.g. the baseline's balls): keypoints = centres, W_n = S_n^-1.
+  const Solution& estimate(const KeypointRegions<double>& regions, const Pose<double>* initial = nullptr) {
+    observe(regions);
+    return solve(initial);
+  }
+
+  void observe(const KeypointPrediction<double>& predictions) {
+    check_count(predictions.size(), "predictions");
+    for (std::size_t n = 0; n < predictions.size(); ++n) observe(n, predictions[n].mean(), predictions[n].cov());
+  }
+  void observe(const KeypointRegions<double>& regions) {
+    check_count(regions.size(), "keypoint regions");
+    for (std::size_t n = 0; n < regions.size(); ++n) {
+      if (!regions[n].bounded())
+        detail::throw_invalid("keypoint region " + detail::to_string(n) + " is unbounded: no weight");
+      observe(n, regions[n].center(), regions[n].shape());
+    }
+  }
+  /// Keypoint n with covariance (or region shape) S, symmetric positive definite.
+  void observe(std::size_t n, const Eigen::Vector2d& x, const Eigen::Matrix2d& S) {
+    static_assert(is_observable_objective<Objective>::value,
+                  "the objective has no observe(n, x, W): set its keypoints yourself and call solve()");
+    Eigen::Matrix2d W;
+    weight_from_covariance(S, W, weights_.at(n));
+    keypoints_[n] = x;
+    objective_.observe(n, x, W);
+  }
+
+  /// The pipeline on the current observations into the estimator's own solution.
+  const Solution& solve(const Pose<double>* initial = nullptr) {
+    solve_into(solution_, initial);
+    return solution_;
+  }
+
+  /// The pipeline into caller-owned storage (reset first; allocation-free once its J has 2N columns).
+  void solve_into(Solution& s, const Pose<double>* initial = nullptr) {
+    s.reset();
+    if (initial) {
+      if (!is_rotation(initial->R) || !all_finite(initial->t))
+        detail::throw_invalid("initial pose: R is not a rotation or t is not finite; max |R^T R - I|",
+                              orthonormality_error(initial->R));
+      s.initial_pose = *initial;
+      s.init_status = PnpStatus::Success;
+      s.init_message = "given";
+    } else {
+      s.init_status = initializer_.initialize(keypoints_.data(), weights_.data(), keypoints_.size(), s.initial_pose,
+                                              s.init_message);
+      if (s.init_status != PnpStatus::Success) {
+        s.initial_pose = Pose<double>{};
+        s.status = PipelineStatus::InitializationFailed;
+        s.message = std::string("initialization: ") + to_string(s.init_status) +
+                    (s.init_message && *s.init_message ? std::string(": ") + s.init_message : std::string());
+        return;
+      }
+    }
+    s.refine = refine_pose(objective_, s.initial_pose, options_.refine, workspace_);
+    if (!s.refine.ok()) {
+      s.status = PipelineStatus::RefinementFailed;
+      s.message = "refinement: " + std::string(to_string(s.refine.status)) +
+                  (s.refine.message.empty() ? "" : ": " + s.refine.message);
+      return;
+    }
+    // The refiner's last linearization is at the returned pose: when its H_yy has the kind the
+    // IFT asks for, it is all the IFT needs.
+    if (workspace_.last.ok() && workspace_.last.kind == options_.hessian)
+      ift_from_linearization(workspace_.last, s.ift, options_.ift);
+    else
+      ift_jacobian(objective_, s.refine.pose, s.ift, options_.ift, options_.hessian);
+    if (!s.ift.ok()) {
+      s.status = PipelineStatus::IftFailed;
+      s.message = "IFT: " + std::string(to_string(s.ift.status)) + ": " + s.ift.message;
+      return;
+    }
+    s.status = PipelineStatus::Success;
+    s.message.clear();
+  }
+
+  /// The pose region of the last solution in chart Param under `options` (rule, scales). A failed
+  /// solution gives a region with status NotRun.
+  template <class Param>
+  PoseRegion<Param> region(const KeypointRegions<double>& regions, const PoseRegionOptions& options = {}) const {
+    return make_pose_region<Param>(solution_, regions, options);
+  }
+
+  const Solution& solution() const { return solution_; }
+  Objective& objective() { return objective_; }
+  const Objective& objective() const { return objective_; }
+  Initializer& initializer() { return initializer_; }
+  const Options& options() const { return options_; }
+  Options& options() { return options_; }
+
+ private:
+  void check_count(std::size_t got, const char* what) const {
+    if (got != objective_.size())
+      detail::throw_invalid(std::string(what) + ": count does not match the objective's " +
+                                detail::to_string(objective_.size()) + " correspondences",
+                            got);
+  }
+
+  Objective objective_;
+  Initializer initializer_;
+  Options options_;
+  std::vector<Eigen::Vector2d> keypoints_;
+  std::vector<double> weights_;
+  RefineWorkspace workspace_;
+  Solution solution_;
+};
+
+/// The pose region of a solution: make_pose_region on its pose and J when its IFT succeeded (so
+/// every stage before it did, in this call), otherwise a region with status NotRun whose message
+/// names the failed stage.
+template <class Param>
+PoseRegion<Param> make_pose_region(const PoseSolution& solution, const KeypointRegions<double>& regions,
+                                   const PoseRegionOptions& options = {}) {
+  if (!solution.ift.ok()) {
+    PoseRegion<Param> r;
+    r.rule = options.rule;
+    r.message = "not run: " + solution.message;
+    r.rotation.scale = r.translation.scale = std::numeric_limits<double>::infinity();
+    return r;
+  }
+  return make_pose_region<Param>(solution.pose(), solution.J_pose_keypoints(), regions, options);
+}
+
+}  // namespace conformal_pose

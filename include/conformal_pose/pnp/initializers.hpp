@@ -1,0 +1,136 @@
+/// @file
+/// Initializer policies of the estimator (pipeline/pose_estimator.hpp): where the refiner starts.
+///
+/// Contract:
+/// \code
+///   struct MyInitializer {
+///     // keypoints[n] (pixels) and weights[n] >= 0 (1 / equivalent std, px^-1) of the n
+///     // correspondences; writes the start pose and returns Success, or a failure status with
+///     // `message` (static text) saying why. May keep workspace (not const).
+///     PnpStatus initialize(const Eigen::Vector2d* keypoints, const double* weights, std::size_t n,
+///                          Pose<double>& pose, const char*& message);
+///   };
+/// \endcode
+/// - EpnpInitializer: weighted EPnP on a pinhole camera (pnp/epnp.hpp).
+/// - UndistortedEpnpInitializer: a radial-tangential camera; keypoints are undistorted (Newton on
+///   the distortion map, camera/radial_tangential.hpp) into the pinhole image, then EPnP.
+/// - GivenPoseInitializer: a pose you set (tracking, a detector's own pose, a test).
+#pragma once
+
+#include <cstddef>
+#include <type_traits>
+#include <utility>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "conformal_pose/camera/pinhole.hpp"
+#include "conformal_pose/camera/radial_tangential.hpp"
+#include "conformal_pose/core/common.hpp"
+#include "conformal_pose/core/pose.hpp"
+#include "conformal_pose/pnp/epnp.hpp"
+#include "conformal_pose/pnp/pnp_status.hpp"
+#include "conformal_pose/rotation/so3.hpp"
+
+namespace conformal_pose {
+
+class EpnpInitializer {
+ public:
+  EpnpInitializer(const PinholeCamera<double>& camera, std::vector<Eigen::Vector3d> object_points,
+                  const EpnpOptions<double>& options = {})
+      : camera_(camera), points_(std::move(object_points)), options_(options) {
+    for (std::size_t n = 0; n < points_.size(); ++n)
+      if (!all_finite(points_[n])) detail::throw_invalid("object point " + detail::to_string(n) + " is not finite");
+  }
+  PnpStatus initialize(const Eigen::Vector2d* keypoints, const double* weights, std::size_t n, Pose<double>& pose,
+                       const char*& message) {
+    if (n != points_.size()) detail::throw_invalid("EpnpInitializer: keypoint count differs from the object's points", n);
+    const EpnpResult<double> e = epnp(camera_, points_.data(), keypoints, n, weights, options_);
+    message = e.message;
+    if (e.ok()) pose = e.pose;
+    return e.status;
+  }
+  const PinholeCamera<double>& camera() const { return camera_; }
+  const std::vector<Eigen::Vector3d>& object_points() const { return points_; }
+
+ private:
+  PinholeCamera<double> camera_;
+  std::vector<Eigen::Vector3d> points_;
+  EpnpOptions<double> options_;
+};
+
+class UndistortedEpnpInitializer {
+ public:
+  UndistortedEpnpInitializer(const RadialTangentialCamera<double>& camera, const std::vector<Eigen::Vector3d>& object_points,
+                             const EpnpOptions<double>& options = {})
+      : camera_(camera), epnp_(camera.pinhole(), object_points, options), pixels_(object_points.size()) {}
+  PnpStatus initialize(const Eigen::Vector2d* keypoints, const double* weights, std::size_t n, Pose<double>& pose,
+                       const char*& message) {
+    if (n != pixels_.size())
+      detail::throw_invalid("UndistortedEpnpInitializer: keypoint count differs from the object's points", n);
+    for (std::size_t i = 0; i < n; ++i) {
+      if (!all_finite(keypoints[i])) {
+        message = "non-finite keypoint";
+        return PnpStatus::NonFiniteInput;
+      }
+      Eigen::Vector2d m;
+      if (!camera_.undistort(keypoints[i], m)) {
+        message = "a keypoint cannot be undistorted (outside the distortion model's monotonic zone)";
+        return PnpStatus::DegenerateGeometry;
+      }
+      pixels_[i] = camera_.pinhole()(Eigen::Vector3d(m(0), m(1), 1.0));
+    }
+    return epnp_.initialize(pixels_.data(), weights, n, pose, message);
+  }
+  const RadialTangentialCamera<double>& camera() const { return camera_; }
+
+ private:
+  RadialTangentialCamera<double> camera_;
+  EpnpInitializer epnp_;
+  std::vector<Eigen::Vector2d> pixels_;  ///< workspace: the undistorted keypoints in the pinhole image
+};
+
+class GivenPoseInitializer {
+ public:
+  GivenPoseInitializer() = default;
+  explicit GivenPoseInitializer(const Pose<double>& pose) { set_pose(pose); }
+  /// Throws invalid_argument unless pose.R is a rotation and t is finite.
+  void set_pose(const Pose<double>& pose) {
+    if (!is_rotation(pose.R) || !all_finite(pose.t))
+      detail::throw_invalid("GivenPoseInitializer: pose.R is not a rotation or t is not finite; max |R^T R - I|",
+                            orthonormality_error(pose.R));
+    pose_ = pose;
+    has_pose_ = true;
+  }
+  PnpStatus initialize(const Eigen::Vector2d*, const double*, std::size_t, Pose<double>& pose, const char*& message) {
+    if (!has_pose_) {
+      message = "GivenPoseInitializer: no pose was set";
+      return PnpStatus::NotRun;
+    }
+    pose = pose_;
+    message = "";
+    return PnpStatus::Success;
+  }
+
+ private:
+  Pose<double> pose_;
+  bool has_pose_ = false;
+};
+
+template <class I, class = void>
+struct is_initializer : std::false_type {};
+template <class I>
+struct is_initializer<I, std::void_t<decltype(std::declval<I&>().initialize(
+                             std::declval<const Eigen::Vector2d*>(), std::declval<const double*>(), std::size_t(0),
+                             std::declval<Pose<double>&>(), std::declval<const char*&>()))>>
+    : std::is_same<decltype(std::declval<I&>().initialize(std::declval<const Eigen::Vector2d*>(),
+                                                          std::declval<const double*>(), std::size_t(0),
+                                                          std::declval<Pose<double>&>(), std::declval<const char*&>())),
+                   PnpStatus> {};
+
+}  // namespace conformal_pose
+
+#define CONFORMAL_POSE_CHECK_INITIALIZER(I)                                                                  \
+  static_assert(::conformal_pose::is_initializer<I>::value,                                                  \
+                "initializer is missing `PnpStatus initialize(const Eigen::Vector2d* keypoints, const double* " \
+                "weights, std::size_t n, Pose<double>& pose, const char*& message)` (see pnp/initializers.hpp)")

@@ -1,0 +1,303 @@
+// The estimator (pipeline/pose_estimator.hpp) and the classic pipeline on top of it: every stage's
+// status is this call's, never the previous one's; initializer policies; any objective through the
+// whole estimator, checked against ground truth, OpenCV's undistortion and the solver's own
+// central differences.
+#include <cmath>
+#include <limits>
+#include <random>
+#include <vector>
+
+#include <Eigen/Core>
+#include <catch2/catch.hpp>
+
+#include "conformal_pose/camera/radial_tangential.hpp"
+#include "conformal_pose/objective/term_objective.hpp"
+#include "conformal_pose/pipeline/deterministic_region.hpp"
+#include "conformal_pose/pipeline/pose_estimator.hpp"
+#include "conformal_pose/rotation/euler_zyx.hpp"
+#include "conformal_pose/rotation/tangent_chart.hpp"
+#include "test_util.hpp"
+
+#ifdef CONFORMAL_POSE_HAVE_OPENCV
+#include <opencv2/calib3d.hpp>
+#endif
+
+namespace cp = conformal_pose;
+
+namespace {
+
+cp::KeypointPrediction<double> noisy_predictions(const cp_test::Scene& s, std::mt19937_64& rng, double sigma) {
+  std::normal_distribution<double> g(0.0, sigma);
+  cp::KeypointPrediction<double> p;
+  for (const auto& x : s.keypoints)
+    p.emplace_back(Eigen::Vector2d(x + Eigen::Vector2d(g(rng), g(rng))),
+                   Eigen::Matrix2d(sigma * sigma * Eigen::Matrix2d::Identity()));
+  return p;
+}
+
+cp::KeypointRegions<double> balls(const cp::KeypointPrediction<double>& p, double r) {
+  cp::KeypointRegions<double> out;
+  for (const auto& g : p) out.push_back(cp::KeypointRegion<double>::ball(g.mean(), r));
+  return out;
+}
+
+/// EPnP, or a scripted failure: isolates the estimator's reset logic from EPnP's own behaviour.
+struct ScriptedInitializer {
+  cp::EpnpInitializer epnp;
+  bool fail = false;
+  cp::PnpStatus initialize(const Eigen::Vector2d* x, const double* w, std::size_t n, cp::Pose<double>& pose,
+                           const char*& message) {
+    if (fail) {
+      message = "scripted failure";
+      return cp::PnpStatus::DegenerateGeometry;
+    }
+    return epnp.initialize(x, w, n, pose, message);
+  }
+};
+
+using Pipeline = cp::DeterministicPoseRegion<cp::EulerZYX, cp::HuberLoss>;
+
+void require_all_later_stages_not_run_after_refine(const Pipeline::Result& r) {
+  CHECK(r.ift.status == cp::IftStatus::NotRun);
+  CHECK(r.ift.J_pose_keypoints.hasNaN());
+  CHECK(r.region.status == cp::PoseRegionStatus::NotRun);
+  CHECK_FALSE(r.region.ok());
+  CHECK_FALSE(r.region.formed());
+  CHECK(std::isinf(r.region.rotation.volume()));
+  CHECK_FALSE(r.region.joint.bounded());
+}
+
+}  // namespace
+
+TEST_CASE("estimator: after a good call, every failing stage leaves the later stages not run", "[estimator]") {
+  auto rng = cp_test::rng_for_test();
+  const auto cam = cp_test::linemod_camera();
+  const cp_test::Scene s = cp_test::random_scene(rng, 9, cam, 0.05, 0.8);
+  const auto pred = noisy_predictions(s, rng, 1.5);
+  const auto regions = balls(pred, 4.0);
+  Pipeline pipeline(cam, s.points_obj);
+
+  const Pipeline::Result& good = pipeline.estimate(pred, regions);
+  REQUIRE(good.ok());
+  REQUIRE(good.region.ok());
+  const cp::Pose<double> good_pose = good.pose();
+  const double good_volume = good.region.rotation.volume();
+  REQUIRE(std::isfinite(good_volume));
+
+  SECTION("refinement failure: NoConvergence, no IFT, no region, this call's pose") {
+    pipeline.estimator().options().refine.max_iterations = 0;
+    const cp::Pose<double> far{cp::so3_exp(Eigen::Vector3d(0.2, 0.0, 0.0)) * s.pose.R, s.pose.t};
+    const Pipeline::Result& r = pipeline.estimate(pred, regions, &far);
+    CHECK(r.status == cp::PipelineStatus::RefinementFailed);
+    CHECK(r.init_status == cp::PnpStatus::Success);
+    CHECK(r.refine.status == cp::PnpStatus::NoConvergence);
+    require_all_later_stages_not_run_after_refine(r);
+    CHECK(cp::rotation_angle(r.pose().R, far.R) == Approx(0.0).margin(1e-12));  // this call's start, not good_pose
+    CHECK(cp::rotation_angle(r.pose().R, good_pose.R) > 0.1);
+  }
+  SECTION("IFT refusal: IllConditioned, no region") {
+    pipeline.estimator().options().ift.max_condition_number = 1.0;  // every Hessian is refused
+    const Pipeline::Result& r = pipeline.estimate(pred, regions);
+    CHECK(r.status == cp::PipelineStatus::IftFailed);
+    CHECK(r.refine.ok());
+    CHECK(r.ift.status == cp::IftStatus::IllConditioned);
+    CHECK(r.ift.J_pose_keypoints.hasNaN());
+    CHECK(r.region.status == cp::PoseRegionStatus::NotRun);
+    CHECK(std::isinf(r.region.rotation.volume()));
+  }
+  SECTION("7 keypoints on one pixel: whatever stage fails, no stale region") {
+    cp::KeypointPrediction<double> same;
+    for (std::size_t n = 0; n < pred.size(); ++n)
+      same.emplace_back(Eigen::Vector2d(320.0, 240.0), Eigen::Matrix2d(2.25 * Eigen::Matrix2d::Identity()));
+    const Pipeline::Result& r = pipeline.estimate(same, balls(same, 4.0));
+    CHECK_FALSE(r.ok());
+    CHECK_FALSE(r.region.formed());
+    CHECK(r.region.rotation.volume() != good_volume);
+    if (r.status == cp::PipelineStatus::InitializationFailed) CHECK(r.refine.status == cp::PnpStatus::NotRun);
+    if (r.status == cp::PipelineStatus::RefinementFailed) CHECK(r.ift.status == cp::IftStatus::NotRun);
+  }
+  // The same estimator works again afterwards, with the same answer as the first time.
+  pipeline.estimator().options() = cp::EstimatorOptions{};
+  const Pipeline::Result& again = pipeline.estimate(pred, regions);
+  REQUIRE(again.ok());
+  CHECK(cp_test::near(again.pose().t, good_pose.t, 1e-12));
+}
+
+TEST_CASE("estimator: an initializer failure resets refine, IFT, J and the pose", "[estimator]") {
+  auto rng = cp_test::rng_for_test();
+  const auto cam = cp_test::linemod_camera();
+  const cp_test::Scene s = cp_test::random_scene(rng, 8, cam, 0.05, 0.9);
+  const auto pred = noisy_predictions(s, rng, 1.0);
+  cp::PoseEstimator<cp::PinholeObjective<cp::HuberLoss>, ScriptedInitializer> est(
+      cp::PinholeObjective<cp::HuberLoss>(cam, s.points_obj), ScriptedInitializer{cp::EpnpInitializer(cam, s.points_obj)});
+  const cp::PoseSolution& good = est.estimate(pred);
+  REQUIRE(good.ok());
+  REQUIRE_FALSE(good.J_pose_keypoints().hasNaN());
+  est.initializer().fail = true;
+  const cp::PoseSolution& bad = est.estimate(pred);
+  CHECK(bad.status == cp::PipelineStatus::InitializationFailed);
+  CHECK(bad.init_status == cp::PnpStatus::DegenerateGeometry);
+  CHECK(bad.message.find("scripted failure") != std::string::npos);
+  CHECK(bad.refine.status == cp::PnpStatus::NotRun);
+  CHECK(bad.ift.status == cp::IftStatus::NotRun);
+  CHECK(bad.J_pose_keypoints().hasNaN());
+  CHECK(bad.pose().R.isIdentity(0.0));  // never the previous call's pose
+  CHECK(bad.pose().t.isZero(0.0));
+  const cp::PoseRegion<cp::Tangent> region = est.region<cp::Tangent>(balls(pred, 3.0));
+  CHECK(region.status == cp::PoseRegionStatus::NotRun);
+  CHECK_FALSE(region.contains(s.pose));
+}
+
+TEST_CASE("estimator: a region failure (Euler pitch exactly 90) leaves the solution usable in the tangent chart",
+          "[estimator]") {
+  auto rng = cp_test::rng_for_test();
+  const auto cam = cp_test::linemod_camera();
+  cp_test::Scene s = cp_test::random_scene(rng, 9, cam, 0.05, 0.8);
+  s.pose.R = cp::euler_zyx_to_matrix(Eigen::Vector3d(30.0, 90.0, -20.0));
+  s.keypoints.clear();
+  for (const auto& p : s.points_obj) s.keypoints.push_back(cam(Eigen::Vector3d(s.pose.transform(p))));
+  cp::KeypointPrediction<double> exact;
+  for (const auto& x : s.keypoints) exact.emplace_back(x, Eigen::Matrix2d::Identity());
+  const auto regions = balls(exact, 2.0);
+  Pipeline pipeline(cam, s.points_obj);
+  const Pipeline::Result& r = pipeline.estimate(exact, regions);
+  REQUIRE(r.ift.ok());
+  CHECK(r.status == cp::PipelineStatus::RegionFailed);
+  CHECK(r.region.status == cp::PoseRegionStatus::Singular);
+  CHECK_FALSE(r.region.contains_rotation(s.pose.R));
+  const cp::PoseRegion<cp::Tangent> tangent = cp::make_pose_region<cp::Tangent>(r, regions);
+  CHECK(tangent.ok());
+  CHECK(tangent.contains(s.pose));
+}
+
+TEST_CASE("estimator: noise-free input gives the true pose, and one solve serves every chart and rule", "[estimator]") {
+  auto rng = cp_test::rng_for_test();
+  const auto cam = cp_test::linemod_camera();
+  for (int trial = 0; trial < 20; ++trial) {
+    const cp_test::Scene s = cp_test::random_scene(rng, 4 + trial, cam, 0.06, 0.7 + 0.05 * trial);
+    cp::KeypointPrediction<double> exact;
+    for (const auto& x : s.keypoints) exact.emplace_back(x, Eigen::Matrix2d::Identity());
+    cp::PoseEstimator<cp::PinholeObjective<cp::HuberLoss>, cp::EpnpInitializer> est(
+        cp::PinholeObjective<cp::HuberLoss>(cam, s.points_obj), cp::EpnpInitializer(cam, s.points_obj));
+    const cp::PoseSolution& sol = est.estimate(exact);
+    REQUIRE(sol.ok());
+    CHECK(cp::rotation_angle(sol.pose().R, s.pose.R) < 1e-9);
+    CHECK((sol.pose().t - s.pose.t).norm() < 1e-9);
+    const auto regions = balls(exact, 2.0);
+    cp::PoseRegionOptions lin;
+    lin.rule = cp::RegionRule::Linearized;
+    const auto unit_t = est.region<cp::Tangent>(regions);
+    const auto lin_t = est.region<cp::Tangent>(regions, lin);
+    const auto unit_e = est.region<cp::EulerZYX>(regions);
+    REQUIRE(unit_t.ok());
+    REQUIRE(lin_t.ok());
+    CHECK(unit_t.covariance.isApprox(cp::make_pose_region<cp::Tangent>(sol.pose(), sol.J_pose_keypoints(), regions).covariance));
+    CHECK(lin_t.rotation.volume() > unit_t.rotation.volume());
+    if (unit_e.ok()) CHECK(unit_e.contains(s.pose));
+  }
+}
+
+TEST_CASE("estimator: invalid input throws, naming the argument", "[estimator]") {
+  const auto cam = cp_test::linemod_camera();
+  auto rng = cp_test::rng_for_test();
+  const cp_test::Scene s = cp_test::random_scene(rng, 6, cam);
+  cp::PoseEstimator<cp::PinholeObjective<cp::HuberLoss>, cp::EpnpInitializer> est(
+      cp::PinholeObjective<cp::HuberLoss>(cam, s.points_obj), cp::EpnpInitializer(cam, s.points_obj));
+  cp::KeypointPrediction<double> five(5);
+  CHECK_THROWS_WITH(est.estimate(five), Catch::Contains("predictions: count does not match"));
+  cp::KeypointPrediction<double> six(6);
+  cp::Pose<double> not_rotation;
+  not_rotation.R(0, 0) = 2.0;
+  CHECK_THROWS_WITH(est.estimate(six, &not_rotation), Catch::Contains("initial pose: R is not a rotation"));
+  cp::GivenPoseInitializer given;
+  CHECK_THROWS_AS(given.set_pose(not_rotation), cp::invalid_argument);
+  cp::PoseEstimator<cp::PinholeObjective<cp::HuberLoss>, cp::GivenPoseInitializer> unset(
+      cp::PinholeObjective<cp::HuberLoss>(cam, s.points_obj), cp::GivenPoseInitializer{});
+  const cp::PoseSolution& r = unset.estimate(six);
+  CHECK(r.status == cp::PipelineStatus::InitializationFailed);
+  CHECK(r.init_status == cp::PnpStatus::NotRun);
+}
+
+TEST_CASE("radial-tangential undistort inverts the projection (and matches OpenCV)", "[estimator][camera]") {
+  const cp::PinholeCamera<double> pin(572.4114, 573.57043, 325.2611, 242.04899);
+  cp::RadialTangentialCamera<double>::Coefficients k;
+  k << -0.12, 0.03, 1e-4, -2e-4, 0.002;
+  const cp::RadialTangentialCamera<double> cam(pin, k);
+  auto rng = cp_test::rng_for_test();
+  std::uniform_real_distribution<double> u(-0.45, 0.45);
+  for (int i = 0; i < 200; ++i) {
+    const Eigen::Vector3d p(u(rng), 0.8 * u(rng), 1.0);
+    const Eigen::Vector2d px = cam(p);
+    Eigen::Vector2d m;
+    REQUIRE(cam.undistort(px, m));
+    CHECK((m - p.head<2>()).norm() < 1e-12);
+#ifdef CONFORMAL_POSE_HAVE_OPENCV
+    cv::Mat K = (cv::Mat_<double>(3, 3) << pin.fx(), 0, pin.cx(), 0, pin.fy(), pin.cy(), 0, 0, 1);
+    cv::Mat D = (cv::Mat_<double>(1, 5) << k(0), k(1), k(2), k(3), k(4));
+    std::vector<cv::Point2d> in{cv::Point2d(px(0), px(1))}, out;
+    cv::undistortPoints(in, out, K, D, cv::noArray(), cv::noArray(),
+                        cv::TermCriteria(cv::TermCriteria::COUNT | cv::TermCriteria::EPS, 100, 1e-14));
+    CHECK(std::abs(out[0].x - m(0)) < 1e-9);
+    CHECK(std::abs(out[0].y - m(1)) < 1e-9);
+#endif
+  }
+}
+
+TEST_CASE("estimator: a distorted camera with a Cauchy loss, from no start pose, by the autodiff adapter",
+          "[estimator][autodiff]") {
+  using Term = cp::ReprojectionTerm<cp::RadialTangentialCamera<double>, cp::CauchyLoss>;
+  const cp::PinholeCamera<double> pin(572.4114, 573.57043, 325.2611, 242.04899);
+  cp::RadialTangentialCamera<double>::Coefficients k;
+  k << -0.12, 0.03, 1e-4, -2e-4, 0.0;
+  const cp::RadialTangentialCamera<double> cam(pin, k);
+  auto rng = cp_test::rng_for_test();
+  const cp_test::Scene s = cp_test::random_scene(rng, 9, pin, 0.05, 0.9);
+  std::vector<Term> terms;
+  cp::KeypointPrediction<double> exact, noisy;
+  std::normal_distribution<double> g(0.0, 1.5);
+  for (const auto& z : s.points_obj) {
+    Term t;
+    t.z = z;
+    t.camera = cam;
+    t.loss = cp::CauchyLoss(2.0);
+    terms.push_back(t);
+    const Eigen::Vector2d x = cam(Eigen::Vector3d(s.pose.transform(z)));
+    exact.emplace_back(x, Eigen::Matrix2d(2.25 * Eigen::Matrix2d::Identity()));
+    noisy.emplace_back(Eigen::Vector2d(x + Eigen::Vector2d(g(rng), g(rng))), Eigen::Matrix2d(2.25 * Eigen::Matrix2d::Identity()));
+  }
+  cp::PoseEstimator<cp::TermObjective<Term>, cp::UndistortedEpnpInitializer> est(
+      cp::TermObjective<Term>(terms), cp::UndistortedEpnpInitializer(cam, s.points_obj));
+  const cp::PoseSolution& sol = est.estimate(exact);
+  REQUIRE(sol.ok());
+  CHECK(sol.init_status == cp::PnpStatus::Success);
+  CHECK(cp::rotation_angle(sol.initial_pose.R, s.pose.R) < 1e-8);  // undistorted EPnP is exact too
+  CHECK(cp::rotation_angle(sol.pose().R, s.pose.R) < 1e-10);
+  CHECK((sol.pose().t - s.pose.t).norm() < 1e-10);
+
+  // J against central differences of the estimator itself on the noisy image. The re-solves must
+  // be tighter than the default test (whose remaining gradient is worth ~1e-10 px per term): a
+  // looser solve leaves a pose error proportional to the tolerance, i.e. a constant relative FD error.
+  est.options().refine.gradient_tolerance = 1e-12;
+  est.options().refine.max_iterations = 200;
+  const cp::PoseSolution& n0 = est.estimate(noisy);
+  REQUIRE(n0.ok());
+  const cp::Pose<double> hat = n0.pose();
+  const Eigen::MatrixXd J = n0.J_pose_keypoints();
+  const double h = 1e-3;  // px: truncation O(h^2) ~1e-8 relative, solver floor ~1e-12 / h
+  double worst = 0.0;
+  for (std::size_t j = 0; j < 2 * noisy.size(); ++j) {
+    cp::KeypointPrediction<double> plus = noisy, minus = noisy;
+    Eigen::Vector2d d = Eigen::Vector2d::Zero();
+    d(static_cast<Eigen::Index>(j % 2)) = h;
+    plus[j / 2] = cp::KeypointGaussian<double>(plus[j / 2].mean() + d, plus[j / 2].cov());
+    minus[j / 2] = cp::KeypointGaussian<double>(minus[j / 2].mean() - d, minus[j / 2].cov());
+    const cp::Pose<double> pp = est.estimate(plus, &hat).pose();
+    REQUIRE(est.solution().ok());
+    const cp::Pose<double> pm = est.estimate(minus, &hat).pose();
+    REQUIRE(est.solution().ok());
+    const cp::Vector6d fd = (cp::tangent_difference(pp, hat) - cp::tangent_difference(pm, hat)) / (2 * h);
+    worst = std::max(worst, (fd - J.col(static_cast<Eigen::Index>(j))).cwiseAbs().maxCoeff() /
+                                std::max(1e-6, J.col(static_cast<Eigen::Index>(j)).cwiseAbs().maxCoeff()));
+  }
+  CHECK(worst < 1e-5);
+}
