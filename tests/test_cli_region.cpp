@@ -2,6 +2,9 @@
 // checked end to end by central differences through the tool, and the error contract.
 #include <cmath>
 #include <fstream>
+
+#include <Eigen/Core>
+#include <Eigen/LU>
 #include <nlohmann/json.hpp>
 
 #include "cli_util.hpp"
@@ -63,6 +66,13 @@ std::string write_temp(const std::string& name, const std::string& text) {
   const std::string path = "/tmp/cp_test_" + name + "_" + std::to_string(cp_test::seed_from_test_name() % 100000) + ".json";
   std::ofstream(path) << text;
   return path;
+}
+
+Eigen::MatrixXd json_matrix(const json& m) {
+  Eigen::MatrixXd M(m.size(), m.at(0).size());
+  for (std::size_t r = 0; r < m.size(); ++r)
+    for (std::size_t c = 0; c < m[r].size(); ++c) M(r, c) = m[r][c].get<double>();
+  return M;
 }
 
 Eigen::VectorXd pose_vector(const json& out) {
@@ -134,8 +144,44 @@ TEST_CASE("region with predictions: --quantile, --calibration, linearized, pose-
   const auto lin = run_cli("region --quantile 3.0 --region linearized", in.dump());
   REQUIRE(lin.exit_code == 0);
   const json l = json::parse(lin.out);
-  // The linearized outer ellipsoid holds the image of every keypoint region: never smaller than unit here.
-  REQUIRE(l["rotation_region"]["volume_deg3"].get<double>() > u["rotation_region"]["volume_deg3"].get<double>());
+  // Recomputed from the printed Jacobian and the input covariances: the Mahalanobis keypoint region
+  // at q is {x : |x - mu|_Sigma <= q}, shape S_n = q^2 Sigma_n. First that reading is confirmed on
+  // the unit rule (pose_covariance = J blockdiag(S_n) J^T), then the linearized ellipsoid must
+  // contain the Minkowski sum of the J_bn S_n J_bn^T in every sampled direction u, exactly by
+  // support functions: sum_n sqrt(u^T Q_n u) <= sqrt(c u^T Q u), and nearly touch it (> 0.8).
+  {
+    const Eigen::MatrixXd J = json_matrix(l["jacobian"]);
+    const std::size_t N = in["predictions"].size();
+    REQUIRE(J.rows() == 6);
+    REQUIRE(J.cols() == static_cast<Eigen::Index>(2 * N));
+    REQUIRE(cp_test::near(J, json_matrix(u["jacobian"]), 1e-12));
+    std::vector<Eigen::Matrix2d> S(N);
+    Eigen::MatrixXd Sigma = Eigen::MatrixXd::Zero(6, 6);
+    for (std::size_t n = 0; n < N; ++n) {
+      S[n] = 9.0 * json_matrix(in["predictions"][n]["cov"]);
+      Sigma += J.middleCols(2 * n, 2) * S[n] * J.middleCols(2 * n, 2).transpose();
+    }
+    REQUIRE(cp_test::near(Sigma, json_matrix(u["pose_covariance"]), 1e-9));
+    auto urng = cp_test::rng_for_test("directions");
+    std::normal_distribution<double> g(0.0, 1.0);
+    for (int block = 0; block < 2; ++block) {
+      const json& e = l[block == 0 ? "rotation_region" : "translation_region"];
+      const Eigen::MatrixXd Q = e["scale"].get<double>() * json_matrix(e["shape"]);
+      double worst = 0.0;
+      for (int d = 0; d < 2000; ++d) {
+        const Eigen::Vector3d v(g(urng), g(urng), g(urng));
+        double h_sum = 0.0;
+        for (std::size_t n = 0; n < N; ++n) {
+          const Eigen::Matrix<double, 3, 2> Jb = J.block(3 * block, 2 * n, 3, 2);
+          h_sum += std::sqrt(v.dot(Jb * S[n] * Jb.transpose() * v));
+        }
+        worst = std::max(worst, h_sum / std::sqrt(v.dot(Q * v)));
+      }
+      CAPTURE(block, worst);
+      CHECK(worst <= 1.0 + 1e-6);  // the printed numbers carry ~1e-15 relative, the JSON round trip more
+      CHECK(worst > 0.8);
+    }
+  }
   // Sigma_x scales with q^2, so the unit-rule volume scales with q^3.
   const json u2 = json::parse(run_cli("region --quantile 6.0", in.dump()).out);
   REQUIRE(u2["translation_region"]["volume_m3"].get<double>() ==
@@ -194,6 +240,84 @@ TEST_CASE("calibrate-pose writes the file that region --region pose-conformal re
   const json sj = json::parse(run_cli("calibrate-pose --epsilon 0.2 --quantile 3", small.dump()).out);
   REQUIRE(sj["finite"] == false);
   REQUIRE(sj["rotation_scale"].is_null());
+}
+
+TEST_CASE("calibrate-pose writes the joint scales that region --region joint and joint-product read", "[cli][joint]") {
+  auto rng = cp_test::rng_for_test();
+  const SyntheticObject obj(rng);
+  json cal = obj.base();
+  cal["instances"] = json::array();
+  for (int i = 0; i < 60; ++i) {
+    json pose_gt;
+    const json preds = obj.observe(rng, &pose_gt);
+    cal["instances"].push_back({{"predictions", preds}, {"pose_gt", pose_gt}});
+  }
+  const auto c = run_cli("calibrate-pose --epsilon 0.2 --quantile 3", cal.dump());
+  INFO(c.err);
+  REQUIRE(c.exit_code == 0);
+  const json cj = json::parse(c.out);
+  REQUIRE(cj["joint_scale"].get<double>() > 0.0);
+  REQUIRE(cj["joint_block_weights"].size() == 2);
+  REQUIRE(cj["joint_product_scales"].size() == 2);
+  const double jc = cj["joint_scale"].get<double>();
+  const double wR = cj["joint_block_weights"][0].get<double>(), wt = cj["joint_block_weights"][1].get<double>();
+  const std::string file = write_temp("jointcal", c.out);
+
+  json in = obj.base();
+  in["predictions"] = obj.observe(rng);
+  const auto jr = run_cli("region --quantile 3 --region joint --pose-calibration " + file, in.dump());
+  INFO(jr.err);
+  REQUIRE(jr.exit_code == 0);
+  const json j = json::parse(jr.out);
+  REQUIRE(j.contains("joint_region"));
+  const json& e = j["joint_region"];
+  REQUIRE(e["center"].size() == 6);
+  REQUIRE(e["shape"].size() == 6);
+  REQUIRE(e["scale"].get<double>() == jc);
+  Eigen::Matrix<double, 6, 6> S;
+  for (int r = 0; r < 6; ++r)
+    for (int k = 0; k < 6; ++k) S(r, k) = e["shape"][r][k].get<double>();
+  const double pi = 3.14159265358979323846;
+  REQUIRE(e["volume_deg3_m3"].get<double>() == Approx(pi * pi * pi / 6.0 * jc * jc * jc * std::sqrt(S.determinant())).epsilon(1e-6));
+  for (int k = 0; k < 3; ++k) {
+    REQUIRE(e["center"][k].get<double>() == j["rotation_region"]["center"][k].get<double>());
+    REQUIRE(e["center"][3 + k].get<double>() == j["translation_region"]["center"][k].get<double>());
+  }
+  // the blocks are the 6-D region's shadows: block shape of pose_covariance, scale c w_b
+  REQUIRE(j["rotation_region"]["scale"].get<double>() == Approx(jc * wR));
+  REQUIRE(j["translation_region"]["scale"].get<double>() == Approx(jc * wt));
+  REQUIRE(S(0, 0) == Approx(wR * j["pose_covariance"][0][0].get<double>()));
+  REQUIRE(S(5, 5) == Approx(wt * j["pose_covariance"][5][5].get<double>()));
+
+  const auto pr = run_cli("region --quantile 3 --region joint-product --pose-calibration " + file, in.dump());
+  INFO(pr.err);
+  REQUIRE(pr.exit_code == 0);
+  const json p = json::parse(pr.out);
+  REQUIRE_FALSE(p.contains("joint_region"));
+  REQUIRE(p["rotation_region"]["scale"] == cj["joint_product_scales"][0]);
+  REQUIRE(p["translation_region"]["scale"] == cj["joint_product_scales"][1]);
+
+  require_cli_error(run_cli("region --quantile 3 --region joint", in.dump()), "--pose-calibration");
+  require_cli_error(run_cli("region --quantile 3 --rotation euler-zyx --region joint --pose-calibration " + file, in.dump()),
+                    "calibrated for --rotation");
+  json old = cj;
+  old.erase("joint_scale");
+  require_cli_error(run_cli("region --quantile 3 --region joint --pose-calibration " + write_temp("oldcal", old.dump()), in.dump()),
+                    "joint_scale: missing");
+  // too few instances: null joint scales, unbounded regions reported with null scales, never NaN
+  json small = cal;
+  small["instances"] = json(cal["instances"].begin(), cal["instances"].begin() + 3);
+  const auto sc = run_cli("calibrate-pose --epsilon 0.2 --quantile 3", small.dump());
+  const json sj = json::parse(sc.out);
+  REQUIRE(sj["joint_scale"].is_null());
+  REQUIRE(sj["joint_product_scales"][0].is_null());
+  const auto ur = run_cli("region --quantile 3 --region joint --pose-calibration " + write_temp("smallcal", sc.out), in.dump());
+  INFO(ur.err);
+  REQUIRE(ur.exit_code == 0);
+  const json u = json::parse(ur.out);
+  REQUIRE(u["joint_region"]["scale"].is_null());
+  REQUIRE(u["joint_region"]["volume_deg3_m3"].is_null());
+  REQUIRE(u["rotation_region"]["scale"].is_null());
 }
 
 TEST_CASE("region and calibrate-pose: bad input exits 2 naming the field", "[cli][errors]") {

@@ -100,25 +100,61 @@ TEST_CASE("sample: output fields, reproducible, equal to the library's RANSAG", 
   REQUIRE(def["trials"] == 5000);
 }
 
-TEST_CASE("sample: no valid sample gives nulls, few samples give null volumes", "[cli][sample]") {
+TEST_CASE("sample: no valid sample exits 2, few samples give null volumes", "[cli][sample]") {
   auto rng = cp_test::rng_for_test();
   json in = balls_input(rng);
   // Move one ball far from where the others put it: no pose satisfies all regions.
   in["keypoint_balls"][0]["center_px"][0] = in["keypoint_balls"][0]["center_px"][0].get<double>() + 300.0;
   const auto r = run_cli("sample --trials 300", in.dump());
-  INFO(r.err);
-  REQUIRE(r.exit_code == 0);
-  const json out = json::parse(r.out);
-  REQUIRE(out["valid"] == 0);
-  REQUIRE(out["average_pose"].is_null());
-  REQUIRE(out["rotation_hull_volume_deg3"].is_null());
-  REQUIRE(out["translation_hull_volume_m3"].is_null());
-  // A single trial keeps at most 4 poses; with tight consistent balls it keeps 1..4, volumes null
-  // unless 4 were kept.
-  const json one = json::parse(run_cli("sample --trials 1 --seed 3", balls_input(rng, 20.0).dump()).out);
-  REQUIRE(one["trials"] == 1);
-  REQUIRE(one["valid"].get<int>() <= 4);
-  if (one["valid"].get<int>() < 4) REQUIRE(one["rotation_hull_volume_deg3"].is_null());
+  require_cli_error(r, "sample: RANSAG: no valid sample: no P3P solution of 300 trials lies in all keypoint regions");
+  REQUIRE(r.err.find("degenerate") == std::string::npos);  // P3P had solutions: the regions are to blame
+  // A single trial keeps at most 4 poses (none: exit 2 as above); fewer than 4 give null volumes.
+  // Seeds until one keeps 1..3 poses.
+  const json wide = balls_input(rng, 20.0);
+  bool few_seen = false;
+  for (int seed = 0; seed < 64 && !few_seen; ++seed) {
+    const auto one_run = run_cli("sample --trials 1 --seed " + std::to_string(seed), wide.dump());
+    INFO("seed " << seed << ": " << one_run.err);
+    if (one_run.exit_code != 0) {
+      require_cli_error(one_run, "sample: RANSAG: no valid sample: no P3P solution of 1 trials");
+      continue;
+    }
+    const json one = json::parse(one_run.out);
+    REQUIRE(one["trials"] == 1);
+    REQUIRE(one["valid"].get<int>() >= 1);
+    REQUIRE(one["valid"].get<int>() <= 4);
+    REQUIRE(one["average_pose"].is_object());
+    if (one["valid"].get<int>() < 4) {
+      REQUIRE(one["rotation_hull_volume_deg3"].is_null());
+      REQUIRE(one["translation_hull_volume_m3"].is_null());
+      few_seen = true;
+    }
+  }
+  REQUIRE(few_seen);
+}
+
+TEST_CASE("sample: coincident or collinear object points exit 2 as region does", "[cli][sample]") {
+  auto rng = cp_test::rng_for_test();
+  const json good = balls_input(rng);
+  const std::size_t n = good["keypoints_3d_m"].size();
+  json same = good, line = good;
+  for (std::size_t i = 0; i < n; ++i) {
+    same["keypoints_3d_m"][i] = {0.01, -0.02, 0.03};
+    const double s = 0.02 * static_cast<double>(i) - 0.05;
+    line["keypoints_3d_m"][i] = {s, 0.5 * s + 0.01, -0.25 * s};
+  }
+  for (const json* in : {&same, &line}) {
+    const bool coincident = in == &same;
+    INFO((coincident ? "coincident" : "collinear"));
+    // region: the pipeline's EPnP initialisation refuses the geometry.
+    const auto reg = run_cli("region", in->dump());
+    require_cli_error(reg, "pose region: EPnP: degenerate geometry");
+    // sample: the same form (what: algorithm: status: reason) and the same diagnosis.
+    const auto r = run_cli("sample --trials 200", in->dump());
+    require_cli_error(r, "conformal-pose: error: sample: RANSAG: no valid sample: ");
+    REQUIRE(r.err.find("degenerate geometry") != std::string::npos);
+    REQUIRE(r.err.rfind("conformal-pose: error: ", 0) == 0);
+  }
 }
 
 TEST_CASE("sample: bad input exits 2 with one line naming the field", "[cli][sample]") {

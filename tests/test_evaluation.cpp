@@ -235,9 +235,9 @@ TEST_CASE("results.json has exactly the documented keys", "[evaluation][json]") 
   CHECK(j["epsilon"] == 0.1);
   CHECK(j["seed"] == splits.front().seed);
   CHECK(j["simulated_detector"] == true);
-  CHECK(keys(j["methods"]) == std::vector<std::string>{"paper-unit", "ours-linearized", "ours-pose-conformal",
-                                                        "ransag-5000", "monte-carlo-1000"});
-  const std::vector<std::string> M{"acc", "eta_R", "eta_R_tangent", "eta_kpt", "eta_t", "instances", "mean_radius_px",
+  CHECK(keys(j["methods"]) == std::vector<std::string>{"paper-unit", "ours-linearized", "ours-pose-conformal", "ours-joint",
+                                                        "ours-joint-product", "ransag-5000", "monte-carlo-1000"});
+  const std::vector<std::string> M{"acc", "eta_R", "eta_R_tangent", "eta_kpt", "eta_pose", "eta_t", "instances", "mean_radius_px",
                                    "out_R", "out_t", "us_per_instance", "V_R_1e3deg3", "V_t_1e-3m3"};
   const auto sorted_keys = [&](const cp_eval::ojson& o) {
     auto k = keys(o);
@@ -255,7 +255,7 @@ TEST_CASE("results.json has exactly the documented keys", "[evaluation][json]") 
       INFO(obj);
       CHECK(sorted_keys(s) == M_sorted);
       CHECK(s["instances"] == 6);
-      for (const char* share : {"acc", "eta_kpt", "eta_R", "eta_t", "eta_R_tangent"}) {
+      for (const char* share : {"acc", "eta_kpt", "eta_R", "eta_t", "eta_R_tangent", "eta_pose"}) {
         REQUIRE(s[share].is_number());
         CHECK(s[share].get<double>() >= 0.0);
         CHECK(s[share].get<double>() <= 1.0);
@@ -274,6 +274,12 @@ TEST_CASE("results.json has exactly the documented keys", "[evaluation][json]") 
     CHECK(r.summary(s, Method::OursLinearized).mean_radius_px == r.summary(s, Method::OursPoseConformal).mean_radius_px);
     CHECK(r.summary(s, Method::Ransag).eta_kpt == r.summary(s, Method::PaperUnit).eta_kpt);
     CHECK(r.summary(s, Method::Ransag).mean_radius_px == r.summary(s, Method::PaperUnit).mean_radius_px);
+    // The whole pose needs both blocks: eta_pose <= min(eta_R tangent, eta_t) for the product-form rules.
+    for (Method m : {Method::PaperUnit, Method::OursPoseConformal, Method::OursJointProduct}) {
+      CHECK(r.summary(s, m).eta_pose <= r.summary(s, m).eta_R_tangent);
+      CHECK(r.summary(s, m).eta_pose <= r.summary(s, m).eta_t);
+    }
+    CHECK(r.summary(s, Method::OursJoint).eta_kpt == r.summary(s, Method::OursPoseConformal).eta_kpt);
   }
 }
 
@@ -338,6 +344,11 @@ TEST_CASE("coverage sweep: eps 0.05 .. 0.5, coverage falls with eps", "[evaluati
   const std::string s = cp_eval::svg::coverage_vs_epsilon(pts, "lmo", splits.front().seed);
   CHECK(s.find("</svg>") != std::string::npos);
   CHECK(s.find("pose-conformal eta_R") != std::string::npos);
+  CHECK(s.find("joint eta_pose") != std::string::npos);
+  for (const auto& p : pts) {
+    CHECK(p.joint.eta_pose >= 0.0);
+    CHECK(p.joint.eta_pose <= 1.0);
+  }
 }
 
 TEST_CASE("write_files_atomically: all files or none", "[evaluation][report]") {

@@ -43,6 +43,34 @@ std::vector<cp_eval::Method> methods_option(const Args& a) {
   return out;
 }
 
+/// `--out DIR` and the missing directories above it, created now and removed again (when still
+/// empty) unless keep() is called: a failed evaluate leaves no new directory behind either.
+class CreatedDirectories {
+ public:
+  CreatedDirectories() = default;
+  CreatedDirectories(const CreatedDirectories&) = delete;
+  CreatedDirectories& operator=(const CreatedDirectories&) = delete;
+  ~CreatedDirectories() {
+    std::error_code ec;
+    for (const auto& d : made_) std::filesystem::remove(d, ec);  // deepest first; only if empty
+  }
+  void create(const std::filesystem::path& dir) {
+    std::error_code ec;
+    for (std::filesystem::path p = dir; !p.empty(); p = p.parent_path()) {
+      if (std::filesystem::symlink_status(p, ec).type() != std::filesystem::file_type::not_found) break;
+      made_.push_back(p);
+      if (p == p.parent_path()) break;
+    }
+    std::filesystem::create_directories(dir, ec);
+    if (ec || !std::filesystem::is_directory(dir))
+      throw CliError("--out: cannot create directory '" + dir.string() + "'" + (ec ? ": " + ec.message() : ""));
+  }
+  void keep() { made_.clear(); }
+
+ private:
+  std::vector<std::filesystem::path> made_;  // deepest first
+};
+
 }  // namespace
 
 int run_evaluate(int argc, char** argv) {
@@ -69,13 +97,21 @@ int run_evaluate(int argc, char** argv) {
   opt.progress = [](const std::string& line) { std::cerr << line << std::endl; };
 
   std::filesystem::path out_dir;
+  std::vector<std::filesystem::path> out_files;
+  CreatedDirectories created;
   if (args.has("out")) {
     out_dir = args.get("out", "");
     if (out_dir.empty()) throw CliError("--out: empty directory name");
-    std::error_code ec;
-    std::filesystem::create_directories(out_dir, ec);
-    if (ec || !std::filesystem::is_directory(out_dir))
-      throw CliError("--out: cannot create directory '" + out_dir.string() + "'" + (ec ? ": " + ec.message() : ""));
+    created.create(out_dir);
+    for (const char* name : {"results.json", "cdf_V_R.svg", "box_V_t.svg", "coverage_vs_eps.svg"})
+      out_files.push_back(out_dir / name);
+    // Fail before the computation when a destination cannot take a file (e.g. a directory named like
+    // one of them); write_files_atomically checks again when it writes.
+    try {
+      cp_eval::check_destinations(out_files);
+    } catch (const std::exception& e) {
+      throw CliError("--out: " + std::string(e.what()));
+    }
   }
 
   const auto t0 = std::chrono::steady_clock::now();
@@ -93,14 +129,15 @@ int run_evaluate(int argc, char** argv) {
     const std::vector<cp_eval::CoveragePoint> sweep = cp_eval::coverage_sweep(dataset, splits, opt);
     try {
       cp_eval::write_files_atomically({
-          {out_dir / "results.json", cp_eval::results_json(result).dump(2) + "\n"},
-          {out_dir / "cdf_V_R.svg", cp_eval::svg::cdf_rotation_volume(result)},
-          {out_dir / "box_V_t.svg", cp_eval::svg::box_translation_volume(result)},
-          {out_dir / "coverage_vs_eps.svg", cp_eval::svg::coverage_vs_epsilon(sweep, dataset, opt.seed)},
+          {out_files[0], cp_eval::results_json(result).dump(2) + "\n"},
+          {out_files[1], cp_eval::svg::cdf_rotation_volume(result)},
+          {out_files[2], cp_eval::svg::box_translation_volume(result)},
+          {out_files[3], cp_eval::svg::coverage_vs_epsilon(sweep, dataset, opt.seed)},
       });
     } catch (const std::exception& e) {
       throw CliError("--out: " + std::string(e.what()));
     }
+    created.keep();
   }
   const double total = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   std::cout << cp_eval::markdown_report(result);

@@ -1,5 +1,8 @@
 // conformal-pose sample: the RANSAG baseline (Yang & Pavone 2023) on keypoint balls, with the convex
 // hulls of its samples in Euler ZYX (deg^3) and translation (m^3), as the paper measured them.
+// A RANSAG status other than success is an error (exit 2, one line), as a failed pipeline is for
+// `region`: no valid sample, e.g. for coincident or collinear object points, where P3P never has a
+// solution, or for regions that no pose satisfies. Fewer than 4 valid samples: null hull volumes.
 #include <chrono>
 #include <iostream>
 #include <string>
@@ -42,19 +45,24 @@ int run_sample(int argc, char** argv) {
   const conformal_pose::RansagRegion region = conformal_pose::ransag_region(r);
   const auto t1 = std::chrono::steady_clock::now();
 
+  // A non-ok status is an error for the tool, in the form `region` uses for its pipeline
+  // ("pose region: EPnP: degenerate geometry"): what, the algorithm, its status, its reason.
+  if (!r.ok()) {
+    std::string reason = r.message;
+    if (r.status == conformal_pose::RansagStatus::NoValidSample && r.p3p_solutions == 0)
+      reason += " (no trial had a P3P solution at all: degenerate geometry, e.g. coincident or collinear object points)";
+    throw CliError("sample: RANSAG: " + std::string(conformal_pose::to_string(r.status)) +
+                   (reason.empty() ? std::string() : ": " + reason));
+  }
+  if (!r.average.R.allFinite() || !r.average.t.allFinite()) throw CliError("average_pose: result is not finite");
+
   ojson out;
   out["trials"] = r.trials;
   out["valid"] = r.valid;
-  if (r.ok()) {
-    ojson pose;
-    pose["R"] = to_json(r.average.R);
-    pose["t_m"] = to_json(r.average.t);
-    if (!conformal_pose::detail::all_finite(r.average.R) || !conformal_pose::detail::all_finite(r.average.t))
-      throw CliError("average_pose: result is not finite");
-    out["average_pose"] = pose;
-  } else {
-    out["average_pose"] = nullptr;
-  }
+  ojson pose;
+  pose["R"] = to_json(r.average.R);
+  pose["t_m"] = to_json(r.average.t);
+  out["average_pose"] = pose;
   const auto vr = region.rotation_volume_deg3();
   const auto vt = region.translation_volume_m3();
   out["rotation_hull_volume_deg3"] = vr ? ojson(finite_out(*vr, "rotation_hull_volume_deg3")) : ojson(nullptr);

@@ -2,17 +2,27 @@
 /// The evaluation's outputs: Markdown tables, results.json (design.md 4) and an all-or-nothing file writer.
 #pragma once
 
+#include <cerrno>
 #include <cmath>
+#include <csignal>
 #include <cstdio>
+#include <cstdlib>
+#include <cstring>
 #include <filesystem>
-#include <fstream>
 #include <optional>
+#include <random>
 #include <sstream>
 #include <stdexcept>
 #include <string>
 #include <system_error>
 #include <utility>
 #include <vector>
+
+#if defined(__unix__) || defined(__APPLE__)
+#include <pthread.h>
+#include <signal.h>
+#include <unistd.h>
+#endif
 
 #include <nlohmann/json.hpp>
 
@@ -34,6 +44,7 @@ inline ojson summary_json(const cp::MethodSummary& s) {
   m["eta_R"] = s.eta_R;
   m["eta_t"] = s.eta_t;
   m["eta_R_tangent"] = s.eta_R_tangent;
+  m["eta_pose"] = s.eta_pose;
   m["V_R_1e3deg3"] = s.V_R_1e3deg3 ? finite_or_null(*s.V_R_1e3deg3) : ojson(nullptr);
   m["V_t_1e-3m3"] = s.V_t_1em3m3 ? finite_or_null(*s.V_t_1em3m3) : ojson(nullptr);
   m["out_R"] = s.out_R;
@@ -82,15 +93,16 @@ inline std::string pct(double share) { return fixed(100.0 * share, 2); }
 
 inline std::string header(const std::string& first) {
   return "| " + first +
-         " | Acc % | eta_kpt % | radius px | eta_R % | eta_t % | eta_R tangent % | V_R 1e3 deg^3 | Out_R | "
+         " | Acc % | eta_kpt % | radius px | eta_R % | eta_t % | eta_R tangent % | eta_pose % | V_R 1e3 deg^3 | Out_R | "
          "V_t 1e-3 m^3 | Out_t | N | us/inst |\n"
-         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n";
+         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n";
 }
 
 inline std::string row(const std::string& label, const cp::MethodSummary& s) {
   std::ostringstream o;
   o << "| " << label << " | " << pct(s.acc) << " | " << pct(s.eta_kpt) << " | " << fixed(s.mean_radius_px, 2) << " | "
-    << pct(s.eta_R) << " | " << pct(s.eta_t) << " | " << pct(s.eta_R_tangent) << " | " << sig(s.V_R_1e3deg3) << " | "
+    << pct(s.eta_R) << " | " << pct(s.eta_t) << " | " << pct(s.eta_R_tangent) << " | " << pct(s.eta_pose) << " | "
+    << sig(s.V_R_1e3deg3) << " | "
     << s.out_R << " | " << sig(s.V_t_1em3m3) << " | " << s.out_t << " | " << s.instances << " | "
     << fixed(s.us_per_instance, 1) << " |\n";
   return o.str();
@@ -115,7 +127,8 @@ inline std::string markdown_report(const EvaluationResult& r) {
     << r.splits.size() << (r.dataset == "lmo" ? " objects" : " folds") << ", " << cal << " calibration and " << test
     << " test images in total; every method on the same test instances. Mean row = unweighted mean over "
     << (r.dataset == "lmo" ? "objects" : "folds") << " (Out and N: sums). eta_R: Euler ZYX (the paper's); "
-    << "eta_R tangent: Log(R_gt R_hat^T) chart. A region over tau (90^3 deg^3, 1 m^3) is Out: not covering, not in V.\n\n"
+    << "eta_R tangent: Log(R_gt R_hat^T) chart; eta_pose: rotation (tangent) AND translation covered (the 6-D "
+    << "ellipsoid for ours-joint). A region over tau (90^3 deg^3, 1 m^3) is Out: not covering, not in V.\n\n"
     << "Simulated detector (DetectorModel):\n\n```\n"
     << r.detector.describe() << "```\n\n";
   o << "### Mean over " << (r.dataset == "lmo" ? "objects" : "folds") << "\n\n" << detail::header("method");
@@ -145,30 +158,252 @@ inline std::string markdown_report(const EvaluationResult& r) {
   return o.str();
 }
 
-/// Writes every (path, content) to a temporary sibling first and renames them only when all were
-/// written: a failure leaves no half-written output (at worst some complete older files).
-inline void write_files_atomically(const std::vector<std::pair<std::filesystem::path, std::string>>& files) {
-  std::vector<std::filesystem::path> temps;
-  const auto cleanup = [&] {
+/// @name All-or-nothing output files
+///
+/// `write_files_atomically(files)` either puts every (path, content) in place or leaves the
+/// destinations exactly as they were (byte for byte, old files restored), with no temporary or
+/// backup left behind, and then throws std::runtime_error naming the failure:
+///
+///  1. Check: the destinations are distinct, each parent is an existing directory and each
+///     destination is absent or a regular file (a directory, a symbolic link, a FIFO... in its place
+///     is an error before anything is written). Fresh sibling names `<name>.tmp-<token>` and
+///     `<name>.bak-<token>`, which no file has, are chosen for the whole batch.
+///  2. Write every content to its temporary (exclusive create, flushed and fsync'ed).
+///  3. Commit, file by file: back the old file up as a hard link `<name>.bak-<token>` (where the file
+///     system has no hard links: renamed there), then rename the temporary over the destination. A
+///     rename replaces atomically, so with hard links a reader always sees either the old or the new
+///     file under each name.
+///  4. Success: remove the backups. Failure at any step: undo the commit in reverse (rename each
+///     backup back over its destination, remove destinations that did not exist before), then remove
+///     every temporary and backup.
+///
+/// While it runs, SIGINT, SIGTERM, SIGHUP and SIGQUIT are blocked (POSIX), so that Ctrl-C cannot stop
+/// it between two renames; a signal that arrives is delivered when it returns or throws, i.e. after
+/// the commit or the rollback.
+///
+/// What is still not covered, honestly:
+///  - a crash of the process (SIGKILL, abort, power loss) in step 3: a prefix of the files is new,
+///    the rest old, and the `.tmp-`/`.bak-` names left in the directory tell which (each `.bak-` holds
+///    an old file). The temporaries are fsync'ed, so a new file is never truncated; the directory is
+///    not, so after a power loss some renames may be lost.
+///  - a rollback step that itself fails (the directory made read-only meanwhile, an I/O error): the
+///    error message then says which file could not be restored and which backup still holds its old
+///    content, and that backup is kept.
+///  - after a successful commit, a backup that cannot be removed stays (the new files are in place).
+///  - another process writing the same directory at the same time: there is no lock.
+///
+/// Test hook (not for users): the environment variable `CONFORMAL_POSE_TEST_FAIL_WRITE_STEP=K`,
+/// read by this writer only, forces a failure at its K-th step, counting from 1: the temporary writes
+/// of step 2 (one per file, in order; the forced failure comes after half the content was written),
+/// then in step 3 for each file in order its backup (only where an old file exists) and its final
+/// rename. With n files of which b exist, there are 2n + b steps; K = 0, K > 2n + b or a value that is
+/// not a decimal integer forces nothing. tests/test_cli_evaluate.cpp fails every step in turn.
+/// @{
+
+/// Throws std::runtime_error unless every path can take a new file (step 1 above).
+inline void check_destinations(const std::vector<std::filesystem::path>& paths) {
+  namespace fs = std::filesystem;
+  std::vector<fs::path> seen;
+  for (const fs::path& p : paths) {
+    if (p.filename().empty()) throw std::runtime_error("'" + p.string() + "' does not name a file");
     std::error_code ec;
-    for (const auto& t : temps) std::filesystem::remove(t, ec);
-  };
-  try {
-    for (const auto& f : files) {
-      std::filesystem::path tmp = f.first;
-      tmp += ".tmp";
-      temps.push_back(tmp);
-      std::ofstream os(tmp, std::ios::binary | std::ios::trunc);
-      if (!os) throw std::runtime_error("cannot write '" + tmp.string() + "'");
-      os << f.second;
-      os.close();
-      if (!os) throw std::runtime_error("cannot write '" + tmp.string() + "'");
-    }
-    for (std::size_t i = 0; i < files.size(); ++i) std::filesystem::rename(temps[i], files[i].first);
-  } catch (...) {
-    cleanup();
-    throw;
+    fs::path key = fs::absolute(p, ec).lexically_normal();
+    if (ec) key = p.lexically_normal();
+    for (const fs::path& q : seen)
+      if (q == key) throw std::runtime_error("'" + p.string() + "' is given twice");
+    seen.push_back(key);
+    const fs::path dir = p.has_parent_path() ? p.parent_path() : fs::path(".");
+    if (!fs::is_directory(dir, ec)) throw std::runtime_error("'" + dir.string() + "' is not a directory");
+    const fs::file_status st = fs::symlink_status(p, ec);
+    if (ec && st.type() != fs::file_type::not_found)
+      throw std::runtime_error("cannot inspect '" + p.string() + "': " + ec.message());
+    if (st.type() != fs::file_type::not_found && st.type() != fs::file_type::regular)
+      throw std::runtime_error("'" + p.string() + "' exists and is not a regular file (" +
+                               (st.type() == fs::file_type::directory ? "a directory"
+                                : st.type() == fs::file_type::symlink ? "a symbolic link"
+                                                                      : "a special file") +
+                               "); nothing was written");
   }
 }
+
+namespace detail {
+
+/// The test hook's step counter (see above).
+class WriteSteps {
+ public:
+  WriteSteps() {
+    const char* v = std::getenv("CONFORMAL_POSE_TEST_FAIL_WRITE_STEP");
+    if (!v || !*v) return;
+    unsigned long long k = 0;
+    for (const char* c = v; *c; ++c) {
+      if (*c < '0' || *c > '9' || k > 1000000000ull) return;
+      k = 10 * k + static_cast<unsigned long long>(*c - '0');
+    }
+    fail_at_ = k;
+  }
+  /// Counts one step; true when the hook asks this one to fail.
+  bool next() { return ++done_ == fail_at_; }
+  std::string injected(const std::string& what) const {
+    return what + ": failure injected at write step " + std::to_string(done_) +
+           " (test hook CONFORMAL_POSE_TEST_FAIL_WRITE_STEP)";
+  }
+
+ private:
+  unsigned long long fail_at_ = 0, done_ = 0;
+};
+
+/// Blocks the terminating signals a user sends for the lifetime of the object (POSIX; a no-op elsewhere).
+class BlockInterrupts {
+ public:
+#if defined(__unix__) || defined(__APPLE__)
+  BlockInterrupts() {
+    sigset_t s;
+    sigemptyset(&s);
+    for (int sig : {SIGINT, SIGTERM, SIGHUP, SIGQUIT}) sigaddset(&s, sig);
+    active_ = pthread_sigmask(SIG_BLOCK, &s, &old_) == 0;
+  }
+  ~BlockInterrupts() {
+    if (active_) pthread_sigmask(SIG_SETMASK, &old_, nullptr);
+  }
+
+ private:
+  sigset_t old_{};
+  bool active_ = false;
+#endif
+ public:
+  BlockInterrupts(const BlockInterrupts&) = delete;
+  BlockInterrupts& operator=(const BlockInterrupts&) = delete;
+};
+
+/// A suffix that no `<destination>.tmp-X` / `.bak-X` has yet.
+inline std::string unused_token(const std::vector<std::filesystem::path>& dests) {
+  std::random_device rd;
+  for (int attempt = 0; attempt < 64; ++attempt) {
+    char b[32];
+    std::snprintf(b, sizeof b, "%08x%08x", static_cast<unsigned>(rd()), static_cast<unsigned>(rd()));
+    bool free = true;
+    for (const auto& d : dests)
+      for (const char* kind : {".tmp-", ".bak-"}) {
+        std::error_code ec;
+        free = free && std::filesystem::symlink_status(d.string() + kind + b, ec).type() ==
+                           std::filesystem::file_type::not_found;
+      }
+    if (free) return b;
+  }
+  throw std::runtime_error("cannot find an unused temporary file name next to '" + dests.front().string() + "'");
+}
+
+inline std::string errno_text(int e) { return e ? std::string(": ") + std::strerror(e) : std::string(); }
+
+/// Creates `path` (it must not exist), writes `content`, flushes it to disk. `created` turns true as
+/// soon as the file exists, so that the caller removes it whatever happens next.
+inline void write_new_file(const std::filesystem::path& path, const std::string& content, bool& created,
+                           WriteSteps& steps) {
+  const std::string what = "cannot write '" + path.string() + "'";
+  errno = 0;
+  std::FILE* f = std::fopen(path.string().c_str(), "wbx");  // C11 "x": exclusive create, never an existing file
+  if (!f) throw std::runtime_error(what + errno_text(errno));
+  created = true;
+  const bool inject = steps.next();
+  const std::size_t n = inject ? content.size() / 2 : content.size();
+  errno = 0;
+  bool ok = std::fwrite(content.data(), 1, n, f) == n && std::fflush(f) == 0;
+#if defined(__unix__) || defined(__APPLE__)
+  ok = ok && ::fsync(::fileno(f)) == 0;
+#endif
+  const int e = errno;
+  ok = std::fclose(f) == 0 && ok;
+  if (inject) throw std::runtime_error(steps.injected(what));
+  if (!ok) throw std::runtime_error(what + errno_text(e));
+}
+
+}  // namespace detail
+
+/// Writes every (path, content) all or nothing (see above); throws std::runtime_error on failure,
+/// with the destinations as they were before the call.
+inline void write_files_atomically(const std::vector<std::pair<std::filesystem::path, std::string>>& files) {
+  namespace fs = std::filesystem;
+  if (files.empty()) return;
+  std::vector<fs::path> dests;
+  for (const auto& f : files) dests.push_back(f.first);
+  check_destinations(dests);
+
+  struct Entry {
+    fs::path dest, tmp, bak;
+    bool had_old = false;     // a regular file was at dest when we started
+    bool tmp_exists = false;  // we created tmp and it is still there
+    bool bak_exists = false;  // we created bak and it is still there
+    bool moved_away = false;  // the backup was a rename: dest is gone until installed or restored
+    bool installed = false;   // tmp was renamed over dest
+  };
+  const detail::BlockInterrupts no_interrupts;
+  detail::WriteSteps steps;
+  const std::string token = detail::unused_token(dests);
+  std::vector<Entry> e(files.size());
+  for (std::size_t i = 0; i < files.size(); ++i) {
+    e[i].dest = dests[i];
+    e[i].tmp = dests[i].string() + ".tmp-" + token;
+    e[i].bak = dests[i].string() + ".bak-" + token;
+    std::error_code ec;
+    e[i].had_old = fs::symlink_status(dests[i], ec).type() == fs::file_type::regular;
+  }
+
+  try {
+    for (std::size_t i = 0; i < files.size(); ++i)
+      detail::write_new_file(e[i].tmp, files[i].second, e[i].tmp_exists, steps);
+    for (Entry& x : e) {
+      if (x.had_old) {
+        if (steps.next()) throw std::runtime_error(steps.injected("cannot back up '" + x.dest.string() + "'"));
+        std::error_code ec;
+        fs::create_hard_link(x.dest, x.bak, ec);
+        if (ec) {  // no hard links here (FAT, some network file systems): move the old file aside instead
+          std::error_code ec2;
+          if (fs::symlink_status(x.bak, ec2).type() != fs::file_type::not_found)
+            throw std::runtime_error("cannot back up '" + x.dest.string() + "': '" + x.bak.string() + "' appeared");
+          fs::rename(x.dest, x.bak, ec2);
+          if (ec2) throw std::runtime_error("cannot back up '" + x.dest.string() + "': " + ec2.message());
+          x.moved_away = true;
+        }
+        x.bak_exists = true;
+      }
+      if (steps.next()) throw std::runtime_error(steps.injected("cannot replace '" + x.dest.string() + "'"));
+      std::error_code ec;
+      fs::rename(x.tmp, x.dest, ec);
+      if (ec) throw std::runtime_error("cannot replace '" + x.dest.string() + "': " + ec.message());
+      x.tmp_exists = false;
+      x.installed = true;
+    }
+  } catch (const std::exception& failure) {
+    // Roll back in reverse; nothing here throws but bad_alloc.
+    std::string unrestored;
+    for (auto it = e.rbegin(); it != e.rend(); ++it) {
+      Entry& x = *it;
+      std::error_code ec;
+      if (x.bak_exists && (x.installed || x.moved_away)) {
+        fs::rename(x.bak, x.dest, ec);  // the old file back under its name (bak and dest are distinct inodes)
+        if (!ec) x.bak_exists = false;
+      } else if (x.installed) {
+        fs::remove(x.dest, ec);  // there was no file before
+      }
+      if (ec && x.bak_exists)
+        unrestored += "; ROLLBACK FAILED: could not restore '" + x.dest.string() + "' (" + ec.message() +
+                      "), its old content is kept in '" + x.bak.string() + "'";
+      else if (ec)
+        unrestored += "; ROLLBACK FAILED: could not remove the new '" + x.dest.string() + "' (" + ec.message() + ")";
+    }
+    for (Entry& x : e) {
+      std::error_code ec;
+      if (x.tmp_exists) fs::remove(x.tmp, ec);
+      if (x.bak_exists && !(x.installed || x.moved_away)) fs::remove(x.bak, ec);  // a hard link: dest still holds it
+    }
+    throw std::runtime_error(failure.what() + (unrestored.empty() ? std::string("; no file was changed") : unrestored));
+  }
+  for (Entry& x : e) {
+    std::error_code ec;
+    if (x.bak_exists) fs::remove(x.bak, ec);  // best effort: the new files are in place either way
+  }
+}
+
+/// @}
 
 }  // namespace cp_eval
