@@ -3,13 +3,14 @@
 // 20 cm cube, anisotropic predicted std ~2 px, actual errors 1.5x, weighted Huber (delta 1.345).
 #include <cmath>
 #include <random>
+#include <string>
 #include <vector>
 
 #include <benchmark/benchmark.h>
 
 #include "conformal_pose/ift/ift.hpp"
-#include "conformal_pose/ift/ift_fast.hpp"
-#include "conformal_pose/ift/local_chart.hpp"
+#include "conformal_pose/ift/ift_dynamic.hpp"
+#include "conformal_pose/rotation/tangent_chart.hpp"
 #include "conformal_pose/pnp/refine.hpp"
 
 namespace cp = conformal_pose;
@@ -50,7 +51,7 @@ BenchScene make_scene(int N) {
   // A "good start" as EPnP would give it: ~0.6 deg and 5 mm off.
   cp::Vector6d dy;
   dy << 0.006, -0.004, 0.008, 0.003, -0.002, 0.004;
-  s.start = cp::chart_retract(s.solution, dy);
+  s.start = cp::tangent_retract(s.solution, dy);
   return s;
 }
 
@@ -62,6 +63,18 @@ const BenchScene& scene(int N) {
   return cache.back().second;
 }
 
+/// The scene, or nullptr after SkipWithError when its refinement failed: every benchmark below is
+/// about the solution (the IFT at it) or a start derived from it, so an unsolved scene would
+/// time the failure path and report it as the operation.
+const BenchScene* solved_scene(benchmark::State& state, int N) {
+  const BenchScene& s = scene(N);
+  if (!s.solved) {
+    state.SkipWithError(("refine_pose failed on the N = " + std::to_string(N) + " scene").c_str());
+    return nullptr;
+  }
+  return &s;
+}
+
 void counters(benchmark::State& state, int N, double successes, double runs) {
   state.counters["N"] = N;
   state.counters["success"] = runs > 0 ? successes / runs : 0.0;
@@ -69,11 +82,13 @@ void counters(benchmark::State& state, int N, double successes, double runs) {
 
 void BM_IFT_Fast(benchmark::State& state) {
   const int N = static_cast<int>(state.range(0));
-  const auto& s = scene(N);
+  const BenchScene* sp = solved_scene(state, N);
+  if (sp == nullptr) return;
+  const auto& s = *sp;
   cp::IftResult out;
   double ok = 0, runs = 0;
   for (auto _ : state) {
-    cp::ift_jacobian_fast(s.terms, s.solution, s.keypoints, out);
+    cp::ift_jacobian_fast(s.terms, s.keypoints, s.solution, out);
     benchmark::DoNotOptimize(out.J_pose_keypoints.data());
     ok += out.ok();
     ++runs;
@@ -83,11 +98,13 @@ void BM_IFT_Fast(benchmark::State& state) {
 
 void BM_IFT_Fast_GaussNewton(benchmark::State& state) {
   const int N = static_cast<int>(state.range(0));
-  const auto& s = scene(N);
+  const BenchScene* sp = solved_scene(state, N);
+  if (sp == nullptr) return;
+  const auto& s = *sp;
   cp::IftResult out;
   double ok = 0, runs = 0;
   for (auto _ : state) {
-    cp::ift_jacobian_fast(s.terms, s.solution, s.keypoints, out, {}, cp::HessianMode::GaussNewton);
+    cp::ift_jacobian_fast(s.terms, s.keypoints, s.solution, out, {}, cp::HessianKind::GaussNewton);
     benchmark::DoNotOptimize(out.J_pose_keypoints.data());
     ok += out.ok();
     ++runs;
@@ -97,11 +114,13 @@ void BM_IFT_Fast_GaussNewton(benchmark::State& state) {
 
 void BM_IFT_Autodiff(benchmark::State& state) {
   const int N = static_cast<int>(state.range(0));
-  const auto& s = scene(N);
+  const BenchScene* sp = solved_scene(state, N);
+  if (sp == nullptr) return;
+  const auto& s = *sp;
   cp::IftResult out;
   double ok = 0, runs = 0;
   for (auto _ : state) {
-    cp::ift_jacobian(s.terms, s.solution, s.keypoints, out);
+    cp::ift_jacobian(s.terms, s.keypoints, s.solution, out);
     benchmark::DoNotOptimize(out.J_pose_keypoints.data());
     ok += out.ok();
     ++runs;
@@ -128,13 +147,15 @@ struct PlainTerm {
 
 void BM_IFT_Autodiff_PlainTerm(benchmark::State& state) {
   const int N = static_cast<int>(state.range(0));
-  const auto& s = scene(N);
+  const BenchScene* sp = solved_scene(state, N);
+  if (sp == nullptr) return;
+  const auto& s = *sp;
   std::vector<PlainTerm> plain;
   for (const auto& t : s.terms) plain.push_back(PlainTerm{t});
   cp::IftResult out;
   double ok = 0, runs = 0;
   for (auto _ : state) {
-    cp::ift_jacobian(plain, s.solution, s.keypoints, out);
+    cp::ift_jacobian(plain, s.keypoints, s.solution, out);
     benchmark::DoNotOptimize(out.J_pose_keypoints.data());
     ok += out.ok();
     ++runs;
@@ -158,11 +179,13 @@ struct Whole {
 
 void BM_IFT_Dynamic(benchmark::State& state) {
   const int N = static_cast<int>(state.range(0));
-  const auto& s = scene(N);
+  const BenchScene* sp = solved_scene(state, N);
+  if (sp == nullptr) return;
+  const auto& s = *sp;
   cp::IftResult out;
   double ok = 0, runs = 0;
   for (auto _ : state) {
-    cp::ift_jacobian_dynamic(Whole{&s.terms}, s.solution, s.keypoints, out);
+    cp::ift_jacobian_dynamic(Whole{&s.terms}, s.keypoints, s.solution, out);
     benchmark::DoNotOptimize(out.J_pose_keypoints.data());
     ok += out.ok();
     ++runs;
@@ -172,7 +195,9 @@ void BM_IFT_Dynamic(benchmark::State& state) {
 
 void BM_Refine_LM(benchmark::State& state) {
   const int N = static_cast<int>(state.range(0));
-  const auto& s = scene(N);
+  const BenchScene* sp = solved_scene(state, N);
+  if (sp == nullptr) return;
+  const auto& s = *sp;
   double ok = 0, runs = 0, iters = 0;
   for (auto _ : state) {
     const auto res = cp::refine_pose(s.terms, s.keypoints, s.start);
@@ -187,7 +212,9 @@ void BM_Refine_LM(benchmark::State& state) {
 
 void BM_Refine_LM_Generic(benchmark::State& state) {
   const int N = static_cast<int>(state.range(0));
-  const auto& s = scene(N);
+  const BenchScene* sp = solved_scene(state, N);
+  if (sp == nullptr) return;
+  const auto& s = *sp;
   double ok = 0, runs = 0;
   for (auto _ : state) {
     const auto res = cp::refine_pose_generic(s.terms, s.keypoints, s.start);

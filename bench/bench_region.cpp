@@ -2,7 +2,9 @@
 // OpenCV's solvePnP (pose only, no region) on the same scenes as the peer users know.
 #include <benchmark/benchmark.h>
 
+#include <cmath>
 #include <random>
+#include <utility>
 #include <vector>
 
 #ifdef CONFORMAL_POSE_HAVE_OPENCV
@@ -62,16 +64,64 @@ BENCHMARK_TEMPLATE(BM_DeterministicRegion, EulerZYX)
     ->Arg(4)->Arg(8)->Arg(9)->Arg(11)->Arg(16)->Arg(32)->Arg(64)->Arg(128)->Arg(256)->Unit(benchmark::kMicrosecond);
 BENCHMARK_TEMPLATE(BM_DeterministicRegion, Tangent)->Arg(9)->Unit(benchmark::kMicrosecond);
 
-// The same region from a given initial pose (tracking): LM + IFT + Sigma_y without EPnP.
+// Tracking: LM + IFT + Sigma_y without EPnP, each frame started from the previous frame's
+// estimate. The object moves along a closed loop of F = 32 frames (rotation ~1 degree and
+// translation ~6 mm per frame, also from the last frame back to the first), with fresh 3 px
+// noise per frame, so every solve starts away from its optimum as a tracker's would.
+struct Track {
+  Scene scene;  // camera and object points
+  std::vector<KeypointPrediction<double>> predictions;
+  std::vector<KeypointRegions<double>> regions;
+  std::vector<Pose<double>> truths;
+};
+
+Track make_track(int N, int frames = 32) {
+  Track tr;
+  tr.scene = make_scene(N);
+  std::mt19937_64 rng(2000 + N);
+  std::normal_distribution<double> g(0.0, 1.0);
+  const double two_pi = 6.283185307179586;
+  for (int f = 0; f < frames; ++f) {
+    const double a = two_pi * f / frames;
+    Pose<double> p;
+    p.R = so3_exp(Eigen::Vector3d(0.1 * std::cos(a), 0.1 * std::sin(a), 0.05 * std::sin(2 * a))) * tr.scene.truth.R;
+    p.t = tr.scene.truth.t + Eigen::Vector3d(0.03 * std::cos(a), 0.03 * std::sin(a), 0.0);
+    KeypointPrediction<double> pred;
+    for (const auto& z : tr.scene.points) {
+      const Eigen::Vector2d x = tr.scene.camera(Eigen::Vector3d(p.transform(z)));
+      pred.emplace_back(x + Eigen::Vector2d(3 * g(rng), 2 * g(rng)), (Eigen::Matrix2d() << 9.0, 1.0, 1.0, 4.0).finished());
+    }
+    tr.regions.push_back(KeypointCalibrator<MahalanobisScore>::regions(pred, 3.0));
+    tr.predictions.push_back(std::move(pred));
+    tr.truths.push_back(p);
+  }
+  return tr;
+}
+
 void BM_DeterministicRegion_FromPose(benchmark::State& state) {
-  const Scene s = make_scene(static_cast<int>(state.range(0)));
-  DeterministicPoseRegion<EulerZYX, HuberLoss> est(s.camera, s.points);
-  const Pose<double> start = est.estimate(s.predictions, s.regions).pose();
+  const Track tr = make_track(static_cast<int>(state.range(0)));
+  DeterministicPoseRegion<EulerZYX, HuberLoss> est(tr.scene.camera, tr.scene.points);
+  const std::size_t F = tr.truths.size();
+  Pose<double> previous = tr.truths[F - 1];  // as if the last frame had been tracked
+  std::size_t f = 0;
+  int ok = 0, runs = 0;
+  double start_offset_deg = 0.0;
   for (auto _ : state) {
-    const auto& r = est.estimate(s.predictions, s.regions, &start);
+    const auto& r = est.estimate(tr.predictions[f], tr.regions[f], &previous);
     benchmark::DoNotOptimize(r.region.rotation.shape.data());
+    if (r.ok()) {
+      ++ok;
+      start_offset_deg += so3_log(Eigen::Matrix3d(r.pose().R * previous.R.transpose())).norm() * 57.29577951308232;
+      previous = r.pose();
+    } else {
+      previous = tr.truths[f];  // a tracker would re-initialise; keep the next start near its frame
+    }
+    f = (f + 1) % F;
+    ++runs;
   }
   state.counters["N"] = double(state.range(0));
+  state.counters["success"] = runs > 0 ? double(ok) / runs : 0.0;
+  state.counters["start_offset_deg"] = ok > 0 ? start_offset_deg / ok : 0.0;  // how far each solve started
 }
 BENCHMARK(BM_DeterministicRegion_FromPose)->Arg(9)->Arg(64)->Unit(benchmark::kMicrosecond);
 

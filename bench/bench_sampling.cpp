@@ -83,10 +83,14 @@ const Instance& instance(int scene) {
   return scene == 0 ? duck : synth;
 }
 
-cp::Pose<double> deterministic_pose(const Instance& in) {
+/// The deterministic estimate Monte-Carlo is centred on; false when the pipeline failed (then
+/// r.pose() is no estimate of this instance, and a benchmark about it must not run).
+bool deterministic_pose(const Instance& in, cp::Pose<double>& out) {
   cp::DeterministicPoseRegion<cp::EulerZYX, cp::HuberLoss> est(in.camera, in.points);
   const auto& r = est.estimate(in.balls);
-  return r.pose();
+  if (!r.ok()) return false;
+  out = r.pose();
+  return true;
 }
 
 void BM_DeterministicRegion(benchmark::State& state, int scene) {
@@ -128,7 +132,11 @@ void BM_Ransag(benchmark::State& state, int scene, bool hulls) {
 
 void BM_MonteCarlo(benchmark::State& state, int scene) {
   const Instance& in = instance(scene);
-  const cp::Pose<double> nominal = deterministic_pose(in);
+  cp::Pose<double> nominal;
+  if (!deterministic_pose(in, nominal)) {
+    state.SkipWithError("the deterministic estimate (Monte-Carlo's nominal pose) failed on this scene");
+    return;
+  }
   cp::MonteCarloOptions o;
   o.draws = static_cast<std::size_t>(state.range(0));
   o.seed = 1;

@@ -30,6 +30,7 @@
 #include "cmd_region.cpp"
 #include "cmd_sample.cpp"
 #include "dispatch.hpp"
+#include "fuzz_common.hpp"
 
 namespace cp_cli {
 // evaluate generates its own data and takes seconds: not fuzzed, and not linked in.
@@ -117,6 +118,41 @@ struct Check {
     if (q != o["finite"].get<bool>()) fail("quantile null but finite true, or the reverse");
     if (q != (rank >= 1 && rank <= n)) fail("rank does not match finiteness");
     if (q && !(o["quantile"].get<double>() >= 0.0)) fail("negative quantile");
+  }
+  /// The rank and quantile against the input the tool read: n instances, the rank from exact
+  /// arithmetic (cp_fuzz::conformal_rank_oracle, not the library's conformal_rank), and the
+  /// quantile the rank-th smallest instance score by counting (scores recomputed per instance).
+  void calibrate_against_input(const json& o, const std::string& stdin_text) const {
+    const json in = json::parse(stdin_text);
+    const json& instances = in.at("instances");
+    const std::uint64_t n = o["n"].get<std::uint64_t>(), rank = o["rank"].get<std::uint64_t>();
+    if (n != instances.size()) fail("n is not the number of instances read");
+    const double eps = o["epsilon"].get<double>();
+    const std::string rule = o["rule"].get<std::string>();
+    const cp_fuzz::RankSet want = cp_fuzz::conformal_rank_oracle(n, eps, rule == "exact");
+    if (!want.known) fail("rank oracle: n out of range");
+    if (!want.contains(rank))
+      fail("rank " + std::to_string(rank) + " is not the exact-arithmetic rank " + std::to_string(want.first) +
+           " (n = " + std::to_string(n) + ", eps = " + cp_fuzz::num(eps) + ", rule " + rule + ")");
+    std::vector<double> scores;
+    for (std::size_t i = 0; i < instances.size(); ++i) {
+      const auto p = cp_cli::predictions(instances[i].at("predictions"), "x");
+      const auto gt = cp_cli::points2(instances[i].at("keypoints_2d_gt"), "x");
+      scores.push_back(cp_cli::with_score(o["score"].get<std::string>(), [&](auto tag) {
+        return static_cast<double>(conformal_pose::instance_score<decltype(tag)>(p, gt));
+      }));
+    }
+    if (rank <= n) {
+      if (o["quantile"].is_null()) {
+        // rank <= n but no finite quantile: the rank-th smallest score must itself be +inf.
+        if (!cp_fuzz::is_kth_smallest(scores, std::numeric_limits<double>::infinity(), rank))
+          fail("quantile null although the rank-th smallest score is finite");
+      } else if (!cp_fuzz::is_kth_smallest(scores, o["quantile"].get<double>(), rank)) {
+        fail("quantile is not the rank-th smallest instance score (by counts)");
+      }
+    } else if (!o["quantile"].is_null()) {
+      fail("rank n + 1 with a finite quantile");
+    }
   }
   void region(const json& o) const {
     pose(at(o, "pose"), "pose");
@@ -315,7 +351,10 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   }
   if (!o.is_object()) check.fail("stdout is not a JSON object");
   const std::string name = cmd.name;
-  if (name == "calibrate") check.calibrate(o);
+  if (name == "calibrate") {
+    check.calibrate(o);
+    check.calibrate_against_input(o, stdin_text);
+  }
   if (name == "region") check.region(o);
   if (name == "calibrate-pose") check.calibrate_pose(o);
   if (name == "sample") check.sample(o);

@@ -28,8 +28,12 @@ void fuzz_rank(cp_fuzz::Reader& in) {
     const std::size_t k = cp::conformal_rank(n, eps, rule);
     require(eps > 0.0 && eps < 1.0 && n > 0, "conformal_rank accepted a bad epsilon or n = 0");
     require(k >= 1 && (k <= n || k == n + 1 || n == ~0ull),
-            "conformal_rank outside [1, n + 1]: n = " + std::to_string(n) + ", eps = " + cp::detail::to_string(eps) +
+            "conformal_rank outside [1, n + 1]: n = " + std::to_string(n) + ", eps = " + cp_fuzz::num(eps) +
                 ", k = " + std::to_string(k));
+    const cp_fuzz::RankSet want = cp_fuzz::conformal_rank_oracle(n, eps, rule == cp::QuantileRule::Exact);
+    require(want.contains(k), "conformal_rank disagrees with the exact-arithmetic rank: n = " + std::to_string(n) +
+                                  ", eps = " + cp_fuzz::num(eps) + ", k = " + std::to_string(k) + ", expected " +
+                                  std::to_string(want.first) + " or " + std::to_string(want.second));
   } catch (const cp::invalid_argument&) {
   }
 }
@@ -43,6 +47,12 @@ void fuzz_quantile(cp_fuzz::Reader& in) {
   try {
     const auto q = cp::conformal_quantile(s, eps, rule);
     require(q.rank >= 1 && q.rank <= l + 1, "quantile rank outside [1, n + 1]");
+    // The rank from exact arithmetic, independent of conformal_rank (fuzz_common.hpp).
+    const cp_fuzz::RankSet want = cp_fuzz::conformal_rank_oracle(l, eps, rule == cp::QuantileRule::Exact);
+    require(want.known, "rank oracle: n out of range");
+    require(want.contains(q.rank), "quantile rank " + std::to_string(q.rank) + " is not the exact-arithmetic rank " +
+                                       std::to_string(want.first) + " (n = " + std::to_string(l) +
+                                       ", eps = " + cp_fuzz::num(eps) + ")");
     cp_fuzz::require_finite(q.coverage_lower, "coverage_lower");
     cp_fuzz::require_finite(q.coverage_upper, "coverage_upper");
     require(q.coverage_lower <= q.coverage_upper, "coverage band reversed");
@@ -50,9 +60,7 @@ void fuzz_quantile(cp_fuzz::Reader& in) {
       require(!q.finite, "rank n + 1 but finite");
       return;
     }
-    std::vector<double> sorted = s;
-    std::sort(sorted.begin(), sorted.end());
-    require(q.quantile == sorted[q.rank - 1], "quantile is not the rank-th smallest score");
+    require(cp_fuzz::is_kth_smallest(s, q.quantile, q.rank), "quantile is not the rank-th smallest score (by counts)");
     require(q.finite == std::isfinite(q.quantile), "finite flag wrong");
   } catch (const cp::invalid_argument&) {
   }
@@ -76,7 +84,7 @@ void fuzz_score(cp_fuzz::Reader& in) {
       try {
         inst.predictions.emplace_back(m, S);
       } catch (const cp::invalid_argument&) {
-        if (!cp::detail::all_finite(m)) m.setZero();
+        if (!cp::all_finite(m)) m.setZero();
         inst.predictions.emplace_back(m, Eigen::Matrix2d::Identity());
         S.setIdentity();
       }
@@ -108,15 +116,15 @@ void fuzz_score(cp_fuzz::Reader& in) {
       for (int k = 0; k < 2; ++k)
         if (d(k) != 0.0 && std::abs(d(k)) < 1e-290) m = -1;
       // x - mean beyond the double range: +inf, the conservative score, is the honest answer.
-      if (!cp::detail::all_finite(d)) m = -1;
+      if (!cp::all_finite(d)) m = -1;
       if (m < 0) break;
       m = std::max(m, Score::score(g, Eigen::Matrix<long double, 2, 1>(cal[i].keypoints_gt[n].cast<long double>())));
     }
     if (m >= 0 && m < 1e300L && m > 1e-290L)
       // Condition number < 1e8: double's det carries ~1e-8 relative error, its roots less.
       require(std::abs(static_cast<long double>(scores[i]) - m) <= 1e-6L * m,
-              std::string(Score::name) + ": score " + cp::detail::to_string(scores[i]) +
-                  " differs from its long double value " + cp::detail::to_string(static_cast<double>(m)));
+              std::string(Score::name) + ": score " + cp_fuzz::num(scores[i]) +
+                  " differs from its long double value " + cp_fuzz::num(static_cast<double>(m)));
   }
   // Regions from the calibrated quantile or a hostile one; membership must match the score.
   cp::ConformalQuantile<double> q;

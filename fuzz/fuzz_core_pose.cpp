@@ -5,11 +5,14 @@
 // success whose every number is finite (rotations orthonormal, volumes >= 0). Anything else aborts.
 #include <array>
 #include <cmath>
+#include <limits>
+#include <string>
 #include <vector>
+
+#include <Eigen/Eigenvalues>
 
 #include "conformal_pose/camera/pinhole.hpp"
 #include "conformal_pose/ift/ift.hpp"
-#include "conformal_pose/ift/ift_fast.hpp"
 #include "conformal_pose/metrics/metrics.hpp"
 #include "conformal_pose/pipeline/deterministic_region.hpp"
 #include "conformal_pose/pnp/epnp.hpp"
@@ -35,11 +38,14 @@ struct Scene {
   cp::KeypointPrediction<double> predictions;
   cp::KeypointRegions<double> regions;
   cp::Pose<double> truth;
+  std::uint8_t layout = 0;
+  bool nominal_geometry = false;  // default camera, default 5 cm scale: the pose is well determined
 };
 
 Scene decode(cp_fuzz::Reader& in) {
   Scene s;
-  if (in.byte() < 64) {
+  const bool custom_camera = in.byte() < 64;
+  if (custom_camera) {
     try {
       s.cam = cp::PinholeCamera<double>(in.real(600, 500), in.real(600, 500), in.real(320, 300), in.real(240, 200),
                                         in.flag() ? 0.0 : in.real(0, 1));
@@ -48,7 +54,10 @@ Scene decode(cp_fuzz::Reader& in) {
   }
   const std::size_t N = in.integer<std::size_t>(0, 12);
   const std::uint8_t layout = in.byte() % 8;
-  const double scale = in.flag() ? 0.05 : in.real(0.05, 0.05);
+  const bool default_scale = in.flag();
+  const double scale = default_scale ? 0.05 : in.real(0.05, 0.05);
+  s.layout = layout;
+  s.nominal_geometry = !custom_camera && default_scale && (layout == 0 || layout >= 6);
   for (std::size_t n = 0; n < N; ++n) {
     Eigen::Vector3d p(in.real(0, 1), in.real(0, 1), in.real(0, 1));
     switch (layout) {
@@ -63,7 +72,7 @@ Scene decode(cp_fuzz::Reader& in) {
   }
   const Eigen::Vector3d w(in.real(0, 3), in.real(0, 3), in.real(0, 3));
   s.truth.R = cp::so3_exp(w);
-  if (!cp::detail::all_finite(s.truth.R)) s.truth.R.setIdentity();
+  if (!cp::all_finite(s.truth.R)) s.truth.R.setIdentity();
   s.truth.t = Eigen::Vector3d(in.real(0, 0.1), in.real(0, 0.1), in.real(0.8, 0.5));
   const bool raw_pixels = in.byte() < 32;
   for (std::size_t n = 0; n < N; ++n) {
@@ -90,7 +99,7 @@ Scene decode(cp_fuzz::Reader& in) {
       }
     } catch (const cp::invalid_argument&) {
       // Keep sizes consistent with a harmless fallback; the hostile value was exercised.
-      const Eigen::Vector2d c = cp::detail::all_finite(s.keypoints[n]) ? s.keypoints[n] : Eigen::Vector2d::Zero();
+      const Eigen::Vector2d c = cp::all_finite(s.keypoints[n]) ? s.keypoints[n] : Eigen::Vector2d::Zero();
       s.keypoints[n] = c;
       s.predictions.resize(n);
       s.regions.resize(n);
@@ -150,7 +159,7 @@ void fuzz_pipeline(const Scene& s, cp_fuzz::Reader& in, const Loss& loss) {
   const std::uint8_t rule = in.byte() % 3;
   opt.region.rule = rule == 0 ? cp::RegionRule::Unit : rule == 1 ? cp::RegionRule::Linearized : cp::RegionRule::PoseConformal;
   if (rule == 2) opt.region.scales = {in.real(3, 3), in.real(3, 3)};
-  if (in.flag()) opt.hessian = cp::HessianMode::GaussNewton;
+  if (in.flag()) opt.hessian = cp::HessianKind::GaussNewton;
   try {
     cp::DeterministicPoseRegion<Param, Loss> est(s.cam, s.points, opt);
     cp::Pose<double> init = s.truth;
@@ -170,6 +179,79 @@ void fuzz_pipeline(const Scene& s, cp_fuzz::Reader& in, const Loss& loss) {
     require(!std::isnan(c.scales.rotation) && !std::isnan(c.scales.translation), "pose scales NaN");
     const auto J = cp::to_parameterization<Param>(r.ift.J_pose_keypoints, r.pose().R);
     if (r.region.status == cp::PoseRegionStatus::Success) require_finite(J, "J_param");
+  } catch (const cp::invalid_argument&) {
+  }
+}
+
+// Oracle: a refine success is stationary. The gradient is recomputed by a fresh linearization
+// of the same terms at the returned pose (outside the LM loop), and must pass the documented
+// relative test |g| <= gradient_tolerance * gradient_scale (pnp/refine.hpp); the reported gradient
+// norm must be that gradient's.
+template <class Loss>
+void require_stationary(const std::vector<cp::PinholeReprojectionTerm<Loss>>& terms,
+                        const std::vector<Eigen::Vector2d>& keypoints, const cp::RefineResult<double>& r, const char* what) {
+  cp::Linearization lin;
+  const cp::PinholeTermsView<Loss> view{terms.data(), keypoints.data(), terms.size()};
+  const bool ok = view.linearize(r.pose, cp::HessianKind::Exact, lin);
+  require(ok && lin.ok(), std::string(what) + ": success, but the objective does not linearize at the returned pose");
+  const double g = lin.gradient.norm(), tol = cp::RefineOptions{}.gradient_tolerance * lin.gradient_scale;
+  require(g <= tol, std::string(what) + ": success, but |g| = " + cp_fuzz::num(g) + " > " + cp_fuzz::num(tol));
+  require(std::abs(g - r.gradient_norm) <= 1e-12 * (g + r.gradient_norm) + 1e-300,
+          std::string(what) + ": reported gradient_norm " + cp_fuzz::num(r.gradient_norm) + " is not the gradient's " +
+              cp_fuzz::num(g));
+}
+
+// Oracle: noise-free keypoints (exact projections of the truth) and a start near the truth. A
+// success has zero residual; on the nominal geometry (default camera and 5 cm object, a general
+// layout of >= 6 points well in front of the camera) the zero-residual pose is unique, so a
+// success must BE the truth.
+void fuzz_noise_free(const Scene& s, cp_fuzz::Reader& in) {
+  const std::size_t N = s.points.size();
+  if (N < 4) return;
+  std::vector<Eigen::Vector2d> exact(N);
+  double min_depth = std::numeric_limits<double>::infinity();
+  for (std::size_t n = 0; n < N; ++n) {
+    const Eigen::Vector3d pc = s.truth.transform(s.points[n]);
+    min_depth = std::min(min_depth, pc.z());
+    exact[n] = s.cam(pc);
+    if (!cp::all_finite(exact[n])) return;
+  }
+  if (!(min_depth > 0.1)) return;
+  const cp::HuberLoss huber(1.345);
+  std::vector<cp::PinholeReprojectionTerm<cp::HuberLoss>> terms(N);
+  for (std::size_t n = 0; n < N; ++n) {
+    terms[n].z = s.points[n];
+    terms[n].W = Eigen::Matrix2d::Identity();
+    terms[n].camera = s.cam;
+    terms[n].loss = huber;
+  }
+  // A start within ~3 degrees and 1 cm of the truth (bytes pick the direction).
+  const Eigen::Vector3d dw(in.real_in(-0.05, 0.05), in.real_in(-0.05, 0.05), in.real_in(-0.05, 0.05));
+  const Eigen::Vector3d dt(in.real_in(-0.01, 0.01), in.real_in(-0.01, 0.01), in.real_in(-0.01, 0.01));
+  if (!cp::all_finite(dw) || !cp::all_finite(dt) || dw.norm() > 0.05 || dt.norm() > 0.01) return;
+  const cp::Pose<double> start{cp::so3_exp(dw) * s.truth.R, s.truth.t + dt};
+  try {
+    const auto r = cp::refine_pose(terms, exact, start);
+    if (!r.ok()) return;
+    require_stationary(terms, exact, r, "noise-free refine");
+    const double err = cp::mean_reprojection_error_px(s.cam, r.pose, s.points, exact);
+    // "General" also needs a well-spread cloud: the hostile doubles (0, repeated values) make
+    // coincident, collinear or flat sets, whose zero-residual pose is not unique.
+    Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+    for (const auto& p : s.points) mean += p;
+    mean /= double(N);
+    Eigen::Matrix3d scatter = Eigen::Matrix3d::Zero();
+    for (const auto& p : s.points) scatter += (p - mean) * (p - mean).transpose();
+    const Eigen::Vector3d ev = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(scatter / double(N)).eigenvalues();
+    const bool spread = cp::all_finite(ev) && ev(0) > 0.1 * ev(2) && std::sqrt(ev(0)) > 0.005 && std::sqrt(ev(2)) < 1.0;
+    const bool general = s.nominal_geometry && N >= 6 && spread;
+    if (general) {
+      require(err < 1e-6, "noise-free refine: success with mean reprojection error " + cp_fuzz::num(err) + " px");
+      const double dR = (r.pose.R - s.truth.R).norm(), dT = (r.pose.t - s.truth.t).norm();
+      require(dR < 1e-6 && dT < 1e-6 * (1.0 + s.truth.t.norm()),
+              "noise-free refine: success away from the truth (|dR| " + cp_fuzz::num(dR) + ", |dt| " + cp_fuzz::num(dT) +
+                  ")");
+    }
   } catch (const cp::invalid_argument&) {
   }
 }
@@ -218,14 +300,15 @@ void fuzz_solvers(const Scene& s, cp_fuzz::Reader& in) {
   try {
     const auto r = cp::refine_pose(terms, s.keypoints, start);
     if (!r.ok()) return;
+    require_stationary(terms, s.keypoints, r, "refine");
     require_rotation(r.pose.R, "refine pose");
     require_finite(r.pose.t, "refine pose");
     require_finite(r.cost, "refine cost");
     require_finite(r.gradient_norm, "refine gradient");
-    const auto fast = cp::ift_jacobian_fast(terms, r.pose, s.keypoints);
+    const auto fast = cp::ift_jacobian_fast(terms, s.keypoints, r.pose);
     check_ift(fast, N, "IFT fast");
     if (in.flag()) {
-      const auto generic = cp::ift_jacobian(terms, r.pose, s.keypoints);
+      const auto generic = cp::ift_jacobian(terms, s.keypoints, r.pose);
       check_ift(generic, N, "IFT generic");
     }
     if (fast.ok()) {
@@ -249,7 +332,10 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   cp_fuzz::Reader in(data + 1, size - 1);
   const Scene s = decode(in);
   switch (what % 3) {
-    case 0: fuzz_solvers(s, in); break;
+    case 0:
+      fuzz_solvers(s, in);
+      fuzz_noise_free(s, in);
+      break;
     case 1: fuzz_pipeline<cp::Tangent>(s, in, cp::HuberLoss(1.345)); break;
     default: fuzz_pipeline<cp::EulerZYX>(s, in, cp::QuadraticLoss{}); break;
   }

@@ -59,13 +59,6 @@ struct SyntheticDetector {
   }
 };
 
-// Observed successes/trials consistent with a true rate in [lo, hi] at the ~99.9% level (z = 3.29).
-bool inside_binomial_band(int successes, int trials, double lo, double hi) {
-  const double z = 3.2905, p = double(successes) / trials;
-  const double sd_lo = std::sqrt(lo * (1 - lo) / trials), sd_hi = std::sqrt(hi * (1 - hi) / trials);
-  return p >= lo - z * sd_lo && p <= hi + z * sd_hi;
-}
-
 }  // namespace
 
 TEST_CASE("exact and paper ranks equal integer-arithmetic references", "[calibration]") {
@@ -214,29 +207,49 @@ TEST_CASE("a user score plugs into the calibrator, the contract trait rejects a 
 }
 
 TEST_CASE("coverage by simulation lies in the binomial band around 1-eps to 1-eps+1/(n+1)", "[calibration][coverage]") {
-  // One fresh calibration set and one fresh test instance per repetition: the covered indicators
-  // are then i.i.d. Bernoulli with p = rank/(n+1) in the guaranteed band.
+  // One fresh calibration set and one fresh test instance per repetition, calibrated by the
+  // KeypointCalibrator under test: the covered indicators are i.i.d. Bernoulli with p = k/(n+1),
+  // k the rank, exactly, for continuous scores. The band is two-sided at a false-alarm rate of
+  // 1e-4 per check (z = 3.89, normal approximation). At n = 20, eps = 0.1 the simulation has power
+  // of its own (checked below, before the simulation): floor instead of ceil, and n instead of
+  // n + 1, both give k = 18 (coverage 18/21 = 0.857 against the band [0.9, 0.948)), outside the
+  // band by more than z of their own sd at 10000 repetitions, so a mutant passes with probability
+  // < 1e-4. (At eps = 0.4 the same mutants give 12/21 = 0.571 against [0.6, 0.648): that would
+  // need ~18000 repetitions; those runs check the band only.)
   SyntheticDetector det;
+  const double z = 3.8906;
+  auto sd = [](double p, int reps) { return std::sqrt(p * (1 - p) / reps); };
   auto run = [&](auto score_tag, std::size_t n, double eps) {
     using S = decltype(score_tag);
     auto rng = cp_test::rng_for_test(std::string(S::name) + std::to_string(n) + std::to_string(eps));
-    KeypointCalibrator<S> cal(eps);
+    const KeypointCalibrator<S> cal(eps);
     const int reps = n > 100 ? 3000 : 10000;
-    int covered = 0;
-    std::vector<double> scores(n);
-    for (int r = 0; r < reps; ++r) {
-      for (std::size_t i = 0; i < n; ++i) {
-        const auto inst = det.draw(rng);
-        scores[i] = instance_score<S>(inst.predictions, inst.keypoints_gt);
+    const double lo = 1 - eps, hi = 1 - eps + 1.0 / (n + 1);
+    if (n == 20 && eps == 0.1) {
+      // Mutant ranks, integer arithmetic (eps = a/10): floor((n+1)(1-eps)) and ceil(n(1-eps)).
+      const long a = std::lround(eps * 10);
+      const long floor_rank = static_cast<long>(n + 1) * (10 - a) / 10;
+      const long n_rank = (static_cast<long>(n) * (10 - a) + 9) / 10;
+      for (const long k : {floor_rank, n_rank}) {
+        const double p = double(k) / (n + 1);
+        CAPTURE(k, p);
+        REQUIRE(p + z * sd(p, reps) < lo - z * sd(lo, reps));
       }
-      const auto q = conformal_quantile(scores, eps);
+    }
+    int covered = 0;
+    std::vector<CalibrationInstance<double>> calibration(n);
+    for (int r = 0; r < reps; ++r) {
+      for (std::size_t i = 0; i < n; ++i) calibration[i] = det.draw(rng);
+      const auto q = cal.calibrate(calibration);
       const auto test = det.draw(rng);
-      const auto regions = KeypointCalibrator<S>::regions(test.predictions, q);
+      const auto regions = cal.regions(test.predictions, q);
       covered += all_contained(regions, test.keypoints_gt) ? 1 : 0;
     }
-    const double lo = 1 - eps, hi = 1 - eps + 1.0 / (n + 1);
-    INFO(S::name << " n=" << n << " eps=" << eps << " coverage=" << double(covered) / reps);
-    CHECK(inside_binomial_band(covered, reps, lo, hi));
+    const double p = double(covered) / reps;
+    INFO(S::name << " n=" << n << " eps=" << eps << " coverage=" << p << " band [" << lo - z * sd(lo, reps) << ", "
+                 << hi + z * sd(hi, reps) << "]");
+    CHECK(p >= lo - z * sd(lo, reps));
+    CHECK(p <= hi + z * sd(hi, reps));
   };
   for (std::size_t n : {20u, 200u}) {
     for (double eps : {0.1, 0.4}) {

@@ -6,6 +6,7 @@
 #include "conformal_pose/metrics/metrics.hpp"
 #include "conformal_pose/rotation/euler_zyx.hpp"
 #include "test_util.hpp"
+#include "../examples/evaluation/methods.hpp"
 
 using namespace conformal_pose;
 
@@ -296,4 +297,51 @@ TEST_CASE("binomial_interval: each bound leaves alpha/2 in its tail at test-set 
       }
     }
   }
+}
+
+TEST_CASE("deterministic methods: evaluation results do not depend on the thread count", "[metrics][evaluation][determinism]") {
+  // Without qhull too (tests/test_evaluation.cpp covers all methods only when the baselines
+  // build): paper-unit and ours-pose-conformal on 3 objects, 1 thread against 2.
+  std::vector<evaluation::ReplicaSplit> splits = evaluation::make_lmo_replica(cp_test::seed_from_test_name(), 40, 6);
+  splits.resize(3);
+  cp_eval::EvaluationOptions o;
+  o.methods = {cp_eval::Method::PaperUnit, cp_eval::Method::OursPoseConformal};
+  o.threads = 1;
+  const cp_eval::EvaluationResult a = cp_eval::evaluate("lmo", splits, o);
+  o.threads = 2;
+  const cp_eval::EvaluationResult b = cp_eval::evaluate("lmo", splits, o);
+  REQUIRE(a.splits.size() == 3);
+  REQUIRE(b.splits.size() == 3);
+  std::size_t finite_volumes = 0;
+  for (std::size_t s = 0; s < 3; ++s) {
+    CHECK(a.splits[s].name == b.splits[s].name);
+    CHECK(a.splits[s].calibration.mahalanobis.quantile == b.splits[s].calibration.mahalanobis.quantile);
+    CHECK(a.splits[s].calibration.paper_det.quantile == b.splits[s].calibration.paper_det.quantile);
+    for (const cp_eval::Method m : o.methods) {
+      CAPTURE(s, cp_eval::method_name(m));
+      const auto& x = a.at(s, m);
+      const auto& y = b.at(s, m);
+      REQUIRE(x.ran);
+      REQUIRE(y.ran);
+      CHECK(x.failures == y.failures);
+      CHECK(x.rotation_volume_deg3 == y.rotation_volume_deg3);  // bitwise, element by element
+      CHECK(x.translation_volume_m3 == y.translation_volume_m3);
+      const MethodSummary p = x.metrics.summary(), q = y.metrics.summary();
+      CHECK(p.instances == 6);
+      CHECK(p.instances == q.instances);
+      CHECK(p.acc == q.acc);
+      CHECK(p.eta_kpt == q.eta_kpt);
+      CHECK(p.mean_radius_px == q.mean_radius_px);
+      CHECK(p.eta_R == q.eta_R);
+      CHECK(p.eta_t == q.eta_t);
+      CHECK(p.eta_R_tangent == q.eta_R_tangent);
+      CHECK(p.eta_pose == q.eta_pose);
+      CHECK(p.V_R_1e3deg3 == q.V_R_1e3deg3);
+      CHECK(p.V_t_1em3m3 == q.V_t_1em3m3);
+      CHECK(p.out_R == q.out_R);
+      CHECK(p.out_t == q.out_t);
+      for (const double v : x.rotation_volume_deg3) finite_volumes += std::isfinite(v) ? 1 : 0;
+    }
+  }
+  CHECK(finite_volumes >= 18);  // not vacuous: most of the 36 regions were formed
 }

@@ -81,19 +81,166 @@ TEST_CASE("Linearized region contains J d for every d in the keypoint regions", 
   }
 }
 
-TEST_CASE("min-volume refinement never grows the Linearized ellipsoid", "[propagation]") {
+namespace {
+
+// The outer ellipsoid of the family for weights p, written out: (sum p_n)(sum Q_n / p_n).
+Eigen::Matrix3d outer_for_weights(const std::vector<Eigen::Matrix3d>& Q, const std::vector<double>& p) {
+  double sum_p = 0.0;
+  Eigen::Matrix3d S = Eigen::Matrix3d::Zero();
+  for (std::size_t n = 0; n < Q.size(); ++n) {
+    sum_p += p[n];
+    S += Q[n] / p[n];
+  }
+  return sum_p * S;
+}
+
+// Brute force: the least det over the family by random multiplicative search on p (scale-free),
+// from the min-trace weights, with a shrinking step. Independent of the library's fixed point.
+double brute_force_min_det(const std::vector<Eigen::Matrix3d>& Q, std::mt19937_64& rng) {
+  std::vector<double> p(Q.size());
+  for (std::size_t n = 0; n < Q.size(); ++n) p[n] = std::sqrt(Q[n].trace());
+  double best = outer_for_weights(Q, p).determinant();
+  std::normal_distribution<double> g(0.0, 1.0);
+  double step = 0.5;
+  for (int it = 0; it < 6000; ++it) {
+    std::vector<double> c = p;
+    for (double& v : c) v *= std::exp(step * g(rng));
+    const double d = outer_for_weights(Q, c).determinant();
+    if (d < best) {
+      best = d;
+      p = c;
+    }
+    if (it % 500 == 499) step *= 0.5;
+  }
+  return best;
+}
+
+// The per-keypoint flat ellipsoids Q_n = J_bn S_n J_bn^T of one block (0: rotation, in the chart's
+// degrees; 1: translation), from the region's public inputs: J in the tangent chart (radians),
+// the chart Jacobian A (6x6, rotation rows already in degrees) and the keypoint shapes.
+std::vector<Eigen::Matrix3d> flat_blocks(const Matrix6Xd& J_tangent, const Matrix6d& A, const KeypointRegions<double>& k,
+                                         int block) {
+  std::vector<Eigen::Matrix3d> Q;
+  for (std::size_t n = 0; n < k.size(); ++n) {
+    const Eigen::Matrix<double, 6, 2> Jn = A * J_tangent.middleCols<2>(2 * static_cast<Eigen::Index>(n));
+    const Eigen::Matrix<double, 3, 2> Jb = Jn.middleRows<3>(3 * block);
+    Q.push_back(Jb * k[n].shape() * Jb.transpose());
+  }
+  return Q;
+}
+
+}  // namespace
+
+TEST_CASE("min-volume refinement shrinks the Linearized ellipsoid towards the family's least volume", "[propagation]") {
   auto rng = cp_test::rng_for_test();
-  for (int it = 0; it < 50; ++it) {
+  const double k = 180.0 / 3.14159265358979323846;
+  const Matrix6d A = (Vector6d() << k, k, k, 1, 1, 1).finished().asDiagonal();
+  PoseRegionOptions a, b;
+  a.rule = b.rule = RegionRule::Linearized;
+  a.linearized_min_volume = false;
+  b.linearized_min_volume = true;
+  // (1) A case where the trace choice is far from optimal: three segments along the axes of
+  // lengths 10, 1, 1 (rank-1 Q_n). Min-trace weights (10, 1, 1) give diag(120, 12, 12)/(unit) with
+  // det 17280; equal weights give diag(300, 3, 3), det 2700, the family's least (det is
+  // (sum p)^3 prod(a_n^2 / p_n), least at equal p). Volumes scale with sqrt(det): ratio 2.53.
+  {
+    KeypointRegions<double> circles;
+    for (int n = 0; n < 3; ++n) circles.push_back(KeypointRegion<double>::ellipse(Eigen::Vector2d(0, 0), Eigen::Matrix2d::Identity()));
+    Matrix6Xd J = Matrix6Xd::Zero(6, 6);
+    const double len[3] = {10.0, 1.0, 1.0};
+    for (int n = 0; n < 3; ++n) {
+      J(n, 2 * n) = 1e-3 * len[n];      // rotation (rad per px)
+      J(3 + n, 2 * n) = 1e-4 * len[n];  // translation (m per px)
+    }
+    const auto ra = make_pose_region<Tangent>(Pose<double>{}, J, circles, a);
+    const auto rb = make_pose_region<Tangent>(Pose<double>{}, J, circles, b);
+    REQUIRE(ra.ok());
+    REQUIRE(rb.ok());
+    for (int block = 0; block < 2; ++block) {
+      const Eigen::Matrix3d Sa = block == 0 ? ra.rotation.shape : ra.translation.shape;
+      const Eigen::Matrix3d Sb = block == 0 ? rb.rotation.shape : rb.translation.shape;
+      const auto Q = flat_blocks(J, A, circles, block);
+      std::vector<double> trace_p, equal_p(3, 1.0);
+      for (const auto& q : Q) trace_p.push_back(std::sqrt(q.trace()));
+      const double det_trace = outer_for_weights(Q, trace_p).determinant();
+      const double det_min = outer_for_weights(Q, equal_p).determinant();
+      CAPTURE(block, Sa.determinant(), Sb.determinant(), det_trace, det_min);
+      CHECK(Sa.determinant() == Approx(det_trace).epsilon(1e-9));  // without refinement: the trace choice
+      CHECK(Sb.determinant() < 0.5 * Sa.determinant());            // the refinement matters here
+      CHECK(Sb.determinant() <= det_min * (1.0 + 1e-3));            // and reaches the least det
+      CHECK(Sb.determinant() >= det_min * (1.0 - 1e-9));            // which no outer ellipsoid beats
+    }
+  }
+  // (2) Random cases: never larger than the trace choice, strictly smaller wherever the trace
+  // choice is off by more than 1 % in det, and within 1e-3 of a brute-force least det.
+  int off = 0;
+  for (int it = 0; it < 30; ++it) {
     const auto regions = random_ellipses(rng, 9);
-    const Matrix6Xd J = Matrix6Xd::Random(6, 18);
-    PoseRegionOptions a, b;
-    a.rule = b.rule = RegionRule::Linearized;
-    a.linearized_min_volume = false;
-    b.linearized_min_volume = true;
+    const Matrix6Xd J = Matrix6Xd::Random(6, 18) * 1e-3;
     const auto ra = make_pose_region<Tangent>(Pose<double>{}, J, regions, a);
     const auto rb = make_pose_region<Tangent>(Pose<double>{}, J, regions, b);
-    REQUIRE(rb.rotation.volume() <= ra.rotation.volume() * (1 + 1e-12));
-    REQUIRE(rb.translation.volume() <= ra.translation.volume() * (1 + 1e-12));
+    REQUIRE(ra.ok());
+    REQUIRE(rb.ok());
+    for (int block = 0; block < 2; ++block) {
+      const double da = (block == 0 ? ra.rotation.shape : ra.translation.shape).determinant();
+      const double db = (block == 0 ? rb.rotation.shape : rb.translation.shape).determinant();
+      const double d_bf = brute_force_min_det(flat_blocks(J, A, regions, block), rng);
+      CAPTURE(it, block, da, db, d_bf);
+      CHECK(db <= da * (1 + 1e-12));
+      CHECK(db <= d_bf * (1.0 + 1e-3));
+      if (da > d_bf * 1.01) {
+        ++off;
+        CHECK(db < da * (1.0 - 1e-3));
+      }
+    }
+  }
+  CHECK(off >= 10);  // the random cases do exercise the refinement
+}
+
+TEMPLATE_TEST_CASE("Linearized contains the Minkowski sum: support functions, exactly, at random R", "[propagation]",
+                   Tangent, EulerZYX) {
+  // The Minkowski sum of the flat ellipsoids Q_n has support function sum_n sqrt(u^T Q_n u); the
+  // ellipsoid {d^T Q^-1 d <= c} has sqrt(c u^T Q u). Containment holds iff the first is <= the
+  // second in every direction u, so this is an exact test (no sampling of the inner set).
+  using P = TestType;
+  auto rng = cp_test::rng_for_test();
+  std::normal_distribution<double> g(0.0, 1.0);
+  const double k = 180.0 / 3.14159265358979323846;
+  for (bool min_volume : {false, true}) {
+    for (int N : {4, 9, 16}) {
+      for (int rep = 0; rep < 4; ++rep) {
+        Pose<double> pose;
+        do pose.R = cp_test::random_rotation(rng);
+        while (!(P::singularity_margin_deg(pose.R) > 15.0));
+        pose.t = Eigen::Vector3d(0.1 * g(rng), 0.1 * g(rng), 1.0);
+        const auto regions = random_ellipses(rng, N);
+        const Matrix6Xd J = Matrix6Xd::Random(6, 2 * N) * 1e-3;
+        PoseRegionOptions opt;
+        opt.rule = RegionRule::Linearized;
+        opt.linearized_min_volume = min_volume;
+        const auto region = make_pose_region<P>(pose, J, regions, opt);
+        REQUIRE(region.ok());
+        Matrix6d A = Matrix6d::Identity();
+        A.topLeftCorner<3, 3>() = k * P::J_param_tangent(pose.R);
+        for (int block = 0; block < 2; ++block) {
+          const auto Q = flat_blocks(J, A, regions, block);
+          const Ellipsoid3& e = block == 0 ? region.rotation : region.translation;
+          double worst = 0.0;
+          for (int d = 0; d < 4000; ++d) {
+            const Eigen::Vector3d u(g(rng), g(rng), g(rng));
+            double h_sum = 0.0;
+            for (const auto& q : Q) h_sum += std::sqrt(std::max(0.0, u.dot(q * u)));
+            const double h = std::sqrt(e.scale * u.dot(e.shape * u));
+            worst = std::max(worst, h_sum / h);
+          }
+          CAPTURE(P::name, min_volume, N, rep, block, worst);
+          CHECK(worst <= 1.0 + 1e-9);
+          // not vacuous: an outer ellipsoid of the family nearly touches the sum (Cauchy-Schwarz is
+          // tight where p_n is proportional to sqrt(u^T Q_n u)); a Q twice too large gives 0.71.
+          CHECK(worst > 0.8);
+        }
+      }
+    }
   }
 }
 
@@ -236,4 +383,71 @@ TEST_CASE("pose scales: exact conformal quantile of the Mahalanobis scores", "[p
   REQUIRE(c.finite);
   REQUIRE_FALSE(calibrate_pose_scales(std::vector<PoseCalibrationRecord>(rec.begin(), rec.begin() + 5), 0.1).finite);
   REQUIRE_THROWS_AS(calibrate_pose_scales({}, 0.1), invalid_argument);
+}
+
+TEST_CASE("pose-conformal coverage by simulation lies in the band from both sides", "[propagation][coverage]") {
+  // Each repetition: a fresh calibration set of n instances and one fresh test instance, all
+  // exchangeable: a random estimate, random keypoint regions and J, its Unit region's covariance
+  // Sigma_b and a true pose at error d_b ~ N(0, m^2 Sigma_b) (m = 1.7, a miscalibrated covariance).
+  // The scores d^T Sigma^-1 d are continuous, so each block's coverage is exactly
+  // k/(n+1), k = ceil((n+1)(1-eps)): inside [1-eps, 1-eps+1/(n+1)). n = 50, eps = 0.1: k = 46,
+  // coverage 0.902, band [0.9, 0.9196). An inflated scale (eps/2: k = 49, 0.961) lies above the
+  // band's end plus noise, a deflated one (eps 0.2: k = 41, 0.804) below its start.
+  auto rng = cp_test::rng_for_test();
+  std::normal_distribution<double> g(0.0, 1.0);
+  const double kDeg = 180.0 / 3.14159265358979323846, m = 1.7, eps = 0.1;
+  const std::size_t n = 50;
+  const int reps = 3000;
+  Matrix6Xd last_J(6, 8);
+  KeypointRegions<double> last_regions;
+  auto draw = [&](PoseRegion<Tangent>& region, Pose<double>& truth) {
+    Pose<double> hat;
+    hat.R = cp_test::random_rotation(rng);
+    hat.t = Eigen::Vector3d(0.1 * g(rng), 0.1 * g(rng), 1.0 + 0.1 * g(rng));
+    last_regions = random_ellipses(rng, 4);
+    for (Eigen::Index i = 0; i < last_J.size(); ++i) last_J.data()[i] = 1e-3 * g(rng);
+    region = make_pose_region<Tangent>(hat, last_J, last_regions);
+    REQUIRE(region.ok());
+    const Eigen::Matrix3d LR = region.covariance.topLeftCorner<3, 3>().llt().matrixL();
+    const Eigen::Matrix3d Lt = region.covariance.bottomRightCorner<3, 3>().llt().matrixL();
+    const Eigen::Vector3d dR = m * LR * Eigen::Vector3d(g(rng), g(rng), g(rng));  // degrees
+    const Eigen::Vector3d dt = m * Lt * Eigen::Vector3d(g(rng), g(rng), g(rng));
+    truth.R = so3_exp(Eigen::Vector3d(dR / kDeg)) * hat.R;
+    truth.t = hat.t + dt;
+  };
+  int covered_R = 0, covered_t = 0;
+  std::vector<PoseCalibrationRecord> records(n);
+  PoseRegion<Tangent> region;
+  Pose<double> truth;
+  for (int r = 0; r < reps; ++r) {
+    for (std::size_t i = 0; i < n; ++i) {
+      draw(region, truth);
+      records[i] = make_pose_calibration_record(region, truth);
+    }
+    const PoseScaleCalibration c = calibrate_pose_scales(records, eps);
+    REQUIRE(c.finite);
+    draw(region, truth);
+    // The test region: the library's PoseConformal rule on the test instance's own inputs.
+    PoseRegionOptions o;
+    o.rule = RegionRule::PoseConformal;
+    o.scales = c.scales;
+    const auto pc = make_pose_region<Tangent>(region.pose, last_J, last_regions, o);
+    REQUIRE(pc.ok());
+    covered_R += pc.contains_rotation(truth.R) ? 1 : 0;
+    covered_t += pc.contains_translation(truth.t) ? 1 : 0;
+  }
+  // Two-sided false-alarm rate 1e-4 per check: z = 3.89 (normal approximation, reps p(1-p) > 500).
+  const double z = 3.8906, lo = 1.0 - eps, hi = 1.0 - eps + 1.0 / (n + 1);
+  const double sd_lo = std::sqrt(lo * (1 - lo) / reps), sd_hi = std::sqrt(hi * (1 - hi) / reps);
+  // Power, stated and checked: the coverage under each mutant lies outside the band by more than
+  // z of its own standard deviations (so a mutant passes with probability < 1e-4 too).
+  const double inflated = 49.0 / 51.0, deflated = 41.0 / 51.0;
+  REQUIRE(inflated - z * std::sqrt(inflated * (1 - inflated) / reps) > hi + z * sd_hi);
+  REQUIRE(deflated + z * std::sqrt(deflated * (1 - deflated) / reps) < lo - z * sd_lo);
+  for (const int covered : {covered_R, covered_t}) {
+    const double p = double(covered) / reps;
+    INFO("coverage " << p << " band [" << lo - z * sd_lo << ", " << hi + z * sd_hi << "]");
+    CHECK(p >= lo - z * sd_lo);
+    CHECK(p <= hi + z * sd_hi);
+  }
 }

@@ -21,7 +21,7 @@
 #include <catch2/catch.hpp>
 
 #include "conformal_pose/calibration/keypoint_calibrator.hpp"
-#include "conformal_pose/ift/local_chart.hpp"
+#include "conformal_pose/rotation/tangent_chart.hpp"
 #include "conformal_pose/pipeline/deterministic_region.hpp"
 #include "conformal_pose/pnp/epnp.hpp"
 #include "conformal_pose/propagation/pose_region.hpp"
@@ -145,7 +145,7 @@ Eigen::Vector2d jacobian_vs_central_differences_impl(const Problem& pb, const Re
       side[s] = rs.pose();
     }
     Jcd.col(static_cast<Eigen::Index>(k)) =
-        (chart_difference(side[0], r.pose()) - chart_difference(side[1], r.pose())) / (2.0 * h);
+        (tangent_difference(side[0], r.pose()) - tangent_difference(side[1], r.pose())) / (2.0 * h);
   }
   if (richardson) {
     // (4 D(h/2) - D(h)) / 3 cancels the h^2 term: needed where the solution map is strongly
@@ -722,6 +722,10 @@ struct GeometryCase {
   const char* name;
   Eigen::Vector3d half;
   double depth;
+  /// Stated floors (measured rates, see the table in the test): the share of the runs that must
+  /// succeed, and of the 1 px successes whose Jacobian is checked against differences.
+  double min_success;
+  double min_jac_checked;
 };
 
 struct CaseTally {
@@ -780,15 +784,20 @@ void run_geometry_case(std::mt19937_64& rng, const GeometryCase& gc, double nois
 TEST_CASE("property: extreme depth ratios and near-planar objects: correct result or a failure status",
           "[properties][geometry]") {
   auto rng = cp_test::rng_for_test();
+  // min_success / min_jac_checked: stated floors on the share of runs that succeed and of the
+  // 1 px successes whose Jacobian is checked, so a pipeline that always fails cannot pass. Set for
+  // the well-posed geometries only (general 3D points, moderate depth: EPnP + LM on exact or 1 px
+  // keypoints); the degenerate ones may legitimately fail (a failure status is a correct answer).
+  // Per-case tallies: CP_PROPERTIES_VERBOSE=1.
   const GeometryCase cases[] = {
-      {"10 cm at 0.3 m", Eigen::Vector3d::Constant(0.05), 0.3},
-      {"10 cm at 100 m", Eigen::Vector3d::Constant(0.05), 100.0},
-      {"elongated 1 m x 2 cm", Eigen::Vector3d(0.5, 0.01, 0.01), 1.5},
-      {"depth spread 60 cm at 0.7 m", Eigen::Vector3d::Constant(0.3), 0.7},
-      {"depth spread 1 mm at 1 m", Eigen::Vector3d::Constant(0.0005), 1.0},
-      {"near-planar 1e-3", Eigen::Vector3d(0.1, 0.1, 1e-4), 1.0},
-      {"near-planar 1e-6", Eigen::Vector3d(0.1, 0.1, 1e-7), 1.0},
-      {"planar (exactly 0)", Eigen::Vector3d(0.1, 0.1, 0.0), 1.0},
+      {"10 cm at 0.3 m", Eigen::Vector3d::Constant(0.05), 0.3, 0.9, 0.9},
+      {"10 cm at 100 m", Eigen::Vector3d::Constant(0.05), 100.0, 0.0, 0.0},
+      {"elongated 1 m x 2 cm", Eigen::Vector3d(0.5, 0.01, 0.01), 1.5, 0.5, 0.0},
+      {"depth spread 60 cm at 0.7 m", Eigen::Vector3d::Constant(0.3), 0.7, 0.9, 0.9},
+      {"depth spread 1 mm at 1 m", Eigen::Vector3d::Constant(0.0005), 1.0, 0.0, 0.0},
+      {"near-planar 1e-3", Eigen::Vector3d(0.1, 0.1, 1e-4), 1.0, 0.0, 0.0},
+      {"near-planar 1e-6", Eigen::Vector3d(0.1, 0.1, 1e-7), 1.0, 0.0, 0.0},
+      {"planar (exactly 0)", Eigen::Vector3d(0.1, 0.1, 0.0), 1.0, 0.0, 0.0},
   };
   for (const auto& gc : cases) {
     for (const double noise : {0.0, 1.0}) {
@@ -801,7 +810,16 @@ TEST_CASE("property: extreme depth ratios and near-planar objects: correct resul
                      << ", region-fail " << t.by_status[4] << "); worst truth radius " << t.worst_truth_radius
                      << ", Jacobian checked " << t.jac_checked << " worst rel err " << t.worst_jac << ", worst cond "
                      << t.worst_cond);
-      CHECK(t.runs > 0);
+      INFO(gc.name << ", noise " << noise << " px: " << t.success << "/" << t.runs << " success, near truth "
+                   << t.near_truth << ", Jacobian checked " << t.jac_checked);
+      // Most of the 24 scenes are kept (points in front of the camera).
+      CHECK(t.runs >= 16);
+      CHECK(t.success >= gc.min_success * t.runs);
+      if (noise == 0.0) {
+        CHECK(t.near_truth == t.success);  // every success with exact keypoints sits on the truth
+      } else {
+        CHECK(t.jac_checked >= gc.min_jac_checked * t.success);
+      }
     }
   }
 }

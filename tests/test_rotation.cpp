@@ -292,9 +292,33 @@ TEST_CASE("center and error at the estimate", "[rotation][parameterization]") {
   auto rng = cp_test::rng_for_test();
   for (int k = 0; k < 50; ++k) {
     const Eigen::Matrix3d R = cp_test::random_rotation(rng);
-    CHECK(cp::EulerZYX::center(R) == cp::matrix_to_euler_zyx(R));
-    CHECK(cp::AxisAngle::center(R) == cp::matrix_to_axis_angle(R));
+    // Independent references, written out from the conventions (not the library's functions):
+    // scipy Rotation.as_euler('ZYX', degrees=True) for R = Rz(yaw) Ry(pitch) Rx(roll) away from
+    // pitch +-90: yaw = atan2(R10, R00), pitch = -asin(R20), roll = atan2(R21, R22); and the
+    // rotation vector (degrees) angle * axis with cos(angle) = (tr R - 1) / 2 and
+    // axis = (R21 - R12, R02 - R20, R10 - R01) / (2 sin(angle)), away from angle 0 and 180.
+    const Eigen::Vector3d euler_ref(kDeg * std::atan2(R(1, 0), R(0, 0)), -kDeg * std::asin(R(2, 0)),
+                                    kDeg * std::atan2(R(2, 1), R(2, 2)));
+    const double angle = std::acos(std::max(-1.0, std::min(1.0, 0.5 * (R.trace() - 1.0))));
+    const Eigen::Vector3d axis =
+        Eigen::Vector3d(R(2, 1) - R(1, 2), R(0, 2) - R(2, 0), R(1, 0) - R(0, 1)) / (2.0 * std::sin(angle));
+    CAPTURE(k, angle * kDeg, euler_ref.transpose());
+    if (std::abs(R(2, 0)) < 0.99) CHECK(cp_test::max_abs_diff(cp::EulerZYX::center(R), euler_ref) < 1e-9);
+    if (angle > 0.05 && angle < kPi - 0.05) CHECK(cp_test::max_abs_diff(cp::AxisAngle::center(R), Eigen::Vector3d(kDeg * angle * axis)) < 1e-9);
     CHECK(cp::Tangent::center(R) == Eigen::Vector3d::Zero());
+    // error(Exp(d) R, R) consistency: the Tangent error is d in degrees; the Euler and axis-angle
+    // errors equal the difference of the reference coordinates of Exp(d) R and R.
+    std::uniform_real_distribution<double> ud(-0.2, 0.2);
+    const Eigen::Vector3d d(ud(rng), ud(rng), ud(rng));
+    const Eigen::Matrix3d Rd = cp::so3_exp(d) * R;
+    CHECK(cp_test::max_abs_diff(cp::Tangent::error(Rd, R), Eigen::Vector3d(kDeg * d)) < 1e-9);
+    const Eigen::Vector3d euler_d(kDeg * std::atan2(Rd(1, 0), Rd(0, 0)), -kDeg * std::asin(Rd(2, 0)),
+                                  kDeg * std::atan2(Rd(2, 1), Rd(2, 2)));
+    if (std::abs(R(2, 0)) < 0.99 && std::abs(Rd(2, 0)) < 0.99) {
+      Eigen::Vector3d diff = euler_d - euler_ref;
+      for (int i = 0; i < 3; ++i) diff(i) -= 360.0 * std::round(diff(i) / 360.0);  // wrapped
+      CHECK(cp_test::max_abs_diff(cp::EulerZYX::error(Rd, R), diff) < 1e-8);
+    }
     CHECK(cp::EulerZYX::error(R, R).norm() == 0.0);
     CHECK(cp::AxisAngle::error(R, R).norm() == 0.0);
     CHECK(cp::Tangent::error(R, R).norm() < 1e-12);
