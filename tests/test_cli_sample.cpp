@@ -148,7 +148,7 @@ TEST_CASE("sample: coincident or collinear object points exit 2 as region does",
     INFO((coincident ? "coincident" : "collinear"));
     // region: the pipeline's EPnP initialisation refuses the geometry.
     const auto reg = run_cli("region", in->dump());
-    require_cli_error(reg, "pose region: EPnP: degenerate geometry");
+    require_cli_error(reg, "pose region: initialization: degenerate geometry");
     // sample: the same form (what: algorithm: status: reason) and the same diagnosis.
     const auto r = run_cli("sample --trials 200", in->dump());
     require_cli_error(r, "conformal-pose: error: sample: RANSAG: no valid sample: ");

@@ -1,21 +1,49 @@
 #!/usr/bin/env bash
-# The whole test suite: install what is missing, build (warnings are errors), run ctest, then build
-# and run the suite again under AddressSanitizer + UndefinedBehaviorSanitizer, then the fuzzers.
+# The whole test suite: install what is missing, build (warnings are errors), run ctest, install the
+# Python module and run its pytest suite on the installed copy, then build and run the core's tests
+# again under AddressSanitizer + UndefinedBehaviorSanitizer, then the fuzzers. Each stage's time goes
+# to stderr.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash tools/install-deps.sh
 jobs=2
+stage_start=$SECONDS
+stage() { echo "run-tests: $1 took $((SECONDS - stage_start)) s" >&2; stage_start=$SECONDS; }
 
-cmake -S . -B build -DCMAKE_BUILD_TYPE=Release
+# The Python module is built once, by tools/install-python.sh below (a plain configure builds it
+# too when pybind11 and numpy are found; here that would compile it twice).
+cmake -S . -B build -DCMAKE_BUILD_TYPE=Release -DCONFORMAL_POSE_BUILD_PYTHON=OFF
 cmake --build build -j"$jobs"
+stage "Release build"
 (cd build && ctest --output-on-failure -j"$jobs")
+stage "Release ctest"
 
-# Sanitized: -O1 without NDEBUG so internal assertions are on too.
+# Python: install the module the README way, then pytest on the INSTALLED copy (run from python/tests
+# with Debian's python3; neither the source tree nor a build tree is on sys.path, and
+# CONFORMAL_POSE_EXPECT_INSTALLED makes a test check where conformal_pose was imported from). The CLI
+# of the build above is the reference the parity tests compare with. Any non-zero pytest exit fails,
+# including 5 (no tests collected).
+bash tools/install-python.sh
+(cd python/tests && CONFORMAL_POSE_CLI="$PWD/../../build/examples/conformal-pose" CONFORMAL_POSE_EXPECT_INSTALLED=1 \
+   /usr/bin/python3 -m pytest -q -p no:cacheprovider .) || { rc=$?; echo "run-tests: pytest failed (exit $rc; 5 = no tests collected)" >&2; exit "$rc"; }
+stage "Python install + pytest"
+
+# Sanitized: -O1 without NDEBUG so internal assertions are on too. On the programs of the estimator,
+# LM, IFT, propagation, calibration and joint regions (the code that swaps and reuses buffers): the
+# rest run in the Release stage above, and the CLI and the whole core API (EPnP, P3P, scores,
+# regions, the pipeline) run under the same sanitizers in the fuzzers below. Compiling every test a
+# second time here was the bulk of CI on this 2-core machine.
+asan_tests=(test_pose_estimator test_refine test_ift test_no_allocation test_propagation test_joint_region
+            test_calibration test_real_instance)
 cmake -S . -B build-asan -DCONFORMAL_POSE_SANITIZE=ON -DCONFORMAL_POSE_BUILD_BENCHMARKS=OFF \
-      -DCMAKE_BUILD_TYPE= -DCMAKE_CXX_FLAGS="-O1 -g"
-cmake --build build-asan -j"$jobs"
+      -DCONFORMAL_POSE_BUILD_EXAMPLES=OFF -DCONFORMAL_POSE_BUILD_PYTHON=OFF -DCMAKE_BUILD_TYPE= -DCMAKE_CXX_FLAGS="-O1 -g"
+cmake --build build-asan -j"$jobs" --target "${asan_tests[@]}"
+stage "ASan build"
+asan_regex="^($(IFS='|'; echo "${asan_tests[*]}")):"
 (cd build-asan && ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
-   ctest --output-on-failure -j"$jobs" -E 'consumer_')
+   ctest --output-on-failure -j"$jobs" -R "$asan_regex")
+stage "ASan ctest"
 
 # libFuzzer targets (clang-14, ASan + UBSan): the regression corpus, then 45 s of fuzzing each.
 bash tools/run-fuzz.sh 45
+stage "fuzzers"

@@ -46,7 +46,7 @@ int run_sample(int argc, char** argv) {
   const auto t1 = std::chrono::steady_clock::now();
 
   // A non-ok status is an error for the tool, in the form `region` uses for its pipeline
-  // ("pose region: EPnP: degenerate geometry"): what, the algorithm, its status, its reason.
+  // ("pose region: initialization: degenerate geometry: ..."): what, the algorithm, its status, its reason.
   if (!r.ok()) {
     std::string reason = r.message;
     if (r.status == conformal_pose::RansagStatus::NoValidSample && r.p3p_solutions == 0)

@@ -1,0 +1,129 @@
+// The batch entry point (pipeline/batch.hpp) against the single call, in one program: B = 1024
+// instances of N = 9 keypoints, every item its own noise draw on the bench_region scene geometry
+// (LINEMOD camera, a 20 cm object 1 m away, 3 px anisotropic noise, Mahalanobis regions at q = 3).
+//   BM_SingleCall: one PoseEstimator::estimate + make_pose_region per item, the same B items in a loop
+//                  (what a user writes without the batch API); time per batch of B.
+//   BM_Batch/threads: estimate_batch over the B items; time per batch of B (real time: threads).
+// Goals (issue 12): BM_Batch/1 within 5 % of BM_SingleCall; BM_Batch/2 >= 1.7x faster than BM_Batch/1.
+// Counter us_per_instance is the time per item.
+#include <benchmark/benchmark.h>
+
+#include <random>
+#include <vector>
+
+#include "conformal_pose/calibration/keypoint_calibrator.hpp"
+#include "conformal_pose/pipeline/batch.hpp"
+#include "conformal_pose/pipeline/pose_estimator.hpp"
+
+using namespace conformal_pose;
+
+namespace {
+
+constexpr std::size_t kB = 1024;
+constexpr int kN = 9;
+constexpr double kQ = 3.0;
+
+using Estimator = PoseEstimator<PinholeObjective<HuberLoss>, EpnpInitializer>;
+
+struct BatchScene {
+  PinholeCamera<double> camera{572.4114, 573.57043, 325.2611, 242.04899};  // LINEMOD
+  std::vector<Eigen::Vector3d> points;
+  std::vector<double> means, covs;  // [B][N][2], [B][N][2][2]
+};
+
+const BatchScene& scene() {
+  static const BatchScene s = [] {
+    BatchScene s;
+    std::mt19937_64 rng(1000 + kN);
+    std::uniform_real_distribution<double> u(-0.1, 0.1);
+    std::normal_distribution<double> g(0.0, 1.0);
+    Pose<double> truth;
+    truth.R = so3_exp(Eigen::Vector3d(0.4, -0.3, 0.2));
+    truth.t = Eigen::Vector3d(0.05, -0.03, 1.0);
+    for (int n = 0; n < kN; ++n) s.points.emplace_back(u(rng), u(rng), u(rng));
+    for (std::size_t b = 0; b < kB; ++b)
+      for (int n = 0; n < kN; ++n) {
+        const Eigen::Vector2d x = s.camera(Eigen::Vector3d(truth.transform(s.points[static_cast<std::size_t>(n)])));
+        s.means.push_back(x(0) + 3 * g(rng));
+        s.means.push_back(x(1) + 2 * g(rng));
+        for (double c : {9.0, 1.0, 1.0, 4.0}) s.covs.push_back(c);
+      }
+    return s;
+  }();
+  return s;
+}
+
+Estimator make_estimator(const BatchScene& s) {
+  return Estimator(PinholeObjective<HuberLoss>(s.camera, s.points, HuberLoss(1.345)), EpnpInitializer(s.camera, s.points));
+}
+
+void set_counters(benchmark::State& state, std::size_t ok, std::size_t runs) {
+  state.counters["B"] = double(kB);
+  state.counters["N"] = double(kN);
+  state.counters["success"] = runs ? double(ok) / double(runs) : 0.0;
+  state.counters["us_per_instance"] =
+      benchmark::Counter(double(kB) * 1e-6, benchmark::Counter::kIsIterationInvariantRate | benchmark::Counter::kInvert);
+}
+
+// The reference: the single-call API in a loop over the same items (KeypointGaussian construction,
+// calibrated regions, estimate, region in the tangent chart), results kept like the batch keeps them.
+void BM_SingleCall(benchmark::State& state) {
+  const BatchScene& s = scene();
+  Estimator est = make_estimator(s);
+  KeypointPrediction<double> pred(kN);
+  KeypointRegions<double> regions(kN);
+  std::vector<double> volumes(kB);
+  std::size_t ok = 0, runs = 0;
+  for (auto _ : state) {
+    for (std::size_t b = 0; b < kB; ++b) {
+      for (int n = 0; n < kN; ++n) {
+        const std::size_t k = b * kN + static_cast<std::size_t>(n);
+        Eigen::Matrix2d cov;
+        cov << s.covs[4 * k], s.covs[4 * k + 1], s.covs[4 * k + 2], s.covs[4 * k + 3];
+        pred[static_cast<std::size_t>(n)] = KeypointGaussian<double>(Eigen::Vector2d(s.means[2 * k], s.means[2 * k + 1]), cov);
+        regions[static_cast<std::size_t>(n)] = score_region<MahalanobisScore>(pred[static_cast<std::size_t>(n)], kQ);
+      }
+      const PoseSolution& sol = est.estimate(pred);
+      const PoseRegion<Tangent> r = make_pose_region<Tangent>(sol, regions);
+      volumes[b] = r.rotation.volume();
+      ok += r.formed();
+      ++runs;
+    }
+    benchmark::DoNotOptimize(volumes.data());
+  }
+  set_counters(state, ok, runs);
+}
+BENCHMARK(BM_SingleCall)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+void BM_Batch(benchmark::State& state) {
+  const BatchScene& s = scene();
+  const Estimator est = make_estimator(s);
+  const PredictionBatch in{kB, kN, s.means.data(), s.covs.data()};
+  std::vector<double> R(kB * 9), t(kB * 3), cov(kB * 36), rv(kB), tv(kB), rs(kB * 9), ts(kB * 9);
+  std::vector<BatchItemStatus> status(kB);
+  PoseBatchOutput out;
+  out.R = R.data();
+  out.t = t.data();
+  out.pose_covariance = cov.data();
+  out.rotation_shape = rs.data();
+  out.translation_shape = ts.data();
+  out.rotation_volume_deg3 = rv.data();
+  out.translation_volume_m3 = tv.data();
+  out.status = status.data();
+  BatchOptions options;
+  options.threads = static_cast<unsigned>(state.range(0));
+  std::size_t ok = 0, runs = 0;
+  for (auto _ : state) {
+    const BatchSummary sum = estimate_batch<Tangent, MahalanobisScore>(est, in, kQ, PoseRegionOptions{}, out, options);
+    benchmark::DoNotOptimize(rv.data());
+    ok += sum.succeeded;
+    runs += sum.items;
+  }
+  state.counters["threads"] = double(state.range(0));
+  set_counters(state, ok, runs);
+}
+BENCHMARK(BM_Batch)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+}  // namespace
+
+BENCHMARK_MAIN();

@@ -1,0 +1,479 @@
+/// @file
+/// Batch estimation: B independent instances on a std::thread pool (design.md 7), one status per
+/// item, results bit-identical for any thread count.
+///
+/// Why the results cannot depend on the thread count: every item is a pure function of its own input
+/// and of the estimator's configuration. Each worker thread owns a copy of the prototype estimator
+/// (an estimator is not thread-safe: it holds the observations and the LM workspace), every call
+/// resets the whole solution (pipeline/pose_estimator.hpp), and nothing is reduced across items, so
+/// the order in which threads pick items changes no floating-point operation.
+///
+/// Failure policy:
+///  - a numerical failure of one item (EPnP, LM, IFT, region) is that item's status; the others are
+///    unaffected and the call returns normally;
+///  - an exception thrown while item i is being solved (not expected: inputs are validated) is caught
+///    and reported as status Error with its message, never propagated;
+///  - bad input (NaN, non-SPD covariance, a radius <= 0, a ground-truth R that is not a rotation) is
+///    misuse: the call throws conformal_pose::invalid_argument naming the lowest bad item and keypoint
+///    ("covs[3][5]: ..."), after all workers have stopped. Output buffers may then be partly written.
+///
+/// Usage:
+/// \code
+///   PoseEstimator<PinholeObjective<HuberLoss>, EpnpInitializer> prototype(
+///       PinholeObjective<HuberLoss>(camera, points, HuberLoss(1.345)), EpnpInitializer(camera, points));
+///   PredictionBatch in{B, N, means, covs};                // caller memory, row-major doubles
+///   std::vector<double> R(B * 9), t(B * 3), J(B * 6 * 2 * N);
+///   std::vector<BatchItemStatus> status(B);
+///   PoseBatchOutput out;
+///   out.R = R.data(); out.t = t.data(); out.jacobian = J.data(); out.status = status.data();
+///   estimate_batch<Tangent, MahalanobisScore>(prototype, in, q, PoseRegionOptions{}, out, {/*threads*/ 2});
+/// \endcode
+/// for_each_item() is the pool itself, for any other per-item work over a copied worker.
+#pragma once
+
+#include <algorithm>
+#include <atomic>
+#include <cmath>
+#include <cstddef>
+#include <exception>
+#include <limits>
+#include <mutex>
+#include <string>
+#include <thread>
+#include <utility>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "conformal_pose/calibration/keypoint_calibrator.hpp"
+#include "conformal_pose/calibration/pose_scale_calibration.hpp"
+#include "conformal_pose/core/common.hpp"
+#include "conformal_pose/core/pose.hpp"
+#include "conformal_pose/keypoints/keypoint_gaussian.hpp"
+#include "conformal_pose/keypoints/keypoint_region.hpp"
+#include "conformal_pose/pipeline/pose_calibration.hpp"
+#include "conformal_pose/pipeline/pose_estimator.hpp"
+#include "conformal_pose/propagation/pose_covariance.hpp"
+#include "conformal_pose/propagation/pose_region.hpp"
+#include "conformal_pose/rotation/euler_zyx.hpp"
+#include "conformal_pose/rotation/so3.hpp"
+#include "conformal_pose/scores/nonconformity_scores.hpp"
+
+namespace conformal_pose {
+
+struct BatchOptions {
+  /// Worker threads; 0 = std::thread::hardware_concurrency(). Never more than the items; 1 runs on
+  /// the calling thread with no thread started.
+  unsigned threads = 0;
+  /// Items a worker claims at a time from the shared counter (load balance against contention).
+  std::size_t chunk = 4;
+};
+
+/// The threads a batch of `items` runs on for a request (0 = all cores).
+inline unsigned batch_threads(unsigned requested, std::size_t items) {
+  unsigned t = requested;
+  if (t == 0) t = std::max(1u, std::thread::hardware_concurrency());
+  if (static_cast<std::size_t>(t) > items) t = static_cast<unsigned>(std::max<std::size_t>(items, 1));
+  return t;
+}
+
+/// An exception caught for one item.
+struct BatchError {
+  std::size_t index = 0;
+  std::string message;
+};
+
+/// Calls fn(worker, i) for every i in [0, items), on batch_threads(options.threads, items) threads,
+/// each with its own copy of `prototype` (the calling thread is one of them). An exception from
+/// fn(worker, i) is caught and returned for item i (sorted by index); the other items still run.
+template <class Worker, class Fn>
+std::vector<BatchError> for_each_item(std::size_t items, const Worker& prototype, Fn&& fn, const BatchOptions& options = {}) {
+  std::vector<BatchError> errors;
+  if (items == 0) return errors;
+  const unsigned threads = batch_threads(options.threads, items);
+  const std::size_t chunk = std::max<std::size_t>(options.chunk, 1);
+  std::atomic<std::size_t> next{0};
+  std::mutex error_mutex;
+  auto run = [&](Worker& worker) {
+    for (;;) {
+      const std::size_t begin = next.fetch_add(chunk, std::memory_order_relaxed);
+      if (begin >= items) return;
+      const std::size_t end = std::min(items, begin + chunk);
+      for (std::size_t i = begin; i < end; ++i) {
+        try {
+          fn(worker, i);
+        } catch (const std::exception& e) {
+          std::lock_guard<std::mutex> lock(error_mutex);
+          errors.push_back({i, e.what()});
+        } catch (...) {
+          std::lock_guard<std::mutex> lock(error_mutex);
+          errors.push_back({i, "unknown exception"});
+        }
+      }
+    }
+  };
+  if (threads == 1) {
+    Worker worker(prototype);
+    run(worker);
+  } else {
+    // Copies are made on the calling thread, before any worker starts: the prototype is only read.
+    std::vector<Worker> workers(static_cast<std::size_t>(threads), prototype);
+    std::vector<std::thread> pool;
+    pool.reserve(threads - 1);
+    for (unsigned k = 1; k < threads; ++k) pool.emplace_back([&, k] { run(workers[k]); });
+    run(workers[0]);
+    for (auto& th : pool) th.join();
+  }
+  std::sort(errors.begin(), errors.end(), [](const BatchError& a, const BatchError& b) { return a.index < b.index; });
+  return errors;
+}
+
+/// One item's outcome: the pipeline's stage (PipelineStatus) or Error (an exception was caught).
+enum class BatchItemStatus { Success, InitializationFailed, RefinementFailed, IftFailed, RegionFailed, Error };
+inline const char* to_string(BatchItemStatus s) {
+  switch (s) {
+    case BatchItemStatus::Success: return "success";
+    case BatchItemStatus::InitializationFailed: return "initialization failed";
+    case BatchItemStatus::RefinementFailed: return "refinement failed";
+    case BatchItemStatus::IftFailed: return "IFT failed";
+    case BatchItemStatus::RegionFailed: return "region failed";
+    case BatchItemStatus::Error: return "error";
+  }
+  return "unknown";
+}
+inline BatchItemStatus to_batch_status(PipelineStatus s) {
+  switch (s) {
+    case PipelineStatus::Success: return BatchItemStatus::Success;
+    case PipelineStatus::InitializationFailed: return BatchItemStatus::InitializationFailed;
+    case PipelineStatus::RefinementFailed: return BatchItemStatus::RefinementFailed;
+    case PipelineStatus::IftFailed: return BatchItemStatus::IftFailed;
+    case PipelineStatus::RegionFailed: return BatchItemStatus::RegionFailed;
+  }
+  return BatchItemStatus::Error;
+}
+
+/// B instances of N Gaussian keypoint predictions in caller memory, row-major (C order) doubles.
+struct PredictionBatch {
+  std::size_t batch = 0;
+  std::size_t keypoints = 0;
+  const double* means = nullptr;  ///< [B][N][2] pixels
+  const double* covs = nullptr;   ///< [B][N][2][2] pixels^2, symmetric positive definite
+};
+
+/// B instances of N ready-made keypoint balls (already calibrated; W_n = I / r_n^2, Sigma_x = r_n^2 I).
+struct BallBatch {
+  std::size_t batch = 0;
+  std::size_t keypoints = 0;
+  const double* centers = nullptr;  ///< [B][N][2] pixels
+  const double* radii = nullptr;    ///< [B][N] pixels, > 0
+};
+
+/// Where estimate_batch writes, row-major; a null pointer is an output not wanted. Items that failed
+/// get NaN in every number (R, t, J, covariance, regions) and their status; an unbounded region
+/// (infinite quantile or scale) is a success with scale and volume +inf.
+struct PoseBatchOutput {
+  double* R = nullptr;                     ///< [B][3][3]
+  double* t = nullptr;                     ///< [B][3] metres
+  double* euler_zyx_deg = nullptr;         ///< [B][3] (yaw, pitch, roll), as the CLI's pose
+  double* gradient_norm = nullptr;         ///< [B] |dO/dy| at the returned pose
+  double* jacobian = nullptr;              ///< [B][6][2N] dy/dx in chart Param (deg) then t (m); columns u1,v1,..
+  double* J_tangent = nullptr;             ///< [B][6][2N] the IFT Jacobian: tangent delta (rad) then t (m)
+  double* H_yy = nullptr;                  ///< [B][6][6] the objective's Hessian at the pose (tangent chart)
+  double* pose_covariance = nullptr;       ///< [B][6][6] Sigma_y in (Param deg, m)
+  double* rotation_center = nullptr;       ///< [B][3]
+  double* rotation_shape = nullptr;        ///< [B][3][3]
+  double* rotation_scale = nullptr;        ///< [B]
+  double* rotation_volume_deg3 = nullptr;  ///< [B]
+  double* translation_center = nullptr;    ///< [B][3]
+  double* translation_shape = nullptr;     ///< [B][3][3]
+  double* translation_scale = nullptr;     ///< [B]
+  double* translation_volume_m3 = nullptr; ///< [B]
+  unsigned char* near_singularity = nullptr;  ///< [B] the rotation region nears its chart's singularity
+  BatchItemStatus* status = nullptr;       ///< [B]
+  PoseRegionStatus* region_status = nullptr;  ///< [B]
+  std::string* message = nullptr;          ///< [B] empty on success, else the failing stage's reason
+};
+
+struct BatchSummary {
+  std::size_t items = 0;
+  std::size_t succeeded = 0;
+  unsigned threads = 1;
+};
+
+namespace detail {
+
+/// The per-thread state of estimate_batch: the estimator copy and reused scratch.
+template <class Estimator>
+struct PoseBatchWorker {
+  Estimator estimator;
+  KeypointPrediction<double> predictions;
+  KeypointRegions<double> regions;
+  PoseSolution solution;
+  explicit PoseBatchWorker(const Estimator& e) : estimator(e) {
+    predictions.resize(e.size());
+    regions.resize(e.size());
+    solution.ift.J_pose_keypoints.resize(6, static_cast<Eigen::Index>(2 * e.size()));
+    solution.reset();
+  }
+};
+
+/// Marker for a bad-input exception (distinguished from a numerical exception inside the solve).
+struct BatchInputError {
+  std::string message;
+};
+
+template <int Rows, int Cols, class M>
+void write_matrix(double* dst, const M& m) {
+  for (int r = 0; r < Rows; ++r)
+    for (int c = 0; c < Cols; ++c) dst[r * Cols + c] = m(r, c);
+}
+
+inline void fill_nan(double* p, std::size_t n) {
+  if (p) std::fill(p, p + n, std::numeric_limits<double>::quiet_NaN());
+}
+
+inline void fill_item_nan(const PoseBatchOutput& o, std::size_t i, std::size_t N) {
+  const std::size_t J = 12 * N;
+  fill_nan(o.R ? o.R + 9 * i : nullptr, 9);
+  fill_nan(o.t ? o.t + 3 * i : nullptr, 3);
+  fill_nan(o.euler_zyx_deg ? o.euler_zyx_deg + 3 * i : nullptr, 3);
+  fill_nan(o.gradient_norm ? o.gradient_norm + i : nullptr, 1);
+  fill_nan(o.jacobian ? o.jacobian + J * i : nullptr, J);
+  fill_nan(o.J_tangent ? o.J_tangent + J * i : nullptr, J);
+  fill_nan(o.H_yy ? o.H_yy + 36 * i : nullptr, 36);
+  fill_nan(o.pose_covariance ? o.pose_covariance + 36 * i : nullptr, 36);
+  fill_nan(o.rotation_center ? o.rotation_center + 3 * i : nullptr, 3);
+  fill_nan(o.rotation_shape ? o.rotation_shape + 9 * i : nullptr, 9);
+  fill_nan(o.rotation_scale ? o.rotation_scale + i : nullptr, 1);
+  fill_nan(o.rotation_volume_deg3 ? o.rotation_volume_deg3 + i : nullptr, 1);
+  fill_nan(o.translation_center ? o.translation_center + 3 * i : nullptr, 3);
+  fill_nan(o.translation_shape ? o.translation_shape + 9 * i : nullptr, 9);
+  fill_nan(o.translation_scale ? o.translation_scale + i : nullptr, 1);
+  fill_nan(o.translation_volume_m3 ? o.translation_volume_m3 + i : nullptr, 1);
+  if (o.near_singularity) o.near_singularity[i] = 0;
+}
+
+/// Writes item i: the solution's pose and J, and the region (formed or not).
+template <class Param>
+void write_item(const PoseBatchOutput& o, std::size_t i, std::size_t N, const PoseSolution& s,
+                const PoseRegion<Param>& region, BatchItemStatus status, const std::string& message) {
+  if (o.status) o.status[i] = status;
+  if (o.region_status) o.region_status[i] = region.status;
+  if (o.message) o.message[i] = message;
+  if (status != BatchItemStatus::Success) {
+    fill_item_nan(o, i, N);
+    return;
+  }
+  const Pose<double>& p = region.pose;
+  const Eigen::Index cols = static_cast<Eigen::Index>(2 * N);
+  if (o.R) write_matrix<3, 3>(o.R + 9 * i, p.R);
+  if (o.t) write_matrix<3, 1>(o.t + 3 * i, p.t);
+  if (o.euler_zyx_deg) write_matrix<3, 1>(o.euler_zyx_deg + 3 * i, Eigen::Vector3d(matrix_to_euler_zyx(p.R)));
+  if (o.gradient_norm) o.gradient_norm[i] = s.refine.gradient_norm;
+  if (o.jacobian) {
+    // The same product as to_parameterization (the CLI's "jacobian"), into the caller's row-major rows.
+    Eigen::Map<Eigen::Matrix<double, 6, Eigen::Dynamic, Eigen::RowMajor>> J(o.jacobian + 12 * N * i, 6, cols);
+    J.noalias() = J_pose_param_tangent<Param>(p.R) * s.J_pose_keypoints();
+  }
+  if (o.J_tangent) {
+    Eigen::Map<Eigen::Matrix<double, 6, Eigen::Dynamic, Eigen::RowMajor>> J(o.J_tangent + 12 * N * i, 6, cols);
+    J = s.J_pose_keypoints();
+  }
+  if (o.H_yy) write_matrix<6, 6>(o.H_yy + 36 * i, s.H_yy());
+  if (o.pose_covariance) write_matrix<6, 6>(o.pose_covariance + 36 * i, region.covariance);
+  if (o.rotation_center) write_matrix<3, 1>(o.rotation_center + 3 * i, region.rotation.center);
+  if (o.rotation_shape) write_matrix<3, 3>(o.rotation_shape + 9 * i, region.rotation.shape);
+  if (o.rotation_scale) o.rotation_scale[i] = region.rotation.scale;
+  if (o.rotation_volume_deg3) o.rotation_volume_deg3[i] = region.rotation.volume();
+  if (o.translation_center) write_matrix<3, 1>(o.translation_center + 3 * i, region.translation.center);
+  if (o.translation_shape) write_matrix<3, 3>(o.translation_shape + 9 * i, region.translation.shape);
+  if (o.translation_scale) o.translation_scale[i] = region.translation.scale;
+  if (o.translation_volume_m3) o.translation_volume_m3[i] = region.translation.volume();
+  if (o.near_singularity) o.near_singularity[i] = region.near_singularity ? 1 : 0;
+}
+
+inline std::string item_name(const char* array, std::size_t i, std::size_t n) {
+  return std::string(array) + "[" + to_string(i) + "][" + to_string(n) + "]";
+}
+
+/// Item i of a prediction batch into `out` (validated by KeypointGaussian); throws BatchInputError.
+inline void load_predictions(const PredictionBatch& in, std::size_t i, KeypointPrediction<double>& out) {
+  const std::size_t N = in.keypoints;
+  for (std::size_t n = 0; n < N; ++n) {
+    const double* m = in.means + 2 * (N * i + n);
+    const double* c = in.covs + 4 * (N * i + n);
+    const Eigen::Vector2d mean(m[0], m[1]);
+    if (!all_finite(mean)) throw BatchInputError{item_name("means", i, n) + ": not finite"};
+    Eigen::Matrix2d cov;
+    cov << c[0], c[1], c[2], c[3];
+    try {
+      out[n] = KeypointGaussian<double>(mean, cov);
+    } catch (const std::exception& e) {
+      throw BatchInputError{item_name("covs", i, n) + ": " + e.what()};
+    }
+  }
+}
+
+inline void load_balls(const BallBatch& in, std::size_t i, KeypointRegions<double>& out) {
+  const std::size_t N = in.keypoints;
+  for (std::size_t n = 0; n < N; ++n) {
+    const double* c = in.centers + 2 * (N * i + n);
+    const Eigen::Vector2d center(c[0], c[1]);
+    if (!all_finite(center)) throw BatchInputError{item_name("centers", i, n) + ": not finite"};
+    try {
+      out[n] = KeypointRegion<double>::ball(center, in.radii[N * i + n]);
+    } catch (const std::exception& e) {
+      throw BatchInputError{std::string("radii[") + to_string(i) + "][" + to_string(n) + "]: " + e.what()};
+    }
+  }
+}
+
+/// Runs the pool with `item(worker, i)`; bad input (BatchInputError) of the lowest item becomes
+/// invalid_argument, any other exception of item i its status Error.
+template <class Worker, class Item>
+BatchSummary run_pose_batch(std::size_t B, std::size_t N, const Worker& prototype, const PoseBatchOutput& out,
+                            const BatchOptions& options, Item&& item) {
+  std::vector<std::pair<std::size_t, std::string>> bad;
+  std::mutex bad_mutex;
+  std::atomic<std::size_t> succeeded{0};
+  const auto errors = for_each_item(
+      B, prototype,
+      [&](Worker& w, std::size_t i) {
+        try {
+          if (item(w, i)) succeeded.fetch_add(1, std::memory_order_relaxed);
+        } catch (const BatchInputError& e) {
+          std::lock_guard<std::mutex> lock(bad_mutex);
+          bad.emplace_back(i, e.message);
+        }
+      },
+      options);
+  if (!bad.empty()) {
+    const auto first = std::min_element(bad.begin(), bad.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
+    throw_invalid(first->second);
+  }
+  for (const BatchError& e : errors) {
+    if (out.status) out.status[e.index] = BatchItemStatus::Error;
+    if (out.region_status) out.region_status[e.index] = PoseRegionStatus::NotRun;
+    if (out.message) out.message[e.index] = e.message;
+    fill_item_nan(out, e.index, N);
+  }
+  BatchSummary s;
+  s.items = B;
+  s.succeeded = succeeded.load();
+  s.threads = batch_threads(options.threads, B);
+  return s;
+}
+
+inline void check_batch_shape(std::size_t B, std::size_t N, std::size_t expected_N, const void* a, const void* b) {
+  if (N != expected_N)
+    throw_invalid("batch: keypoints per item do not match the estimator's " + to_string(expected_N) + " correspondences", N);
+  if (B > 0 && (a == nullptr || b == nullptr)) throw_invalid("batch: an input array is null");
+}
+
+inline void check_region_options(const PoseRegionOptions& o) {
+  if (o.rule == RegionRule::PoseConformal &&
+      (!(o.scales.rotation > 0.0) || !(o.scales.translation > 0.0)))
+    throw_invalid("pose-conformal scales must be positive (rotation, translation)", o.scales.rotation);
+}
+
+/// Finishes one solved item as DeterministicPoseRegion does: region from the solution, RegionFailed
+/// unless it was formed (Unbounded counts as success).
+template <class Param>
+bool finish_item(const PoseBatchOutput& out, std::size_t i, std::size_t N, const PoseSolution& s,
+                 const KeypointRegions<double>& regions, const PoseRegionOptions& region_options) {
+  if (!s.ok()) {
+    PoseRegion<Param> none;
+    write_item<Param>(out, i, N, s, none, to_batch_status(s.status), s.message);
+    return false;
+  }
+  const PoseRegion<Param> region = make_pose_region<Param>(s.pose(), s.J_pose_keypoints(), regions, region_options);
+  if (!region.formed()) {
+    write_item<Param>(out, i, N, s, region, BatchItemStatus::RegionFailed, "region: " + region.message);
+    return false;
+  }
+  write_item<Param>(out, i, N, s, region, BatchItemStatus::Success, std::string());
+  return true;
+}
+
+}  // namespace detail
+
+/// B prediction instances: keypoints = means, W_n = Sigma_n^-1, keypoint regions from the quantile q
+/// under Score (KeypointCalibrator<Score>::regions; q = +inf gives unbounded regions), then the pose
+/// region in chart Param under `region_options`. The numbers of DeterministicPoseRegion<Param, Loss>
+/// (and of `conformal-pose region`) for every item.
+template <class Param, class Score, class Objective, class Initializer>
+BatchSummary estimate_batch(const PoseEstimator<Objective, Initializer>& prototype, const PredictionBatch& in, double q,
+                            const PoseRegionOptions& region_options, const PoseBatchOutput& out,
+                            const BatchOptions& options = {}) {
+  CONFORMAL_POSE_CHECK_SCORE(Score);
+  using Worker = detail::PoseBatchWorker<PoseEstimator<Objective, Initializer>>;
+  detail::check_batch_shape(in.batch, in.keypoints, prototype.size(), in.means, in.covs);
+  if (std::isnan(q) || !(q > 0.0)) detail::throw_invalid("quantile must be positive (+inf allowed)", q);
+  detail::check_region_options(region_options);
+  const std::size_t N = in.keypoints;
+  const Worker proto(prototype);
+  return detail::run_pose_batch(in.batch, N, proto, out, options, [&](Worker& w, std::size_t i) {
+    detail::load_predictions(in, i, w.predictions);
+    for (std::size_t n = 0; n < N; ++n) w.regions[n] = score_region<Score>(w.predictions[n], q);
+    w.estimator.observe(w.predictions);
+    w.estimator.solve_into(w.solution);
+    return detail::finish_item<Param>(out, i, N, w.solution, w.regions, region_options);
+  });
+}
+
+/// B ball instances (the baseline's data): keypoints = centres, W_n = I / r_n^2, Sigma_x = r_n^2 I.
+template <class Param, class Objective, class Initializer>
+BatchSummary estimate_batch(const PoseEstimator<Objective, Initializer>& prototype, const BallBatch& in,
+                            const PoseRegionOptions& region_options, const PoseBatchOutput& out,
+                            const BatchOptions& options = {}) {
+  using Worker = detail::PoseBatchWorker<PoseEstimator<Objective, Initializer>>;
+  detail::check_batch_shape(in.batch, in.keypoints, prototype.size(), in.centers, in.radii);
+  detail::check_region_options(region_options);
+  const std::size_t N = in.keypoints;
+  const Worker proto(prototype);
+  return detail::run_pose_batch(in.batch, N, proto, out, options, [&](Worker& w, std::size_t i) {
+    detail::load_balls(in, i, w.regions);
+    w.estimator.observe(w.regions);
+    w.estimator.solve_into(w.solution);
+    return detail::finish_item<Param>(out, i, N, w.solution, w.regions, region_options);
+  });
+}
+
+/// The PoseConformal calibration records of M instances (pipeline/pose_calibration.hpp, item by item
+/// on the pool): the estimate from predictions i, its Unit-rule region in chart Param from the
+/// keypoint regions at quantile q under Score, and the true pose (R_gt [M][3][3], t_gt [M][3]).
+/// A failed item gives an invalid record (+inf score). Throws invalid_argument on bad input.
+template <class Param, class Score, class Objective, class Initializer>
+std::vector<PoseCalibrationRecord> pose_calibration_records_batch(const PoseEstimator<Objective, Initializer>& prototype,
+                                                                  const PredictionBatch& in, double q, const double* R_gt,
+                                                                  const double* t_gt, const BatchOptions& options = {}) {
+  CONFORMAL_POSE_CHECK_SCORE(Score);
+  using Worker = detail::PoseBatchWorker<PoseEstimator<Objective, Initializer>>;
+  detail::check_batch_shape(in.batch, in.keypoints, prototype.size(), in.means, in.covs);
+  if (in.batch > 0 && (R_gt == nullptr || t_gt == nullptr)) detail::throw_invalid("batch: R_gt or t_gt is null");
+  if (std::isnan(q) || !(q > 0.0)) detail::throw_invalid("quantile must be positive", q);
+  const std::size_t N = in.keypoints;
+  std::vector<PoseCalibrationRecord> records(in.batch);
+  const Worker proto(prototype);
+  PoseBatchOutput none;
+  detail::run_pose_batch(in.batch, N, proto, none, options, [&](Worker& w, std::size_t i) {
+    Pose<double> gt;
+    for (int r = 0; r < 3; ++r) {
+      for (int c = 0; c < 3; ++c) gt.R(r, c) = R_gt[9 * i + 3 * r + c];
+      gt.t(r) = t_gt[3 * i + r];
+    }
+    if (!is_rotation(gt.R))
+      throw detail::BatchInputError{"R_gt[" + detail::to_string(i) + "]: not a rotation (max |R^T R - I| = " +
+                                    detail::to_string(orthonormality_error(gt.R)) + ")"};
+    if (!all_finite(gt.t)) throw detail::BatchInputError{"t_gt[" + detail::to_string(i) + "]: not finite"};
+    detail::load_predictions(in, i, w.predictions);
+    for (std::size_t n = 0; n < N; ++n) w.regions[n] = score_region<Score>(w.predictions[n], q);
+    w.estimator.observe(w.predictions);
+    w.estimator.solve_into(w.solution);
+    records[i] = pose_calibration_record<Param>(w.solution, w.regions, gt);
+    return records[i].valid;
+  });
+  return records;
+}
+
+}  // namespace conformal_pose

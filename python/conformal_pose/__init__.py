@@ -1,0 +1,55 @@
+"""conformal_pose: deterministic 6D pose confidence regions with conformal coverage.
+
+The C++ core (header-only, Eigen) through pybind11; names and keys as in design.md section 8.
+Arrays may be float32 or float64 (any layout: they are copied to C-contiguous float64); results are
+float64. Batch calls release the GIL and run on ``threads`` threads (0 = all cores); results do not
+depend on the thread count. Bad input raises ValueError naming the argument; a numerical failure of
+one item is its ``status`` (``"success"`` or the failing stage), never an exception.
+"""
+import numpy as _np
+
+from ._core import (  # noqa: F401
+    ACCURACY_THRESHOLD_PX,
+    REGION_RULES,
+    InvalidArgument,
+    KeypointCalibration,
+    PoseCalibration,
+    PoseEstimator,
+    binomial_interval,
+    calibrate_keypoints,
+    gaussians_from_heatmaps,
+    keypoint_regions,
+    keypoints_in_regions,
+    mean_reprojection_error_px,
+    method_metrics,
+    pose_region_contains,
+)
+
+__all__ = [
+    "ACCURACY_THRESHOLD_PX", "REGION_RULES", "InvalidArgument", "KeypointCalibration", "PoseCalibration",
+    "PoseEstimator", "accurate", "binomial_interval", "calibrate_keypoints", "gaussians_from_heatmaps",
+    "keypoint_regions", "keypoints_covered", "keypoints_in_regions", "mean_reprojection_error_px",
+    "method_metrics", "pose_region_contains",
+]
+
+
+def accurate(mean_error_px, threshold_px=ACCURACY_THRESHOLD_PX):
+    """Acc's per-instance test: error strictly below the threshold (5 px)."""
+    e = _np.asarray(mean_error_px, dtype=_np.float64)
+    if _np.isnan(e).any() or (e < 0).any():
+        raise ValueError("mean_error_px: must be >= 0 (inf allowed), got NaN or a negative value")
+    if not (threshold_px > 0 and _np.isfinite(threshold_px)):
+        raise ValueError("threshold_px: must be positive and finite")
+    return e < threshold_px
+
+
+def keypoints_covered(means, covs, keypoints_gt, quantile, score=None):
+    """eta_kpt's event per instance: all true keypoints inside their calibrated regions.
+
+    ``quantile`` is a float or the result of calibrate_keypoints (whose score is then used)."""
+    if isinstance(quantile, KeypointCalibration):
+        if score is not None and score != quantile.score:
+            raise ValueError(f"score: '{score}' does not match the calibration's score '{quantile.score}'")
+        score, quantile = quantile.score, quantile.quantile
+    regions = keypoint_regions(means, covs, quantile, score or "mahalanobis")
+    return keypoints_in_regions(regions["center"], regions["shape"], keypoints_gt)["all"]

@@ -1,0 +1,115 @@
+"""The module gives the numbers of `conformal-pose region` / `calibrate-pose` on the same input (1e-9 relative)."""
+import json
+
+import numpy as np
+import pytest
+
+import conformal_pose as cp
+from conftest import assert_rel, duck_arrays, run_cli
+
+
+def compare_region(res, i, out, what):
+    assert res["status"][i] == "success", res["message"][i]
+    assert_rel(res["R"][i], out["pose"]["R"], what=what + " R")
+    assert_rel(res["t_m"][i], out["pose"]["t_m"], what=what + " t")
+    assert_rel(res["euler_zyx_deg"][i], out["pose"]["euler_zyx_deg"], what=what + " euler")
+    assert_rel(res["jacobian"][i], out["jacobian"], what=what + " jacobian")
+    assert_rel(res["pose_covariance"][i], out["pose_covariance"], what=what + " covariance")
+    for block, vol in (("rotation", "volume_deg3"), ("translation", "volume_m3")):
+        r = out[block + "_region"]
+        assert_rel(res[block + "_center"][i], r["center"], what=f"{what} {block} center")
+        assert_rel(res[block + "_shape"][i], r["shape"], what=f"{what} {block} shape")
+        if r["scale"] is None:
+            assert np.isinf(res[block + "_scale"][i]) and np.isinf(res[block + "_" + vol][i])
+        else:
+            assert_rel(res[block + "_scale"][i], r["scale"], what=f"{what} {block} scale")
+            assert_rel(res[block + "_" + vol][i], r[vol], what=f"{what} {block} volume")
+
+
+@pytest.mark.parametrize("rotation", ["tangent", "euler-zyx", "axis-angle"])
+@pytest.mark.parametrize("region", ["unit", "linearized"])
+@pytest.mark.parametrize("loss", ["huber", "quadratic"])
+def test_duck_balls_match_cli(cli, duck, rotation, region, loss):
+    K, P, centers, radii = duck_arrays(duck)
+    args = ["region", "--rotation", rotation, "--region", region, "--loss", loss]
+    out = run_cli(cli, args, {"camera_K": duck["camera_K"], "keypoints_3d_m": duck["keypoints_3d_m"],
+                              "keypoint_balls": duck["keypoint_balls"]})
+    est = cp.PoseEstimator(K, P, loss=loss, rotation=rotation)
+    res = est.estimate_balls(centers[None], radii[None], region=region, threads=1)
+    compare_region(res, 0, out, f"{rotation}/{region}/{loss}")
+    assert res["jacobian"].shape == (1, 6, 18)
+
+
+def duck_predictions(duck, rng, B):
+    """B prediction sets around the duck's balls: anisotropic covariances, jittered means."""
+    _, _, centers, radii = duck_arrays(duck)
+    means = centers[None] + rng.normal(0.0, 1.0, size=(B,) + centers.shape)
+    covs = np.empty((B, len(radii), 2, 2))
+    for b in range(B):
+        for n, r in enumerate(radii):
+            s = r / 3.0 * rng.uniform(0.7, 1.3, size=2)
+            c = rng.uniform(-0.5, 0.5) * s[0] * s[1]
+            covs[b, n] = [[s[0] ** 2, c], [c, s[1] ** 2]]
+    return means, covs
+
+
+def predictions_json(means, covs):
+    return [{"mean": m.tolist(), "cov": c.tolist()} for m, c in zip(means, covs)]
+
+
+@pytest.mark.parametrize("score", ["mahalanobis", "paper-det", "scale", "euclidean"])
+def test_duck_predictions_match_cli(cli, duck, score):
+    K, P, _, _ = duck_arrays(duck)
+    rng = np.random.default_rng(12)
+    means, covs = duck_predictions(duck, rng, 3)
+    q = {"mahalanobis": 3.0, "paper-det": 0.4, "scale": 1.7, "euclidean": 9.0}[score]
+    est = cp.PoseEstimator(K, P)
+    res = est.estimate(means, covs, quantile=q, score=score, region="linearized", threads=2)
+    for i in range(3):
+        out = run_cli(cli, ["region", "--quantile", repr(q), "--score", score, "--region", "linearized"],
+                      {"camera_K": duck["camera_K"], "keypoints_3d_m": duck["keypoints_3d_m"],
+                       "predictions": predictions_json(means[i], covs[i])})
+        compare_region(res, i, out, f"{score} item {i}")
+
+
+def test_pose_conformal_and_calibrate_pose_match_cli(cli, duck, tmp_path):
+    K, P, _, _ = duck_arrays(duck)
+    truth = duck["baseline_average_pose"]
+    R_gt = np.array(truth["R"])
+    t_gt = np.array(truth["t_m"])
+    rng = np.random.default_rng(7)
+    M = 40
+    # Calibration instances: the true keypoints under the baseline's pose plus noise of the stated covariance.
+    proj = (K @ (R_gt @ P.T + t_gt[:, None])).T
+    proj = proj[:, :2] / proj[:, 2:]
+    _, covs = duck_predictions(duck, rng, M)
+    means = np.empty((M, len(P), 2))
+    for m in range(M):
+        for n in range(len(P)):
+            means[m, n] = proj[n] + np.linalg.cholesky(covs[m, n]) @ rng.normal(size=2)
+    Rs = np.repeat(R_gt[None], M, axis=0)
+    ts = np.repeat(t_gt[None], M, axis=0)
+    est = cp.PoseEstimator(K, P, rotation="tangent")
+    cal = est.calibrate_pose(means, covs, Rs, ts, quantile=3.0, epsilon=0.2, threads=2)
+    inst = [{"predictions": predictions_json(means[m], covs[m]), "pose_gt": {"R": R_gt.tolist(), "t_m": t_gt.tolist()}}
+            for m in range(M)]
+    out = run_cli(cli, ["calibrate-pose", "--epsilon", "0.2", "--quantile", "3", "--rotation", "tangent"],
+                  {"camera_K": duck["camera_K"], "keypoints_3d_m": duck["keypoints_3d_m"], "instances": inst})
+    assert cal.n == out["n"] == M
+    assert cal.finite == out["finite"]
+    assert_rel(cal.rotation_scale, out["rotation_scale"], what="rotation_scale")
+    assert_rel(cal.translation_scale, out["translation_scale"], what="translation_scale")
+
+    calfile = tmp_path / "pose_cal.json"
+    calfile.write_text(json.dumps(out))
+    res = est.estimate(means[:2], covs[:2], quantile=3.0, region="pose-conformal", pose_calibration=cal)
+    res_dict = est.estimate(means[:2], covs[:2], quantile=3.0, region="pose-conformal", pose_calibration=out)
+    for i in range(2):
+        o = run_cli(cli, ["region", "--quantile", "3", "--region", "pose-conformal", "--pose-calibration", str(calfile)],
+                    {"camera_K": duck["camera_K"], "keypoints_3d_m": duck["keypoints_3d_m"],
+                     "predictions": predictions_json(means[i], covs[i])})
+        compare_region(res, i, o, f"pose-conformal item {i}")
+        compare_region(res_dict, i, o, f"pose-conformal (dict) item {i}")
+    with pytest.raises(ValueError, match="pose_calibration"):
+        cp.PoseEstimator(K, P, rotation="euler-zyx").estimate(means[:1], covs[:1], quantile=3.0,
+                                                              region="pose-conformal", pose_calibration=cal)
