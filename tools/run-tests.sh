@@ -37,7 +37,13 @@ asan_tests=(test_pose_estimator test_refine test_ift test_no_allocation test_pro
             test_calibration test_real_instance)
 cmake -S . -B build-asan -DCONFORMAL_POSE_SANITIZE=ON -DCONFORMAL_POSE_BUILD_BENCHMARKS=OFF \
       -DCONFORMAL_POSE_BUILD_EXAMPLES=OFF -DCONFORMAL_POSE_BUILD_PYTHON=OFF -DCMAKE_BUILD_TYPE= -DCMAKE_CXX_FLAGS="-O1 -g"
-cmake --build build-asan -j"$jobs" --target "${asan_tests[@]}"
+# The Makefile generator builds several --target goals one after another (its top level is
+# .NOTPARALLEL) and each of these is one translation unit: two builds side by side use both cores.
+cmake --build build-asan --target conformal_pose_catch_main
+half=$(( (${#asan_tests[@]} + 1) / 2 ))
+cmake --build build-asan --target "${asan_tests[@]:0:$half}" & first=$!
+cmake --build build-asan --target "${asan_tests[@]:$half}" || { wait "$first" || true; exit 1; }
+wait "$first"
 stage "ASan build"
 asan_regex="^($(IFS='|'; echo "${asan_tests[*]}")):"
 (cd build-asan && ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
