@@ -148,6 +148,13 @@ class PoseEstimator {
   void observe(std::size_t n, const Eigen::Vector2d& x, const Eigen::Matrix2d& S) {
     static_assert(is_observable_objective<Objective>::value,
                   "the objective has no observe(n, x, W): set its keypoints yourself and call solve()");
+    // Predictions and regions arrive validated; a raw call may not. A few flops, never a NaN weight.
+    const double det = S(0, 0) * S(1, 1) - S(0, 1) * S(1, 0);
+    if (!all_finite(x) || !all_finite(S) || !(S(0, 0) > 0.0) || !(det > 0.0) ||
+        !(std::abs(S(0, 1) - S(1, 0)) <= 1e-9 * (std::abs(S(0, 0)) + std::abs(S(1, 1)))))
+      detail::throw_invalid("keypoint " + detail::to_string(n) +
+                            ": position not finite, or covariance not symmetric positive definite; det",
+                            det);
     Eigen::Matrix2d W;
     weight_from_covariance(S, W, weights_.at(n));
     keypoints_[n] = x;
