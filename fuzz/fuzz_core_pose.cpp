@@ -203,16 +203,17 @@ void require_stationary(const std::vector<cp::PinholeReprojectionTerm<Loss>>& te
 
 // Oracle: noise-free keypoints (exact projections of the truth) and a start near the truth. A
 // success has zero residual; on the nominal geometry (default camera and 5 cm object, a general
-// layout of >= 6 points well in front of the camera) the zero-residual pose is unique, so a
-// success must BE the truth.
+// layout of >= 6 points 0.1 to 10 m in front of the camera, spanning more than 10 px each way) the
+// zero-residual pose is unique, so a success must BE the truth.
 void fuzz_noise_free(const Scene& s, cp_fuzz::Reader& in) {
   const std::size_t N = s.points.size();
   if (N < 4) return;
   std::vector<Eigen::Vector2d> exact(N);
-  double min_depth = std::numeric_limits<double>::infinity();
+  double min_depth = std::numeric_limits<double>::infinity(), max_depth = 0.0;
   for (std::size_t n = 0; n < N; ++n) {
     const Eigen::Vector3d pc = s.truth.transform(s.points[n]);
     min_depth = std::min(min_depth, pc.z());
+    max_depth = std::max(max_depth, pc.z());
     exact[n] = s.cam(pc);
     if (!cp::all_finite(exact[n])) return;
   }
@@ -244,7 +245,12 @@ void fuzz_noise_free(const Scene& s, cp_fuzz::Reader& in) {
     for (const auto& p : s.points) scatter += (p - mean) * (p - mean).transpose();
     const Eigen::Vector3d ev = Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(scatter / double(N)).eigenvalues();
     const bool spread = cp::all_finite(ev) && ev(0) > 0.1 * ev(2) && std::sqrt(ev(0)) > 0.005 && std::sqrt(ev(2)) < 1.0;
-    const bool general = s.nominal_geometry && N >= 6 && spread;
+    // And a pose the image determines: a far object (the hostile doubles put it at 1e150 m) projects
+    // every point onto the principal point, where a whole family of poses has zero residual.
+    Eigen::Vector2d lo = exact[0], hi = exact[0];
+    for (const auto& x : exact) lo = lo.cwiseMin(x), hi = hi.cwiseMax(x);
+    const bool visible = max_depth < 10.0 && (hi - lo).minCoeff() > 10.0;
+    const bool general = s.nominal_geometry && N >= 6 && spread && visible;
     if (general) {
       require(err < 1e-6, "noise-free refine: success with mean reprojection error " + cp_fuzz::num(err) + " px");
       const double dR = (r.pose.R - s.truth.R).norm(), dT = (r.pose.t - s.truth.t).norm();

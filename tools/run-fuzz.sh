@@ -5,6 +5,10 @@
 # build-fuzz/corpus/<target>/. Any crash, contract violation (abort), timeout (-timeout=10: a hang),
 # leak, OOM or sanitizer report makes the script exit non-zero; the failing input is written to
 # build-fuzz/artifacts/. Usage: bash tools/run-fuzz.sh [seconds-per-target, default 45; 0 = corpus only]
+# FUZZ_SEED (default 1) seeds libFuzzer's mutations: with the fixed default, the test command
+# explores the same inputs on every machine (a slower one just gets fewer of them), so CI passes or
+# fails with the code, not with luck. FUZZ_SEED=0 draws a random seed: use it, with a long run
+# (e.g. 600 s), to look for new failures, and add what it finds to tests/fuzz_corpus/<target>/.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 seconds="${1:-45}"
@@ -33,7 +37,8 @@ build() {
 
 run() {
   local t="$1" bin="$out/$1" corpus="tests/fuzz_corpus/$1" work="$out/corpus/$1"
-  local common=(-timeout=10 -rss_limit_mb=4096 -artifact_prefix="$out/artifacts/$t-" -print_final_stats=1)
+  local common=(-timeout=10 -rss_limit_mb=4096 -artifact_prefix="$out/artifacts/$t-" -print_final_stats=1
+                -seed="${FUZZ_SEED:-1}")
   [ -f "fuzz/$t.dict" ] && common+=(-dict="fuzz/$t.dict")
   local files=()
   if [ -d "$corpus" ]; then mapfile -t files < <(find "$corpus" -type f | sort); fi
