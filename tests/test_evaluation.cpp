@@ -375,6 +375,41 @@ TEST_CASE("write_files_atomically: all files or none", "[evaluation][report]") {
   fs::remove_all(dir);
 }
 
+// Issue 11: a failed image is scored as a failure with no pose, never with another image's pose
+// (the estimator keeps its last solution between calls). The failing image sits between two good
+// ones: its 9 keypoints on one pixel make some stage fail whichever it is.
+TEST_CASE("a failed image counts as a failure, not with the previous image's pose", "[evaluation]") {
+  ev::ReplicaSplit split = lmo_small(7, 60, 2, 1).front();
+  const cp_eval::EvaluationOptions o = deterministic_options();
+  const cp_eval::SplitCalibration c = cp_eval::impl::calibrate_split(split, o);
+  ev::ReplicaImage bad = split.test[0];
+  cp::KeypointPrediction<double> one_pixel;
+  for (const auto& g : bad.predictions) one_pixel.emplace_back(bad.predictions[0].mean(), g.cov());
+  bad.predictions = one_pixel;
+  const ev::ReplicaImage good0 = split.test[0], good1 = split.test[1];
+
+  cp_eval::MethodSplitResult clean, mixed;
+  split.test = {good0, good1};
+  cp_eval::impl::run_deterministic(Method::OursLinearized, split, c, o, clean);
+  split.test = {good0, bad, good1};
+  cp_eval::impl::run_deterministic(Method::OursLinearized, split, c, o, mixed);
+
+  REQUIRE(clean.failures == 0);
+  CHECK(mixed.failures == 1);
+  REQUIRE(mixed.rotation_volume_deg3.size() == 3);
+  CHECK(std::isinf(mixed.rotation_volume_deg3[1]));
+  CHECK(std::isinf(mixed.translation_volume_m3[1]));
+  // the good images are scored exactly as without the failure between them
+  CHECK(mixed.rotation_volume_deg3[0] == clean.rotation_volume_deg3[0]);
+  CHECK(mixed.rotation_volume_deg3[2] == clean.rotation_volume_deg3[1]);
+  CHECK(mixed.translation_volume_m3[2] == clean.translation_volume_m3[1]);
+  const cp::MethodSummary sm = mixed.metrics.summary(), sc = clean.metrics.summary();
+  CHECK(sm.instances == 3);
+  CHECK(sm.acc * 3.0 == Approx(sc.acc * 2.0));  // not accurate
+  CHECK(sm.out_R == sc.out_R + 1);              // and Out
+  CHECK(sm.eta_R * 3.0 == Approx(sc.eta_R * 2.0));  // and not covered
+}
+
 TEST_CASE("evaluate rejects bad options", "[evaluation]") {
   const auto splits = lmo_small(cp_test::seed_from_test_name(), 20, 2, 1);
   cp_eval::EvaluationOptions o = deterministic_options();

@@ -3,16 +3,18 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 
+#include "conformal_pose/calibration/keypoint_calibrator.hpp"
 #include "conformal_pose/pipeline/deterministic_region.hpp"
 #include "conformal_pose/rotation/euler_zyx.hpp"
+#include "conformal_pose/scores/nonconformity_scores.hpp"
 #include "test_util.hpp"
 
 using namespace conformal_pose;
 using nlohmann::json;
 
 namespace {
-bool load(json& out) {
-  std::ifstream f(std::string(CONFORMAL_POSE_SHARED_DATA_DIR) + "/lmo_duck_purse_instance.json");
+bool load(json& out, const char* file = "/lmo_duck_purse_instance.json") {
+  std::ifstream f(std::string(CONFORMAL_POSE_SHARED_DATA_DIR) + file);
   if (!f) return false;
   out = json::parse(f);
   return true;
@@ -65,4 +67,43 @@ TEMPLATE_TEST_CASE("real duck instance: unit ellipsoids do not reach the baselin
   CHECK(rad_t == Approx(3.6).margin(0.1));
   CHECK_FALSE(r.region.contains_rotation(worst_R.R));
   CHECK_FALSE(r.region.contains_translation(worst_t.t));
+}
+
+// Regression (issue 11): t-distributed keypoint errors and occluded keypoints
+// (../shared/data/regressions/huber_lm_no_convergence.json, `region --quantile 3 --score mahalanobis`).
+// The damped exact Huber Hessian is indefinite here for dozens of iterations. LM used to fall back to
+// the IRLS model at the same damping, and every IRLS step divided by 3 the damping the exact model
+// needed, so it crawled on IRLS steps and stopped at max_iterations (50) with |g| ~ 20, while the
+// quadratic loss converged. The robust minimum is the one max_iterations = 200 reached then (54
+// iterations). Each model now keeps its own damping (pnp/refine.hpp).
+TEST_CASE("Huber LM converges on the heavy-outlier regression image within the default iterations", "[real][refine]") {
+  json d;
+  if (!load(d, "/regressions/huber_lm_no_convergence.json")) {
+    WARN("shared data folder missing: skipped");
+    return;
+  }
+  std::vector<Eigen::Vector3d> pts;
+  for (const auto& p : d["keypoints_3d_m"]) pts.emplace_back(p[0].get<double>(), p[1].get<double>(), p[2].get<double>());
+  KeypointPrediction<double> preds;
+  for (const auto& p : d["predictions"]) {
+    Eigen::Matrix2d S;
+    for (int r = 0; r < 2; ++r)
+      for (int c = 0; c < 2; ++c) S(r, c) = p["cov"][r][c].get<double>();
+    preds.emplace_back(Eigen::Vector2d(p["mean"][0].get<double>(), p["mean"][1].get<double>()), S);
+  }
+  const KeypointRegions<double> regions = KeypointCalibrator<MahalanobisScore>::regions(preds, 3.0);
+  const PinholeCamera<double> cam(mat3(d["camera_K"]));
+
+  DeterministicPoseRegion<Tangent, HuberLoss> huber(cam, pts);  // default options: max_iterations 50
+  const auto& h = huber.estimate(preds, regions);
+  INFO(h.message);
+  REQUIRE(h.ok());
+  CHECK(h.refine.iterations < 50);
+  CHECK(h.refine.gradient_norm <= 1e-10 * h.ift.gradient_scale);  // the refiner's relative test
+  CHECK(cp_test::near(h.pose().t, Eigen::Vector3d(-0.2015511, 0.1350066, 1.2050757), 1e-6));
+
+  DeterministicPoseRegion<Tangent, QuadraticLoss> quadratic(cam, pts);
+  const auto& q = quadratic.estimate(preds, regions);
+  REQUIRE(q.ok());
+  CHECK(h.pose().t(2) - q.pose().t(2) == Approx(0.0793).margin(1e-3));  // the robust pose lies deeper
 }

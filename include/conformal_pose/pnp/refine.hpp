@@ -16,11 +16,13 @@
 ///   sum_n G^T J_pi^T (2 rho' W + max(4 rho'', 0) w w^T) J_pi G  (w = W r; PSD: the negative
 ///   rho'' of Huber/Cauchy would make it indefinite, cf. Triggs et al. 2000, "Bundle adjustment,
 ///   a modern synthesis", sec. 4.3) while the cost still falls fast, then the exact Hessian once
-///   a step lowers the cost by less than 1% (and back to IRLS if the damped exact Hessian is not
-///   positive definite or a step fails): Gauss-Newton alone converges only linearly on noisy
-///   data, and the gradient test below asks for ~machine precision. (Exact Newton from the start
-///   saves ~0.2 steps on average from an EPnP start but lands zero-noise scenes less deep below
-///   the tolerance; not worth it.)
+///   a step lowers the cost by less than 1% (and back to IRLS for one step if an exact step
+///   fails): Gauss-Newton alone converges only linearly on noisy data, and the gradient test below
+///   asks for ~machine precision. Each model keeps its own damping (lambda, nu; Nielsen's rule): a
+///   failed exact step, or a damped exact Hessian that is not positive definite (retried at once
+///   with more damping), raises the exact model's lambda, and IRLS steps never lower it. (Exact
+///   Newton from the start saves ~0.2 steps on average from an EPnP start but lands zero-noise
+///   scenes less deep below the tolerance; not worth it.)
 /// - Objectives without (e.g. TermObjective, the autodiff adapter): Newton-LM with the exact
 ///   gradient and Hessian throughout.
 /// Convergence: |g|_2 <= gradient_tolerance * sum_n (|dO_n/dy|_1 + |d2O_n/dy dx_n|_1 * 1 px)
@@ -107,6 +109,8 @@ inline void check_initial_rotation(const Eigen::Matrix3d& R) {
 constexpr double kCostRounding = 1e-12;
 /// Relative cost decrease below which the exact Hessian replaces the Gauss-Newton model.
 constexpr double kSwitchToNewton = 1e-2;
+/// Nielsen increases of the exact model's damping tried when its damped Hessian is indefinite.
+constexpr int kMaxDampingRaises = 16;
 
 /// H + lambda D, D = diag(|H_kk|) floored at 1e-12 max_k |H_kk| (Marquardt scaling).
 inline Matrix6d damped(const Matrix6d& H, double lambda) {
@@ -149,20 +153,49 @@ RefineResult<double> levenberg_marquardt(const Objective& model, const Pose<doub
     const double gn = e.gradient.norm();
     return std::isfinite(gn) && gn <= opt.gradient_tolerance * e.gradient_scale;
   };
-  double lambda = opt.initial_lambda, nu = 2.0;
+  // Marquardt damping with Nielsen's update, one state per Hessian model: a step of one model says
+  // nothing about the damping the other needs. Far from the minimum the IRLS model is too stiff
+  // (its steps gain ~2x their prediction: for Huber it majorizes the cost) and the exact Hessian
+  // too soft or indefinite (a Huber term in the linear zone has no radial curvature). With one
+  // lambda, every IRLS step taken after an exact failure divided by 3 the damping that failure
+  // had raised (or, for an indefinite exact Hessian, had not even raised), so the damped exact
+  // Hessian never became positive definite or stopped overshooting, and LM crawled on undamped
+  // IRLS steps. The exact model's state starts as a copy of the IRLS one at its first use.
+  struct Damping {
+    double lambda, nu;
+    void fail() {  // Nielsen: lambda *= nu, nu *= 2
+      lambda *= nu;
+      nu *= 2.0;
+    }
+  };
+  Damping irls_damping{opt.initial_lambda, 2.0}, exact_damping{opt.initial_lambda, 2.0};
+  bool exact_damping_started = !kHasGaussNewton;
   bool stalled = false;
   int it = 0;
   while (!converged(cur) && it < opt.max_iterations) {
     ++it;
-    Eigen::LLT<Matrix6d> llt(damped(cur.H_yy, lambda));
+    if (cur.exact() && !exact_damping_started) {
+      exact_damping = irls_damping;
+      exact_damping_started = true;
+    }
+    Damping* damping = cur.exact() ? &exact_damping : &irls_damping;
+    Eigen::LLT<Matrix6d> llt(damped(cur.H_yy, damping->lambda));
     if (llt.info() != Eigen::Success && cur.exact() && kHasGaussNewton) {
-      // The damped exact Hessian is indefinite: fall back to the PSD model at this point.
-      model.linearize(res.pose, lm_kind(false), cur);
-      llt.compute(damped(cur.H_yy, lambda));
+      // The damped exact Hessian is indefinite (negative curvature far from the minimum): raise
+      // its damping until it is positive definite (a 6x6 Cholesky per try, no linearization) ...
+      for (int k = 0; k < kMaxDampingRaises && llt.info() != Eigen::Success; ++k) {
+        damping->fail();
+        llt.compute(damped(cur.H_yy, damping->lambda));
+      }
+      if (llt.info() != Eigen::Success) {
+        // ... or, should that not happen, fall back to the PSD model at this point.
+        model.linearize(res.pose, lm_kind(false), cur);
+        damping = &irls_damping;
+        llt.compute(damped(cur.H_yy, damping->lambda));
+      }
     }
     if (llt.info() != Eigen::Success) {
-      lambda *= nu;
-      nu *= 2.0;
+      damping->fail();
       continue;
     }
     const Vector6d dy = -llt.solve(cur.gradient);
@@ -187,16 +220,15 @@ RefineResult<double> levenberg_marquardt(const Objective& model, const Pose<doub
     if (accept) {
       const double gain = predicted > 0.0 ? (cur.cost - probe.cost) / predicted : 0.0;
       const double f = 2.0 * gain - 1.0;
-      lambda = std::max(lambda * std::max(1.0 / 3.0, 1.0 - f * f * f), 1e-15);
-      nu = 2.0;
+      damping->lambda = std::max(damping->lambda * std::max(1.0 / 3.0, 1.0 - f * f * f), 1e-15);
+      damping->nu = 2.0;
       const bool next_exact = use_exact || !(cur.cost - probe.cost > kSwitchToNewton * cur.cost);
       res.pose = candidate;
       std::swap(cur, probe);  // swaps the H_yx storage along with the evaluation (no allocation)
       if (next_exact != cur.exact() && kHasGaussNewton) model.linearize(res.pose, lm_kind(next_exact), cur);
       use_exact = next_exact;
     } else {
-      lambda *= nu;
-      nu *= 2.0;
+      damping->fail();
       if (kHasGaussNewton && use_exact) {
         use_exact = false;
         model.linearize(res.pose, lm_kind(false), cur);
