@@ -5,10 +5,19 @@
 # to stderr.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash tools/install-deps.sh
 jobs=2
 stage_start=$SECONDS
-stage() { echo "run-tests: $1 took $((SECONDS - stage_start)) s" >&2; stage_start=$SECONDS; }
+stages=()
+# Each stage's time goes to stderr as it ends, and all of them again as the last lines (also when a
+# stage fails), so the tail of a CI log says where the time went.
+stage() { stages+=("run-tests: $1 took $((SECONDS - stage_start)) s"); echo "${stages[-1]}" >&2; stage_start=$SECONDS; }
+summary() {
+  local rc=$?
+  { printf '%s\n' "${stages[@]}"; echo "run-tests: total $SECONDS s, exit $rc"; } >&2
+}
+trap summary EXIT
+bash tools/install-deps.sh
+stage "install-deps"
 
 # The Python module is built once, by tools/install-python.sh below (a plain configure builds it
 # too when pybind11 and numpy are found; here that would compile it twice).
@@ -29,12 +38,12 @@ bash tools/install-python.sh
 stage "Python install + pytest"
 
 # Sanitized: -O1 without NDEBUG so internal assertions are on too. On the programs of the estimator,
-# LM, IFT, propagation, calibration and joint regions (the code that swaps and reuses buffers): the
-# rest run in the Release stage above, and the CLI and the whole core API (EPnP, P3P, scores,
-# regions, the pipeline) run under the same sanitizers in the fuzzers below. Compiling every test a
-# second time here was the bulk of CI on this 2-core machine.
-asan_tests=(test_pose_estimator test_refine test_ift test_no_allocation test_propagation test_joint_region
-            test_calibration test_real_instance)
+# LM, IFT and propagation (the code that swaps and reuses buffers: PoseSolution, RefineWorkspace,
+# the Linearization swap, the region's storage): the rest run in the Release stage above, and the
+# CLI and the whole core API (EPnP, P3P, scores, calibration, regions, the pipeline) run under the
+# same sanitizers in the fuzzers below. Each test program costs 1.5 to 4 min to compile on this
+# 2-core machine, most of it instantiating EPnP and Eigen's solvers, so the list stays short.
+asan_tests=(test_pose_estimator test_refine test_ift test_propagation)
 cmake -S . -B build-asan -DCONFORMAL_POSE_SANITIZE=ON -DCONFORMAL_POSE_BUILD_BENCHMARKS=OFF \
       -DCONFORMAL_POSE_BUILD_EXAMPLES=OFF -DCONFORMAL_POSE_BUILD_PYTHON=OFF -DCMAKE_BUILD_TYPE= -DCMAKE_CXX_FLAGS="-O1 -g"
 # The Makefile generator builds several --target goals one after another (its top level is
