@@ -17,7 +17,7 @@ out=build-fuzz
 targets=(fuzz_cli fuzz_core_pose fuzz_core_calibration)  # longest compile first
 mkdir -p "$out/artifacts" "$out/logs"
 
-flags=(-std=c++17 -O1 -g -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all
+flags=(-std=c++17 -O1 -gline-tables-only -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all
        -Iinclude -Iexamples/cli -Ifuzz -isystem /usr/include/eigen3 -DCONFORMAL_POSE_HAVE_BASELINES=1)
 
 # A target is rebuilt when a header, CLI source or fuzz source is newer than its binary.
