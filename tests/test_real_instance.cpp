@@ -25,6 +25,11 @@ Eigen::Matrix3d mat3(const json& j) {
     for (int c = 0; c < 3; ++c) m(r, c) = j[r][c].get<double>();
   return m;
 }
+std::vector<Eigen::Vector3d> points3(const json& j) {
+  std::vector<Eigen::Vector3d> pts;
+  for (const auto& p : j) pts.emplace_back(p[0].get<double>(), p[1].get<double>(), p[2].get<double>());
+  return pts;
+}
 Pose<double> pose(const json& j) {
   return Pose<double>{mat3(j["R"]), Eigen::Vector3d(j["t_m"][0].get<double>(), j["t_m"][1].get<double>(), j["t_m"][2].get<double>())};
 }
@@ -37,8 +42,7 @@ TEMPLATE_TEST_CASE("real duck instance: unit ellipsoids do not reach the baselin
     WARN("shared data folder missing: skipped");
     return;
   }
-  std::vector<Eigen::Vector3d> pts;
-  for (const auto& p : d["keypoints_3d_m"]) pts.emplace_back(p[0].get<double>(), p[1].get<double>(), p[2].get<double>());
+  const std::vector<Eigen::Vector3d> pts = points3(d["keypoints_3d_m"]);
   KeypointRegions<double> balls;
   for (const auto& b : d["keypoint_balls"])
     balls.push_back(KeypointRegion<double>::ball(Eigen::Vector2d(b["center_px"][0].get<double>(), b["center_px"][1].get<double>()),
@@ -82,8 +86,7 @@ TEST_CASE("Huber LM converges on the heavy-outlier regression image within the d
     WARN("shared data folder missing: skipped");
     return;
   }
-  std::vector<Eigen::Vector3d> pts;
-  for (const auto& p : d["keypoints_3d_m"]) pts.emplace_back(p[0].get<double>(), p[1].get<double>(), p[2].get<double>());
+  const std::vector<Eigen::Vector3d> pts = points3(d["keypoints_3d_m"]);
   KeypointPrediction<double> preds;
   for (const auto& p : d["predictions"]) {
     Eigen::Matrix2d S;
@@ -99,7 +102,7 @@ TEST_CASE("Huber LM converges on the heavy-outlier regression image within the d
   INFO(h.message);
   REQUIRE(h.ok());
   CHECK(h.refine.iterations < 50);
-  CHECK(h.refine.gradient_norm <= 1e-10 * h.ift.gradient_scale);  // the refiner's relative test
+  CHECK(h.refine.gradient_norm <= RefineOptions{}.gradient_tolerance * h.ift.gradient_scale);  // the refiner's test
   CHECK(cp_test::near(h.pose().t, Eigen::Vector3d(-0.2015511, 0.1350066, 1.2050757), 1e-6));
 
   DeterministicPoseRegion<Tangent, QuadraticLoss> quadratic(cam, pts);

@@ -2,7 +2,8 @@
 # The layering of design.md section 7, checked on the include lines: a header under
 # include/conformal_pose/ may include its own layer and the layers below, never above; pnp/ and
 # ift/ never include each other; the core includes nothing outside Eigen and the standard library;
-# applications (examples/, fuzz/, python/) never call detail::. Prints every violation; exit 1 if any.
+# applications (examples/, fuzz/, python/) never name a detail:: namespace (the library's, or one of their
+# own that would hide a call to it: theirs is called impl). Prints every violation; exit 1 if any.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 declare -A layer=(
@@ -36,7 +37,7 @@ for f in include/conformal_pose/*/*.hpp; do
 done
 for d in examples fuzz python; do
   [ -d "$d" ] || continue
-  if grep -rnE '\b(conformal_pose|cp)::detail::' "$d" --include='*.cpp' --include='*.hpp' --include='*.h' --include='*.cc'; then
+  if grep -rnE '\bdetail::' "$d" --include='*.cpp' --include='*.hpp' --include='*.h' --include='*.cc'; then
     echo "applications call detail:: above (add a public helper instead)"; bad=1
   fi
 done

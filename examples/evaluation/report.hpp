@@ -74,7 +74,7 @@ inline ojson results_json(const EvaluationResult& r) {
   return j;
 }
 
-namespace detail {
+namespace impl {
 
 inline std::string fixed(double v, int digits) {
   if (!std::isfinite(v)) return "inf";
@@ -110,13 +110,13 @@ inline std::string row(const std::string& label, const cp::MethodSummary& s) {
 
 inline std::string dataset_title(const std::string& d) { return d == "lmo" ? "LM-O" : d == "speed" ? "SPEED" : d; }
 
-}  // namespace detail
+}  // namespace impl
 
 /// The Markdown report: heading (simulated detector, its parameters, the seed), the mean table, then
 /// one per-split table per method (objects for LM-O, folds for SPEED).
 inline std::string markdown_report(const EvaluationResult& r) {
   std::ostringstream o;
-  const std::string title = detail::dataset_title(r.dataset);
+  const std::string title = impl::dataset_title(r.dataset);
   std::size_t cal = 0, test = 0;
   for (const auto& s : r.splits) {
     cal += s.calibration_images;
@@ -131,8 +131,8 @@ inline std::string markdown_report(const EvaluationResult& r) {
     << "ellipsoid for ours-joint). A region over tau (90^3 deg^3, 1 m^3) is Out: not covering, not in V.\n\n"
     << "Simulated detector (DetectorModel):\n\n```\n"
     << r.detector.describe() << "```\n\n";
-  o << "### Mean over " << (r.dataset == "lmo" ? "objects" : "folds") << "\n\n" << detail::header("method");
-  for (Method m : r.methods) o << detail::row(method_name(m), r.mean(m));
+  o << "### Mean over " << (r.dataset == "lmo" ? "objects" : "folds") << "\n\n" << impl::header("method");
+  for (Method m : r.methods) o << impl::row(method_name(m), r.mean(m));
   o << '\n';
   bool any_failure = false;
   for (Method m : r.methods) {
@@ -151,9 +151,9 @@ inline std::string markdown_report(const EvaluationResult& r) {
     << "hulls of RANSAG's samples over the paper-unit balls.\n\n";
   for (Method m : r.methods) {
     o << "### " << method_name(m) << " per " << (r.dataset == "lmo" ? "object" : "fold") << "\n\n"
-      << detail::header(r.dataset == "lmo" ? "object" : "fold");
-    for (std::size_t s = 0; s < r.splits.size(); ++s) o << detail::row(r.splits[s].name, r.summary(s, m));
-    o << detail::row("**mean**", r.mean(m)) << '\n';
+      << impl::header(r.dataset == "lmo" ? "object" : "fold");
+    for (std::size_t s = 0; s < r.splits.size(); ++s) o << impl::row(r.splits[s].name, r.summary(s, m));
+    o << impl::row("**mean**", r.mean(m)) << '\n';
   }
   return o.str();
 }
@@ -226,7 +226,7 @@ inline void check_destinations(const std::vector<std::filesystem::path>& paths) 
   }
 }
 
-namespace detail {
+namespace impl {
 
 /// The test hook's step counter (see above).
 class WriteSteps {
@@ -317,7 +317,7 @@ inline void write_new_file(const std::filesystem::path& path, const std::string&
   if (!ok) throw std::runtime_error(what + errno_text(e));
 }
 
-}  // namespace detail
+}  // namespace impl
 
 /// Writes every (path, content) all or nothing (see above); throws std::runtime_error on failure,
 /// with the destinations as they were before the call.
@@ -336,9 +336,9 @@ inline void write_files_atomically(const std::vector<std::pair<std::filesystem::
     bool moved_away = false;  // the backup was a rename: dest is gone until installed or restored
     bool installed = false;   // tmp was renamed over dest
   };
-  const detail::BlockInterrupts no_interrupts;
-  detail::WriteSteps steps;
-  const std::string token = detail::unused_token(dests);
+  const impl::BlockInterrupts no_interrupts;
+  impl::WriteSteps steps;
+  const std::string token = impl::unused_token(dests);
   std::vector<Entry> e(files.size());
   for (std::size_t i = 0; i < files.size(); ++i) {
     e[i].dest = dests[i];
@@ -350,7 +350,7 @@ inline void write_files_atomically(const std::vector<std::pair<std::filesystem::
 
   try {
     for (std::size_t i = 0; i < files.size(); ++i)
-      detail::write_new_file(e[i].tmp, files[i].second, e[i].tmp_exists, steps);
+      impl::write_new_file(e[i].tmp, files[i].second, e[i].tmp_exists, steps);
     for (Entry& x : e) {
       if (x.had_old) {
         if (steps.next()) throw std::runtime_error(steps.injected("cannot back up '" + x.dest.string() + "'"));
