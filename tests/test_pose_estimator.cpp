@@ -12,6 +12,7 @@
 
 #include "conformal_pose/camera/radial_tangential.hpp"
 #include "conformal_pose/objective/term_objective.hpp"
+#include "conformal_pose/pipeline/correspondence_batch.hpp"
 #include "conformal_pose/pipeline/deterministic_region.hpp"
 #include "conformal_pose/pipeline/pose_estimator.hpp"
 #include "conformal_pose/rotation/euler_zyx.hpp"
@@ -300,4 +301,149 @@ TEST_CASE("estimator: a distorted camera with a Cauchy loss, from no start pose,
                                 std::max(1e-6, J.col(static_cast<Eigen::Index>(j)).cwiseAbs().maxCoeff()));
   }
   CHECK(worst < 1e-5);
+}
+
+TEST_CASE("correspondence batch: per-item cameras, objects, covariances and weights give the estimator's numbers",
+          "[estimator][batch]") {
+  auto rng = cp_test::rng_for_test();
+  constexpr std::size_t B = 6, N = 8;
+  std::vector<double> x2d(B * N * 2), x3d(B * N * 3), K(B * 9), covs(B * N * 4), weights(B * N);
+  std::vector<cp::PinholeCamera<double>> cams;
+  std::vector<std::vector<Eigen::Vector3d>> objects;
+  std::vector<cp::KeypointPrediction<double>> preds;
+  std::uniform_real_distribution<double> u(0.5, 2.0);
+  for (std::size_t i = 0; i < B; ++i) {
+    const cp::PinholeCamera<double> cam(500.0 + 20.0 * i, 510.0 + 10.0 * i, 320.0 + i, 240.0 - i, 0.1 * i);
+    const cp_test::Scene s = cp_test::random_scene(rng, static_cast<int>(N), cam);
+    cams.push_back(cam);
+    objects.push_back(s.points_obj);
+    preds.push_back(noisy_predictions(s, rng, 1.5));
+    const Eigen::Matrix3d Km = cam.K();
+    for (int k = 0; k < 9; ++k) K[9 * i + k] = Km(k / 3, k % 3);
+    for (std::size_t n = 0; n < N; ++n) {
+      const std::size_t o = N * i + n;
+      for (int c = 0; c < 3; ++c) x3d[3 * o + c] = s.points_obj[n](c);
+      // Anisotropic, correlated covariances and weights, different for every keypoint.
+      Eigen::Matrix2d S;
+      S << u(rng) * 2.0, 0.3, 0.3, u(rng) * 2.0;
+      preds[i][n] = cp::KeypointGaussian<double>(preds[i][n].mean(), S);
+      for (int c = 0; c < 2; ++c) x2d[2 * o + c] = preds[i][n].mean()(c);
+      for (int e = 0; e < 4; ++e) covs[4 * o + e] = S(e / 2, e % 2);
+      weights[o] = u(rng);
+    }
+  }
+  cp::CorrespondenceBatch in;
+  in.batch = B;
+  in.keypoints = N;
+  in.x2d = x2d.data();
+  in.x3d = x3d.data();
+  in.x3d_per_item = true;
+  in.K = K.data();
+  in.K_per_item = true;
+  in.covs = covs.data();
+  in.weights = weights.data();
+  const double q = 9.0;
+  cp::PoseRegionOptions options;
+  options.rule = cp::RegionRule::Joint;
+  options.joint_scale = {12.0, 0.8, 1.3};
+
+  auto run = [&](unsigned threads, std::vector<double>& R, std::vector<double>& J, std::vector<double>& js,
+                 std::vector<cp::BatchItemStatus>& st) {
+    R.assign(B * 9, 0.0);
+    J.assign(B * 12 * N, 0.0);
+    js.assign(B * 36, 0.0);
+    st.assign(B, cp::BatchItemStatus::Error);
+    cp::PoseBatchOutput out;
+    out.R = R.data();
+    out.J_tangent = J.data();
+    out.joint_shape = js.data();
+    out.status = st.data();
+    return cp::estimate_correspondence_batch<cp::Tangent, cp::MahalanobisScore>(cp::HuberLoss(1.345), in, q, options,
+                                                                                out, cp::BatchOptions{threads});
+  };
+  std::vector<double> R1, J1, js1, R2, J2, js2;
+  std::vector<cp::BatchItemStatus> st1, st2;
+  REQUIRE(run(1, R1, J1, js1, st1).succeeded == B);
+  REQUIRE(run(2, R2, J2, js2, st2).succeeded == B);
+  CHECK(R1 == R2);  // bit-identical for any thread count
+  CHECK(J1 == J2);
+  CHECK(js1 == js2);
+
+  for (std::size_t i = 0; i < B; ++i) {
+    // The reference: one estimator of item i's geometry, W_n = w_n Sigma_n^-1.
+    cp::PoseEstimator<cp::PinholeObjective<cp::HuberLoss>, cp::EpnpInitializer> est(
+        cp::PinholeObjective<cp::HuberLoss>(cams[i], objects[i], cp::HuberLoss(1.345)), cp::EpnpInitializer(cams[i], objects[i]));
+    cp::KeypointRegions<double> regions;
+    for (std::size_t n = 0; n < N; ++n) {
+      est.observe(n, preds[i][n].mean(), Eigen::Matrix2d(preds[i][n].cov() / weights[N * i + n]));
+      regions.push_back(cp::score_region<cp::MahalanobisScore>(preds[i][n], q));
+    }
+    const auto& s = est.solve();
+    REQUIRE(s.ok());
+    const Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>> Rb(R1.data() + 9 * i);
+    CHECK(cp_test::max_abs_diff(Rb, s.pose().R) == 0.0);
+    const Eigen::Map<const Eigen::Matrix<double, 6, Eigen::Dynamic, Eigen::RowMajor>> Jb(J1.data() + 12 * N * i, 6, 2 * N);
+    CHECK(cp_test::max_abs_diff(Jb, s.J_pose_keypoints()) == 0.0);
+    const cp::PoseRegion<cp::Tangent> region = est.region<cp::Tangent>(regions, options);
+    REQUIRE(region.ok());
+    const Eigen::Map<const Eigen::Matrix<double, 6, 6, Eigen::RowMajor>> Sb(js1.data() + 36 * i);
+    CHECK(cp_test::max_abs_diff(Sb, region.joint.shape) == 0.0);
+    // The weights matter: the unweighted solve is a different pose.
+    cp::PoseEstimator<cp::PinholeObjective<cp::HuberLoss>, cp::EpnpInitializer> plain(
+        cp::PinholeObjective<cp::HuberLoss>(cams[i], objects[i], cp::HuberLoss(1.345)), cp::EpnpInitializer(cams[i], objects[i]));
+    CHECK(cp_test::max_abs_diff(plain.estimate(preds[i]).pose().t, s.pose().t) > 1e-9);
+  }
+
+  // Shared geometry of item 0 for all: the same as the per-item call with item 0's geometry repeated.
+  {
+    cp::CorrespondenceBatch shared = in;
+    shared.x3d_per_item = false;
+    shared.K_per_item = false;
+    std::vector<double> x3d_rep(B * N * 3), K_rep(B * 9);
+    for (std::size_t i = 0; i < B; ++i) {
+      std::copy(x3d.begin(), x3d.begin() + 3 * N, x3d_rep.begin() + 3 * N * i);
+      std::copy(K.begin(), K.begin() + 9, K_rep.begin() + 9 * i);
+    }
+    cp::CorrespondenceBatch repeated = in;
+    repeated.x3d = x3d_rep.data();
+    repeated.K = K_rep.data();
+    std::vector<double> Ra(B * 9), Rb(B * 9);
+    cp::PoseBatchOutput oa, ob;
+    oa.R = Ra.data();
+    ob.R = Rb.data();
+    cp::estimate_correspondence_batch<cp::Tangent, cp::MahalanobisScore>(cp::QuadraticLoss{}, shared, q, {}, oa, {2});
+    cp::estimate_correspondence_batch<cp::Tangent, cp::MahalanobisScore>(cp::QuadraticLoss{}, repeated, q, {}, ob, {2});
+    CHECK(Ra == Rb);
+  }
+
+  // Bad input names the lowest bad item and what is wrong.
+  auto throws = [&](cp::CorrespondenceBatch bad, const std::string& what) {
+    std::vector<double> R(B * 9);
+    cp::PoseBatchOutput out;
+    out.R = R.data();
+    CHECK_THROWS_WITH((cp::estimate_correspondence_batch<cp::Tangent, cp::MahalanobisScore>(cp::HuberLoss(1.345), bad, q, {},
+                                                                                            out, {2})),
+                      Catch::Contains(what));
+  };
+  std::vector<double> w_bad = weights, K_bad = K, x3d_bad = x3d, cov_bad = covs;
+  w_bad[N * 4 + 5] = 0.0;
+  w_bad[N * 2 + 5] = -1.0;
+  cp::CorrespondenceBatch b1 = in;
+  b1.weights = w_bad.data();
+  throws(b1, "weights[2][5]: must be positive");
+  K_bad[9 * 3 + 3] = 1.0;  // K(1, 0) != 0
+  cp::CorrespondenceBatch b2 = in;
+  b2.K = K_bad.data();
+  throws(b2, "K[3]: expected");
+  x3d_bad[3 * (N * 1 + 4) + 2] = std::numeric_limits<double>::quiet_NaN();
+  cp::CorrespondenceBatch b3 = in;
+  b3.x3d = x3d_bad.data();
+  throws(b3, "x3d[1][4]: not finite");
+  cov_bad[4 * (N * 5 + 0) + 3] = -1.0;
+  cp::CorrespondenceBatch b4 = in;
+  b4.covs = cov_bad.data();
+  throws(b4, "covs[5][0]");
+  cp::CorrespondenceBatch b5 = in;
+  b5.keypoints = 3;
+  throws(b5, "at least 4 correspondences");
 }

@@ -54,6 +54,7 @@
 #include "conformal_pose/pipeline/pose_calibration.hpp"
 #include "conformal_pose/pipeline/deterministic_region.hpp"
 #include "conformal_pose/pipeline/batch.hpp"
+#include "conformal_pose/pipeline/correspondence_batch.hpp"
 
 // 7. evaluation metrics
 #include "conformal_pose/metrics/metrics.hpp"

@@ -22,6 +22,7 @@ from ._core import (  # noqa: F401
     keypoints_in_regions,
     mean_reprojection_error_px,
     method_metrics,
+    pnp_batch,
     pose_region_contains,
 )
 
@@ -29,7 +30,7 @@ __all__ = [
     "ACCURACY_THRESHOLD_PX", "REGION_RULES", "InvalidArgument", "KeypointCalibration", "PoseCalibration",
     "PoseEstimator", "accurate", "binomial_interval", "calibrate_keypoints", "gaussians_from_heatmaps",
     "keypoint_regions", "keypoints_covered", "keypoints_in_regions", "mean_reprojection_error_px",
-    "method_metrics", "pose_region_contains",
+    "method_metrics", "pnp_batch", "pose_region_contains",
 ]
 
 

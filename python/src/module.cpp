@@ -162,6 +162,11 @@ struct PoseCalibration {
   std::size_t n = 0;
   double rotation_scale = kInf, translation_scale = kInf;
   bool finite = false;
+  // The joint rules (design.md 9), from the same records: Joint's c and block weights (fitted on the
+  // first half), JointProduct's (c m_R, c m_t); inf where the quantile is not finite.
+  double joint_scale = kInf, joint_rotation_weight = 1.0, joint_translation_weight = 1.0;
+  double joint_product_rotation = kInf, joint_product_translation = kInf;
+  bool joint_finite = false, joint_product_finite = false;
   std::string rotation, score;
   std::size_t failed_instances = 0;
 };
@@ -212,6 +217,213 @@ KeypointCalibration calibrate_keypoints(const py::handle& means, const py::handl
     return out;
   });
 }
+
+// ---------------------------------------------------------------------------------------------
+// Region rules.
+
+/// A positive scale from a calibration dict (None = inf, as the CLI's null).
+double dict_scale(const py::handle& v, const std::string& what) {
+  const double x = v.is_none() ? kInf : v.cast<double>();
+  if (!(x > 0.0)) value_error("pose_calibration: " + what + " must be positive (inf or None allowed), got " + std::to_string(x));
+  return x;
+}
+
+/// A pair [a, b] from a calibration dict.
+std::pair<py::object, py::object> dict_pair(const py::dict& d, const char* key) {
+  const py::object v = d[key];
+  if (!py::isinstance<py::sequence>(v) || py::len(v) != 2)
+    value_error(std::string("pose_calibration: ") + key + ": expected two numbers");
+  const py::sequence q = v.cast<py::sequence>();
+  return {q[0], q[1]};
+}
+
+/// The region options of rule `region` (unit|linearized|pose-conformal|joint|joint-product) with the
+/// scales the calibrated rules take from `pose_calibration`: the result of calibrate_pose, or a dict
+/// with the keys of `conformal-pose calibrate-pose` (rotation_scale, translation_scale; joint_scale,
+/// joint_block_weights; joint_product_scales; null/None = inf). A calibration of another chart is refused.
+cp::PoseRegionOptions region_options_from(const std::string& region, const py::object& pose_calibration,
+                                          const std::string& rotation) {
+  cp::PoseRegionOptions o;
+  if (region == "unit") o.rule = cp::RegionRule::Unit;
+  else if (region == "linearized") o.rule = cp::RegionRule::Linearized;
+  else if (region == "pose-conformal") o.rule = cp::RegionRule::PoseConformal;
+  else if (region == "joint") o.rule = cp::RegionRule::Joint;
+  else if (region == "joint-product") o.rule = cp::RegionRule::JointProduct;
+  else value_error("region: '" + region + "' is not one of unit|linearized|pose-conformal|joint|joint-product");
+  const bool calibrated = o.rule == cp::RegionRule::PoseConformal || o.rule == cp::RegionRule::Joint ||
+                          o.rule == cp::RegionRule::JointProduct;
+  if (!calibrated) {
+    if (!pose_calibration.is_none())
+      value_error("pose_calibration: only with region='pose-conformal', 'joint' or 'joint-product'");
+    return o;
+  }
+  if (pose_calibration.is_none())
+    value_error("pose_calibration: required with region='" + region + "' (see calibrate_pose)");
+  if (py::isinstance<PoseCalibration>(pose_calibration)) {
+    const auto& c = pose_calibration.cast<const PoseCalibration&>();
+    if (c.rotation != rotation)
+      value_error("pose_calibration: calibrated for rotation='" + c.rotation + "', this estimator uses '" + rotation + "'");
+    o.scales = {c.rotation_scale, c.translation_scale};
+    o.joint_scale = {c.joint_scale, c.joint_rotation_weight, c.joint_translation_weight};
+    o.joint_product_scales = {c.joint_product_rotation, c.joint_product_translation};
+  } else if (py::isinstance<py::dict>(pose_calibration)) {
+    const py::dict d = pose_calibration.cast<py::dict>();
+    if (d.contains("rotation") && d["rotation"].cast<std::string>() != rotation)
+      value_error("pose_calibration: calibrated for rotation='" + d["rotation"].cast<std::string>() +
+                  "', this estimator uses '" + rotation + "'");
+    const auto need = [&](const char* key) {
+      if (!d.contains(key))
+        value_error("pose_calibration: a dict for region='" + region + "' needs '" + key + "' (calibrate_pose writes it)");
+    };
+    if (o.rule == cp::RegionRule::PoseConformal) {
+      need("rotation_scale");
+      need("translation_scale");
+      o.scales = {dict_scale(d["rotation_scale"], "rotation_scale"), dict_scale(d["translation_scale"], "translation_scale")};
+    } else if (o.rule == cp::RegionRule::Joint) {
+      need("joint_scale");
+      o.joint_scale.scale = dict_scale(d["joint_scale"], "joint_scale");
+      if (d.contains("joint_block_weights")) {
+        const auto w = dict_pair(d, "joint_block_weights");
+        o.joint_scale.rotation_weight = w.first.cast<double>();
+        o.joint_scale.translation_weight = w.second.cast<double>();
+      }
+    } else {
+      need("joint_product_scales");
+      const auto p = dict_pair(d, "joint_product_scales");
+      o.joint_product_scales = {dict_scale(p.first, "joint_product_scales[0]"), dict_scale(p.second, "joint_product_scales[1]")};
+    }
+  } else {
+    value_error("pose_calibration: expected the result of calibrate_pose or a dict");
+  }
+  const auto positive = [](double v) { return v > 0.0; };
+  if (o.rule == cp::RegionRule::PoseConformal && !(positive(o.scales.rotation) && positive(o.scales.translation)))
+    value_error("pose_calibration: scales must be positive (inf allowed), got " + std::to_string(o.scales.rotation) + ", " +
+                std::to_string(o.scales.translation));
+  if (o.rule == cp::RegionRule::Joint &&
+      !(positive(o.joint_scale.scale) && positive(o.joint_scale.rotation_weight) && std::isfinite(o.joint_scale.rotation_weight) &&
+        positive(o.joint_scale.translation_weight) && std::isfinite(o.joint_scale.translation_weight)))
+    value_error("pose_calibration: joint_scale must be positive (inf allowed) and joint_block_weights positive and finite");
+  if (o.rule == cp::RegionRule::JointProduct &&
+      !(positive(o.joint_product_scales.rotation) && positive(o.joint_product_scales.translation)))
+    value_error("pose_calibration: joint_product_scales must be positive (inf allowed)");
+  return o;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Batch outputs.
+
+/// The numpy arrays a batch writes into (PoseBatchOutput's pointers), and the dict of design.md 8.
+struct BatchArrays {
+  py::ssize_t B;
+  py::array_t<double> R, t, eul, gn, jac, cov, rc, rs, rsc, rv, tc, ts, tsc, tv, jt, hyy, jc, js, jsc, jv;
+  py::array_t<bool> near, ok;
+  std::vector<cp::BatchItemStatus> status;
+  std::vector<cp::PoseRegionStatus> rstatus;
+  std::vector<std::string> message;
+  std::vector<unsigned char> near_c;
+  bool tangent, joint, regions;
+  cp::PoseBatchOutput out;
+
+  /// tangent: J_tangent and H_yy; joint: the 6-D region; regions: the chart Jacobian, Sigma_y and the blocks.
+  BatchArrays(py::ssize_t b, py::ssize_t N, bool tangent_jacobian, bool joint_region, bool with_regions)
+      : B(b), near(std::vector<py::ssize_t>{b}), ok(std::vector<py::ssize_t>{b}), status(static_cast<std::size_t>(b)),
+        rstatus(static_cast<std::size_t>(b)), message(static_cast<std::size_t>(b)), near_c(static_cast<std::size_t>(b)),
+        tangent(tangent_jacobian), joint(joint_region), regions(with_regions) {
+    const py::ssize_t J = 2 * N;
+    R = new_array({B, 3, 3});
+    t = new_array({B, 3});
+    gn = new_array({B});
+    out.R = R.mutable_data();
+    out.t = t.mutable_data();
+    out.gradient_norm = gn.mutable_data();
+    out.status = status.data();
+    out.region_status = rstatus.data();
+    out.message = message.data();
+    out.near_singularity = near_c.data();
+    if (regions) {
+      eul = new_array({B, 3});
+      jac = new_array({B, 6, J});
+      cov = new_array({B, 6, 6});
+      rc = new_array({B, 3}), rs = new_array({B, 3, 3}), rsc = new_array({B}), rv = new_array({B});
+      tc = new_array({B, 3}), ts = new_array({B, 3, 3}), tsc = new_array({B}), tv = new_array({B});
+      out.euler_zyx_deg = eul.mutable_data();
+      out.jacobian = jac.mutable_data();
+      out.pose_covariance = cov.mutable_data();
+      out.rotation_center = rc.mutable_data();
+      out.rotation_shape = rs.mutable_data();
+      out.rotation_scale = rsc.mutable_data();
+      out.rotation_volume_deg3 = rv.mutable_data();
+      out.translation_center = tc.mutable_data();
+      out.translation_shape = ts.mutable_data();
+      out.translation_scale = tsc.mutable_data();
+      out.translation_volume_m3 = tv.mutable_data();
+    }
+    if (tangent) {
+      jt = new_array({B, 6, J});
+      hyy = new_array({B, 6, 6});
+      out.J_tangent = jt.mutable_data();
+      out.H_yy = hyy.mutable_data();
+    }
+    if (joint) {
+      jc = new_array({B, 6});
+      js = new_array({B, 6, 6});
+      jsc = new_array({B});
+      jv = new_array({B});
+      out.joint_center = jc.mutable_data();
+      out.joint_shape = js.mutable_data();
+      out.joint_scale = jsc.mutable_data();
+      out.joint_volume_deg3_m3 = jv.mutable_data();
+    }
+  }
+
+  py::dict pack() {
+    py::list st, rst, msg;
+    bool* okp = ok.mutable_data();
+    bool* np = near.mutable_data();
+    for (py::ssize_t i = 0; i < B; ++i) {
+      const auto k = static_cast<std::size_t>(i);
+      st.append(cp::to_string(status[k]));
+      rst.append(cp::to_string(rstatus[k]));
+      msg.append(message[k]);
+      okp[i] = status[k] == cp::BatchItemStatus::Success;
+      np[i] = near_c[k] != 0;
+    }
+    py::module_ np_mod = py::module_::import("numpy");
+    py::dict d;
+    d["R"] = R;
+    d["t_m"] = t;
+    d["gradient_norm"] = gn;
+    if (regions) {
+      d["euler_zyx_deg"] = eul;
+      d["jacobian"] = jac;
+      d["pose_covariance"] = cov;
+      d["rotation_center"] = rc;
+      d["rotation_shape"] = rs;
+      d["rotation_scale"] = rsc;
+      d["rotation_volume_deg3"] = rv;
+      d["translation_center"] = tc;
+      d["translation_shape"] = ts;
+      d["translation_scale"] = tsc;
+      d["translation_volume_m3"] = tv;
+      d["region_status"] = np_mod.attr("array")(rst, py::arg("dtype") = "U");
+      d["near_singularity"] = near;
+    }
+    d["status"] = np_mod.attr("array")(st, py::arg("dtype") = "U");
+    d["ok"] = ok;
+    d["message"] = msg;
+    if (joint) {
+      d["joint_center"] = jc;
+      d["joint_shape"] = js;
+      d["joint_scale"] = jsc;
+      d["joint_volume_deg3_m3"] = jv;
+    }
+    if (tangent) {
+      d["J_tangent"] = jt;
+      d["H_yy"] = hyy;
+    }
+    return d;
+  }
+};
 
 // ---------------------------------------------------------------------------------------------
 // The estimator.
@@ -283,7 +495,7 @@ class PyPoseEstimator {
     PredictionArrays p = prediction_arrays(means, covs, size(), "keypoints_3d_m");
     return with_score(score, [&](auto tag) {
       using Score = decltype(tag);
-      return run(p.B, tangent_jacobian, [&](const auto& est, auto param, const cp::PoseBatchOutput& out) {
+      return run(p.B, tangent_jacobian, region, [&](const auto& est, auto param, const cp::PoseBatchOutput& out) {
         using Param = decltype(param);
         const cp::PredictionBatch in = p.view();
         py::gil_scoped_release release;
@@ -307,7 +519,7 @@ class PyPoseEstimator {
         value_error("radii[" + std::to_string(k / size()) + "][" + std::to_string(k % size()) + "]: must be positive, got " +
                     std::to_string(rp[k]));
     const cp::BallBatch in{static_cast<std::size_t>(c.shape(0)), static_cast<std::size_t>(size()), c.data(), r.data()};
-    return run(c.shape(0), tangent_jacobian, [&](const auto& est, auto param, const cp::PoseBatchOutput& out) {
+    return run(c.shape(0), tangent_jacobian, region, [&](const auto& est, auto param, const cp::PoseBatchOutput& out) {
       using Param = decltype(param);
       py::gil_scoped_release release;
       cp::estimate_batch<Param>(est, in, options, out, cp::BatchOptions{threads});
@@ -359,6 +571,13 @@ class PyPoseEstimator {
           out.rotation_scale = cal.rotation.finite ? cal.scales.rotation : kInf;
           out.translation_scale = cal.translation.finite ? cal.scales.translation : kInf;
           out.finite = cal.finite;
+          out.joint_scale = cal.joint.finite ? cal.joint.scale.scale : kInf;
+          out.joint_rotation_weight = cal.joint.scale.rotation_weight;
+          out.joint_translation_weight = cal.joint.scale.translation_weight;
+          out.joint_finite = cal.joint.finite;
+          out.joint_product_rotation = cal.joint_product.finite ? cal.joint_product.scales.rotation : kInf;
+          out.joint_product_translation = cal.joint_product.finite ? cal.joint_product.scales.translation : kInf;
+          out.joint_product_finite = cal.joint_product.finite;
           out.rotation = rotation_;
           out.score = score;
           out.failed_instances = cal.invalid;
@@ -387,132 +606,22 @@ class PyPoseEstimator {
 
  private:
   cp::PoseRegionOptions region_options(const std::string& region, const py::object& pose_calibration) const {
-    cp::PoseRegionOptions o;
-    if (region == "unit") {
-      o.rule = cp::RegionRule::Unit;
-    } else if (region == "linearized") {
-      o.rule = cp::RegionRule::Linearized;
-    } else if (region == "pose-conformal") {
-      o.rule = cp::RegionRule::PoseConformal;
-      if (pose_calibration.is_none()) value_error("pose_calibration: required with region='pose-conformal' (see calibrate_pose)");
-      double sr = 0.0, st = 0.0;
-      if (py::isinstance<PoseCalibration>(pose_calibration)) {
-        const auto& c = pose_calibration.cast<const PoseCalibration&>();
-        if (c.rotation != rotation_)
-          value_error("pose_calibration: calibrated for rotation='" + c.rotation + "', this estimator uses '" + rotation_ + "'");
-        sr = c.rotation_scale;
-        st = c.translation_scale;
-      } else if (py::isinstance<py::dict>(pose_calibration)) {
-        const py::dict d = pose_calibration.cast<py::dict>();
-        if (!d.contains("rotation_scale") || !d.contains("translation_scale"))
-          value_error("pose_calibration: a dict needs 'rotation_scale' and 'translation_scale'");
-        if (d.contains("rotation") && d["rotation"].cast<std::string>() != rotation_)
-          value_error("pose_calibration: calibrated for rotation='" + d["rotation"].cast<std::string>() +
-                      "', this estimator uses '" + rotation_ + "'");
-        sr = d["rotation_scale"].is_none() ? kInf : d["rotation_scale"].cast<double>();
-        st = d["translation_scale"].is_none() ? kInf : d["translation_scale"].cast<double>();
-      } else {
-        value_error("pose_calibration: expected the result of calibrate_pose or a dict");
-      }
-      if (!(sr > 0.0) || !(st > 0.0))
-        value_error("pose_calibration: scales must be positive (inf allowed), got " + std::to_string(sr) + ", " +
-                    std::to_string(st));
-      o.scales.rotation = sr;
-      o.scales.translation = st;
-    } else if (region == "joint" || region == "joint-product") {
-      value_error("region: '" + region +
-                  "' is not supported by the Python module yet (the joint 6-DoF rules of design.md 9 are "
-                  "being added to the core); use unit|linearized|pose-conformal");
-    } else {
-      value_error("region: '" + region + "' is not one of unit|linearized|pose-conformal");
-    }
-    if (o.rule != cp::RegionRule::PoseConformal && !pose_calibration.is_none())
-      value_error("pose_calibration: only with region='pose-conformal'");
-    return o;
+    return region_options_from(region, pose_calibration, rotation_);
   }
 
   /// Allocates the outputs, calls solve(estimator, Param{}, out), and packs the dict.
   template <class Solve>
-  py::dict run(py::ssize_t B, bool tangent_jacobian, Solve&& solve) const {
-    const py::ssize_t N = size(), J = 2 * N;
-    auto R = new_array({B, 3, 3}), t = new_array({B, 3}), eul = new_array({B, 3}), gn = new_array({B});
-    auto jac = new_array({B, 6, J}), cov = new_array({B, 6, 6});
-    auto rc = new_array({B, 3}), rs = new_array({B, 3, 3}), rsc = new_array({B}), rv = new_array({B});
-    auto tc = new_array({B, 3}), ts = new_array({B, 3, 3}), tsc = new_array({B}), tv = new_array({B});
-    py::array_t<double> jt, hyy;
-    py::array_t<bool> near(std::vector<py::ssize_t>{B}), ok(std::vector<py::ssize_t>{B});
-    std::vector<cp::BatchItemStatus> status(static_cast<std::size_t>(B));
-    std::vector<cp::PoseRegionStatus> rstatus(static_cast<std::size_t>(B));
-    std::vector<std::string> message(static_cast<std::size_t>(B));
-    std::vector<unsigned char> near_c(static_cast<std::size_t>(B));
-    cp::PoseBatchOutput out;
-    out.R = R.mutable_data();
-    out.t = t.mutable_data();
-    out.euler_zyx_deg = eul.mutable_data();
-    out.gradient_norm = gn.mutable_data();
-    out.jacobian = jac.mutable_data();
-    out.pose_covariance = cov.mutable_data();
-    out.rotation_center = rc.mutable_data();
-    out.rotation_shape = rs.mutable_data();
-    out.rotation_scale = rsc.mutable_data();
-    out.rotation_volume_deg3 = rv.mutable_data();
-    out.translation_center = tc.mutable_data();
-    out.translation_shape = ts.mutable_data();
-    out.translation_scale = tsc.mutable_data();
-    out.translation_volume_m3 = tv.mutable_data();
-    out.near_singularity = near_c.data();
-    out.status = status.data();
-    out.region_status = rstatus.data();
-    out.message = message.data();
-    if (tangent_jacobian) {
-      jt = new_array({B, 6, J});
-      hyy = new_array({B, 6, 6});
-      out.J_tangent = jt.mutable_data();
-      out.H_yy = hyy.mutable_data();
-    }
+  py::dict run(py::ssize_t B, bool tangent_jacobian, const std::string& region, Solve&& solve) const {
+    BatchArrays a(B, size(), tangent_jacobian, region == "joint", true);
     with_estimator([&](const auto& est) {
       return with_rotation(rotation_, [&](auto param) {
-        solve(est, param, out);
+        solve(est, param, a.out);
         return 0;
       });
     });
-    py::list st, rst, msg;
-    bool* okp = ok.mutable_data();
-    bool* np = near.mutable_data();
-    for (py::ssize_t i = 0; i < B; ++i) {
-      const auto k = static_cast<std::size_t>(i);
-      st.append(cp::to_string(status[k]));
-      rst.append(cp::to_string(rstatus[k]));
-      msg.append(message[k]);
-      okp[i] = status[k] == cp::BatchItemStatus::Success;
-      np[i] = near_c[k] != 0;
-    }
-    py::module_ np_mod = py::module_::import("numpy");
-    py::dict d;
-    d["R"] = R;
-    d["t_m"] = t;
-    d["euler_zyx_deg"] = eul;
-    d["gradient_norm"] = gn;
-    d["jacobian"] = jac;
-    d["pose_covariance"] = cov;
-    d["rotation_center"] = rc;
-    d["rotation_shape"] = rs;
-    d["rotation_scale"] = rsc;
-    d["rotation_volume_deg3"] = rv;
-    d["translation_center"] = tc;
-    d["translation_shape"] = ts;
-    d["translation_scale"] = tsc;
-    d["translation_volume_m3"] = tv;
-    d["status"] = np_mod.attr("array")(st, py::arg("dtype") = "U");
-    d["ok"] = ok;
-    d["message"] = msg;
-    d["region_status"] = np_mod.attr("array")(rst, py::arg("dtype") = "U");
-    d["near_singularity"] = near;
+    py::dict d = a.pack();
     d["rotation"] = rotation_;
-    if (tangent_jacobian) {
-      d["J_tangent"] = jt;
-      d["H_yy"] = hyy;
-    }
+    d["region"] = region;
     return d;
   }
 
@@ -524,6 +633,105 @@ class PyPoseEstimator {
   std::unique_ptr<Estimator<cp::HuberLoss>> huber_;
   std::unique_ptr<Estimator<cp::QuadraticLoss>> quadratic_;
 };
+
+// ---------------------------------------------------------------------------------------------
+// Raw correspondences, per-item geometry (the forward of conformal_pose.torch.pnp).
+
+/// An array of `ndim_shared` dimensions (shared by all items) or one more (per item, first
+/// dimension B): which one, and the array.
+std::pair<Array, bool> shared_or_per_item(const py::handle& obj, const char* name, int ndim_shared, py::ssize_t B,
+                                          const std::vector<py::ssize_t>& tail, const char* dims_shared,
+                                          const char* dims_item) {
+  if (obj.is_none()) value_error(std::string(name) + ": expected an array, got None");
+  py::array raw = py::array::ensure(obj);
+  if (!raw) value_error(std::string(name) + ": expected a numeric array");
+  const bool per_item = raw.ndim() == ndim_shared + 1;
+  if (!per_item && raw.ndim() != ndim_shared)
+    value_error(std::string(name) + ": expected shape " + dims_shared + " or " + dims_item + ", got " + shape_string(raw));
+  Array a = as_array(obj, name, per_item ? ndim_shared + 1 : ndim_shared);
+  std::vector<py::ssize_t> want;
+  if (per_item) want.push_back(B);
+  want.insert(want.end(), tail.begin(), tail.end());
+  check_shape(a, name, want, per_item ? dims_item : dims_shared);
+  check_finite(a, name);
+  return {a, per_item};
+}
+
+py::dict pnp_batch(const py::handle& x2d_h, const py::handle& x3d_h, const py::handle& K_h, const py::object& cov_h,
+                   const py::object& weights_h, const std::string& loss, double huber_delta, const py::object& quantile,
+                   const py::object& score_arg, const std::string& region, const py::object& pose_calibration,
+                   const std::string& rotation, unsigned threads) {
+  Array x2d = as_array(x2d_h, "x2d", 3);
+  check_shape(x2d, "x2d", {-1, -1, 2}, "[B, N, 2]");
+  check_finite(x2d, "x2d");
+  const py::ssize_t B = x2d.shape(0), N = x2d.shape(1);
+  if (N < 4) value_error("x2d: " + std::to_string(N) + " keypoints, at least 4 are needed (N >= 4)");
+  const auto [x3d, x3d_item] = shared_or_per_item(x3d_h, "x3d", 2, B, {N, 3}, "[N, 3]", "[B, N, 3]");
+  const auto [K, K_item] = shared_or_per_item(K_h, "K", 2, B, {3, 3}, "[3, 3]", "[B, 3, 3]");
+  Array cov, weights;
+  if (!cov_h.is_none()) {
+    cov = as_array(cov_h, "cov", 4);
+    check_shape(cov, "cov", {B, N, 2, 2}, "[B, N, 2, 2]");
+    check_finite(cov, "cov");
+  }
+  if (!weights_h.is_none()) {
+    weights = as_array(weights_h, "weights", 2);
+    check_shape(weights, "weights", {B, N}, "[B, N]");
+    check_finite(weights, "weights");
+  }
+  std::string score = "mahalanobis";
+  double q = kInf;
+  const bool with_regions = !quantile.is_none();
+  if (py::isinstance<KeypointCalibration>(quantile)) {
+    const auto& c = quantile.cast<const KeypointCalibration&>();
+    score = c.score;
+    q = c.quantile;
+    if (!score_arg.is_none() && score_arg.cast<std::string>() != score)
+      value_error("score: '" + score_arg.cast<std::string>() + "' does not match the calibration's score '" + score + "'");
+  } else if (with_regions) {
+    q = quantile.cast<double>();
+    if (std::isnan(q) || !(q > 0.0)) value_error("quantile: must be positive (inf allowed), got " + std::to_string(q));
+    if (!score_arg.is_none()) score = score_arg.cast<std::string>();
+  }
+  if (!with_regions && (region != "unit" || !pose_calibration.is_none()))
+    value_error("region: a pose region needs the keypoint quantile (quantile=...)");
+  const cp::PoseRegionOptions options = region_options_from(region, pose_calibration, rotation);
+  cp::CorrespondenceBatch in;
+  in.batch = static_cast<std::size_t>(B);
+  in.keypoints = static_cast<std::size_t>(N);
+  in.x2d = x2d.data();
+  in.x3d = x3d.data();
+  in.x3d_per_item = x3d_item;
+  in.K = K.data();
+  in.K_per_item = K_item;
+  in.covs = cov_h.is_none() ? nullptr : cov.data();
+  in.weights = weights_h.is_none() ? nullptr : weights.data();
+  BatchArrays a(B, N, true, region == "joint", with_regions);
+  const auto solve = [&](const auto& loss_fn) {
+    with_rotation(rotation, [&](auto param) {
+      using Param = decltype(param);
+      return with_score(score, [&](auto tag) {
+        using Score = decltype(tag);
+        py::gil_scoped_release release;
+        cp::estimate_correspondence_batch<Param, Score>(loss_fn, in, q, options, a.out, cp::BatchOptions{threads});
+        return 0;
+      });
+    });
+  };
+  if (loss == "huber") {
+    if (!(huber_delta > 0.0) || !std::isfinite(huber_delta))
+      value_error("huber_delta: must be positive and finite, got " + std::to_string(huber_delta));
+    solve(cp::HuberLoss(huber_delta));
+  } else if (loss == "quadratic") {
+    solve(cp::QuadraticLoss{});
+  } else {
+    value_error("loss: '" + loss + "' is not one of huber|quadratic");
+  }
+  py::dict d = a.pack();
+  d["rotation"] = rotation;
+  d["region"] = with_regions ? py::object(py::str(region)) : py::object(py::none());
+  return d;
+}
 
 // ---------------------------------------------------------------------------------------------
 // Heatmaps, membership, metrics.
@@ -684,11 +892,22 @@ py::dict pose_region_contains(const py::dict& result, const py::handle& R_gt, co
   check_shape(tg, "t_gt", {B, 3}, "[B, 3]");
   check_finite(Rg, "R_gt");
   check_finite(tg, "t_gt");
+  // The Joint rule's pose test is the 6-D ellipsoid; its blocks are the shadows (rotation, translation).
+  const bool joint = result.contains("region") && result["region"].cast<std::string>() == "joint";
+  Array js, jsc;
+  if (joint) {
+    for (const char* k : {"joint_shape", "joint_scale"})
+      if (!result.contains(k)) value_error(std::string("result: missing key '") + k + "' (pass the dict estimate() returned)");
+    js = as_array(result["joint_shape"], "result['joint_shape']", 3);
+    check_shape(js, "result['joint_shape']", {B, 6, 6}, "[B, 6, 6]");
+    jsc = as_array(result["joint_scale"], "result['joint_scale']", 1);
+    check_shape(jsc, "result['joint_scale']", {B}, "[B]");
+  }
   py::array_t<bool> in_r(std::vector<py::ssize_t>{B}), in_t(std::vector<py::ssize_t>{B}), in_p(std::vector<py::ssize_t>{B});
   with_rotation(rotation, [&](auto param) {
     using Param = decltype(param);
     for (py::ssize_t i = 0; i < B; ++i) {
-      bool a = false, b = false;
+      bool a = false, b = false, c = false;
       if (ok.at(i)) {
         const Eigen::Matrix3d Rh = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(R.data() + 9 * i);
         const Eigen::Matrix3d Rt = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(Rg.data() + 9 * i);
@@ -698,13 +917,24 @@ py::dict pose_region_contains(const py::dict& result, const py::handle& R_gt, co
         er.scale = rsc.at(i);
         et.shape = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(ts.data() + 9 * i);
         et.scale = tsc.at(i);
-        a = er.contains_offset(Param::error(Rt, Rh));
-        b = et.contains_offset(Eigen::Vector3d(tg.data()[3 * i] - t.data()[3 * i], tg.data()[3 * i + 1] - t.data()[3 * i + 1],
-                                               tg.data()[3 * i + 2] - t.data()[3 * i + 2]));
+        const Eigen::Vector3d dt(tg.data()[3 * i] - t.data()[3 * i], tg.data()[3 * i + 1] - t.data()[3 * i + 1],
+                                 tg.data()[3 * i + 2] - t.data()[3 * i + 2]);
+        const Eigen::Vector3d dr = Param::error(Rt, Rh);
+        a = er.contains_offset(dr);
+        b = et.contains_offset(dt);
+        c = a && b;
+        if (joint) {
+          cp::Ellipsoid6 e;
+          e.shape = Eigen::Map<const Eigen::Matrix<double, 6, 6, Eigen::RowMajor>>(js.data() + 36 * i);
+          e.scale = jsc.at(i);
+          cp::Vector6d d;
+          d << dr, dt;
+          c = e.contains_offset(d);
+        }
       }
       in_r.mutable_at(i) = a;
       in_t.mutable_at(i) = b;
-      in_p.mutable_at(i) = a && b;
+      in_p.mutable_at(i) = c;
     }
     return 0;
   });
@@ -841,8 +1071,15 @@ PYBIND11_MODULE(_core, m) {
       .def_readonly("n", &PoseCalibration::n)
       .def_readonly("rotation_scale", &PoseCalibration::rotation_scale, "c_R; inf when not finite")
       .def_readonly("translation_scale", &PoseCalibration::translation_scale, "c_t; inf when not finite")
-      .def_property_readonly("joint_scale", [](const PoseCalibration&) { return py::none(); },
-                             "None: the joint 6-DoF rule is not supported by the Python module yet")
+      .def_readonly("joint_scale", &PoseCalibration::joint_scale, "the Joint rule's c; inf when not finite")
+      .def_property_readonly("joint_block_weights", [](const PoseCalibration& c) {
+        return py::make_tuple(c.joint_rotation_weight, c.joint_translation_weight);
+      }, "the Joint rule's block weights (w_R, w_t), fitted on the first half of the instances")
+      .def_property_readonly("joint_product_scales", [](const PoseCalibration& c) {
+        return py::make_tuple(c.joint_product_rotation, c.joint_product_translation);
+      }, "the JointProduct rule's (c m_R, c m_t); inf when not finite")
+      .def_readonly("joint_finite", &PoseCalibration::joint_finite)
+      .def_readonly("joint_product_finite", &PoseCalibration::joint_product_finite)
       .def_readonly("finite", &PoseCalibration::finite)
       .def_readonly("rotation", &PoseCalibration::rotation)
       .def_readonly("score", &PoseCalibration::score)
@@ -878,6 +1115,13 @@ PYBIND11_MODULE(_core, m) {
       .def_property_readonly("keypoints_3d_m", &PyPoseEstimator::keypoints_3d_m)
       .def("__len__", &PyPoseEstimator::size);
 
+  m.def("pnp_batch", &pnp_batch, py::arg("x2d"), py::arg("x3d"), py::arg("K"), py::arg("cov") = py::none(),
+        py::arg("weights") = py::none(), py::arg("loss") = "huber", py::arg("huber_delta") = 1.345,
+        py::arg("quantile") = py::none(), py::arg("score") = py::none(), py::arg("region") = "unit",
+        py::arg("pose_calibration") = py::none(), py::arg("rotation") = "tangent", py::arg("threads") = 0u,
+        "PnP on raw correspondences with per-item or shared geometry: x2d[B,N,2], x3d[N,3]|[B,N,3], K[3,3]|[B,3,3], "
+        "cov None|[B,N,2,2], weights None|[B,N] (W = weights * cov^-1). Always J_tangent[B,6,2N] and H_yy[B,6,6]; "
+        "the pose regions too when quantile is given. The GIL is released.");
   m.def("gaussians_from_heatmaps", &gaussians_from_heatmaps, py::arg("heatmaps"), py::arg("stride") = 1.0,
         py::arg("offset") = 0.0, py::arg("pixel_variance") = 1.0 / 12.0,
         "(means[B,N,2], covs[B,N,2,2]) from heatmaps[B,N,H,W]: moments of max(h, 0), pixel (u, v) at "
@@ -900,5 +1144,5 @@ PYBIND11_MODULE(_core, m) {
         return py::make_tuple(ci.lower, ci.upper);
       }, py::arg("successes"), py::arg("n"), py::arg("confidence") = 0.95, "Clopper-Pearson interval (lower, upper).");
   m.attr("ACCURACY_THRESHOLD_PX") = cp::kAccuracyThresholdPx;
-  m.attr("REGION_RULES") = py::make_tuple("unit", "linearized", "pose-conformal");
+  m.attr("REGION_RULES") = py::make_tuple("unit", "linearized", "pose-conformal", "joint", "joint-product");
 }

@@ -159,14 +159,17 @@ def test_bad_input_raises_value_error_naming_the_argument(duck):
     assert issubclass(cp.InvalidArgument, ValueError)
 
 
-def test_joint_rules_are_refused_or_supported(duck):
+def test_joint_rules_need_their_calibration(duck):
     K, P, means, covs = scene(duck, 2)
     est = cp.PoseEstimator(K, P)
+    assert {"joint", "joint-product"} <= set(cp.REGION_RULES)
     for rule in ("joint", "joint-product"):
-        if rule in cp.REGION_RULES:
-            continue
-        with pytest.raises(ValueError, match=rule):
+        with pytest.raises(ValueError, match="pose_calibration: required"):
             est.estimate(means, covs, quantile=3.0, region=rule)
+    with pytest.raises(ValueError, match="pose_calibration: only"):
+        est.estimate(means, covs, quantile=3.0, region="unit", pose_calibration={"joint_scale": 1.0})
+    res = est.estimate(means, covs, quantile=3.0, region="joint", pose_calibration={"joint_scale": None})
+    assert res["ok"].all() and np.isinf(res["joint_scale"]).all() and (res["region_status"] == "unbounded").all()
 
 
 def test_infinite_quantile_is_an_unbounded_success(duck):

@@ -99,6 +99,11 @@ def test_pose_conformal_and_calibrate_pose_match_cli(cli, duck, tmp_path):
     assert cal.finite == out["finite"]
     assert_rel(cal.rotation_scale, out["rotation_scale"], what="rotation_scale")
     assert_rel(cal.translation_scale, out["translation_scale"], what="translation_scale")
+    # The joint rules' calibration (design.md 9) from the same records.
+    assert cal.joint_finite and cal.joint_product_finite
+    assert_rel(cal.joint_scale, out["joint_scale"], what="joint_scale")
+    assert_rel(np.array(cal.joint_block_weights), np.array(out["joint_block_weights"]), what="joint_block_weights")
+    assert_rel(np.array(cal.joint_product_scales), np.array(out["joint_product_scales"]), what="joint_product_scales")
 
     calfile = tmp_path / "pose_cal.json"
     calfile.write_text(json.dumps(out))
@@ -110,6 +115,38 @@ def test_pose_conformal_and_calibrate_pose_match_cli(cli, duck, tmp_path):
                      "predictions": predictions_json(means[i], covs[i])})
         compare_region(res, i, o, f"pose-conformal item {i}")
         compare_region(res_dict, i, o, f"pose-conformal (dict) item {i}")
+    for rule in ("joint", "joint-product"):
+        res = est.estimate(means[:2], covs[:2], quantile=3.0, region=rule, pose_calibration=cal)
+        res_dict = est.estimate(means[:2], covs[:2], quantile=3.0, region=rule, pose_calibration=out)
+        contains = cp.pose_region_contains(res, Rs[:2], ts[:2])
+        for i in range(2):
+            o = run_cli(cli, ["region", "--quantile", "3", "--region", rule, "--pose-calibration", str(calfile)],
+                        {"camera_K": duck["camera_K"], "keypoints_3d_m": duck["keypoints_3d_m"],
+                         "predictions": predictions_json(means[i], covs[i])})
+            compare_region(res, i, o, f"{rule} item {i}")
+            compare_region(res_dict, i, o, f"{rule} (dict) item {i}")
+            if rule == "joint":
+                j = o["joint_region"]
+                assert_rel(res["joint_center"][i], j["center"], what="joint center")
+                assert_rel(res["joint_shape"][i], j["shape"], what="joint shape")
+                assert_rel(res["joint_scale"][i], j["scale"], what="joint scale")
+                assert_rel(res["joint_volume_deg3_m3"][i], j["volume_deg3_m3"], what="joint volume")
+                # The whole pose is tested in the 6-D ellipsoid, by hand here.
+                # Tangent chart error Log(R_gt R_hat^T) in degrees (small angles: asin of the skew part).
+                E = Rs[i] @ res["R"][i].T
+                w = np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]]) / 2
+                d = np.zeros(6)
+                d[:3] = np.degrees(np.arcsin(np.linalg.norm(w))) * w / np.linalg.norm(w)
+                d[3:] = ts[i] - res["t_m"][i]
+                m = d @ np.linalg.solve(res["joint_shape"][i], d)
+                assert contains["pose"][i] == (m <= res["joint_scale"][i])
+            else:
+                assert "joint_shape" not in res
+                assert contains["pose"][i] == (contains["rotation"][i] and contains["translation"][i])
+    with pytest.raises(ValueError, match="joint_product_scales"):
+        est.estimate(means[:1], covs[:1], quantile=3.0, region="joint-product", pose_calibration={"joint_scale": 3.0})
+    with pytest.raises(ValueError, match="joint_scale"):
+        est.estimate(means[:1], covs[:1], quantile=3.0, region="joint", pose_calibration={"joint_scale": -1.0})
     with pytest.raises(ValueError, match="pose_calibration"):
         cp.PoseEstimator(K, P, rotation="euler-zyx").estimate(means[:1], covs[:1], quantile=3.0,
                                                               region="pose-conformal", pose_calibration=cal)

@@ -188,6 +188,11 @@ struct PoseBatchOutput {
   double* translation_shape = nullptr;     ///< [B][3][3]
   double* translation_scale = nullptr;     ///< [B]
   double* translation_volume_m3 = nullptr; ///< [B]
+  /// The Joint rule's 6-D region (design.md 9); NaN for the other rules, whose region is the two blocks.
+  double* joint_center = nullptr;          ///< [B][6] rotation chart centre (deg), then t (m)
+  double* joint_shape = nullptr;           ///< [B][6][6] D Sigma_y D, the block weights applied
+  double* joint_scale = nullptr;           ///< [B] c (+inf: unbounded)
+  double* joint_volume_deg3_m3 = nullptr;  ///< [B]
   unsigned char* near_singularity = nullptr;  ///< [B] the rotation region nears its chart's singularity
   BatchItemStatus* status = nullptr;       ///< [B]
   PoseRegionStatus* region_status = nullptr;  ///< [B]
@@ -250,6 +255,10 @@ inline void fill_item_nan(const PoseBatchOutput& o, std::size_t i, std::size_t N
   fill_nan(o.translation_shape ? o.translation_shape + 9 * i : nullptr, 9);
   fill_nan(o.translation_scale ? o.translation_scale + i : nullptr, 1);
   fill_nan(o.translation_volume_m3 ? o.translation_volume_m3 + i : nullptr, 1);
+  fill_nan(o.joint_center ? o.joint_center + 6 * i : nullptr, 6);
+  fill_nan(o.joint_shape ? o.joint_shape + 36 * i : nullptr, 36);
+  fill_nan(o.joint_scale ? o.joint_scale + i : nullptr, 1);
+  fill_nan(o.joint_volume_deg3_m3 ? o.joint_volume_deg3_m3 + i : nullptr, 1);
   if (o.near_singularity) o.near_singularity[i] = 0;
 }
 
@@ -289,6 +298,18 @@ void write_item(const PoseBatchOutput& o, std::size_t i, std::size_t N, const Po
   if (o.translation_shape) write_matrix<3, 3>(o.translation_shape + 9 * i, region.translation.shape);
   if (o.translation_scale) o.translation_scale[i] = region.translation.scale;
   if (o.translation_volume_m3) o.translation_volume_m3[i] = region.translation.volume();
+  const bool joint = region.rule == RegionRule::Joint;
+  if (o.joint_center) {
+    if (joint) write_matrix<6, 1>(o.joint_center + 6 * i, region.joint.center);
+    else fill_nan(o.joint_center + 6 * i, 6);
+  }
+  if (o.joint_shape) {
+    if (joint) write_matrix<6, 6>(o.joint_shape + 36 * i, region.joint.shape);
+    else fill_nan(o.joint_shape + 36 * i, 36);
+  }
+  if (o.joint_scale) o.joint_scale[i] = joint ? region.joint.scale : std::numeric_limits<double>::quiet_NaN();
+  if (o.joint_volume_deg3_m3)
+    o.joint_volume_deg3_m3[i] = joint ? region.joint.volume() : std::numeric_limits<double>::quiet_NaN();
   if (o.near_singularity) o.near_singularity[i] = region.near_singularity ? 1 : 0;
 }
 
@@ -370,10 +391,21 @@ inline void check_batch_shape(std::size_t B, std::size_t N, std::size_t expected
   if (B > 0 && (a == nullptr || b == nullptr)) throw_invalid("batch: an input array is null");
 }
 
+/// The rule's scales, checked once for the whole batch (a bad scale is misuse, not an item's failure).
 inline void check_region_options(const PoseRegionOptions& o) {
   if (o.rule == RegionRule::PoseConformal &&
       (!(o.scales.rotation > 0.0) || !(o.scales.translation > 0.0)))
     throw_invalid("pose-conformal scales must be positive (rotation, translation)", o.scales.rotation);
+  if (o.rule == RegionRule::Joint) {
+    const JointScale& j = o.joint_scale;
+    if (!(j.scale > 0.0)) throw_invalid("joint scale must be positive (+inf allowed)", j.scale);
+    if (!(j.rotation_weight > 0.0) || !std::isfinite(j.rotation_weight) || !(j.translation_weight > 0.0) ||
+        !std::isfinite(j.translation_weight))
+      throw_invalid("joint block weights must be positive and finite", j.rotation_weight);
+  }
+  if (o.rule == RegionRule::JointProduct &&
+      (!(o.joint_product_scales.rotation > 0.0) || !(o.joint_product_scales.translation > 0.0)))
+    throw_invalid("joint-product scales must be positive (+inf allowed)", o.joint_product_scales.rotation);
 }
 
 /// Finishes one solved item as DeterministicPoseRegion does: region from the solution, RegionFailed

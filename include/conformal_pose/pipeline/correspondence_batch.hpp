@@ -1,0 +1,168 @@
+/// @file
+/// Batch PnP over raw 2D-3D correspondences: B items, each with its own camera and object points
+/// or one shared by all, an optional covariance and an optional scalar weight per keypoint. What a
+/// training loop has (conformal_pose.torch.pnp is built on it), and what dense methods have (object
+/// coordinates differ per image).
+///
+/// Item i solves O(y) = sum_n rho(r_n^T W_n r_n), r_n = pi_i(R z_in + t) - x_in, with
+/// W_n = w_in Sigma_in^-1 (Sigma = I px^2 when no covariance is given, w = 1 when no weight is), by
+/// the PoseEstimator<PinholeObjective<Loss>, EpnpInitializer> pipeline: EPnP, LM, exact IFT. The
+/// keypoint regions for the pose region are those of the *unweighted* Gaussians (x_in, Sigma_in)
+/// at the quantile q under Score (q = +inf: unbounded regions, the region is Unbounded and
+/// still a success; use it when only the pose and J are wanted).
+///
+/// Same policies as pipeline/batch.hpp: one status per item, a failed item's numbers NaN, results
+/// bit-identical for any thread count, bad input (non-finite numbers, a non-SPD covariance, a weight
+/// <= 0, a camera matrix that is not [[fx, s, cx], [0, fy, cy], [0, 0, 1]]) thrown as
+/// invalid_argument naming the lowest bad item ("K[3]: ...", "weights[2][5]: ...").
+///
+/// Usage:
+/// \code
+///   CorrespondenceBatch in;
+///   in.batch = B; in.keypoints = N;
+///   in.x2d = x2d;                            // [B][N][2]
+///   in.x3d = x3d; in.x3d_per_item = false;   // [N][3] shared
+///   in.K = K; in.K_per_item = true;          // [B][3][3]
+///   PoseBatchOutput out; out.R = R; out.t = t; out.J_tangent = J; out.status = status;
+///   estimate_correspondence_batch<Tangent, MahalanobisScore>(HuberLoss(1.345), in, kInf, {}, out);
+/// \endcode
+#pragma once
+
+#include <cmath>
+#include <cstddef>
+#include <limits>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "conformal_pose/camera/pinhole.hpp"
+#include "conformal_pose/core/common.hpp"
+#include "conformal_pose/keypoints/keypoint_gaussian.hpp"
+#include "conformal_pose/keypoints/keypoint_region.hpp"
+#include "conformal_pose/objective/pinhole_objective.hpp"
+#include "conformal_pose/pipeline/batch.hpp"
+#include "conformal_pose/pipeline/pose_estimator.hpp"
+#include "conformal_pose/pnp/initializers.hpp"
+#include "conformal_pose/scores/nonconformity_scores.hpp"
+
+namespace conformal_pose {
+
+/// B items of N correspondences in caller memory, row-major doubles.
+struct CorrespondenceBatch {
+  std::size_t batch = 0;
+  std::size_t keypoints = 0;
+  const double* x2d = nullptr;      ///< [B][N][2] pixels
+  const double* x3d = nullptr;      ///< [N][3] (shared) or [B][N][3] metres
+  bool x3d_per_item = false;
+  const double* K = nullptr;        ///< [3][3] (shared) or [B][3][3]
+  bool K_per_item = false;
+  const double* covs = nullptr;     ///< [B][N][2][2] px^2, SPD; null = identity
+  const double* weights = nullptr;  ///< [B][N] > 0; null = 1
+};
+
+namespace detail {
+
+template <class Loss>
+using CorrespondenceEstimator = PoseEstimator<PinholeObjective<Loss>, EpnpInitializer>;
+
+/// Per-thread state: the estimator of the current geometry (rebuilt when the geometry is per item)
+/// and reused scratch.
+template <class Loss>
+struct CorrespondenceWorker {
+  Loss loss;
+  EstimatorOptions options;
+  std::optional<CorrespondenceEstimator<Loss>> estimator;
+  std::vector<Eigen::Vector3d> points;
+  KeypointRegions<double> regions;
+  PoseSolution solution;
+  CorrespondenceWorker(const Loss& l, const EstimatorOptions& o, std::size_t N) : loss(l), options(o), points(N), regions(N) {
+    solution.ift.J_pose_keypoints.resize(6, static_cast<Eigen::Index>(2 * N));
+    solution.reset();
+  }
+};
+
+inline PinholeCamera<double> batch_camera(const double* k, std::size_t i, bool per_item) {
+  Eigen::Matrix3d K;
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) K(r, c) = k[r * 3 + c];
+  const std::string name = per_item ? "K[" + to_string(i) + "]" : std::string("K");
+  if (!all_finite(K)) throw BatchInputError{name + ": not finite"};
+  if (!(K(0, 0) > 0.0) || !(K(1, 1) > 0.0) || K(1, 0) != 0.0 || K(2, 0) != 0.0 || K(2, 1) != 0.0 || K(2, 2) != 1.0)
+    throw BatchInputError{name + ": expected [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0"};
+  return PinholeCamera<double>(K);
+}
+
+inline void load_points(const double* x3d, std::size_t i, std::size_t N, bool per_item, std::vector<Eigen::Vector3d>& out) {
+  const double* p = x3d + (per_item ? 3 * N * i : 0);
+  for (std::size_t n = 0; n < N; ++n) {
+    out[n] = Eigen::Vector3d(p[3 * n], p[3 * n + 1], p[3 * n + 2]);
+    if (!all_finite(out[n]))
+      throw BatchInputError{(per_item ? item_name("x3d", i, n) : "x3d[" + to_string(n) + "]") + ": not finite"};
+  }
+}
+
+}  // namespace detail
+
+/// The pipeline on every item of `in` (see the file comment), its pose region in chart Param under
+/// `region_options` from the keypoint regions at quantile q under Score, into `out`.
+template <class Param, class Score, class Loss>
+BatchSummary estimate_correspondence_batch(const Loss& loss, const CorrespondenceBatch& in, double q,
+                                           const PoseRegionOptions& region_options, const PoseBatchOutput& out,
+                                           const BatchOptions& options = {}, const EstimatorOptions& estimator_options = {}) {
+  CONFORMAL_POSE_CHECK_SCORE(Score);
+  using Worker = detail::CorrespondenceWorker<Loss>;
+  const std::size_t B = in.batch, N = in.keypoints;
+  if (N < 4) detail::throw_invalid("correspondence batch: at least 4 correspondences per item are needed", N);
+  if (B > 0 && (in.x2d == nullptr || in.x3d == nullptr || in.K == nullptr))
+    detail::throw_invalid("correspondence batch: x2d, x3d or K is null");
+  if (std::isnan(q) || !(q > 0.0)) detail::throw_invalid("quantile must be positive (+inf allowed)", q);
+  detail::check_region_options(region_options);
+  const bool shared = !in.x3d_per_item && !in.K_per_item;
+  Worker proto(loss, estimator_options, N);
+  if (shared && B > 0) {
+    // One geometry for all: checked and built once, copied to every worker.
+    try {
+      const PinholeCamera<double> cam = detail::batch_camera(in.K, 0, false);
+      detail::load_points(in.x3d, 0, N, false, proto.points);
+      proto.estimator.emplace(PinholeObjective<Loss>(cam, proto.points, loss), EpnpInitializer(cam, proto.points),
+                              estimator_options);
+    } catch (const detail::BatchInputError& e) {
+      detail::throw_invalid(e.message);
+    }
+  }
+  return detail::run_pose_batch(B, N, proto, out, options, [&](Worker& w, std::size_t i) {
+    if (!shared) {
+      const PinholeCamera<double> cam = detail::batch_camera(in.K + (in.K_per_item ? 9 * i : 0), i, in.K_per_item);
+      detail::load_points(in.x3d, i, N, in.x3d_per_item, w.points);
+      w.estimator.emplace(PinholeObjective<Loss>(cam, w.points, w.loss), EpnpInitializer(cam, w.points), w.options);
+    }
+    for (std::size_t n = 0; n < N; ++n) {
+      const std::size_t k = N * i + n;
+      const Eigen::Vector2d x(in.x2d[2 * k], in.x2d[2 * k + 1]);
+      if (!all_finite(x)) throw detail::BatchInputError{detail::item_name("x2d", i, n) + ": not finite"};
+      Eigen::Matrix2d S = Eigen::Matrix2d::Identity();
+      if (in.covs) S << in.covs[4 * k], in.covs[4 * k + 1], in.covs[4 * k + 2], in.covs[4 * k + 3];
+      KeypointGaussian<double> g;
+      try {
+        g = KeypointGaussian<double>(x, S);
+      } catch (const std::exception& e) {
+        throw detail::BatchInputError{detail::item_name("covs", i, n) + ": " + e.what()};
+      }
+      double weight = 1.0;
+      if (in.weights) {
+        weight = in.weights[k];
+        if (!(weight > 0.0) || !std::isfinite(weight))
+          throw detail::BatchInputError{detail::item_name("weights", i, n) + ": must be positive and finite, got " +
+                                        detail::to_string(weight)};
+      }
+      w.regions[n] = score_region<Score>(g, q);
+      w.estimator->observe(n, x, weight == 1.0 ? g.cov() : Eigen::Matrix2d(g.cov() / weight));
+    }
+    w.estimator->solve_into(w.solution);
+    return detail::finish_item<Param>(out, i, N, w.solution, w.regions, region_options);
+  });
+}
+
+}  // namespace conformal_pose

@@ -1,0 +1,245 @@
+"""conformal_pose.torch: a batched, differentiable PnP layer with exact IFT gradients and calibrated regions.
+
+    R, t, info = conformal_pose.torch.pnp(x2d, x3d, K, cov=None, weights=None, loss="huber", huber_delta=1.345)
+
+Forward: the C++ batch estimator (``conformal_pose.pnp_batch``: EPnP, Levenberg-Marquardt, exact IFT) on
+every item, on ``threads`` threads with the GIL released. Item i minimises
+
+    O(y) = sum_n rho(r_n^T W_n r_n),   r_n = pi(K_i, R x3d_in + t) - x2d_in,   W_n = weights_in * cov_in^-1
+
+(cov = identity in px^2 and weights = 1 when not given; rho Huber with threshold ``huber_delta`` on the
+Mahalanobis distance, or quadratic).
+
+Backward (the implicit function theorem at the returned pose, y = (delta, t), R = Exp(delta) R_hat):
+  - x2d: J^T g with J = dy/dx2d = -H_yy^-1 H_yx, the C++ core's exact Jacobian (full Hessian of the
+    same robust objective at the returned pose, no Gauss-Newton approximation);
+  - x3d, K, cov and weights: -d/dtheta (grad_y O . v) with v = H_yy^-1 g, H_yy the core's exact
+    Hessian, the mixed derivative taken by torch autograd through the same objective written in torch.
+    Exact as well (no finite differences); computed only for the inputs that require grad.
+``cov`` is symmetrised, (cov + cov^T)/2, before use, so its gradient is symmetric. K's gradient is in
+its five intrinsics (fx, skew, cx, fy, cy); its constant entries (the zeros and the 1) get zero.
+
+Failure policy: an item whose EPnP, LM or IFT fails (coincident keypoints, a point behind the camera, a
+singular Hessian) never raises and never puts a NaN into the batch: its R is the identity, its t zero,
+its gradient exactly zero, ``info["ok"][i]`` is False and ``info["status"][i]`` names the stage. Mask
+your loss with ``info["ok"]``. Bad input (wrong shapes, NaN, a covariance that is not SPD, a weight
+<= 0, N < 4) raises ValueError naming the argument.
+
+Dtypes and devices: computed in float64; R and t come back in x2d's dtype and on x2d's device. Only the
+CPU computes: a CUDA tensor is copied to the host and the results back (one copy each way).
+
+Regions from the same call: pass ``quantile`` (a float or the result of calibrate_keypoints) and, for
+the calibrated rules, ``region`` and ``pose_calibration`` (PoseEstimator.calibrate_pose or the CLI's
+calibrate-pose dict); ``info["regions"]`` then holds the rotation and translation regions (and for
+region="joint" the 6-D region) as float64 tensors, keys as in design.md 8. Regions are not
+differentiated. Rotation regions are in the chart ``rotation`` (default "tangent", degrees).
+"""
+import numpy as _np
+import torch as _torch
+
+from . import _core
+
+__all__ = ["pnp", "region_contains"]
+
+_REGION_KEYS = ("pose_covariance", "rotation_center", "rotation_shape", "rotation_scale", "rotation_volume_deg3",
+                "translation_center", "translation_shape", "translation_scale", "translation_volume_m3",
+                "joint_center", "joint_shape", "joint_scale", "joint_volume_deg3_m3")
+
+
+def _numpy64(x):
+    """A detached, CPU, C-contiguous float64 numpy view or copy of a tensor (None stays None)."""
+    if x is None:
+        return None
+    return _np.ascontiguousarray(x.detach().to("cpu", _torch.float64).numpy())
+
+
+def _skew(v):
+    """[v]x for v[..., 3]."""
+    z = _torch.zeros_like(v[..., 0])
+    return _torch.stack([
+        _torch.stack([z, -v[..., 2], v[..., 1]], -1),
+        _torch.stack([v[..., 2], z, -v[..., 0]], -1),
+        _torch.stack([-v[..., 1], v[..., 0], z], -1)], -2)
+
+
+def _objective_gradient(y, R_hat, t_hat, x2d, x3d, K, cov, weights, loss, delta):
+    """grad_y O at y = 0, per item [B, 6], as a differentiable function of (x2d, x3d, K, cov, weights).
+
+    The same objective as the C++ core (objective/pinhole_objective.hpp): R = (I + [delta]x) R_hat to first
+    order (all the mixed derivative needs), pinhole with skew, W = weights * cov^-1."""
+    B, N = x2d.shape[0], x2d.shape[1]
+    R = (_torch.eye(3, dtype=y.dtype) + _skew(y[:, :3])) @ R_hat                      # [B,3,3]
+    t = t_hat + y[:, 3:]
+    X = x3d if x3d.dim() == 3 else x3d.unsqueeze(0).expand(B, N, 3)
+    Kb = K if K.dim() == 3 else K.unsqueeze(0).expand(B, 3, 3)
+    p = _torch.einsum("bij,bnj->bni", R, X) + t[:, None, :]                            # [B,N,3]
+    Z = p[..., 2]
+    u = (Kb[:, 0, 0, None] * p[..., 0] + Kb[:, 0, 1, None] * p[..., 1]) / Z + Kb[:, 0, 2, None]
+    v = Kb[:, 1, 1, None] * p[..., 1] / Z + Kb[:, 1, 2, None]
+    r = _torch.stack([u, v], -1) - x2d                                                  # [B,N,2]
+    if cov is None:
+        s = (r * r).sum(-1)
+    else:
+        a, b, c, d = cov[..., 0, 0], cov[..., 0, 1], cov[..., 1, 0], cov[..., 1, 1]
+        det = a * d - b * c
+        s = (d * r[..., 0] ** 2 - (b + c) * r[..., 0] * r[..., 1] + a * r[..., 1] ** 2) / det
+    if weights is not None:
+        s = s * weights
+    if loss == "huber":
+        d2 = delta * delta
+        # The linear branch's sqrt is taken on s clamped into it, so the unused branch stays finite.
+        rho = _torch.where(s <= d2, 0.5 * s, delta * (_torch.sqrt(_torch.clamp(s, min=d2)) - 0.5 * delta))
+    else:
+        rho = 0.5 * s
+    O = rho.sum()
+    (g,) = _torch.autograd.grad(O, y, create_graph=True)
+    return g
+
+
+class _PnPFunction(_torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, x2d, x3d, K, cov, weights, config):
+        res = _core.pnp_batch(_numpy64(x2d), _numpy64(x3d), _numpy64(K), cov=_numpy64(cov), weights=_numpy64(weights),
+                              loss=config["loss"], huber_delta=config["huber_delta"], quantile=config["quantile"],
+                              score=config["score"], region=config["region"],
+                              pose_calibration=config["pose_calibration"], rotation=config["rotation"],
+                              threads=config["threads"])
+        config["result"] = res
+        ok = _torch.from_numpy(res["ok"].copy())
+        bad = ~ok
+        R = _torch.from_numpy(res["R"])
+        t = _torch.from_numpy(res["t_m"])
+        J = _torch.from_numpy(res["J_tangent"])
+        H = _torch.from_numpy(res["H_yy"])
+        # Failed items: a finite placeholder pose, and nothing that could carry a NaN into backward.
+        R[bad] = _torch.eye(3, dtype=R.dtype)
+        t[bad] = 0.0
+        J[bad] = 0.0
+        H[bad] = _torch.eye(6, dtype=H.dtype)
+        ctx.config = {k: config[k] for k in ("loss", "huber_delta")}
+        ctx.save_for_backward(x2d, x3d, K, cov, weights, R, t, J, H, ok)
+        ctx.mark_non_differentiable(ok)
+        out_dtype = x2d.dtype if x2d.is_floating_point() else _torch.float64
+        return R.to(x2d.device, out_dtype), t.to(x2d.device, out_dtype), ok.to(x2d.device)
+
+    @staticmethod
+    def backward(ctx, gR, gt, _gok):
+        x2d, x3d, K, cov, weights, R, t, J, H, ok = ctx.saved_tensors
+        B, N = x2d.shape[0], x2d.shape[1]
+        f64 = _torch.float64
+        gR = _torch.zeros(B, 3, 3, dtype=f64) if gR is None else gR.detach().to("cpu", f64)
+        gt = _torch.zeros(B, 3, dtype=f64) if gt is None else gt.detach().to("cpu", f64)
+        # dL/d delta for R = Exp(delta) R_hat: dR/d delta_k = [e_k]x R_hat, so g_k = <gR R_hat^T, [e_k]x>.
+        M = gR @ R.transpose(1, 2)
+        g_delta = _torch.stack([M[:, 2, 1] - M[:, 1, 2], M[:, 0, 2] - M[:, 2, 0], M[:, 1, 0] - M[:, 0, 1]], -1)
+        g_y = _torch.cat([g_delta, gt], -1) * ok[:, None].to(f64)                              # [B,6]
+        grads = [None] * 6
+        if ctx.needs_input_grad[0]:
+            gx = _torch.bmm(J.transpose(1, 2), g_y[:, :, None]).reshape(B, N, 2)
+            grads[0] = gx.to(x2d.device, x2d.dtype)
+        wanted = [i for i in (1, 2, 3, 4) if ctx.needs_input_grad[i]]
+        if wanted and bool(ok.any()):
+            idx = ok.nonzero().flatten()
+            v = _torch.linalg.solve(H[idx], g_y[idx][:, :, None])[..., 0]                       # H^-1 g
+            inputs = {}
+            for i, x in ((1, x3d), (2, K), (3, cov), (4, weights)):
+                if x is None:
+                    inputs[i] = None
+                    continue
+                xi = x.detach().to("cpu", f64)
+                per_item = (i == 1 and x.dim() == 3) or (i == 2 and x.dim() == 3) or i in (3, 4)
+                inputs[i] = (xi[idx] if per_item else xi).requires_grad_(i in wanted)
+            with _torch.enable_grad():
+                y = _torch.zeros(len(idx), 6, dtype=f64, requires_grad=True)
+                g = _objective_gradient(y, R[idx], t[idx], x2d.detach().to("cpu", f64)[idx], inputs[1], inputs[2],
+                                        inputs[3], inputs[4], ctx.config["loss"], ctx.config["huber_delta"])
+                L = -(g * v).sum()
+                diff = [inputs[i] for i in wanted]
+                out = _torch.autograd.grad(L, diff, allow_unused=True)
+            for i, gi in zip(wanted, out):
+                x = (x3d, K, cov, weights)[i - 1]
+                full = _torch.zeros(x.shape, dtype=f64)
+                if gi is not None:
+                    per_item = (i == 1 and x.dim() == 3) or (i == 2 and x.dim() == 3) or i in (3, 4)
+                    if per_item:
+                        full[idx] = gi
+                    else:
+                        full = gi
+                grads[i] = full.to(x.device, x.dtype)
+        elif wanted:
+            for i in wanted:
+                x = (x3d, K, cov, weights)[i - 1]
+                grads[i] = _torch.zeros_like(x)
+        return tuple(grads)
+
+
+def _as_tensor(x, name):
+    if x is None:
+        return None
+    if isinstance(x, _torch.Tensor):
+        return x
+    try:
+        return _torch.as_tensor(_np.asarray(x, dtype=_np.float64))
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{name}: expected a tensor or an array of numbers ({e})") from None
+
+
+def pnp(x2d, x3d, K, cov=None, weights=None, loss="huber", huber_delta=1.345, quantile=None, region="unit",
+        pose_calibration=None, score=None, rotation="tangent", threads=0):
+    """Differentiable batched PnP. See the module docstring.
+
+    x2d[B,N,2] (px), x3d[N,3] or [B,N,3] (m), K[3,3] or [B,3,3], cov None|[B,N,2,2] (px^2),
+    weights None|[B,N] (> 0). Returns (R[B,3,3], t[B,3], info) with info = {"ok"[B] (bool tensor),
+    "status" (list of str: "success" or the failing stage), "message" (list of str),
+    "gradient_norm"[B], "jacobian"[B,6,2N] (dy/dx2d, rows: tangent delta in rad then t in m; columns
+    u1,v1,u2,v2,..), "H_yy"[B,6,6], "regions" (dict of tensors, or None without quantile)}.
+    Differentiable in x2d, x3d, K, cov and weights.
+    """
+    x2d = _as_tensor(x2d, "x2d")
+    x3d = _as_tensor(x3d, "x3d")
+    K = _as_tensor(K, "K")
+    cov = _as_tensor(cov, "cov")
+    weights = _as_tensor(weights, "weights")
+    if x2d.dim() != 3 or x2d.shape[-1] != 2:
+        raise ValueError(f"x2d: expected shape [B, N, 2], got {tuple(x2d.shape)}")
+    if cov is not None:
+        if cov.dim() != 4 or tuple(cov.shape[-2:]) != (2, 2):
+            raise ValueError(f"cov: expected shape [B, N, 2, 2], got {tuple(cov.shape)}")
+        cov = 0.5 * (cov + cov.transpose(-1, -2))
+    config = {"loss": loss, "huber_delta": float(huber_delta), "quantile": quantile, "score": score,
+              "region": region, "pose_calibration": pose_calibration, "rotation": rotation, "threads": int(threads)}
+    R, t, ok = _PnPFunction.apply(x2d, x3d, K, cov, weights, config)
+    res = config["result"]
+    J = _torch.from_numpy(res["J_tangent"])
+    J[~_torch.from_numpy(res["ok"])] = 0.0
+    info = {
+        "ok": ok,
+        "status": [str(s) for s in res["status"]],
+        "message": list(res["message"]),
+        "gradient_norm": _torch.from_numpy(res["gradient_norm"]),
+        "jacobian": J,
+        "H_yy": _torch.from_numpy(res["H_yy"]),
+        "regions": None,
+    }
+    if quantile is not None:
+        info["regions"] = {k: _torch.from_numpy(res[k]) for k in _REGION_KEYS if k in res}
+        info["regions"]["region_status"] = [str(s) for s in res["region_status"]]
+        info["regions"]["rotation"] = rotation
+        info["regions"]["region"] = region
+    return R, t, info
+
+
+def region_contains(R, t, info, R_gt, t_gt):
+    """Whether true poses lie in the regions of a pnp(..., quantile=...) call: dict of bool tensors
+    rotation[B], translation[B], pose[B] (pose: the 6-D region for region="joint", both blocks otherwise;
+    False for a failed item)."""
+    regions = info.get("regions")
+    if regions is None:
+        raise ValueError("info: no regions (call pnp with quantile=...)")
+    result = {k: (v.numpy() if isinstance(v, _torch.Tensor) else v) for k, v in regions.items()}
+    result["R"] = _numpy64(R)
+    result["t_m"] = _numpy64(t)
+    result["ok"] = info["ok"].cpu().numpy()
+    out = _core.pose_region_contains(result, _np.asarray(_numpy64(_as_tensor(R_gt, "R_gt"))),
+                                     _np.asarray(_numpy64(_as_tensor(t_gt, "t_gt"))))
+    return {k: _torch.from_numpy(v) for k, v in out.items()}

@@ -1,0 +1,221 @@
+"""conformal_pose.torch.pnp: gradcheck, central differences of the forward solver, failure policy, regions."""
+import numpy as np
+import pytest
+import torch
+
+import conformal_pose as cp
+import conformal_pose.torch as cpt
+from conftest import assert_rel, duck_arrays
+
+K_LM = np.array([[572.4114, 0.0, 325.2611], [0.0, 573.57043, 242.04899], [0.0, 0.0, 1.0]])
+# gradcheck's central differences against the analytic backward. The forward pose is an LM solution,
+# exact only to its stopping test (measured: ~6e-11 in R at N = 4), so a difference step h carries an
+# error of about 6e-11 / h: h = 1e-4 px keeps it near 6e-7, under atol, while the truncation error
+# (h^2 times the third derivative) stays far below it.
+GC = dict(eps=1e-4, atol=1e-6, rtol=1e-4)
+
+
+def rot(w):
+    th = np.linalg.norm(w)
+    k = w / th
+    Kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(th) * Kx + (1 - np.cos(th)) * Kx @ Kx
+
+
+def scene(B, N, seed=0, noise=2.0, outliers=1):
+    """B images of one N-point object (20 cm, ~1 m away), noise in px, `outliers` keypoints off by 15 px
+    (in Huber's linear branch at unit covariance)."""
+    rng = np.random.default_rng(seed)
+    P = rng.uniform(-0.1, 0.1, (N, 3))
+    xs, Rs, ts = [], [], []
+    for _ in range(B):
+        R = rot(rng.normal(size=3) * 0.3)
+        t = np.array([0.05, -0.03, 1.0]) + rng.normal(size=3) * 0.02
+        x = (K_LM @ (R @ P.T + t[:, None])).T
+        x = x[:, :2] / x[:, 2:] + rng.normal(size=(N, 2)) * noise
+        x[:outliers] += 15.0
+        xs.append(x)
+        Rs.append(R)
+        ts.append(t)
+    return torch.tensor(P), torch.tensor(np.array(xs)), np.array(Rs), np.array(ts)
+
+
+@pytest.mark.parametrize("N", [4, 9, 32])
+@pytest.mark.parametrize("loss", ["huber", "quadratic"])
+@pytest.mark.parametrize("per_item_K", [False, True])
+def test_gradcheck_x2d(N, loss, per_item_K):
+    P, x, _, _ = scene(2, N, seed=N, outliers=0 if N == 4 else 1)
+    K = torch.tensor(K_LM)
+    if per_item_K:
+        K = torch.stack([K, K * torch.tensor([[1.02, 1, 1], [1, 0.98, 1], [1, 1, 1]], dtype=torch.float64)])
+    x.requires_grad_(True)
+    R, t, info = cpt.pnp(x, P, K, loss=loss)
+    assert info["status"] == ["success", "success"]
+    assert torch.autograd.gradcheck(lambda a: cpt.pnp(a, P, K, loss=loss)[:2], (x,), **GC)
+
+
+def test_gradcheck_x3d_K_cov_weights():
+    P, x, _, _ = scene(2, 9, seed=3)
+    rng = np.random.default_rng(4)
+    A = rng.normal(size=(2, 9, 2, 2)) * 0.4
+    cov = torch.tensor(A @ A.transpose(0, 1, 3, 2) + np.eye(2)).requires_grad_(True)
+    w = torch.tensor(rng.uniform(0.5, 1.5, (2, 9))).requires_grad_(True)
+    Pp = torch.stack([P, P * 1.01]).requires_grad_(True)   # per-item object points
+    intr = torch.tensor([572.4, 573.6, 325.3, 242.0, 0.5], dtype=torch.float64, requires_grad=True)
+
+    def K_of(p):
+        z, o = torch.zeros((), dtype=torch.float64), torch.ones((), dtype=torch.float64)
+        return torch.stack([torch.stack([p[0], p[4], p[2]]), torch.stack([z, p[1], p[3]]), torch.stack([z, z, o])])
+
+    K = K_of(intr.detach())
+    xd = x.detach()
+    # x3d in metres: a step of 1e-4 would be 0.1 mm on a 20 cm object, too coarse; 1e-6 m is ~6e-4 px.
+    assert torch.autograd.gradcheck(lambda a: cpt.pnp(xd, a, K, cov=cov.detach(), weights=w.detach())[:2], (Pp,),
+                                    **dict(GC, eps=1e-6))
+    assert torch.autograd.gradcheck(lambda a: cpt.pnp(xd, P, K_of(a), cov=cov.detach(), weights=w.detach())[:2], (intr,), **GC)
+    assert torch.autograd.gradcheck(lambda a: cpt.pnp(xd, P, K, cov=a, weights=w.detach())[:2], (cov,), **GC)
+    assert torch.autograd.gradcheck(lambda a: cpt.pnp(xd, P, K, cov=cov.detach(), weights=a)[:2], (w,), **GC)
+    # All at once, quadratic loss.
+    assert torch.autograd.gradcheck(
+        lambda a, b, c: cpt.pnp(a, P, K, cov=b, weights=c, loss="quadratic")[:2], (x.requires_grad_(True), cov, w), **GC)
+
+
+def test_jacobian_matches_central_differences_of_the_solver():
+    """info["jacobian"] (the core's IFT J, tangent chart) against central differences of the forward pose."""
+    P, x, _, _ = scene(1, 9, seed=11)
+    K = torch.tensor(K_LM)
+    R0, t0, info = cpt.pnp(x, P, K)
+    J = info["jacobian"][0].numpy()
+    h = 1e-5
+    Jn = np.zeros_like(J)
+    for k in range(18):
+        d = torch.zeros_like(x)
+        d.view(-1)[k] = h
+        Rp, tp, _ = cpt.pnp(x + d, P, K)
+        Rm, tm, _ = cpt.pnp(x - d, P, K)
+        # Left tangent: Exp(delta) = R R0^T; delta from the skew part (small angles).
+        for sgn, R, t in ((1, Rp, tp), (-1, Rm, tm)):
+            E = (R[0] @ R0[0].T).numpy()
+            w = np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]]) / 2
+            Jn[:3, k] += sgn * w / (2 * h)
+            Jn[3:, k] += sgn * (t[0] - t0[0]).numpy() / (2 * h)
+    assert_rel(J, Jn, rtol=1e-6, what="J vs central differences")
+
+
+def test_x2d_gradient_by_both_routes_agrees():
+    """J^T g (the core's J) equals the autograd route used for the other inputs (same objective in torch)."""
+    from conformal_pose.torch import _objective_gradient
+    P, x, _, _ = scene(3, 9, seed=5)
+    K = torch.tensor(K_LM)
+    x.requires_grad_(True)
+    R, t, info = cpt.pnp(x, P, K)
+    gR, gt = torch.randn(3, 3, 3, dtype=torch.float64), torch.randn(3, 3, dtype=torch.float64)
+    (gx,) = torch.autograd.grad((R * gR).sum() + (t * gt).sum(), x)
+    M = gR @ R.detach().transpose(1, 2)
+    g_y = torch.cat([torch.stack([M[:, 2, 1] - M[:, 1, 2], M[:, 0, 2] - M[:, 2, 0], M[:, 1, 0] - M[:, 0, 1]], -1), gt], -1)
+    v = torch.linalg.solve(info["H_yy"], g_y[..., None])[..., 0]
+    xx = x.detach().clone().requires_grad_(True)
+    y = torch.zeros(3, 6, dtype=torch.float64, requires_grad=True)
+    g = _objective_gradient(y, R.detach(), t.detach(), xx, P, K, None, None, "huber", 1.345)
+    (gx2,) = torch.autograd.grad(-(g * v).sum(), xx)
+    assert_rel(gx.numpy(), gx2.numpy(), rtol=1e-8, what="x2d gradient, two routes")
+
+
+def test_degenerate_items_get_zero_gradients_and_statuses():
+    P, x, _, _ = scene(4, 9, seed=2)
+    K = torch.tensor(K_LM)
+    x = x.clone()
+    x[1] = x[1, 0]                                  # all keypoints coincide: EPnP cannot solve
+    Pb = P.expand(4, 9, 3).clone()
+    Pb[2] = Pb[2] - torch.tensor([0.0, 0.0, 0.0])
+    x[2] = torch.tensor([320.0, 240.0]) + torch.randn(9, 2, dtype=torch.float64) * 1e-9  # image collapses
+    x.requires_grad_(True)
+    R, t, info = cpt.pnp(x, Pb, K)
+    ok = info["ok"]
+    assert ok[0] and ok[3] and not ok[1] and not ok[2], info["status"]
+    for i in (1, 2):
+        assert info["status"][i] != "success" and info["message"][i]
+        assert torch.equal(R[i], torch.eye(3, dtype=R.dtype)) and torch.equal(t[i], torch.zeros(3, dtype=t.dtype))
+    loss = (R ** 2).sum() + (t ** 2).sum()
+    (g,) = torch.autograd.grad(loss, x)
+    assert torch.isfinite(g).all()
+    assert (g[1] == 0).all() and (g[2] == 0).all()
+    assert (g[0] != 0).any() and (g[3] != 0).any()
+
+
+def test_point_behind_the_camera_fails_alone():
+    P, x, _, _ = scene(3, 9, seed=6, outliers=0)
+    K = torch.tensor(K_LM)
+    Pb = P.expand(3, 9, 3).clone()
+    Pb[1, 0, 2] -= 2.0                              # item 1: one object point 2 m behind the others
+    x.requires_grad_(True)
+    cov = torch.eye(2, dtype=torch.float64).expand(3, 9, 2, 2).clone().requires_grad_(True)
+    Pb.requires_grad_(True)
+    R, t, info = cpt.pnp(x, Pb, K, cov=cov)
+    assert info["ok"].tolist() == [True, False, True]
+    assert info["status"][1] == "initialization failed" and "behind" in info["message"][1]
+    gx, gc, gP = torch.autograd.grad(R.sum() + t.sum(), (x, cov, Pb))
+    for g in (gx, gc, gP):
+        assert torch.isfinite(g).all()
+        assert (g[1] == 0).all() and (g[0] != 0).any() and (g[2] != 0).any()
+
+
+def test_dtype_device_and_bad_input():
+    P, x, _, _ = scene(2, 9, seed=8)
+    K = torch.tensor(K_LM)
+    R, t, info = cpt.pnp(x.float(), P.float(), K.float())
+    assert R.dtype == torch.float32 and t.dtype == torch.float32
+    R64, t64, _ = cpt.pnp(x, P, K)
+    assert torch.allclose(R.double(), R64, atol=1e-4)
+    with pytest.raises(ValueError, match="x2d"):
+        cpt.pnp(x[..., :1], P, K)
+    with pytest.raises(ValueError, match="x3d"):
+        cpt.pnp(x, P[:5], K)
+    with pytest.raises(ValueError, match="x2d"):
+        cpt.pnp(x[:, :3], P[:3], K)
+    with pytest.raises(ValueError, match="K"):
+        cpt.pnp(x, P, K * 2)
+    bad = x.clone()
+    bad[0, 3, 1] = float("nan")
+    with pytest.raises(ValueError, match=r"x2d: NaN at index \[0, 3, 1\]"):
+        cpt.pnp(bad, P, K)
+    cov = torch.eye(2, dtype=torch.float64).expand(2, 9, 2, 2).clone()
+    cov[1, 2] = -cov[1, 2]
+    with pytest.raises(ValueError, match=r"covs\[1\]\[2\]"):
+        cpt.pnp(x, P, K, cov=cov)
+    with pytest.raises(ValueError, match=r"weights\[0\]\[4\]"):
+        w = torch.ones(2, 9, dtype=torch.float64)
+        w[0, 4] = 0.0
+        cpt.pnp(x, P, K, weights=w)
+    with pytest.raises(ValueError, match="loss"):
+        cpt.pnp(x, P, K, loss="l1")
+
+
+def test_shared_and_per_item_geometry_and_threads_agree():
+    P, x, _, _ = scene(16, 9, seed=9)
+    K = torch.tensor(K_LM)
+    R1, t1, i1 = cpt.pnp(x, P, K, threads=1)
+    R2, t2, i2 = cpt.pnp(x, P.expand(16, 9, 3), K.expand(16, 3, 3), threads=2)
+    assert torch.equal(R1, R2) and torch.equal(t1, t2) and torch.equal(i1["jacobian"], i2["jacobian"])
+
+
+def test_regions_match_the_estimator(duck):
+    K, P, centers, radii = duck_arrays(duck)
+    rng = np.random.default_rng(12)
+    B = 4
+    means = centers[None] + rng.normal(size=(B,) + centers.shape)
+    covs = np.broadcast_to(np.diag([4.0, 9.0]), (B, len(P), 2, 2)).copy()
+    est = cp.PoseEstimator(K, P)
+    ref = est.estimate(means, covs, quantile=3.0, region="linearized", tangent_jacobian=True)
+    R, t, info = cpt.pnp(torch.tensor(means), torch.tensor(P), torch.tensor(K), cov=torch.tensor(covs), quantile=3.0,
+                         region="linearized")
+    assert_rel(R.numpy(), ref["R"], what="R")
+    assert_rel(info["jacobian"].numpy(), ref["J_tangent"], what="J")
+    for k in ("rotation_shape", "rotation_volume_deg3", "translation_shape", "translation_volume_m3", "pose_covariance"):
+        assert_rel(info["regions"][k].numpy(), ref[k], what=k)
+    inside = cpt.region_contains(R, t, info, ref["R"], ref["t_m"])
+    assert inside["pose"].all()
+    R, t, info = cpt.pnp(torch.tensor(means), torch.tensor(P), torch.tensor(K))
+    assert info["regions"] is None
+    with pytest.raises(ValueError, match="no regions"):
+        cpt.region_contains(R, t, info, ref["R"], ref["t_m"])
