@@ -61,7 +61,7 @@ void BM_DeterministicRegion(benchmark::State& state) {
       benchmark::Counter(double(state.range(0)), benchmark::Counter::kIsIterationInvariantRate | benchmark::Counter::kInvert);
 }
 BENCHMARK_TEMPLATE(BM_DeterministicRegion, EulerZYX)
-    ->Arg(4)->Arg(8)->Arg(9)->Arg(11)->Arg(16)->Arg(32)->Arg(64)->Arg(128)->Arg(256)->Unit(benchmark::kMicrosecond);
+    ->Arg(4)->Arg(8)->Arg(9)->Arg(11)->Arg(16)->Arg(32)->Arg(64)->Arg(128)->Arg(256)->Arg(1024)->Unit(benchmark::kMicrosecond);
 BENCHMARK_TEMPLATE(BM_DeterministicRegion, Tangent)->Arg(9)->Unit(benchmark::kMicrosecond);
 
 // Tracking: LM + IFT + Sigma_y without EPnP, each frame started from the previous frame's
@@ -148,7 +148,7 @@ void opencv_solve(benchmark::State& state, int flags) {
 void BM_OpenCV_SolvePnP_SQPNP(benchmark::State& state) { opencv_solve(state, cv::SOLVEPNP_SQPNP); }
 void BM_OpenCV_SolvePnP_ITERATIVE(benchmark::State& state) { opencv_solve(state, cv::SOLVEPNP_ITERATIVE); }
 void BM_OpenCV_SolvePnP_EPNP(benchmark::State& state) { opencv_solve(state, cv::SOLVEPNP_EPNP); }
-BENCHMARK(BM_OpenCV_SolvePnP_SQPNP)->Arg(4)->Arg(9)->Arg(64)->Arg(256)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_OpenCV_SolvePnP_SQPNP)->Arg(4)->Arg(9)->Arg(16)->Arg(64)->Arg(256)->Arg(1024)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_OpenCV_SolvePnP_ITERATIVE)->Arg(9)->Arg(64)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_OpenCV_SolvePnP_EPNP)->Arg(9)->Unit(benchmark::kMicrosecond);
 #endif

@@ -507,3 +507,49 @@ TEST_CASE("times_constant equals x * T(c) in value and every derivative, at any 
   }
   CHECK(second > 0.0);
 }
+
+TEST_CASE("pinhole kernel: four-term packets add up to the scalar kernel's terms, and name a bad point in any lane",
+          "[ift][linearization]") {
+  auto rng = cp_test::rng_for_test();
+  for (int N : {4, 9, 13}) {  // packets only, packets + 1, packets + 1 remainder of 1
+    const auto s = solved_problem(rng, N, cp::HuberLoss(1.345));
+    for (cp::HessianKind kind : {cp::HessianKind::Exact, cp::HessianKind::GaussNewton, cp::HessianKind::RobustGaussNewton}) {
+      const cp::PinholeTermsView<cp::HuberLoss> all{s.terms.data(), s.pb.keypoints.data(), s.terms.size()};
+      cp::Linearization whole;
+      whole.with_H_yx = true;
+      REQUIRE(all.linearize(s.pose, kind, whole));
+      // Term by term through the scalar kernel (a view of one term never forms a packet).
+      cp::Vector6d g = cp::Vector6d::Zero();
+      cp::Matrix6d H = cp::Matrix6d::Zero();
+      double cost = 0.0, scale = 0.0;
+      for (int n = 0; n < N; ++n) {
+        const cp::PinholeTermsView<cp::HuberLoss> one{&s.terms[n], &s.pb.keypoints[n], 1};
+        cp::Linearization lin;
+        lin.with_H_yx = true;
+        REQUIRE(one.linearize(s.pose, kind, lin));
+        g += lin.gradient;
+        H += lin.H_yy;
+        cost += lin.cost;
+        scale += lin.gradient_scale;
+        // Per term the same operations in the same order: equal to rounding (bit for bit unless the
+        // compiler contracts products into FMAs differently in the packet code, -march=x86-64-v3).
+        CHECK(cp_test::max_abs_diff(lin.H_yx, whole.H_yx.middleCols(2 * n, 2)) <= 1e-14 * lin.H_yx.cwiseAbs().maxCoeff());
+      }
+      CHECK(std::abs(whole.cost - cost) <= 1e-14 * cost);
+      CHECK(std::abs(whole.gradient_scale - scale) <= 1e-14 * scale);
+      CHECK(cp_test::max_abs_diff(whole.gradient, g) <= 1e-14 * scale);
+      CHECK(cp_test::max_abs_diff(whole.H_yy, H) <= 1e-14 * H.cwiseAbs().maxCoeff());
+    }
+    // A point behind the camera, in each lane and in the remainder: its own index is reported.
+    for (int bad = 0; bad < N; ++bad) {
+      auto terms = s.terms;
+      terms[bad].z = s.pose.R.transpose() * (Eigen::Vector3d(0.0, 0.0, -2.0) - s.pose.t);  // depth -2 m
+      const cp::PinholeTermsView<cp::HuberLoss> view{terms.data(), s.pb.keypoints.data(), terms.size()};
+      cp::Linearization lin;
+      CHECK_FALSE(view.linearize(s.pose, cp::HessianKind::Exact, lin));
+      CHECK(lin.status == cp::LinearizationStatus::PointBehindCamera);
+      CHECK(lin.bad_index == static_cast<std::size_t>(bad));
+      CHECK(lin.bad_depth == Approx(-2.0));
+    }
+  }
+}

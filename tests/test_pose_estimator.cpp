@@ -2,6 +2,7 @@
 // status is this call's, never the previous one's; initializer policies; any objective through the
 // whole estimator, checked against ground truth, OpenCV's undistortion and the solver's own
 // central differences.
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <random>
@@ -34,6 +35,15 @@ cp::KeypointPrediction<double> noisy_predictions(const cp_test::Scene& s, std::m
     p.emplace_back(Eigen::Vector2d(x + Eigen::Vector2d(g(rng), g(rng))),
                    Eigen::Matrix2d(sigma * sigma * Eigen::Matrix2d::Identity()));
   return p;
+}
+
+/// max over rows of |A_row - B_row|_inf / |B_row|_inf.
+template <class A, class B>
+double row_relative_error_of(const Eigen::MatrixBase<A>& a, const Eigen::MatrixBase<B>& b) {
+  double worst = 0.0;
+  for (Eigen::Index i = 0; i < a.rows(); ++i)
+    worst = std::max(worst, (a.row(i) - b.row(i)).cwiseAbs().maxCoeff() / b.row(i).cwiseAbs().maxCoeff());
+  return worst;
 }
 
 cp::KeypointRegions<double> balls(const cp::KeypointPrediction<double>& p, double r) {
@@ -446,4 +456,62 @@ TEST_CASE("correspondence batch: per-item cameras, objects, covariances and weig
   cp::CorrespondenceBatch b5 = in;
   b5.keypoints = 3;
   throws(b5, "at least 4 correspondences");
+}
+
+TEST_CASE("EPnP initializer on dense input: an evenly spaced subset, the same optimum, fallback to all points",
+          "[estimator][epnp]") {
+  auto rng = cp_test::rng_for_test();
+  const cp::PinholeCamera<double> cam = cp_test::linemod_camera();
+  constexpr int N = 300;
+  const cp_test::Scene s = cp_test::random_scene(rng, N, cam);
+  const cp::KeypointPrediction<double> pred = noisy_predictions(s, rng, 2.0);
+  std::vector<Eigen::Vector2d> kp;
+  std::vector<double> w;
+  for (const auto& p : pred) {
+    kp.push_back(p.mean());
+    w.push_back(0.5);
+  }
+  cp::EpnpInitializer init(cam, s.points_obj);
+  REQUIRE(init.max_points() == cp::kEpnpInitializerMaxPoints);
+  cp::Pose<double> pose;
+  const char* msg = "";
+  REQUIRE(init.initialize(kp.data(), w.data(), N, pose, msg) == cp::PnpStatus::Success);
+  // The subset is i = floor(j N / 64): EPnP on exactly those points gives exactly this pose.
+  std::vector<Eigen::Vector3d> sp;
+  std::vector<Eigen::Vector2d> skp;
+  std::vector<double> sw;
+  for (std::size_t j = 0; j < cp::kEpnpInitializerMaxPoints; ++j) {
+    const std::size_t i = j * N / cp::kEpnpInitializerMaxPoints;
+    sp.push_back(s.points_obj[i]);
+    skp.push_back(kp[i]);
+    sw.push_back(w[i]);
+  }
+  const auto ref = cp::epnp(cam, sp.data(), skp.data(), sp.size(), sw.data());
+  REQUIRE(ref.ok());
+  CHECK(cp_test::max_abs_diff(pose.R, ref.pose.R) == 0.0);
+  CHECK(cp_test::max_abs_diff(pose.t, ref.pose.t) == 0.0);
+
+  // The estimator lands on the same optimum as with EPnP on all points (max_points = N).
+  using Est = cp::PoseEstimator<cp::PinholeObjective<cp::HuberLoss>, cp::EpnpInitializer>;
+  Est sub(cp::PinholeObjective<cp::HuberLoss>(cam, s.points_obj, cp::HuberLoss(1.345)), cp::EpnpInitializer(cam, s.points_obj));
+  Est all(cp::PinholeObjective<cp::HuberLoss>(cam, s.points_obj, cp::HuberLoss(1.345)),
+          cp::EpnpInitializer(cam, s.points_obj, {}, N));
+  const cp::PoseSolution a = sub.estimate(pred), b = all.estimate(pred);
+  REQUIRE(a.ok());
+  REQUIRE(b.ok());
+  CHECK(cp_test::max_abs_diff(a.initial_pose.t, b.initial_pose.t) > 0.0);  // different starts ...
+  // ... one optimum, to the LM's stopping test (relative gradient 1e-10): measured here < 1e-10 in
+  // the pose and 1.0e-9 in J (J moves faster with the pose than the pose with its start).
+  CHECK(cp_test::max_abs_diff(a.pose().R, b.pose().R) <= 1e-10);
+  CHECK(cp_test::max_abs_diff(a.pose().t, b.pose().t) <= 1e-10 * b.pose().t.norm());
+  CHECK(row_relative_error_of(a.J_pose_keypoints(), b.J_pose_keypoints()) <= 1e-8);
+
+  // A subset that cannot solve (all its weights zero) falls back to every point.
+  std::vector<double> w0 = w;
+  for (std::size_t j = 0; j < cp::kEpnpInitializerMaxPoints; ++j) w0[j * N / cp::kEpnpInitializerMaxPoints] = 0.0;
+  cp::Pose<double> fallback;
+  REQUIRE(init.initialize(kp.data(), w0.data(), N, fallback, msg) == cp::PnpStatus::Success);
+  const auto full = cp::epnp(cam, s.points_obj.data(), kp.data(), N, w0.data());
+  CHECK(cp_test::max_abs_diff(fallback.t, full.pose.t) == 0.0);
+  CHECK_THROWS_AS(cp::EpnpInitializer(cam, s.points_obj, {}, 3), cp::invalid_argument);
 }

@@ -198,14 +198,176 @@ inline bool add_reprojection_term(const PinholeReprojectionTerm<Loss>& term, con
   return true;
 }
 
-/// All terms at (R, t) with the Hessian kind fixed at compile time.
+/// Per-lane partial sums of four terms at a time (lane l holds terms 4b + l); reduced into ChartSums
+/// once at the end, so that the compiler can keep each accumulator in registers and vectorise it.
+struct LaneSums {
+  using A4 = Eigen::Array4d;
+  A4 cost = A4::Zero(), scale = A4::Zero();
+  A4 g[6], dd[6], dt[9], tt[6];
+  LaneSums() {
+    for (auto& a : g) a.setZero();
+    for (auto& a : dd) a.setZero();
+    for (auto& a : dt) a.setZero();
+    for (auto& a : tt) a.setZero();
+  }
+  void reduce_into(ChartSums& s) const {
+    s.cost += cost.sum();
+    s.scale += scale.sum();
+    for (int k = 0; k < 6; ++k) {
+      s.g[k] += g[k].sum();
+      s.dd[k] += dd[k].sum();
+      s.tt[k] += tt[k].sum();
+    }
+    for (int k = 0; k < 9; ++k) s.dt[k] += dt[k].sum();
+  }
+};
+
+/// add_reprojection_term on four terms at once, in Eigen packets (Array4d: two SSE2 packets, one
+/// AVX packet): the same formulas, lane by lane in the same order of operations, so each lane's
+/// contribution equals the scalar kernel's to the last bit; only the order of the final sums
+/// differs. Returns -1, or the first lane whose point is not in front of the camera (its depth in
+/// `bad_depth`; nothing is added then).
+template <HessianKind kMode, class Loss>
+inline int add_reprojection_terms4(const PinholeReprojectionTerm<Loss>* T, const Eigen::Vector2d* x,
+                                   const Eigen::Matrix3d& R, const Eigen::Vector3d& t, LaneSums& S, double* hyx,
+                                   double& bad_depth) {
+  using A4 = Eigen::Array4d;
+  const auto lanes = [&](auto&& f) { return A4(f(0), f(1), f(2), f(3)); };
+  const A4 z0 = lanes([&](int l) { return T[l].z(0); }), z1 = lanes([&](int l) { return T[l].z(1); }),
+           z2 = lanes([&](int l) { return T[l].z(2); });
+  const A4 q0 = R(0, 0) * z0 + R(0, 1) * z1 + R(0, 2) * z2;
+  const A4 q1 = R(1, 0) * z0 + R(1, 1) * z1 + R(1, 2) * z2;
+  const A4 q2 = R(2, 0) * z0 + R(2, 1) * z1 + R(2, 2) * z2;
+  const A4 Z = q2 + t(2);
+  for (int l = 0; l < 4; ++l)
+    if (!(Z(l) > 0.0)) {
+      bad_depth = Z(l);
+      return l;
+    }
+  const A4 fx = lanes([&](int l) { return T[l].camera.fx(); }), fy = lanes([&](int l) { return T[l].camera.fy(); });
+  const A4 sk = lanes([&](int l) { return T[l].camera.skew(); });
+  const A4 cx = lanes([&](int l) { return T[l].camera.cx(); }), cy = lanes([&](int l) { return T[l].camera.cy(); });
+  const A4 x0 = lanes([&](int l) { return x[l](0); }), x1 = lanes([&](int l) { return x[l](1); });
+  const A4 W00 = lanes([&](int l) { return T[l].W(0, 0); }), W11 = lanes([&](int l) { return T[l].W(1, 1); });
+  const A4 W01 = lanes([&](int l) { return 0.5 * (T[l].W(0, 1) + T[l].W(1, 0)); });
+  const A4 iz = Z.inverse();
+  const A4 m0 = (q0 + t(0)) * iz, m1 = (q1 + t(1)) * iz;
+  const A4 r0 = fx * m0 + sk * m1 + cx - x0, r1 = fy * m1 + cy - x1;
+  const A4 w0 = W00 * r0 + W01 * r1, w1 = W01 * r0 + W11 * r1;
+  const A4 s = r0 * w0 + r1 * w1;
+  A4 rho1, rho2;
+  for (int l = 0; l < 4; ++l) {
+    rho1(l) = T[l].loss.d1(s(l));
+    rho2(l) = T[l].loss.d2(s(l));
+    S.cost(l) += T[l].loss(s(l));
+  }
+  const A4 k = 2.0 * rho1;
+  const A4 wp0 = fx * w0, wp1 = sk * w0 + fy * w1;
+  const A4 wm = wp0 * m0 + wp1 * m1;
+  const A4 a0 = k * iz * wp0, a1 = k * iz * wp1, a2 = -k * iz * wm;
+  const A4 g0 = q1 * a2 - q2 * a1, g1 = q2 * a0 - q0 * a2, g2 = q0 * a1 - q1 * a0;
+  S.g[0] += g0;
+  S.g[1] += g1;
+  S.g[2] += g2;
+  S.g[3] += a0;
+  S.g[4] += a1;
+  S.g[5] += a2;
+  A4 scale = g0.abs() + g1.abs() + g2.abs() + a0.abs() + a1.abs() + a2.abs();
+
+  const A4 c_true = 4.0 * rho2;
+  const A4 Mx00 = k * W00 + c_true * w0 * w0, Mx01 = k * W01 + c_true * w0 * w1, Mx11 = k * W11 + c_true * w1 * w1;
+  {
+    const A4 P00 = fx * Mx00, P01 = fx * Mx01;
+    const A4 P10 = sk * Mx00 + fy * Mx01, P11 = sk * Mx01 + fy * Mx11;
+    for (int j = 0; j < 2; ++j) {
+      const A4 c0 = iz * (j == 0 ? P00 : P01), c1 = iz * (j == 0 ? P10 : P11);
+      const A4 c2 = -(m0 * c0 + m1 * c1);
+      const A4 h[6] = {-(q1 * c2 - q2 * c1), -(q2 * c0 - q0 * c2), -(q0 * c1 - q1 * c0), -c0, -c1, -c2};
+      for (int e = 0; e < 6; ++e) scale += h[e].abs();  // the scalar kernel's order
+      if (hyx)
+        for (int l = 0; l < 4; ++l)
+          for (int e = 0; e < 6; ++e) hyx[12 * l + 6 * j + e] = h[e](l);
+    }
+  }
+  S.scale += scale;
+
+  A4 M00 = Mx00, M01 = Mx01, M11 = Mx11;
+  if (kMode == HessianKind::RobustGaussNewton) {
+    const auto clamp = c_true < 0.0;
+    M00 = clamp.select(k * W00, Mx00);
+    M01 = clamp.select(k * W01, Mx01);
+    M11 = clamp.select(k * W11, Mx11);
+  }
+  const A4 Mn00 = fx * fx * M00;
+  const A4 Mn01 = fx * (sk * M00 + fy * M01);
+  const A4 Mn11 = sk * sk * M00 + 2.0 * sk * fy * M01 + fy * fy * M11;
+  const A4 iz2 = iz * iz;
+  const A4 b0 = Mn00 * m0 + Mn01 * m1, b1 = Mn01 * m0 + Mn11 * m1;
+  A4 Q00 = iz2 * Mn00, Q01 = iz2 * Mn01, Q11 = iz2 * Mn11;
+  A4 Q02 = -iz2 * b0, Q12 = -iz2 * b1, Q22 = iz2 * (m0 * b0 + m1 * b1);
+  if (kMode == HessianKind::Exact) {
+    Q02 -= a0 * iz;
+    Q12 -= a1 * iz;
+    Q22 -= 2.0 * a2 * iz;
+  }
+  S.tt[0] += Q00;
+  S.tt[1] += Q01;
+  S.tt[2] += Q02;
+  S.tt[3] += Q11;
+  S.tt[4] += Q12;
+  S.tt[5] += Q22;
+  const A4 P00 = q1 * Q02 - q2 * Q01, P01 = q1 * Q12 - q2 * Q11, P02 = q1 * Q22 - q2 * Q12;
+  const A4 P10 = q2 * Q00 - q0 * Q02, P11 = q2 * Q01 - q0 * Q12, P12 = q2 * Q02 - q0 * Q22;
+  const A4 P20 = q0 * Q01 - q1 * Q00, P21 = q0 * Q11 - q1 * Q01, P22 = q0 * Q12 - q1 * Q02;
+  S.dt[0] += P00;
+  S.dt[1] += P01;
+  S.dt[2] += P02;
+  S.dt[3] += P10;
+  S.dt[4] += P11;
+  S.dt[5] += P12;
+  S.dt[6] += P20;
+  S.dt[7] += P21;
+  S.dt[8] += P22;
+  A4 d00 = q1 * P02 - q2 * P01, d01 = q2 * P00 - q0 * P02, d02 = q0 * P01 - q1 * P00;
+  A4 d11 = q2 * P10 - q0 * P12, d12 = q0 * P11 - q1 * P10, d22 = q0 * P21 - q1 * P20;
+  if (kMode == HessianKind::Exact) {
+    const A4 aq = a0 * q0 + a1 * q1 + a2 * q2;
+    d00 += a0 * q0 - aq;
+    d11 += a1 * q1 - aq;
+    d22 += a2 * q2 - aq;
+    d01 += 0.5 * (a0 * q1 + q0 * a1);
+    d02 += 0.5 * (a0 * q2 + q0 * a2);
+    d12 += 0.5 * (a1 * q2 + q1 * a2);
+  }
+  S.dd[0] += d00;
+  S.dd[1] += d01;
+  S.dd[2] += d02;
+  S.dd[3] += d11;
+  S.dd[4] += d12;
+  S.dd[5] += d22;
+  return -1;
+}
+
+/// All terms at (R, t) with the Hessian kind fixed at compile time: four at a time in packets,
+/// the remainder (n mod 4) by the scalar kernel.
 template <HessianKind kMode, class Loss>
 bool linearize_pinhole_terms(const PinholeReprojectionTerm<Loss>* terms, const Eigen::Vector2d* keypoints, std::size_t n,
                              const Pose<double>& pose, Linearization& out) {
   out.prepare(n, kMode);
   ChartSums sums;
   double* hyx = out.with_H_yx ? out.H_yx.data() : nullptr;
-  for (std::size_t i = 0; i < n; ++i) {
+  const std::size_t packed = n - n % 4;
+  if (packed > 0) {
+    LaneSums lanes;
+    for (std::size_t i = 0; i < packed; i += 4) {
+      double depth = 0.0;
+      const int bad = add_reprojection_terms4<kMode>(terms + i, keypoints + i, pose.R, pose.t, lanes,
+                                                     hyx ? hyx + 12 * i : nullptr, depth);
+      if (bad >= 0) return out.fail_behind_camera(i + static_cast<std::size_t>(bad), depth);
+    }
+    lanes.reduce_into(sums);
+  }
+  for (std::size_t i = packed; i < n; ++i) {
     double depth = 0.0;
     if (!add_reprojection_term<kMode>(terms[i], pose.R, pose.t, keypoints[i], sums, hyx ? hyx + 12 * i : nullptr, &depth))
       return out.fail_behind_camera(i, depth);

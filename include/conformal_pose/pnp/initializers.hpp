@@ -34,17 +34,46 @@
 
 namespace conformal_pose {
 
+/// Correspondences EpnpInitializer uses at most (dense input): an evenly spaced subset. The start
+/// only has to lie in the LM's basin: on the 20 cm object of bench_region, 64 of 1024 points start
+/// 7 mm from the optimum instead of 3 mm, the LM takes the same 5 linearizations and lands on the
+/// same pose to 1e-11, and EPnP costs 4.4 us instead of 35 us.
+constexpr std::size_t kEpnpInitializerMaxPoints = 64;
+
+/// EPnP as the estimator's initializer. With more than `max_points` correspondences it solves on the
+/// evenly spaced subset i = floor(j N / max_points), j < max_points (with their weights), and on all of
+/// them if that subset fails (degenerate, e.g. all its weights zero). No allocation per call.
 class EpnpInitializer {
  public:
   EpnpInitializer(const PinholeCamera<double>& camera, std::vector<Eigen::Vector3d> object_points,
-                  const EpnpOptions<double>& options = {})
-      : camera_(camera), points_(std::move(object_points)), options_(options) {
+                  const EpnpOptions<double>& options = {}, std::size_t max_points = kEpnpInitializerMaxPoints)
+      : camera_(camera), points_(std::move(object_points)), options_(options), max_points_(max_points) {
     for (std::size_t n = 0; n < points_.size(); ++n)
       if (!all_finite(points_[n])) detail::throw_invalid("object point " + detail::to_string(n) + " is not finite");
+    if (max_points_ < 4) detail::throw_invalid("EpnpInitializer: max_points must be at least 4", max_points_);
+    if (points_.size() > max_points_) {
+      sub_points_.resize(max_points_);
+      sub_keypoints_.resize(max_points_);
+      sub_weights_.resize(max_points_);
+      for (std::size_t j = 0; j < max_points_; ++j) sub_points_[j] = points_[subset_index(j)];
+    }
   }
   PnpStatus initialize(const Eigen::Vector2d* keypoints, const double* weights, std::size_t n, Pose<double>& pose,
                        const char*& message) {
     if (n != points_.size()) detail::throw_invalid("EpnpInitializer: keypoint count differs from the object's points", n);
+    if (n > max_points_) {
+      for (std::size_t j = 0; j < max_points_; ++j) {
+        sub_keypoints_[j] = keypoints[subset_index(j)];
+        sub_weights_[j] = weights ? weights[subset_index(j)] : 1.0;
+      }
+      const EpnpResult<double> e =
+          epnp(camera_, sub_points_.data(), sub_keypoints_.data(), max_points_, sub_weights_.data(), options_);
+      if (e.ok()) {
+        message = e.message;
+        pose = e.pose;
+        return e.status;
+      }
+    }
     const EpnpResult<double> e = epnp(camera_, points_.data(), keypoints, n, weights, options_);
     message = e.message;
     if (e.ok()) pose = e.pose;
@@ -52,11 +81,18 @@ class EpnpInitializer {
   }
   const PinholeCamera<double>& camera() const { return camera_; }
   const std::vector<Eigen::Vector3d>& object_points() const { return points_; }
+  std::size_t max_points() const { return max_points_; }
 
  private:
+  std::size_t subset_index(std::size_t j) const { return j * points_.size() / max_points_; }
+
   PinholeCamera<double> camera_;
   std::vector<Eigen::Vector3d> points_;
   EpnpOptions<double> options_;
+  std::size_t max_points_;
+  std::vector<Eigen::Vector3d> sub_points_;
+  std::vector<Eigen::Vector2d> sub_keypoints_;
+  std::vector<double> sub_weights_;
 };
 
 class UndistortedEpnpInitializer {
