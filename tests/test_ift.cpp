@@ -513,8 +513,11 @@ TEST_CASE("pinhole kernel: four-term packets add up to the scalar kernel's terms
   auto rng = cp_test::rng_for_test();
   for (int N : {4, 9, 13}) {  // packets only, packets + 1, packets + 1 remainder of 1
     const auto s = solved_problem(rng, N, cp::HuberLoss(1.345));
+    // A skewed camera (the LINEMOD one has none), so that every skew term of both kernels counts.
+    auto skewed = s.terms;
+    for (auto& t : skewed) t.camera = cp::PinholeCamera<double>(t.camera.fx(), t.camera.fy(), t.camera.cx(), t.camera.cy(), 3.5);
     for (cp::HessianKind kind : {cp::HessianKind::Exact, cp::HessianKind::GaussNewton, cp::HessianKind::RobustGaussNewton}) {
-      const cp::PinholeTermsView<cp::HuberLoss> all{s.terms.data(), s.pb.keypoints.data(), s.terms.size()};
+      const cp::PinholeTermsView<cp::HuberLoss> all{skewed.data(), s.pb.keypoints.data(), skewed.size()};
       cp::Linearization whole;
       whole.with_H_yx = true;
       REQUIRE(all.linearize(s.pose, kind, whole));
@@ -523,7 +526,7 @@ TEST_CASE("pinhole kernel: four-term packets add up to the scalar kernel's terms
       cp::Matrix6d H = cp::Matrix6d::Zero();
       double cost = 0.0, scale = 0.0;
       for (int n = 0; n < N; ++n) {
-        const cp::PinholeTermsView<cp::HuberLoss> one{&s.terms[n], &s.pb.keypoints[n], 1};
+        const cp::PinholeTermsView<cp::HuberLoss> one{&skewed[n], &s.pb.keypoints[n], 1};
         cp::Linearization lin;
         lin.with_H_yx = true;
         REQUIRE(one.linearize(s.pose, kind, lin));

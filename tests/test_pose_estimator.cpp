@@ -513,5 +513,16 @@ TEST_CASE("EPnP initializer on dense input: an evenly spaced subset, the same op
   REQUIRE(init.initialize(kp.data(), w0.data(), N, fallback, msg) == cp::PnpStatus::Success);
   const auto full = cp::epnp(cam, s.points_obj.data(), kp.data(), N, w0.data());
   CHECK(cp_test::max_abs_diff(fallback.t, full.pose.t) == 0.0);
+  // Half the subset's weights zero (less than half its share of the positive ones): all points.
+  std::vector<double> wh = w;
+  for (std::size_t j = 0; j < cp::kEpnpInitializerMaxPoints; j += 2) wh[j * N / cp::kEpnpInitializerMaxPoints] = 0.0;
+  for (std::size_t j = 1; j < cp::kEpnpInitializerMaxPoints; j += 8) wh[j * N / cp::kEpnpInitializerMaxPoints] = 0.0;
+  REQUIRE(init.initialize(kp.data(), wh.data(), N, fallback, msg) == cp::PnpStatus::Success);
+  const auto full_h = cp::epnp(cam, s.points_obj.data(), kp.data(), N, wh.data());
+  CHECK(cp_test::max_abs_diff(fallback.t, full_h.pose.t) == 0.0);
+  // A bad weight outside the subset is still refused.
+  std::vector<double> wbad = w;
+  wbad[1] = -1.0;  // index 1 is not in the subset (stride 300 / 64 > 4)
+  CHECK_THROWS_WITH(init.initialize(kp.data(), wbad.data(), N, fallback, msg), Catch::Contains("weights[1]"));
   CHECK_THROWS_AS(cp::EpnpInitializer(cam, s.points_obj, {}, 3), cp::invalid_argument);
 }

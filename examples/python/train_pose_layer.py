@@ -116,7 +116,8 @@ def main():
         # Pose loss: chordal rotation distance (rad^2 for small angles) and translation in units of 1 cm.
         lr = ((R - torch.from_numpy(R_gt)) ** 2).sum((1, 2)) / 2
         lt = (((t - torch.from_numpy(t_gt)) / 0.01) ** 2).sum(1)
-        loss = ((lr * 1e3 + lt) * ok).sum() / ok.sum().clamp(min=1)
+        # Failed items (info["ok"] False) carry a placeholder pose: masked with where, not a product.
+        loss = torch.where(ok, lr * 1e3 + lt, torch.zeros((), dtype=lr.dtype)).sum() / ok.sum().clamp(min=1)
         opt.zero_grad()
         loss.backward()
         opt.step()

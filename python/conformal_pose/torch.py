@@ -20,9 +20,13 @@ Backward (the implicit function theorem at the returned pose, y = (delta, t), R 
 its five intrinsics (fx, skew, cx, fy, cy); its constant entries (the zeros and the 1) get zero.
 
 Failure policy: an item whose EPnP, LM or IFT fails (coincident keypoints, a point behind the camera, a
-singular Hessian) never raises and never puts a NaN into the batch: its R is the identity, its t zero,
-its gradient exactly zero, ``info["ok"][i]`` is False and ``info["status"][i]`` names the stage. Mask
-your loss with ``info["ok"]``. Bad input (wrong shapes, NaN, a covariance that is not SPD, a weight
+singular Hessian) never raises and never puts a NaN into the batch's gradients: its R is the identity,
+its t zero, its J and H_yy zero, its gradient exactly zero (whatever the upstream gradient of its
+placeholder pose, NaN included), ``info["ok"][i]`` is False and ``info["status"][i]`` names the stage.
+Mask your loss with ``torch.where(info["ok"], loss_i, 0)`` (a product with ok would keep a NaN that
+your loss makes of the placeholder). A region that cannot be formed (status "region failed") does not
+fail the pose: the item keeps its pose and gradient, and ``info["regions"]["region_status"]`` says why
+its region numbers are NaN. Bad input (wrong shapes, NaN, a covariance that is not SPD, a weight
 <= 0, N < 4) raises ValueError naming the argument.
 
 Dtypes and devices: computed in float64; R and t come back in x2d's dtype and on x2d's device. Only the
@@ -96,6 +100,26 @@ def _objective_gradient(y, R_hat, t_hat, x2d, x3d, K, cov, weights, loss, delta)
     return g
 
 
+def _repair_region_failures(res, x2d, x3d, K, cov, weights, config):
+    """Items whose pose solved but whose region did not (status "region failed": a singular chart or
+    a degenerate covariance) get their pose, J and H_yy back by a pose-only solve of those items, so
+    that asking for regions never changes which items train. Their regions stay NaN and their
+    region_status says why."""
+    failed = _np.flatnonzero(res["status"] == "region failed")
+    if failed.size == 0:
+        return
+    pick = lambda a, per_item: None if a is None else (_numpy64(a)[failed] if per_item else _numpy64(a))
+    again = _core.pnp_batch(pick(x2d, True), pick(x3d, x3d.dim() == 3), pick(K, K.dim() == 3), cov=pick(cov, True),
+                            weights=pick(weights, True), loss=config["loss"], huber_delta=config["huber_delta"],
+                            rotation=config["rotation"], threads=config["threads"])
+    for key in ("R", "t_m", "J_tangent", "H_yy", "gradient_norm"):
+        res[key][failed] = again[key]
+    res["ok"][failed] = again["ok"]
+    res["status"][failed] = again["status"]
+    for j, i in enumerate(failed):
+        res["message"][i] = again["message"][j] or res["message"][i]
+
+
 class _PnPFunction(_torch.autograd.Function):
     @staticmethod
     def forward(ctx, x2d, x3d, K, cov, weights, config):
@@ -104,18 +128,21 @@ class _PnPFunction(_torch.autograd.Function):
                               score=config["score"], region=config["region"],
                               pose_calibration=config["pose_calibration"], rotation=config["rotation"],
                               threads=config["threads"])
+        _repair_region_failures(res, x2d, x3d, K, cov, weights, config)
         config["result"] = res
         ok = _torch.from_numpy(res["ok"].copy())
         bad = ~ok
+        # Failed items (NaN from the core): a finite placeholder pose, zero J and H_yy in the result
+        # (these arrays are what info returns), and nothing that could carry a NaN into backward.
         R = _torch.from_numpy(res["R"])
         t = _torch.from_numpy(res["t_m"])
         J = _torch.from_numpy(res["J_tangent"])
-        H = _torch.from_numpy(res["H_yy"])
-        # Failed items: a finite placeholder pose, and nothing that could carry a NaN into backward.
         R[bad] = _torch.eye(3, dtype=R.dtype)
         t[bad] = 0.0
         J[bad] = 0.0
-        H[bad] = _torch.eye(6, dtype=H.dtype)
+        _torch.from_numpy(res["H_yy"])[bad] = 0.0
+        H = _torch.from_numpy(res["H_yy"]).clone()
+        H[bad] = _torch.eye(6, dtype=H.dtype)  # solved against a zero gradient only
         ctx.config = {k: config[k] for k in ("loss", "huber_delta")}
         ctx.save_for_backward(x2d, x3d, K, cov, weights, R, t, J, H, ok)
         ctx.mark_non_differentiable(ok)
@@ -132,7 +159,9 @@ class _PnPFunction(_torch.autograd.Function):
         # dL/d delta for R = Exp(delta) R_hat: dR/d delta_k = [e_k]x R_hat, so g_k = <gR R_hat^T, [e_k]x>.
         M = gR @ R.transpose(1, 2)
         g_delta = _torch.stack([M[:, 2, 1] - M[:, 1, 2], M[:, 0, 2] - M[:, 2, 0], M[:, 1, 0] - M[:, 0, 1]], -1)
-        g_y = _torch.cat([g_delta, gt], -1) * ok[:, None].to(f64)                              # [B,6]
+        # where, not a product: an upstream NaN of a failed item (a loss of its placeholder pose)
+        # must not survive as NaN * 0.
+        g_y = _torch.where(ok[:, None], _torch.cat([g_delta, gt], -1), _torch.zeros((), dtype=f64))  # [B,6]
         grads = [None] * 6
         if ctx.needs_input_grad[0]:
             gx = _torch.bmm(J.transpose(1, 2), g_y[:, :, None]).reshape(B, N, 2)
@@ -192,7 +221,8 @@ def pnp(x2d, x3d, K, cov=None, weights=None, loss="huber", huber_delta=1.345, qu
     weights None|[B,N] (> 0). Returns (R[B,3,3], t[B,3], info) with info = {"ok"[B] (bool tensor),
     "status" (list of str: "success" or the failing stage), "message" (list of str),
     "gradient_norm"[B], "jacobian"[B,6,2N] (dy/dx2d, rows: tangent delta in rad then t in m; columns
-    u1,v1,u2,v2,..), "H_yy"[B,6,6], "regions" (dict of tensors, or None without quantile)}.
+    u1,v1,u2,v2,..), "H_yy"[B,6,6] (both zero for a failed item), "regions" (dict of tensors, or None
+    without quantile; NaN for a failed item, whose ok is False)}.
     Differentiable in x2d, x3d, K, cov and weights.
     """
     x2d = _as_tensor(x2d, "x2d")
@@ -210,14 +240,12 @@ def pnp(x2d, x3d, K, cov=None, weights=None, loss="huber", huber_delta=1.345, qu
               "region": region, "pose_calibration": pose_calibration, "rotation": rotation, "threads": int(threads)}
     R, t, ok = _PnPFunction.apply(x2d, x3d, K, cov, weights, config)
     res = config["result"]
-    J = _torch.from_numpy(res["J_tangent"])
-    J[~_torch.from_numpy(res["ok"])] = 0.0
     info = {
         "ok": ok,
         "status": [str(s) for s in res["status"]],
         "message": list(res["message"]),
         "gradient_norm": _torch.from_numpy(res["gradient_norm"]),
-        "jacobian": J,
+        "jacobian": _torch.from_numpy(res["J_tangent"]).clone(),  # not the storage backward uses
         "H_yy": _torch.from_numpy(res["H_yy"]),
         "regions": None,
     }

@@ -280,13 +280,13 @@ cp::PoseRegionOptions region_options_from(const std::string& region, const py::o
       need("translation_scale");
       o.scales = {dict_scale(d["rotation_scale"], "rotation_scale"), dict_scale(d["translation_scale"], "translation_scale")};
     } else if (o.rule == cp::RegionRule::Joint) {
+      // c was calibrated with the block weights: a scale without them would be mis-scaled silently.
       need("joint_scale");
+      need("joint_block_weights");
       o.joint_scale.scale = dict_scale(d["joint_scale"], "joint_scale");
-      if (d.contains("joint_block_weights")) {
-        const auto w = dict_pair(d, "joint_block_weights");
-        o.joint_scale.rotation_weight = w.first.cast<double>();
-        o.joint_scale.translation_weight = w.second.cast<double>();
-      }
+      const auto w = dict_pair(d, "joint_block_weights");
+      o.joint_scale.rotation_weight = w.first.cast<double>();
+      o.joint_scale.translation_weight = w.second.cast<double>();
     } else {
       need("joint_product_scales");
       const auto p = dict_pair(d, "joint_product_scales");

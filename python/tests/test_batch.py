@@ -168,7 +168,10 @@ def test_joint_rules_need_their_calibration(duck):
             est.estimate(means, covs, quantile=3.0, region=rule)
     with pytest.raises(ValueError, match="pose_calibration: only"):
         est.estimate(means, covs, quantile=3.0, region="unit", pose_calibration={"joint_scale": 1.0})
-    res = est.estimate(means, covs, quantile=3.0, region="joint", pose_calibration={"joint_scale": None})
+    with pytest.raises(ValueError, match="joint_block_weights"):
+        est.estimate(means, covs, quantile=3.0, region="joint", pose_calibration={"joint_scale": 2.0})
+    res = est.estimate(means, covs, quantile=3.0, region="joint",
+                       pose_calibration={"joint_scale": None, "joint_block_weights": [1.0, 1.0]})
     assert res["ok"].all() and np.isinf(res["joint_scale"]).all() and (res["region_status"] == "unbounded").all()
 
 

@@ -146,7 +146,8 @@ def test_pose_conformal_and_calibrate_pose_match_cli(cli, duck, tmp_path):
     with pytest.raises(ValueError, match="joint_product_scales"):
         est.estimate(means[:1], covs[:1], quantile=3.0, region="joint-product", pose_calibration={"joint_scale": 3.0})
     with pytest.raises(ValueError, match="joint_scale"):
-        est.estimate(means[:1], covs[:1], quantile=3.0, region="joint", pose_calibration={"joint_scale": -1.0})
+        est.estimate(means[:1], covs[:1], quantile=3.0, region="joint",
+                     pose_calibration={"joint_scale": -1.0, "joint_block_weights": [1.0, 1.0]})
     with pytest.raises(ValueError, match="pose_calibration"):
         cp.PoseEstimator(K, P, rotation="euler-zyx").estimate(means[:1], covs[:1], quantile=3.0,
                                                               region="pose-conformal", pose_calibration=cal)

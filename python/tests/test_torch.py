@@ -127,7 +127,6 @@ def test_degenerate_items_get_zero_gradients_and_statuses():
     x = x.clone()
     x[1] = x[1, 0]                                  # all keypoints coincide: EPnP cannot solve
     Pb = P.expand(4, 9, 3).clone()
-    Pb[2] = Pb[2] - torch.tensor([0.0, 0.0, 0.0])
     x[2] = torch.tensor([320.0, 240.0]) + torch.randn(9, 2, dtype=torch.float64) * 1e-9  # image collapses
     x.requires_grad_(True)
     R, t, info = cpt.pnp(x, Pb, K)
@@ -136,11 +135,16 @@ def test_degenerate_items_get_zero_gradients_and_statuses():
     for i in (1, 2):
         assert info["status"][i] != "success" and info["message"][i]
         assert torch.equal(R[i], torch.eye(3, dtype=R.dtype)) and torch.equal(t[i], torch.zeros(3, dtype=t.dtype))
+        assert (info["jacobian"][i] == 0).all() and (info["H_yy"][i] == 0).all()
+    assert torch.isfinite(info["H_yy"]).all() and torch.isfinite(info["jacobian"]).all()
     loss = (R ** 2).sum() + (t ** 2).sum()
-    (g,) = torch.autograd.grad(loss, x)
+    (g,) = torch.autograd.grad(loss, x, retain_graph=True)
     assert torch.isfinite(g).all()
     assert (g[1] == 0).all() and (g[2] == 0).all()
     assert (g[0] != 0).any() and (g[3] != 0).any()
+    # A loss that turns the placeholder pose into NaN or inf (1 / t_z, t_z = 0): still exactly zero there.
+    (g2,) = torch.autograd.grad((1.0 / t[:, 2]).sum(), x)
+    assert torch.isfinite(g2).all() and (g2[1] == 0).all() and (g2[2] == 0).all() and (g2[0] != 0).any()
 
 
 def test_point_behind_the_camera_fails_alone():
@@ -213,9 +217,66 @@ def test_regions_match_the_estimator(duck):
     assert_rel(info["jacobian"].numpy(), ref["J_tangent"], what="J")
     for k in ("rotation_shape", "rotation_volume_deg3", "translation_shape", "translation_volume_m3", "pose_covariance"):
         assert_rel(info["regions"][k].numpy(), ref[k], what=k)
-    inside = cpt.region_contains(R, t, info, ref["R"], ref["t_m"])
-    assert inside["pose"].all()
     R, t, info = cpt.pnp(torch.tensor(means), torch.tensor(P), torch.tensor(K))
     assert info["regions"] is None
     with pytest.raises(ValueError, match="no regions"):
         cpt.region_contains(R, t, info, ref["R"], ref["t_m"])
+
+
+def tangent_error_deg(R_true, R_hat):
+    """Log(R_true R_hat^T) in degrees (the tangent chart's error; angles below 90 degrees)."""
+    E = R_true @ R_hat.T
+    w = np.array([E[2, 1] - E[1, 2], E[0, 2] - E[2, 0], E[1, 0] - E[0, 1]]) / 2
+    n = np.linalg.norm(w)
+    return np.degrees(np.arcsin(n)) * w / n
+
+
+@pytest.mark.parametrize("region", ["linearized", "joint"])
+def test_region_contains_tests_the_true_pose(region):
+    """Membership of the TRUE poses, by hand: block ellipsoids, or the 6-D ellipsoid for the joint rule."""
+    P, x, Rs, ts = scene(40, 9, seed=21, noise=2.0, outliers=0)
+    K = torch.tensor(K_LM)
+    cov = torch.eye(2, dtype=torch.float64).expand(40, 9, 2, 2) * 4.0
+    cal = {"joint_scale": 16.0, "joint_block_weights": [1.0, 1.0]} if region == "joint" else None
+    R, t, info = cpt.pnp(x, P, K, cov=cov, quantile=0.5, region=region, pose_calibration=cal)
+    assert info["ok"].all()
+    inside = cpt.region_contains(R, t, info, Rs, ts)
+    g = info["regions"]
+    want_r, want_t, want_p = [], [], []
+    for i in range(40):
+        dr = tangent_error_deg(Rs[i], R[i].numpy())
+        dt = ts[i] - t[i].numpy()
+        sr = dr @ np.linalg.solve(g["rotation_shape"][i].numpy(), dr)
+        st = dt @ np.linalg.solve(g["translation_shape"][i].numpy(), dt)
+        want_r.append(sr <= float(g["rotation_scale"][i]))
+        want_t.append(st <= float(g["translation_scale"][i]))
+        if region == "joint":
+            d = np.concatenate([dr, dt])
+            want_p.append(d @ np.linalg.solve(g["joint_shape"][i].numpy(), d) <= float(g["joint_scale"][i]))
+        else:
+            want_p.append(want_r[-1] and want_t[-1])
+    assert inside["rotation"].tolist() == want_r and inside["translation"].tolist() == want_t
+    assert inside["pose"].tolist() == want_p
+    assert 0 < sum(want_p) < 40, "a membership test needs poses on both sides"
+
+
+def test_a_region_failure_keeps_the_pose_and_its_gradient():
+    """Euler ZYX at pitch 90 (its singularity): the region is refused, the pose still trains."""
+    rng = np.random.default_rng(3)
+    P = rng.uniform(-0.1, 0.1, (9, 3))
+    th = np.pi / 2
+    R_true = np.array([[np.cos(th), 0, np.sin(th)], [0, 1, 0], [-np.sin(th), 0, np.cos(th)]])  # pitch 90
+    t_true = np.array([0.02, -0.01, 1.0])
+    xs = []
+    for b in range(2):
+        Rb = R_true if b == 0 else rot(np.array([0.1, 0.2, 0.3]))
+        xx = (K_LM @ (Rb @ P.T + t_true[:, None])).T
+        xs.append(xx[:, :2] / xx[:, 2:])
+    x = torch.tensor(np.array(xs)).requires_grad_(True)
+    R, t, info = cpt.pnp(x, torch.tensor(P), torch.tensor(K_LM), quantile=3.0, rotation="euler-zyx")
+    assert info["regions"]["region_status"][0] == "singular rotation chart", info["regions"]["region_status"]
+    assert info["ok"].tolist() == [True, True] and info["status"] == ["success", "success"]
+    assert np.abs(R[0].detach().numpy() - R_true).max() < 1e-8
+    assert np.isnan(info["regions"]["rotation_volume_deg3"][0])
+    (g,) = torch.autograd.grad(t.sum(), x)
+    assert torch.isfinite(g).all() and (g[0] != 0).any()

@@ -224,8 +224,9 @@ struct LaneSums {
 
 /// add_reprojection_term on four terms at once, in Eigen packets (Array4d: two SSE2 packets, one
 /// AVX packet): the same formulas, lane by lane in the same order of operations, so each lane's
-/// contribution equals the scalar kernel's to the last bit; only the order of the final sums
-/// differs. Returns -1, or the first lane whose point is not in front of the camera (its depth in
+/// contribution equals the scalar kernel's to the last bit (unless the compiler contracts products
+/// into FMAs differently in the two, e.g. with -march=x86-64-v3: then to rounding); only the order
+/// of the final sums differs. Returns -1, or the first lane whose point is not in front of the camera (its depth in
 /// `bad_depth`; nothing is added then).
 template <HessianKind kMode, class Loss>
 inline int add_reprojection_terms4(const PinholeReprojectionTerm<Loss>* T, const Eigen::Vector2d* x,

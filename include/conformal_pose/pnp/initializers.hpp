@@ -42,7 +42,8 @@ constexpr std::size_t kEpnpInitializerMaxPoints = 64;
 
 /// EPnP as the estimator's initializer. With more than `max_points` correspondences it solves on the
 /// evenly spaced subset i = floor(j N / max_points), j < max_points (with their weights), and on all of
-/// them if that subset fails (degenerate, e.g. all its weights zero). No allocation per call.
+/// them if that subset holds less than half its share of the positive weights or fails (degenerate).
+/// No allocation per call.
 class EpnpInitializer {
  public:
   EpnpInitializer(const PinholeCamera<double>& camera, std::vector<Eigen::Vector3d> object_points,
@@ -62,16 +63,31 @@ class EpnpInitializer {
                        const char*& message) {
     if (n != points_.size()) detail::throw_invalid("EpnpInitializer: keypoint count differs from the object's points", n);
     if (n > max_points_) {
+      // Every weight is checked as epnp() would (the subset must not hide a bad one), and the subset
+      // is used only if it keeps at least half its share of the positive weights.
+      std::size_t positive = n, sub_positive = max_points_;
+      if (weights) {
+        positive = 0;
+        for (std::size_t i = 0; i < n; ++i) {
+          if (!(weights[i] >= 0.0) || !std::isfinite(weights[i]))
+            detail::throw_invalid("epnp: weights[" + std::to_string(i) + "] must be finite and >= 0", weights[i]);
+          positive += weights[i] > 0.0 ? 1 : 0;
+        }
+      }
+      sub_positive = 0;
       for (std::size_t j = 0; j < max_points_; ++j) {
         sub_keypoints_[j] = keypoints[subset_index(j)];
         sub_weights_[j] = weights ? weights[subset_index(j)] : 1.0;
+        sub_positive += sub_weights_[j] > 0.0 ? 1 : 0;
       }
-      const EpnpResult<double> e =
-          epnp(camera_, sub_points_.data(), sub_keypoints_.data(), max_points_, sub_weights_.data(), options_);
-      if (e.ok()) {
-        message = e.message;
-        pose = e.pose;
-        return e.status;
+      if (2 * sub_positive * n >= positive * max_points_) {
+        const EpnpResult<double> e =
+            epnp(camera_, sub_points_.data(), sub_keypoints_.data(), max_points_, sub_weights_.data(), options_);
+        if (e.ok()) {
+          message = e.message;
+          pose = e.pose;
+          return e.status;
+        }
       }
     }
     const EpnpResult<double> e = epnp(camera_, points_.data(), keypoints, n, weights, options_);
