@@ -556,3 +556,27 @@ TEST_CASE("pinhole kernel: four-term packets add up to the scalar kernel's terms
     }
   }
 }
+
+TEST_CASE("pinhole kernel equals the nested-autodiff TermObjective away from the optimum", "[ift][linearization]") {
+  // At a stationary point the curvature's (a.q) I part sums to zero (a pinhole projection is
+  // invariant to scaling p, so a_n . p_n = 0 and sum a_n = 0): only a pose off the optimum tests it.
+  auto rng = cp_test::rng_for_test();
+  for (int N : {5, 12}) {
+    const auto s = solved_problem(rng, N, cp::HuberLoss(1.345));
+    auto skewed = s.terms;
+    for (auto& t : skewed) t.camera = cp::PinholeCamera<double>(t.camera.fx(), t.camera.fy(), t.camera.cx(), t.camera.cy(), 3.5);
+    cp::Pose<double> off = s.pose;
+    off.R = cp::so3_exp(Eigen::Vector3d(0.02, -0.015, 0.01)) * off.R;
+    off.t += Eigen::Vector3d(0.004, -0.003, 0.01);
+    const cp::PinholeTermsView<cp::HuberLoss> closed{skewed.data(), s.pb.keypoints.data(), skewed.size()};
+    const cp::TermObjective<Term<cp::HuberLoss>> autodiff(skewed, s.pb.keypoints);
+    cp::Linearization a, b;
+    a.with_H_yx = b.with_H_yx = true;
+    REQUIRE(closed.linearize(off, cp::HessianKind::Exact, a));
+    REQUIRE(autodiff.linearize(off, cp::HessianKind::Exact, b));
+    CHECK(cp_test::max_abs_diff(a.gradient, b.gradient) <= 1e-9 * b.gradient.cwiseAbs().maxCoeff());
+    CHECK(cp_test::max_abs_diff(a.H_yy, b.H_yy) <= 1e-9 * b.H_yy.cwiseAbs().maxCoeff());
+    CHECK(cp_test::max_abs_diff(a.H_yx, b.H_yx) <= 1e-9 * b.H_yx.cwiseAbs().maxCoeff());
+    CHECK(std::abs(a.cost - b.cost) <= 1e-12 * b.cost);
+  }
+}

@@ -43,16 +43,27 @@ namespace conformal_pose {
 
 namespace detail {
 
-/// Sums over the terms of one linearization at the chart origin: cost, gradient, the upper
-/// triangle of H_yy in 3x3 blocks (dd: delta-delta, dt: delta-t, tt: t-t) and the gradient scale.
-struct ChartSums {
-  double cost = 0.0;
-  double g[6] = {};
-  double dd[6] = {};  ///< (00, 01, 02, 11, 12, 22)
-  double dt[9] = {};  ///< row-major, rows delta, columns t
-  double tt[6] = {};  ///< (00, 01, 02, 11, 12, 22)
-  double scale = 0.0;
+/// Sums over terms of one linearization at the chart origin: cost, gradient, the upper triangle
+/// of H_yy in 3x3 blocks (dd: delta-delta, dt: delta-t, tt: t-t) and the gradient scale. V is
+/// double (ChartSums, the result) or Eigen::Array4d (LaneSums: lane l sums terms 4b + l, kept in
+/// packets and reduced once at the end).
+template <class V>
+struct TermSums {
+  V cost, scale;
+  V g[6];
+  V dd[6];  ///< (00, 01, 02, 11, 12, 22)
+  V dt[9];  ///< row-major, rows delta, columns t
+  V tt[6];  ///< (00, 01, 02, 11, 12, 22)
+  TermSums() {
+    cost = scale = V(0.0);
+    for (auto& a : g) a = V(0.0);
+    for (auto& a : dd) a = V(0.0);
+    for (auto& a : dt) a = V(0.0);
+    for (auto& a : tt) a = V(0.0);
+  }
+};
 
+struct ChartSums : TermSums<double> {
   void store(Vector6d& gradient, Matrix6d& H) const {
     for (int k = 0; k < 6; ++k) gradient(k) = g[k];
     const int up[3][3] = {{0, 1, 2}, {1, 3, 4}, {2, 4, 5}};
@@ -65,9 +76,31 @@ struct ChartSums {
   }
 };
 
-/// Adds term (z, W) with keypoint x at pose (R, t) to `sums`; writes d2O_n/dy dx_n (6x2,
-/// column-major) to `hyx` unless null. Returns false (nothing added) if the point is not in
-/// front of the camera. Closed form in the camera's normalized plane, m = (X/Z, Y/Z):
+struct LaneSums : TermSums<Eigen::Array4d> {
+  void reduce_into(ChartSums& s) const {
+    s.cost += cost.sum();
+    s.scale += scale.sum();
+    for (int k = 0; k < 6; ++k) {
+      s.g[k] += g[k].sum();
+      s.dd[k] += dd[k].sum();
+      s.tt[k] += tt[k].sum();
+    }
+    for (int k = 0; k < 9; ++k) s.dt[k] += dt[k].sum();
+  }
+};
+
+inline double lane_abs(double x) { return std::abs(x); }
+inline Eigen::Array4d lane_abs(const Eigen::Array4d& x) { return x.abs(); }
+/// c < 0 ? a : b, per lane.
+inline double lane_if_negative(double c, double a, double b) { return c < 0.0 ? a : b; }
+inline Eigen::Array4d lane_if_negative(const Eigen::Array4d& c, const Eigen::Array4d& a, const Eigen::Array4d& b) {
+  return (c < 0.0).select(a, b);
+}
+
+/// The derivatives of one term (V = double) or four (V = Array4d) from the projection, the weight
+/// and the loss derivatives: gradient, H_yx columns h (6x2, column-major), H_yy blocks and the
+/// gradient scale, added to S. One body for both, so the packet kernel cannot drift from the
+/// scalar one. Closed form in the camera's normalized plane, m = (X/Z, Y/Z):
 ///   pixel r = K2 m + c - x, K2 = [fx s; 0 fy], w = W r, w' = K2^T w (= dO/dm / 2 rho'),
 ///   N = dm/dp = 1/Z [1 0 -m0; 0 1 -m1], p-space gradient a = 2 rho' N^T w',
 ///   p-space Hessian Q = N^T (K2^T M K2) N + 2 rho' sum_k w'_k d2m_k/dp2, M = 2 rho' W + c w w^T,
@@ -76,7 +109,111 @@ struct ChartSums {
 ///   d2O_n/dy dx_n = -G^T N^T K2^T (2 rho' W + 4 rho'' w w^T).
 /// sum_k w'_k d2m_k/dp2 = -(gamma e3^T + e3 gamma^T)/Z^2 + 2 (w'.m)/Z^2 e3 e3^T, gamma = (w', 0),
 /// i.e. its entries (0,2), (1,2), (2,2) are -a0/Z, -a1/Z, -2 a2/Z after the factor 2 rho'.
-/// Everything is written out in scalars: small Eigen products cost more than the arithmetic here.
+/// Everything is written out in scalars (or packets): small Eigen products cost more than the
+/// arithmetic here.
+template <HessianKind kMode, class V>
+inline void term_derivatives(const V& q0, const V& q1, const V& q2, const V& iz, const V& m0, const V& m1, const V& w0,
+                             const V& w1, const V& W00, const V& W01, const V& W11, const V& fx, const V& fy,
+                             const V& sk, const V& rho1, const V& rho2, TermSums<V>& sums, V h[12]) {
+  const V k = 2.0 * rho1;
+  const V wp0 = fx * w0, wp1 = sk * w0 + fy * w1;  // w' = K2^T w
+  const V wm = wp0 * m0 + wp1 * m1;
+  const V a0 = k * iz * wp0, a1 = k * iz * wp1, a2 = -k * iz * wm;  // p-space gradient
+  // Gradient: G^T a = (q x a, a).
+  const V g0 = q1 * a2 - q2 * a1, g1 = q2 * a0 - q0 * a2, g2 = q0 * a1 - q1 * a0;
+  sums.g[0] += g0;
+  sums.g[1] += g1;
+  sums.g[2] += g2;
+  sums.g[3] += a0;
+  sums.g[4] += a1;
+  sums.g[5] += a2;
+  V scale = lane_abs(g0) + lane_abs(g1) + lane_abs(g2) + lane_abs(a0) + lane_abs(a1) + lane_abs(a2);
+
+  // Mixed block: C = N^T K2^T Mx (3x2), Mx = 2 rho' W + 4 rho'' w w^T; d2O/dy dx = -(q x C_j, C_j).
+  const V c_true = 4.0 * rho2;
+  const V Mx00 = k * W00 + c_true * w0 * w0, Mx01 = k * W01 + c_true * w0 * w1, Mx11 = k * W11 + c_true * w1 * w1;
+  {
+    // P = K2^T Mx, C = N^T P.
+    const V P00 = fx * Mx00, P01 = fx * Mx01;
+    const V P10 = sk * Mx00 + fy * Mx01, P11 = sk * Mx01 + fy * Mx11;
+    for (int j = 0; j < 2; ++j) {
+      const V c0 = iz * (j == 0 ? P00 : P01), c1 = iz * (j == 0 ? P10 : P11);
+      const V c2 = -(m0 * c0 + m1 * c1);
+      V* col = h + 6 * j;
+      col[0] = -(q1 * c2 - q2 * c1);
+      col[1] = -(q2 * c0 - q0 * c2);
+      col[2] = -(q0 * c1 - q1 * c0);
+      col[3] = -c0;
+      col[4] = -c1;
+      col[5] = -c2;
+    }
+    for (int e = 0; e < 12; ++e) scale += lane_abs(h[e]);
+  }
+  sums.scale += scale;
+
+  // Hessian middle in the normalized plane: Mn = K2^T M K2, M = Mx (exact rho'') or clamped.
+  V M00 = Mx00, M01 = Mx01, M11 = Mx11;
+  if (kMode == HessianKind::RobustGaussNewton) {
+    M00 = lane_if_negative(c_true, V(k * W00), Mx00);
+    M01 = lane_if_negative(c_true, V(k * W01), Mx01);
+    M11 = lane_if_negative(c_true, V(k * W11), Mx11);
+  }
+  const V Mn00 = fx * fx * M00;
+  const V Mn01 = fx * (sk * M00 + fy * M01);
+  const V Mn11 = sk * sk * M00 + 2.0 * sk * fy * M01 + fy * fy * M11;
+  // Q = N^T Mn N = 1/Z^2 [Mn, -Mn m; -(Mn m)^T, m^T Mn m] (symmetric), plus the curvature.
+  const V iz2 = iz * iz;
+  const V b0 = Mn00 * m0 + Mn01 * m1, b1 = Mn01 * m0 + Mn11 * m1;
+  V Q00 = iz2 * Mn00, Q01 = iz2 * Mn01, Q11 = iz2 * Mn11;
+  V Q02 = -iz2 * b0, Q12 = -iz2 * b1, Q22 = iz2 * (m0 * b0 + m1 * b1);
+  if (kMode == HessianKind::Exact) {
+    Q02 -= a0 * iz;
+    Q12 -= a1 * iz;
+    Q22 -= 2.0 * a2 * iz;
+  }
+  sums.tt[0] += Q00;
+  sums.tt[1] += Q01;
+  sums.tt[2] += Q02;
+  sums.tt[3] += Q11;
+  sums.tt[4] += Q12;
+  sums.tt[5] += Q22;
+  // dt = [q]x Q (column j = q x Q_j); dd = [q]x Q [q]x^T, entry (i, j) = (q x P_i)_j with P = dt
+  // (rows P_i).
+  const V P00 = q1 * Q02 - q2 * Q01, P01 = q1 * Q12 - q2 * Q11, P02 = q1 * Q22 - q2 * Q12;
+  const V P10 = q2 * Q00 - q0 * Q02, P11 = q2 * Q01 - q0 * Q12, P12 = q2 * Q02 - q0 * Q22;
+  const V P20 = q0 * Q01 - q1 * Q00, P21 = q0 * Q11 - q1 * Q01, P22 = q0 * Q12 - q1 * Q02;
+  sums.dt[0] += P00;
+  sums.dt[1] += P01;
+  sums.dt[2] += P02;
+  sums.dt[3] += P10;
+  sums.dt[4] += P11;
+  sums.dt[5] += P12;
+  sums.dt[6] += P20;
+  sums.dt[7] += P21;
+  sums.dt[8] += P22;
+  V d00 = q1 * P02 - q2 * P01, d01 = q2 * P00 - q0 * P02, d02 = q0 * P01 - q1 * P00;
+  V d11 = q2 * P10 - q0 * P12, d12 = q0 * P11 - q1 * P10, d22 = q0 * P21 - q1 * P20;
+  if (kMode == HessianKind::Exact) {
+    // sum_j a_j d2p_j/ddelta2 = 1/2 (a q^T + q a^T) - (a.q) I
+    const V aq = a0 * q0 + a1 * q1 + a2 * q2;
+    d00 += a0 * q0 - aq;
+    d11 += a1 * q1 - aq;
+    d22 += a2 * q2 - aq;
+    d01 += 0.5 * (a0 * q1 + q0 * a1);
+    d02 += 0.5 * (a0 * q2 + q0 * a2);
+    d12 += 0.5 * (a1 * q2 + q1 * a2);
+  }
+  sums.dd[0] += d00;
+  sums.dd[1] += d01;
+  sums.dd[2] += d02;
+  sums.dd[3] += d11;
+  sums.dd[4] += d12;
+  sums.dd[5] += d22;
+}
+
+/// Adds term (z, W) with keypoint x at pose (R, t) to `sums` (term_derivatives on doubles);
+/// writes d2O_n/dy dx_n (6x2, column-major) to `hyx` unless null. Returns false (nothing added)
+/// if the point is not in front of the camera.
 template <HessianKind kMode, class Loss>
 inline bool add_reprojection_term(const PinholeReprojectionTerm<Loss>& term, const Eigen::Matrix3d& R,
                                   const Eigen::Vector3d& t, const Eigen::Vector2d& x, ChartSums& sums, double* hyx,
@@ -96,138 +233,21 @@ inline bool add_reprojection_term(const PinholeReprojectionTerm<Loss>& term, con
   const double W00 = term.W(0, 0), W11 = term.W(1, 1), W01 = 0.5 * (term.W(0, 1) + term.W(1, 0));
   const double w0 = W00 * r0 + W01 * r1, w1 = W01 * r0 + W11 * r1;
   const double s = r0 * w0 + r1 * w1;
-  const double rho1 = term.loss.d1(s), rho2 = term.loss.d2(s);
   sums.cost += term.loss(s);
-  const double k = 2.0 * rho1;
-  const double wp0 = fx * w0, wp1 = sk * w0 + fy * w1;  // w' = K2^T w
-  const double wm = wp0 * m0 + wp1 * m1;
-  const double a0 = k * iz * wp0, a1 = k * iz * wp1, a2 = -k * iz * wm;  // p-space gradient
-  // Gradient: G^T a = (q x a, a).
-  const double g0 = q1 * a2 - q2 * a1, g1 = q2 * a0 - q0 * a2, g2 = q0 * a1 - q1 * a0;
-  sums.g[0] += g0;
-  sums.g[1] += g1;
-  sums.g[2] += g2;
-  sums.g[3] += a0;
-  sums.g[4] += a1;
-  sums.g[5] += a2;
-  double scale = std::abs(g0) + std::abs(g1) + std::abs(g2) + std::abs(a0) + std::abs(a1) + std::abs(a2);
-
-  // Mixed block: C = N^T K2^T Mx (3x2), Mx = 2 rho' W + 4 rho'' w w^T; d2O/dy dx = -(q x C_j, C_j).
-  const double c_true = 4.0 * rho2;
-  const double Mx00 = k * W00 + c_true * w0 * w0, Mx01 = k * W01 + c_true * w0 * w1, Mx11 = k * W11 + c_true * w1 * w1;
-  {
-    // P = K2^T Mx, C = N^T P.
-    const double P00 = fx * Mx00, P01 = fx * Mx01;
-    const double P10 = sk * Mx00 + fy * Mx01, P11 = sk * Mx01 + fy * Mx11;
-    double h[12];
-    for (int j = 0; j < 2; ++j) {
-      const double c0 = iz * (j == 0 ? P00 : P01), c1 = iz * (j == 0 ? P10 : P11);
-      const double c2 = -(m0 * c0 + m1 * c1);
-      double* col = h + 6 * j;
-      col[0] = -(q1 * c2 - q2 * c1);
-      col[1] = -(q2 * c0 - q0 * c2);
-      col[2] = -(q0 * c1 - q1 * c0);
-      col[3] = -c0;
-      col[4] = -c1;
-      col[5] = -c2;
-    }
-    for (int e = 0; e < 12; ++e) scale += std::abs(h[e]);
-    if (hyx)
-      for (int e = 0; e < 12; ++e) hyx[e] = h[e];
-  }
-  sums.scale += scale;
-
-  // Hessian middle in the normalized plane: Mn = K2^T M K2, M = Mx (exact rho'') or clamped.
-  double M00 = Mx00, M01 = Mx01, M11 = Mx11;
-  if (kMode == HessianKind::RobustGaussNewton && c_true < 0.0) {
-    M00 = k * W00;
-    M01 = k * W01;
-    M11 = k * W11;
-  }
-  const double Mn00 = fx * fx * M00;
-  const double Mn01 = fx * (sk * M00 + fy * M01);
-  const double Mn11 = sk * sk * M00 + 2.0 * sk * fy * M01 + fy * fy * M11;
-  // Q = N^T Mn N = 1/Z^2 [Mn, -Mn m; -(Mn m)^T, m^T Mn m] (symmetric), plus the curvature.
-  const double iz2 = iz * iz;
-  const double b0 = Mn00 * m0 + Mn01 * m1, b1 = Mn01 * m0 + Mn11 * m1;
-  double Q00 = iz2 * Mn00, Q01 = iz2 * Mn01, Q11 = iz2 * Mn11;
-  double Q02 = -iz2 * b0, Q12 = -iz2 * b1, Q22 = iz2 * (m0 * b0 + m1 * b1);
-  if (kMode == HessianKind::Exact) {
-    Q02 -= a0 * iz;
-    Q12 -= a1 * iz;
-    Q22 -= 2.0 * a2 * iz;
-  }
-  sums.tt[0] += Q00;
-  sums.tt[1] += Q01;
-  sums.tt[2] += Q02;
-  sums.tt[3] += Q11;
-  sums.tt[4] += Q12;
-  sums.tt[5] += Q22;
-  // dt = [q]x Q (column j = q x Q_j); dd = [q]x Q [q]x^T, entry (i, j) = (q x P_i)_j with P = dt
-  // (rows P_i).
-  const double P00 = q1 * Q02 - q2 * Q01, P01 = q1 * Q12 - q2 * Q11, P02 = q1 * Q22 - q2 * Q12;
-  const double P10 = q2 * Q00 - q0 * Q02, P11 = q2 * Q01 - q0 * Q12, P12 = q2 * Q02 - q0 * Q22;
-  const double P20 = q0 * Q01 - q1 * Q00, P21 = q0 * Q11 - q1 * Q01, P22 = q0 * Q12 - q1 * Q02;
-  sums.dt[0] += P00;
-  sums.dt[1] += P01;
-  sums.dt[2] += P02;
-  sums.dt[3] += P10;
-  sums.dt[4] += P11;
-  sums.dt[5] += P12;
-  sums.dt[6] += P20;
-  sums.dt[7] += P21;
-  sums.dt[8] += P22;
-  double d00 = q1 * P02 - q2 * P01, d01 = q2 * P00 - q0 * P02, d02 = q0 * P01 - q1 * P00;
-  double d11 = q2 * P10 - q0 * P12, d12 = q0 * P11 - q1 * P10, d22 = q0 * P21 - q1 * P20;
-  if (kMode == HessianKind::Exact) {
-    // sum_j a_j d2p_j/ddelta2 = 1/2 (a q^T + q a^T) - (a.q) I
-    const double aq = a0 * q0 + a1 * q1 + a2 * q2;
-    d00 += a0 * q0 - aq;
-    d11 += a1 * q1 - aq;
-    d22 += a2 * q2 - aq;
-    d01 += 0.5 * (a0 * q1 + q0 * a1);
-    d02 += 0.5 * (a0 * q2 + q0 * a2);
-    d12 += 0.5 * (a1 * q2 + q1 * a2);
-  }
-  sums.dd[0] += d00;
-  sums.dd[1] += d01;
-  sums.dd[2] += d02;
-  sums.dd[3] += d11;
-  sums.dd[4] += d12;
-  sums.dd[5] += d22;
+  double h[12];
+  term_derivatives<kMode>(q0, q1, q2, iz, m0, m1, w0, w1, W00, W01, W11, fx, fy, sk, term.loss.d1(s), term.loss.d2(s),
+                          sums, h);
+  if (hyx)
+    for (int e = 0; e < 12; ++e) hyx[e] = h[e];
   return true;
 }
 
-/// Per-lane partial sums of four terms at a time (lane l holds terms 4b + l); reduced into ChartSums
-/// once at the end, so that the compiler can keep each accumulator in registers and vectorise it.
-struct LaneSums {
-  using A4 = Eigen::Array4d;
-  A4 cost = A4::Zero(), scale = A4::Zero();
-  A4 g[6], dd[6], dt[9], tt[6];
-  LaneSums() {
-    for (auto& a : g) a.setZero();
-    for (auto& a : dd) a.setZero();
-    for (auto& a : dt) a.setZero();
-    for (auto& a : tt) a.setZero();
-  }
-  void reduce_into(ChartSums& s) const {
-    s.cost += cost.sum();
-    s.scale += scale.sum();
-    for (int k = 0; k < 6; ++k) {
-      s.g[k] += g[k].sum();
-      s.dd[k] += dd[k].sum();
-      s.tt[k] += tt[k].sum();
-    }
-    for (int k = 0; k < 9; ++k) s.dt[k] += dt[k].sum();
-  }
-};
-
 /// add_reprojection_term on four terms at once, in Eigen packets (Array4d: two SSE2 packets, one
-/// AVX packet): the same formulas, lane by lane in the same order of operations, so each lane's
-/// contribution equals the scalar kernel's to the last bit (unless the compiler contracts products
-/// into FMAs differently in the two, e.g. with -march=x86-64-v3: then to rounding); only the order
-/// of the final sums differs. Returns -1, or the first lane whose point is not in front of the camera (its depth in
-/// `bad_depth`; nothing is added then).
+/// AVX packet): the same term_derivatives, so each lane's contribution equals the scalar kernel's
+/// to the last bit (unless the compiler contracts products into FMAs differently in the two, e.g.
+/// with -march=x86-64-v3: then to rounding); only the order of the final sums differs. Returns -1,
+/// or the first lane whose point is not in front of the camera (its depth in `bad_depth`; nothing
+/// is added then).
 template <HessianKind kMode, class Loss>
 inline int add_reprojection_terms4(const PinholeReprojectionTerm<Loss>* T, const Eigen::Vector2d* x,
                                    const Eigen::Matrix3d& R, const Eigen::Vector3d& t, LaneSums& S, double* hyx,
@@ -257,95 +277,16 @@ inline int add_reprojection_terms4(const PinholeReprojectionTerm<Loss>* T, const
   const A4 w0 = W00 * r0 + W01 * r1, w1 = W01 * r0 + W11 * r1;
   const A4 s = r0 * w0 + r1 * w1;
   A4 rho1, rho2;
-  for (int l = 0; l < 4; ++l) {
+  for (int l = 0; l < 4; ++l) {  // the loss is the user's scalar functor
     rho1(l) = T[l].loss.d1(s(l));
     rho2(l) = T[l].loss.d2(s(l));
     S.cost(l) += T[l].loss(s(l));
   }
-  const A4 k = 2.0 * rho1;
-  const A4 wp0 = fx * w0, wp1 = sk * w0 + fy * w1;
-  const A4 wm = wp0 * m0 + wp1 * m1;
-  const A4 a0 = k * iz * wp0, a1 = k * iz * wp1, a2 = -k * iz * wm;
-  const A4 g0 = q1 * a2 - q2 * a1, g1 = q2 * a0 - q0 * a2, g2 = q0 * a1 - q1 * a0;
-  S.g[0] += g0;
-  S.g[1] += g1;
-  S.g[2] += g2;
-  S.g[3] += a0;
-  S.g[4] += a1;
-  S.g[5] += a2;
-  A4 scale = g0.abs() + g1.abs() + g2.abs() + a0.abs() + a1.abs() + a2.abs();
-
-  const A4 c_true = 4.0 * rho2;
-  const A4 Mx00 = k * W00 + c_true * w0 * w0, Mx01 = k * W01 + c_true * w0 * w1, Mx11 = k * W11 + c_true * w1 * w1;
-  {
-    const A4 P00 = fx * Mx00, P01 = fx * Mx01;
-    const A4 P10 = sk * Mx00 + fy * Mx01, P11 = sk * Mx01 + fy * Mx11;
-    for (int j = 0; j < 2; ++j) {
-      const A4 c0 = iz * (j == 0 ? P00 : P01), c1 = iz * (j == 0 ? P10 : P11);
-      const A4 c2 = -(m0 * c0 + m1 * c1);
-      const A4 h[6] = {-(q1 * c2 - q2 * c1), -(q2 * c0 - q0 * c2), -(q0 * c1 - q1 * c0), -c0, -c1, -c2};
-      for (int e = 0; e < 6; ++e) scale += h[e].abs();  // the scalar kernel's order
-      if (hyx)
-        for (int l = 0; l < 4; ++l)
-          for (int e = 0; e < 6; ++e) hyx[12 * l + 6 * j + e] = h[e](l);
-    }
-  }
-  S.scale += scale;
-
-  A4 M00 = Mx00, M01 = Mx01, M11 = Mx11;
-  if (kMode == HessianKind::RobustGaussNewton) {
-    const auto clamp = c_true < 0.0;
-    M00 = clamp.select(k * W00, Mx00);
-    M01 = clamp.select(k * W01, Mx01);
-    M11 = clamp.select(k * W11, Mx11);
-  }
-  const A4 Mn00 = fx * fx * M00;
-  const A4 Mn01 = fx * (sk * M00 + fy * M01);
-  const A4 Mn11 = sk * sk * M00 + 2.0 * sk * fy * M01 + fy * fy * M11;
-  const A4 iz2 = iz * iz;
-  const A4 b0 = Mn00 * m0 + Mn01 * m1, b1 = Mn01 * m0 + Mn11 * m1;
-  A4 Q00 = iz2 * Mn00, Q01 = iz2 * Mn01, Q11 = iz2 * Mn11;
-  A4 Q02 = -iz2 * b0, Q12 = -iz2 * b1, Q22 = iz2 * (m0 * b0 + m1 * b1);
-  if (kMode == HessianKind::Exact) {
-    Q02 -= a0 * iz;
-    Q12 -= a1 * iz;
-    Q22 -= 2.0 * a2 * iz;
-  }
-  S.tt[0] += Q00;
-  S.tt[1] += Q01;
-  S.tt[2] += Q02;
-  S.tt[3] += Q11;
-  S.tt[4] += Q12;
-  S.tt[5] += Q22;
-  const A4 P00 = q1 * Q02 - q2 * Q01, P01 = q1 * Q12 - q2 * Q11, P02 = q1 * Q22 - q2 * Q12;
-  const A4 P10 = q2 * Q00 - q0 * Q02, P11 = q2 * Q01 - q0 * Q12, P12 = q2 * Q02 - q0 * Q22;
-  const A4 P20 = q0 * Q01 - q1 * Q00, P21 = q0 * Q11 - q1 * Q01, P22 = q0 * Q12 - q1 * Q02;
-  S.dt[0] += P00;
-  S.dt[1] += P01;
-  S.dt[2] += P02;
-  S.dt[3] += P10;
-  S.dt[4] += P11;
-  S.dt[5] += P12;
-  S.dt[6] += P20;
-  S.dt[7] += P21;
-  S.dt[8] += P22;
-  A4 d00 = q1 * P02 - q2 * P01, d01 = q2 * P00 - q0 * P02, d02 = q0 * P01 - q1 * P00;
-  A4 d11 = q2 * P10 - q0 * P12, d12 = q0 * P11 - q1 * P10, d22 = q0 * P21 - q1 * P20;
-  if (kMode == HessianKind::Exact) {
-    const A4 aq = a0 * q0 + a1 * q1 + a2 * q2;
-    d00 += a0 * q0 - aq;
-    d11 += a1 * q1 - aq;
-    d22 += a2 * q2 - aq;
-    d01 += 0.5 * (a0 * q1 + q0 * a1);
-    d02 += 0.5 * (a0 * q2 + q0 * a2);
-    d12 += 0.5 * (a1 * q2 + q1 * a2);
-  }
-  S.dd[0] += d00;
-  S.dd[1] += d01;
-  S.dd[2] += d02;
-  S.dd[3] += d11;
-  S.dd[4] += d12;
-  S.dd[5] += d22;
+  A4 h[12];
+  term_derivatives<kMode>(q0, q1, q2, iz, m0, m1, w0, w1, W00, W01, W11, fx, fy, sk, rho1, rho2, S, h);
+  if (hyx)
+    for (int l = 0; l < 4; ++l)
+      for (int e = 0; e < 12; ++e) hyx[12 * l + e] = h[e](l);
   return -1;
 }
 
