@@ -46,7 +46,7 @@ def scene(B, seed=9):
     return P, means, covs
 
 
-def best_time(fn, repeat, number):
+def best_time(fn, repeat, number=1):
     """Least mean time per call over `repeat` rounds of `number` calls (seconds)."""
     best = float("inf")
     for _ in range(repeat):

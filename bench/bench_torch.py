@@ -25,8 +25,8 @@ import numpy as np
 import torch
 
 import conformal_pose.torch as cpt
+from bench_python import K, best_time  # the same camera and timer as the module's benchmark
 
-K = np.array([[572.4114, 0.0, 325.2611], [0.0, 573.57043, 242.04899], [0.0, 0.0, 1.0]])
 N = 9
 
 
@@ -44,16 +44,6 @@ def scene(B, seed=3):
         x = (K @ (R @ P.T + t[:, None])).T
         xs.append(x[:, :2] / x[:, 2:] + rng.normal(size=(N, 2)) * 2.0)
     return P, np.array(xs)
-
-
-def best_time(fn, repeat, number=1):
-    best = float("inf")
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        for _ in range(number):
-            fn()
-        best = min(best, (time.perf_counter() - t0) / number)
-    return best
 
 
 # ----------------------------------------------------------------------------------------------

@@ -120,6 +120,12 @@ def _repair_region_failures(res, x2d, x3d, K, cov, weights, config):
         res["message"][i] = again["message"][j] or res["message"][i]
 
 
+def _per_item(i, x):
+    """Whether Function input i (1 x3d, 2 K, 3 cov, 4 weights) has a leading batch dimension: x3d
+    and K may be shared ([N,3], [3,3]); cov and weights are always per item."""
+    return i in (3, 4) or x.dim() == 3
+
+
 class _PnPFunction(_torch.autograd.Function):
     @staticmethod
     def forward(ctx, x2d, x3d, K, cov, weights, config):
@@ -176,8 +182,7 @@ class _PnPFunction(_torch.autograd.Function):
                     inputs[i] = None
                     continue
                 xi = x.detach().to("cpu", f64)
-                per_item = (i == 1 and x.dim() == 3) or (i == 2 and x.dim() == 3) or i in (3, 4)
-                inputs[i] = (xi[idx] if per_item else xi).requires_grad_(i in wanted)
+                inputs[i] = (xi[idx] if _per_item(i, x) else xi).requires_grad_(i in wanted)
             with _torch.enable_grad():
                 y = _torch.zeros(len(idx), 6, dtype=f64, requires_grad=True)
                 g = _objective_gradient(y, R[idx], t[idx], x2d.detach().to("cpu", f64)[idx], inputs[1], inputs[2],
@@ -189,8 +194,7 @@ class _PnPFunction(_torch.autograd.Function):
                 x = (x3d, K, cov, weights)[i - 1]
                 full = _torch.zeros(x.shape, dtype=f64)
                 if gi is not None:
-                    per_item = (i == 1 and x.dim() == 3) or (i == 2 and x.dim() == 3) or i in (3, 4)
-                    if per_item:
+                    if _per_item(i, x):
                         full[idx] = gi
                     else:
                         full = gi

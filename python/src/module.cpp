@@ -219,6 +219,28 @@ KeypointCalibration calibrate_keypoints(const py::handle& means, const py::handl
 }
 
 // ---------------------------------------------------------------------------------------------
+// Keypoint quantile arguments.
+
+struct KeypointQuantile {
+  std::string score;
+  double q;
+};
+
+/// `quantile` (not None): the result of calibrate_keypoints (its score; `score_arg` must agree) or a
+/// positive float (inf allowed) with `score_arg` or the Mahalanobis score.
+KeypointQuantile keypoint_quantile(const py::object& quantile, const py::object& score_arg) {
+  if (py::isinstance<KeypointCalibration>(quantile)) {
+    const auto& c = quantile.cast<const KeypointCalibration&>();
+    if (!score_arg.is_none() && score_arg.cast<std::string>() != c.score)
+      value_error("score: '" + score_arg.cast<std::string>() + "' does not match the calibration's score '" + c.score + "'");
+    return {c.score, c.quantile};
+  }
+  const double q = quantile.cast<double>();
+  if (std::isnan(q) || !(q > 0.0)) value_error("quantile: must be positive (inf allowed), got " + std::to_string(q));
+  return {score_arg.is_none() ? std::string("mahalanobis") : score_arg.cast<std::string>(), q};
+}
+
+// ---------------------------------------------------------------------------------------------
 // Region rules.
 
 /// A positive scale from a calibration dict (None = inf, as the CLI's null).
@@ -477,20 +499,10 @@ class PyPoseEstimator {
   py::dict estimate(const py::handle& means, const py::handle& covs, const py::object& quantile, const std::string& region,
                     const py::object& pose_calibration, const py::object& score_arg, unsigned threads,
                     bool tangent_jacobian) const {
-    std::string score = "mahalanobis";
-    double q = 0.0;
-    if (py::isinstance<KeypointCalibration>(quantile)) {
-      const auto& c = quantile.cast<const KeypointCalibration&>();
-      score = c.score;
-      q = c.quantile;
-      if (!score_arg.is_none() && score_arg.cast<std::string>() != score)
-        value_error("score: '" + score_arg.cast<std::string>() + "' does not match the calibration's score '" + score + "'");
-    } else {
-      if (quantile.is_none()) value_error("quantile: required (a float or the result of calibrate_keypoints)");
-      q = quantile.cast<double>();
-      if (std::isnan(q) || !(q > 0.0)) value_error("quantile: must be positive (inf allowed), got " + std::to_string(q));
-      if (!score_arg.is_none()) score = score_arg.cast<std::string>();
-    }
+    if (quantile.is_none()) value_error("quantile: required (a float or the result of calibrate_keypoints)");
+    const KeypointQuantile kq = keypoint_quantile(quantile, score_arg);
+    const std::string& score = kq.score;
+    const double q = kq.q;
     const cp::PoseRegionOptions options = region_options(region, pose_calibration);
     PredictionArrays p = prediction_arrays(means, covs, size(), "keypoints_3d_m");
     return with_score(score, [&](auto tag) {
@@ -679,20 +691,11 @@ py::dict pnp_batch(const py::handle& x2d_h, const py::handle& x3d_h, const py::h
     check_shape(weights, "weights", {B, N}, "[B, N]");
     check_finite(weights, "weights");
   }
-  std::string score = "mahalanobis";
-  double q = kInf;
+  // Without a quantile: the pose and J only (unbounded keypoint regions, q = inf).
   const bool with_regions = !quantile.is_none();
-  if (py::isinstance<KeypointCalibration>(quantile)) {
-    const auto& c = quantile.cast<const KeypointCalibration&>();
-    score = c.score;
-    q = c.quantile;
-    if (!score_arg.is_none() && score_arg.cast<std::string>() != score)
-      value_error("score: '" + score_arg.cast<std::string>() + "' does not match the calibration's score '" + score + "'");
-  } else if (with_regions) {
-    q = quantile.cast<double>();
-    if (std::isnan(q) || !(q > 0.0)) value_error("quantile: must be positive (inf allowed), got " + std::to_string(q));
-    if (!score_arg.is_none()) score = score_arg.cast<std::string>();
-  }
+  const KeypointQuantile kq = with_regions ? keypoint_quantile(quantile, score_arg) : KeypointQuantile{"mahalanobis", kInf};
+  const std::string& score = kq.score;
+  const double q = kq.q;
   if (!with_regions && (region != "unit" || !pose_calibration.is_none()))
     value_error("region: a pose region needs the keypoint quantile (quantile=...)");
   const cp::PoseRegionOptions options = region_options_from(region, pose_calibration, rotation);
