@@ -45,9 +45,11 @@ Scene make_scene(int N) {
 }
 
 template <class Param>
-void BM_DeterministicRegion(benchmark::State& state) {
+void region_loop(benchmark::State& state, bool jacobian) {
   const Scene s = make_scene(static_cast<int>(state.range(0)));
-  DeterministicPoseRegion<Param, HuberLoss> est(s.camera, s.points);
+  typename DeterministicPoseRegion<Param, HuberLoss>::Options options;
+  options.ift.jacobian = jacobian;
+  DeterministicPoseRegion<Param, HuberLoss> est(s.camera, s.points, options);
   int ok = 0, runs = 0;
   for (auto _ : state) {
     const auto& r = est.estimate(s.predictions, s.regions);
@@ -60,6 +62,14 @@ void BM_DeterministicRegion(benchmark::State& state) {
   state.counters["ns_per_keypoint"] =
       benchmark::Counter(double(state.range(0)), benchmark::Counter::kIsIterationInvariantRate | benchmark::Counter::kInvert);
 }
+template <class Param>
+void BM_DeterministicRegion(benchmark::State& state) {
+  region_loop<Param>(state, true);
+}
+// The region without forming the 6 x 2N J (IftOptions::jacobian = false): Sigma_y from H_yx and
+// H_yy^-1 directly, what a dense-N caller that wants the region only should run.
+void BM_DeterministicRegion_NoJacobian(benchmark::State& state) { region_loop<EulerZYX>(state, false); }
+BENCHMARK(BM_DeterministicRegion_NoJacobian)->Arg(9)->Arg(16)->Arg(64)->Arg(256)->Arg(1024)->Unit(benchmark::kMicrosecond);
 BENCHMARK_TEMPLATE(BM_DeterministicRegion, EulerZYX)
     ->Arg(4)->Arg(8)->Arg(9)->Arg(11)->Arg(16)->Arg(32)->Arg(64)->Arg(128)->Arg(256)->Arg(1024)->Unit(benchmark::kMicrosecond);
 BENCHMARK_TEMPLATE(BM_DeterministicRegion, Tangent)->Arg(9)->Unit(benchmark::kMicrosecond);

@@ -580,3 +580,105 @@ TEST_CASE("pinhole kernel equals the nested-autodiff TermObjective away from the
     CHECK(std::abs(a.cost - b.cost) <= 1e-12 * b.cost);
   }
 }
+
+TEMPLATE_TEST_CASE("PinholeObjective's blocked kernel equals the view's gathered kernel, bit for bit", "[ift][linearization]",
+                   cp::QuadraticLoss, cp::HuberLoss, cp::CauchyLoss) {
+  // The objective's linearize loads its blocked copy of the terms and calls the loss's evaluate4;
+  // the view gathers the same fields from the terms and calls the scalar loss lane by lane. The
+  // arithmetic is the same, so the numbers are (bar FMA contraction under -march flags, which the
+  // compiler may choose differently in the two inlined bodies).
+#ifdef __FMA__
+  const double tol = 1e-14;
+#else
+  const double tol = 0.0;
+#endif
+  auto rng = cp_test::rng_for_test();
+  const TestType loss = make_loss<TestType>();
+  for (int N : {3, 4, 9, 13, 64}) {
+    // Any noisy problem will do (no optimum needed): Huber sees residuals on both sides of delta.
+    Solved<TestType> s;
+    s.pb = make_problem(rng, N);
+    s.terms = make_terms(s.pb, loss);
+    s.pose = s.pb.scene.pose;
+    const cp::PinholeCamera<double> skewed(s.terms[0].camera.fx(), s.terms[0].camera.fy(), s.terms[0].camera.cx(),
+                                           s.terms[0].camera.cy(), 3.5);
+    std::vector<Eigen::Vector3d> points;
+    for (const auto& t : s.terms) points.push_back(t.z);
+    cp::PinholeObjective<TestType> objective(skewed, points, loss);
+    for (int n = 0; n < N; ++n) objective.observe(static_cast<std::size_t>(n), s.pb.keypoints[n], s.pb.W[n]);
+    cp::Pose<double> off = s.pose;  // off the optimum, where every curvature term counts
+    off.R = cp::so3_exp(Eigen::Vector3d(0.01, -0.02, 0.015)) * off.R;
+    for (cp::HessianKind kind : {cp::HessianKind::Exact, cp::HessianKind::GaussNewton, cp::HessianKind::RobustGaussNewton}) {
+      CAPTURE(N, cp::to_string(kind));
+      cp::Linearization blocked, gathered;
+      blocked.with_H_yx = gathered.with_H_yx = true;
+      REQUIRE(objective.linearize(off, kind, blocked));
+      REQUIRE(objective.view().linearize(off, kind, gathered));
+      CHECK(std::abs(blocked.cost - gathered.cost) <= tol * gathered.cost);
+      CHECK(std::abs(blocked.gradient_scale - gathered.gradient_scale) <= tol * gathered.gradient_scale);
+      CHECK(cp_test::max_abs_diff(blocked.gradient, gathered.gradient) <= tol * gathered.gradient_scale);
+      CHECK(cp_test::max_abs_diff(blocked.H_yy, gathered.H_yy) <= tol * gathered.H_yy.cwiseAbs().maxCoeff());
+      CHECK(cp_test::max_abs_diff(blocked.H_yx, gathered.H_yx) <= tol * gathered.H_yx.cwiseAbs().maxCoeff());
+    }
+    // A point behind the camera is named by its index in a packet lane and in the remainder alike.
+    for (int bad : {0, N - 1}) {
+      std::vector<Eigen::Vector3d> moved = points;
+      moved[static_cast<std::size_t>(bad)] = s.pose.R.transpose() * (Eigen::Vector3d(0.0, 0.0, -2.0) - s.pose.t);
+      cp::PinholeObjective<TestType> behind(skewed, moved, loss);
+      cp::Linearization lin;
+      CHECK_FALSE(behind.linearize(s.pose, cp::HessianKind::Exact, lin));
+      CHECK(lin.status == cp::LinearizationStatus::PointBehindCamera);
+      CHECK(lin.bad_index == static_cast<std::size_t>(bad));
+      CHECK(lin.bad_depth == Approx(-2.0));
+    }
+  }
+}
+
+namespace {
+/// Counts the linearizations asked for with H_yx, by kind.
+struct CountingObjective {
+  const cp::PinholeObjective<cp::HuberLoss>* inner;
+  mutable int exact_with = 0, exact_without = 0, irls_with = 0;
+  static constexpr bool has_gauss_newton = true;
+  std::size_t size() const { return inner->size(); }
+  bool linearize(const cp::Pose<double>& p, cp::HessianKind k, cp::Linearization& out) const {
+    if (k == cp::HessianKind::Exact) (out.with_H_yx ? exact_with : exact_without)++;
+    if (k != cp::HessianKind::Exact && out.with_H_yx) ++irls_with;
+    return inner->linearize(p, k, out);
+  }
+};
+}  // namespace
+
+TEST_CASE("refiner: only exact linearizations carry H_yx, and the IFT without J keeps H_yx and H_inv", "[ift][refine]") {
+  auto rng = cp_test::rng_for_test();
+  const auto s = solved_problem(rng, 12, cp::HuberLoss(1.345));
+  std::vector<Eigen::Vector3d> points;
+  for (const auto& t : s.terms) points.push_back(t.z);
+  cp::PinholeObjective<cp::HuberLoss> objective(s.terms[0].camera, points, cp::HuberLoss(1.345));
+  for (std::size_t n = 0; n < points.size(); ++n) objective.observe(n, s.pb.keypoints[n], s.pb.W[n]);
+  CountingObjective counting{&objective};
+  cp::Pose<double> start = s.pose;
+  start.R = cp::so3_exp(Eigen::Vector3d(0.05, -0.04, 0.03)) * start.R;
+  start.t += Eigen::Vector3d(0.01, -0.01, 0.03);
+  cp::RefineWorkspace ws;
+  ws.last.with_H_yx = true;
+  const auto fit = cp::refine_pose(counting, start, tight(), ws);
+  REQUIRE(fit.ok());
+  CHECK(counting.irls_with == 0);
+  CHECK(counting.exact_without == 0);
+  CHECK(counting.exact_with >= 1);
+  REQUIRE(ws.last.exact());
+  CHECK(ws.last.with_H_yx);
+  cp::IftOptions no_J;
+  no_J.jacobian = false;
+  cp::Linearization kept = ws.last;
+  cp::IftResult a, b;
+  cp::ift_from_linearization(ws.last, a);
+  cp::ift_from_linearization(kept, b, no_J);
+  REQUIRE(a.ok());
+  REQUIRE(b.ok());
+  CHECK(b.J_pose_keypoints.cols() == 0);
+  CHECK(a.H_yx == b.H_yx);
+  CHECK(cp_test::max_abs_diff(a.H_inv * a.H_yy, cp::Matrix6d::Identity()) <= 1e-8);
+  CHECK(b.form_jacobian() == a.J_pose_keypoints);
+}

@@ -287,6 +287,35 @@ TEST_CASE("check_loss fails on an undeclared kink inside the stencil and names i
   CHECK_THROWS_AS(cpt::check_loss(huber, {-1.0}), cp::invalid_argument);
 }
 
+namespace {
+/// Huber whose packet form rounds d1 differently from its scalar d1 (0.5 delta / e instead of
+/// delta / (2 e)): a last-bit difference that the kernel would turn into packet/remainder drift.
+struct RoundedPacketHuber : cp::HuberLoss {
+  RoundedPacketHuber() : cp::HuberLoss(kHuberDelta) {}
+  void evaluate4(const Eigen::Array4d& s, Eigen::Array4d& rho, Eigen::Array4d& d1, Eigen::Array4d& d2) const {
+    cp::HuberLoss::evaluate4(s, rho, d1, d2);
+    const Eigen::Array4d e = s.sqrt();
+    d1 = (s <= delta * delta).select(d1, (0.5 * delta) / e * (1.0 + 1e-15));
+  }
+};
+}  // namespace
+
+TEST_CASE("check_loss holds a loss's evaluate4 to its scalar functions bit for bit", "[numeric_diff][loss]") {
+  static_assert(cp::has_evaluate4_v<cp::HuberLoss> && cp::has_evaluate4_v<cp::CauchyLoss> &&
+                    cp::has_evaluate4_v<cp::QuadraticLoss> && !cp::has_evaluate4_v<WrongD1Loss>,
+                "built-in losses have the packet form");
+  // Five points: a full packet and one padded with the last value, both zones of Huber.
+  const std::vector<double> s = {0.3, 1.0, 4.0, 30.0, 1e3};
+  const auto ok = cpt::check_loss(cp::HuberLoss(kHuberDelta), s);
+  INFO(ok.message);
+  CHECK(ok.ok);
+  const auto r = cpt::check_loss(RoundedPacketHuber{}, s);
+  INFO(r.message);
+  CHECK_FALSE(r.ok);
+  CHECK(contains(r.message, "evaluate4 differs from the scalar functions at s=4"));
+  CHECK_FALSE(contains(r.message, "at s=0.3"));  // the quadratic zone is the same
+}
+
 TEST_CASE("check_loss fails for a loss whose d1 or d2 is 1 percent off, naming which", "[numeric_diff][loss]") {
   const auto r = cpt::check_loss(WrongD1Loss{}, {0.3, 1.0, 4.0, 30.0});
   INFO(r.message);

@@ -70,7 +70,11 @@ using Pipeline = cp::DeterministicPoseRegion<cp::EulerZYX, cp::HuberLoss>;
 
 void require_all_later_stages_not_run_after_refine(const Pipeline::Result& r) {
   CHECK(r.ift.status == cp::IftStatus::NotRun);
-  CHECK(r.ift.J_pose_keypoints.hasNaN());
+  // Every entry NaN, not just one left over: the arrays are filled at the end of a failed call.
+  CHECK(r.ift.J_pose_keypoints.array().isNaN().all());
+  CHECK(r.ift.H_yx.array().isNaN().all());
+  CHECK(r.ift.H_inv.isZero(0.0));
+  CHECK_FALSE(r.ift.jacobian_formed);
   CHECK(r.region.status == cp::PoseRegionStatus::NotRun);
   CHECK_FALSE(r.region.ok());
   CHECK_FALSE(r.region.formed());
@@ -132,6 +136,69 @@ TEST_CASE("estimator: after a good call, every failing stage leaves the later st
   const Pipeline::Result& again = pipeline.estimate(pred, regions);
   REQUIRE(again.ok());
   CHECK(cp_test::near(again.pose().t, good_pose.t, 1e-12));
+}
+
+TEST_CASE("estimator: without J (IftOptions::jacobian = false) every rule gives the regions made from J",
+          "[estimator][propagation]") {
+  auto rng = cp_test::rng_for_test();
+  const auto cam = cp_test::linemod_camera();
+  for (int N : {9, 64}) {
+    const cp_test::Scene s = cp_test::random_scene(rng, N, cam, 0.05, 0.8);
+    const auto pred = noisy_predictions(s, rng, 1.5);
+    const auto regions = balls(pred, 4.0);
+    Pipeline with_J(cam, s.points_obj);
+    Pipeline::Options no_J_options;
+    no_J_options.ift.jacobian = false;
+    Pipeline without_J(cam, s.points_obj, no_J_options);
+    const Pipeline::Result& a = with_J.estimate(pred, regions);
+    const Pipeline::Result& b = without_J.estimate(pred, regions);
+    REQUIRE(a.ok());
+    REQUIRE(b.ok());
+    CHECK(a.ift.jacobian_formed);
+    CHECK_FALSE(b.ift.jacobian_formed);
+    CHECK(b.ift.J_pose_keypoints.cols() == 0);
+    // The solve is the same; only what is made from the linearization differs.
+    CHECK(a.pose().t == b.pose().t);
+    CHECK(a.ift.H_yx == b.ift.H_yx);
+    CHECK(a.ift.H_inv == b.ift.H_inv);
+    for (cp::RegionRule rule : {cp::RegionRule::Unit, cp::RegionRule::Linearized, cp::RegionRule::Joint}) {
+      CAPTURE(N, cp::to_string(rule));
+      cp::PoseRegionOptions o;
+      o.rule = rule;
+      o.joint_scale = cp::JointScale{12.0, 1.3, 0.8};
+      const auto from_J = cp::make_pose_region<cp::EulerZYX>(a.pose(), a.ift.J_pose_keypoints, regions, o);
+      const auto from_H = cp::make_pose_region<cp::EulerZYX>(b.pose(), b.ift, regions, o);
+      REQUIRE(from_J.ok());
+      REQUIRE(from_H.ok());
+      // Sigma = sum J_n S J_n^T against H^-1 (sum H_yx,n S H_yx,n^T) H^-1: the same to rounding.
+      CHECK(cp_test::max_abs_diff(from_H.covariance, from_J.covariance) <= 1e-12 * from_J.covariance.cwiseAbs().maxCoeff());
+      CHECK(from_H.rotation.volume() == Approx(from_J.rotation.volume()).epsilon(1e-11));
+      CHECK(from_H.translation.volume() == Approx(from_J.translation.volume()).epsilon(1e-11));
+      CHECK(from_H.joint.volume() == Approx(from_J.joint.volume()).epsilon(1e-11));
+      CHECK(from_H.near_singularity == from_J.near_singularity);
+    }
+    // The pipeline's own region is the H_yx one.
+    CHECK(b.region.covariance == cp::make_pose_region<cp::EulerZYX>(b.pose(), b.ift, regions, {}).covariance);
+    // J on request is the J of a solve that formed it, to the bit (the same loop).
+    cp::IftResult later = b.ift;
+    CHECK(later.form_jacobian() == a.ift.J_pose_keypoints);
+    CHECK(later.jacobian_formed);
+  }
+  // A failure without J: no J, H_yx NaN; form_jacobian() and the region refuse.
+  const cp_test::Scene s = cp_test::random_scene(rng, 9, cam, 0.05, 0.8);
+  const auto pred = noisy_predictions(s, rng, 1.5);
+  Pipeline::Options o;
+  o.ift.jacobian = false;
+  o.ift.max_condition_number = 1.0;
+  Pipeline p(cam, s.points_obj, o);
+  const Pipeline::Result& r = p.estimate(pred, balls(pred, 4.0));
+  CHECK(r.status == cp::PipelineStatus::IftFailed);
+  CHECK(r.ift.J_pose_keypoints.cols() == 0);
+  CHECK(r.ift.H_yx.array().isNaN().all());
+  cp::IftResult failed = r.ift;
+  CHECK_THROWS_WITH(failed.form_jacobian(), Catch::Contains("did not succeed (ill-conditioned)"));
+  CHECK_THROWS_WITH(cp::make_pose_region<cp::Tangent>(r.pose(), r.ift, balls(pred, 4.0)),
+                    Catch::Contains("the IFT did not succeed"));
 }
 
 TEST_CASE("estimator: an initializer failure resets refine, IFT, J and the pose", "[estimator]") {

@@ -1,7 +1,10 @@
 // Propagation and pose regions (propagation/): Sigma_y, the three region rules, volumes, membership.
 #include <cmath>
+#include <limits>
 #include <random>
 #include <vector>
+
+#include <Eigen/Eigenvalues>
 
 #include "conformal_pose/propagation/pose_covariance.hpp"
 #include "conformal_pose/propagation/pose_region.hpp"
@@ -450,4 +453,41 @@ TEST_CASE("pose-conformal coverage by simulation lies in the band from both side
     CHECK(p >= lo - z * sd_lo);
     CHECK(p <= hi + z * sd_hi);
   }
+}
+
+TEST_CASE("is_positive_definite: the Cholesky shortcut agrees with the eigenvalue floor, condition 1 to 1e18",
+          "[propagation]") {
+  // Reference: Eigen's eigenvalues of the same matrix, judged by the definition (finite, largest
+  // positive, smallest above rel_floor times the largest), for rotated spectra from well
+  // conditioned to far below the floor, and indefinite ones.
+  auto rng = cp_test::rng_for_test();
+  std::uniform_real_distribution<double> u(-1.0, 1.0), expo(0.0, 18.0);
+  int agree = 0, positive = 0, total = 0;
+  for (int trial = 0; trial < 4000; ++trial) {
+    const Eigen::Matrix3d Q = so3_exp(Eigen::Vector3d(3 * u(rng), 3 * u(rng), 3 * u(rng)));
+    Eigen::Vector3d lambda(1.0, std::pow(10.0, -expo(rng) * 0.5), std::pow(10.0, -expo(rng)));
+    if (trial % 10 == 0) lambda(2) = -lambda(2);           // indefinite
+    if (trial % 37 == 0) lambda(2) = 0.0;                  // singular
+    lambda *= std::pow(10.0, 40.0 * u(rng));               // any units
+    const Eigen::Matrix3d m = Q * lambda.asDiagonal() * Q.transpose();
+    const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(m, Eigen::EigenvaluesOnly);
+    const double hi = es.eigenvalues().maxCoeff(), lo = es.eigenvalues().minCoeff();
+    const bool expected = hi > 0.0 && lo > 1e-14 * hi;
+    const bool got = is_positive_definite(m);
+    // Well away from the floor the two must agree; within a factor 100 of it rounding may decide.
+    const bool near_floor = std::abs(std::log10(std::abs(lo) / hi) + 14.0) < 2.0;
+    if (!near_floor) {
+      CAPTURE(trial, lambda.transpose(), lo, hi);
+      CHECK(got == expected);
+    }
+    agree += got == expected;
+    positive += expected;
+    ++total;
+  }
+  CHECK(agree >= total - total / 20);
+  CHECK(positive > total / 4);  // both outcomes are exercised
+  CHECK(positive < total - total / 4);
+  CHECK_FALSE(is_positive_definite(Eigen::Matrix3d(Eigen::Vector3d(1.0, 1.0, 1e-15).asDiagonal())));  // Cholesky succeeds, below the floor
+  CHECK(is_positive_definite(Eigen::Matrix3d(Eigen::Vector3d(1.0, 1.0, 1e-13).asDiagonal())));
+  CHECK_FALSE(is_positive_definite(Eigen::Matrix3d(Eigen::Matrix3d::Constant(std::numeric_limits<double>::quiet_NaN()))));
 }

@@ -58,8 +58,9 @@ namespace detail {
 using ::conformal_pose::all_finite;
 }  // namespace detail
 
-/// On the hot kernels that evaluate a user's term in nested autodiff (ift/ift.hpp): inline every
-/// call inside the function, Eigen's expression kernels included. Without it GCC's inlining of
+/// On the hot kernels that evaluate a user's term in nested autodiff (objective/term_objective.hpp)
+/// and on the pinhole linearization loops (objective/pinhole_objective.hpp): inline every call
+/// inside the function, Eigen's expression kernels included. Without it GCC's inlining of
 /// those kernels depends on what else the translation unit instantiates, and the same code ran
 /// 2-3x slower in a larger file (bench_ift). Only in optimised builds without AddressSanitizer:
 /// under GCC's ASan + UBSan at -O1 -g the flattened function took over half an hour to compile
@@ -77,6 +78,18 @@ using ::conformal_pose::all_finite;
 #define CONFORMAL_POSE_FLATTEN __attribute__((flatten))
 #else
 #define CONFORMAL_POSE_FLATTEN
+#endif
+
+/// On the per-term kernel of the built-in objective (objective/pinhole_objective.hpp): inlined into
+/// each loader, so the packet and the scalar paths each become one straight-line body. Left to
+/// itself GCC 12 keeps the packet kernel out of line, and then fails on it with an internal
+/// compiler error at -O3 -g (regcprop.cc, find_oldest_value_reg).
+#if defined(__GNUC__) || defined(__clang__)
+#define CONFORMAL_POSE_ALWAYS_INLINE __attribute__((always_inline)) inline
+#elif defined(_MSC_VER)
+#define CONFORMAL_POSE_ALWAYS_INLINE __forceinline
+#else
+#define CONFORMAL_POSE_ALWAYS_INLINE inline
 #endif
 
 /// Internal invariants; compiled out under NDEBUG. Never used to check user input.

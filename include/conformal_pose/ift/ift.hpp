@@ -61,6 +61,10 @@ struct IftOptions {
   /// Full symmetric eigen-decomposition for the condition number instead of the power-iteration
   /// estimate (see detail::extreme_eigenvalues_spd); slower, same decision in practice.
   bool exact_condition_number = false;
+  /// Form J = -H_yy^-1 H_yx (6 x 2N, 144 flops per keypoint). With false, IftResult keeps H_yx and
+  /// H_inv only, which is all that the pose covariance (propagation/pose_region.hpp) and a backward
+  /// pass J^T g = -H_yx^T H_inv g need; IftResult::form_jacobian() makes J later if wanted.
+  bool jacobian = true;
 };
 
 enum class IftStatus {
@@ -88,10 +92,18 @@ struct IftResult {
   IftStatus status = IftStatus::NotRun;
   std::string message;  ///< empty on success
   /// dy*/dx, 6 x 2N. Rows: delta (rad) then t (m); columns u1, v1, u2, v2, ... Filled with NaN
-  /// unless status == Success.
+  /// unless status == Success. With IftOptions::jacobian = false the IFT leaves it with 0 columns
+  /// and form_jacobian() forms it (jacobian_formed says whether it holds J).
   Eigen::Matrix<double, 6, Eigen::Dynamic> J_pose_keypoints;
+  /// d2O/dy dx at the pose (6 x 2N, column pair n = d2O_n/dy dx_n), the linearization's own
+  /// storage moved here; NaN unless status == Success.
+  Eigen::Matrix<double, 6, Eigen::Dynamic> H_yx;
+  /// J_pose_keypoints holds this result's J (false unless Success; see IftOptions::jacobian).
+  bool jacobian_formed = false;
   /// d2O/dy2 at the pose (symmetric).
   Matrix6d H_yy = Matrix6d::Zero();
+  /// H_yy^-1 (symmetric), zero unless status == Success: J_n = -H_inv H_yx,n.
+  Matrix6d H_inv = Matrix6d::Zero();
   /// Condition number lambda_max / lambda_min of the equilibrated S = D^-1/2 H_yy D^-1/2,
   /// D = diag(H_yy): unit-free (radians vs metres do not enter). Power-iteration estimate of the
   /// two extreme symmetric eigenvalues by default (a lower bound, see
@@ -105,12 +117,38 @@ struct IftResult {
   /// terms, |dO/dy|_1 + |H_yx|_1.
   double gradient_scale = 0.0;
   bool ok() const { return status == IftStatus::Success; }
-  /// Back to "not run": J NaN (storage kept), H_yy zero, condition number and gradient norm inf.
+  /// Forms J = -H_inv H_yx into J_pose_keypoints if it is not formed yet (after a solve with
+  /// IftOptions::jacobian = false); returns it. Throws invalid_argument unless ok().
+  const Eigen::Matrix<double, 6, Eigen::Dynamic>& form_jacobian() {
+    if (!ok()) detail::throw_invalid("IftResult::form_jacobian: the IFT did not succeed (" + std::string(to_string(status)) + ")");
+    if (!jacobian_formed) {
+      if (J_pose_keypoints.cols() != H_yx.cols()) J_pose_keypoints.resize(6, H_yx.cols());
+      const Matrix6d minus_H_inv = -H_inv;
+      for (Eigen::Index c = 0; c + 1 < H_yx.cols(); c += 2)
+        J_pose_keypoints.middleCols<2>(c).noalias() = minus_H_inv * H_yx.middleCols<2>(c);
+      jacobian_formed = true;
+    }
+    return J_pose_keypoints;
+  }
+  /// Back to "not run": J and H_yx NaN (storage kept), H_yy and H_inv zero, condition number and
+  /// gradient norm inf.
   void reset(IftStatus s = IftStatus::NotRun, std::string why = "not run") {
+    reset_keeping_arrays(s, std::move(why));
+    invalidate_arrays();
+  }
+  /// J and H_yx filled with NaN at their current sizes.
+  void invalidate_arrays() {
+    J_pose_keypoints.setConstant(std::numeric_limits<double>::quiet_NaN());
+    H_yx.setConstant(std::numeric_limits<double>::quiet_NaN());
+  }
+  /// reset() without the two O(N) fills, for a caller that fills them itself on every path that
+  /// does not end in Success (PoseEstimator::solve_into: a solve overwrites them anyway).
+  void reset_keeping_arrays(IftStatus s = IftStatus::NotRun, std::string why = "not run") {
     status = s;
     message = std::move(why);
-    J_pose_keypoints.setConstant(std::numeric_limits<double>::quiet_NaN());
+    jacobian_formed = false;
     H_yy.setZero();
+    H_inv.setZero();
     condition_number = std::numeric_limits<double>::infinity();
     gradient_norm = std::numeric_limits<double>::infinity();
     gradient_scale = 0.0;
@@ -214,14 +252,18 @@ inline void extreme_eigenvalues_spd(const Matrix6d& S, const Matrix6d& S_inv, do
   lmin = inv_min > 0.0 && std::isfinite(inv_min) ? 1.0 / inv_min : 0.0;
 }
 
-/// Shared tail of every path: `out.H_yy` set and `out.J_pose_keypoints` holding H_yx on entry;
-/// on exit either J = -H_yy^-1 H_yx with Success, or a refusal status with NaN in J.
+/// Shared tail of every path: `out.H_yy` and `out.H_yx` set on entry; on exit either Success with
+/// H_inv = H_yy^-1 (and J = -H_inv H_yx when options.jacobian), or a refusal status with NaN in J
+/// and H_yx.
 inline void ift_finish(IftResult& out, const Vector6d& gradient, double gradient_scale, const IftOptions& options) {
   auto refuse = [&out](IftStatus s, std::string msg) {
     out.status = s;
     out.message = std::move(msg);
-    out.J_pose_keypoints.setConstant(std::numeric_limits<double>::quiet_NaN());
+    out.jacobian_formed = false;
+    out.H_inv.setZero();
+    out.invalidate_arrays();
   };
+  out.jacobian_formed = false;
   out.gradient_norm = gradient.norm();
   out.gradient_scale = gradient_scale;
   out.condition_number = std::numeric_limits<double>::infinity();
@@ -272,19 +314,25 @@ inline void ift_finish(IftResult& out, const Vector6d& gradient, double gradient
                "); degenerate geometry or not a minimum");
     return;
   }
-  // J = -H^-1 H_yx with H^-1 = D^-1/2 S^-1 D^-1/2, two columns at a time in fixed size (a
+  // H^-1 = D^-1/2 S^-1 D^-1/2; J = -H^-1 H_yx two columns at a time in fixed size (a
   // dynamic-size triangular solve costs more than the whole accumulation at small N).
-  const Matrix6d minus_H_inv = -(dinv.asDiagonal() * S_inv * dinv.asDiagonal());
-  for (Eigen::Index c = 0; c + 1 < out.J_pose_keypoints.cols(); c += 2) {
-    const Eigen::Matrix<double, 6, 2> block = out.J_pose_keypoints.middleCols<2>(c);
-    out.J_pose_keypoints.middleCols<2>(c).noalias() = minus_H_inv * block;
-  }
-  if (!all_finite(out.J_pose_keypoints)) {
-    refuse(IftStatus::NonFinite, "non-finite Jacobian after the solve");
+  out.H_inv = dinv.asDiagonal() * S_inv * dinv.asDiagonal();
+  if (!all_finite(out.H_inv)) {
+    refuse(IftStatus::NonFinite, "non-finite inverse Hessian");
     return;
   }
   out.status = IftStatus::Success;
   out.message.clear();
+  if (options.jacobian) {
+    out.form_jacobian();
+    if (!all_finite(out.J_pose_keypoints)) refuse(IftStatus::NonFinite, "non-finite Jacobian after the solve");
+  }
+}
+
+/// J sized for an IFT call on n correspondences: 6 x 2n when the options form it, 0 columns otherwise.
+inline void size_jacobian(IftResult& out, std::size_t n, const IftOptions& options) {
+  const Eigen::Index cols = options.jacobian ? static_cast<Eigen::Index>(2 * n) : 0;
+  if (out.J_pose_keypoints.cols() != cols) out.J_pose_keypoints.resize(6, cols);
 }
 
 inline bool pose_and_keypoints_finite(const Pose<double>& pose, const Eigen::Vector2d* keypoints, std::size_t n) {
@@ -294,8 +342,9 @@ inline bool pose_and_keypoints_finite(const Pose<double>& pose, const Eigen::Vec
   return true;
 }
 
-inline void ift_refuse_non_finite_input(IftResult& out, std::size_t n) {
-  if (out.J_pose_keypoints.cols() != static_cast<Eigen::Index>(2 * n)) out.J_pose_keypoints.resize(6, static_cast<Eigen::Index>(2 * n));
+inline void ift_refuse_non_finite_input(IftResult& out, std::size_t n, const IftOptions& options) {
+  size_jacobian(out, n, options);
+  if (out.H_yx.cols() != static_cast<Eigen::Index>(2 * n)) out.H_yx.resize(6, static_cast<Eigen::Index>(2 * n));
   out.reset(IftStatus::NonFinite, "non-finite pose or keypoint");
 }
 
@@ -304,13 +353,15 @@ inline void ift_refuse_non_finite_input(IftResult& out, std::size_t n) {
 /// J = -H_yy^-1 H_yx from a linearization at the pose (objective/linearization.hpp), with the
 /// refusals above. `lin` must hold H_yx (with_H_yx) and an Exact or GaussNewton H_yy (the
 /// RobustGaussNewton model is a solver aid, not a derivative: invalid_argument). The H_yx storage
-/// is MOVED into out.J_pose_keypoints (swapped with J's old storage, no allocation): lin.H_yx holds
-/// J's old storage afterwards (any size, any values).
+/// is MOVED into out.H_yx (swapped with its old storage, no allocation): lin.H_yx holds out's old
+/// H_yx storage afterwards (any size, any values). J is formed into out.J_pose_keypoints (its
+/// storage reused) unless options.jacobian is false.
 inline void ift_from_linearization(Linearization& lin, IftResult& out, const IftOptions& options = {}) {
   if (lin.kind == HessianKind::RobustGaussNewton)
     detail::throw_invalid("ift_from_linearization: the robust Gauss-Newton model is not a Hessian of the objective");
   if (!lin.with_H_yx) detail::throw_invalid("ift_from_linearization: the linearization holds no H_yx (set with_H_yx)");
-  out.J_pose_keypoints.swap(lin.H_yx);  // lin.H_yx now holds J's old storage, resized by its next prepare() if needed
+  out.H_yx.swap(lin.H_yx);  // lin.H_yx now holds out's old H_yx storage, resized by its next prepare() if needed
+  detail::size_jacobian(out, static_cast<std::size_t>(out.H_yx.cols() / 2), options);
   if (!lin.ok()) {
     if (lin.status == LinearizationStatus::PointBehindCamera)
       out.reset(IftStatus::PointBehindCamera, "point " + detail::to_string(lin.bad_index) + " has depth " +
@@ -332,12 +383,12 @@ void ift_jacobian(const Objective& objective, const Pose<double>& pose_hat, IftR
   if (kind == HessianKind::RobustGaussNewton)
     detail::throw_invalid("ift_jacobian: HessianKind::RobustGaussNewton is not a Hessian of the objective");
   if (!all_finite(pose_hat.R) || !all_finite(pose_hat.t)) {
-    detail::ift_refuse_non_finite_input(out, objective.size());
+    detail::ift_refuse_non_finite_input(out, objective.size(), options);
     return;
   }
   Linearization lin;
   lin.with_H_yx = true;
-  lin.H_yx.swap(out.J_pose_keypoints);  // reuse J's storage for H_yx
+  lin.H_yx.swap(out.H_yx);  // reuse out's H_yx storage
   objective.linearize(pose_hat, kind, lin);
   ift_from_linearization(lin, out, options);
 }
@@ -349,7 +400,7 @@ void ift_jacobian_fast(const PinholeReprojectionTerm<Loss>* terms, const Eigen::
                        const Pose<double>& pose_hat, IftResult& out, const IftOptions& options = {},
                        HessianKind kind = HessianKind::Exact) {
   if (!detail::pose_and_keypoints_finite(pose_hat, keypoints, n)) {
-    detail::ift_refuse_non_finite_input(out, n);
+    detail::ift_refuse_non_finite_input(out, n, options);
     return;
   }
   ift_jacobian(PinholeTermsView<Loss>{terms, keypoints, n}, pose_hat, out, options, kind);
@@ -380,7 +431,7 @@ void ift_jacobian(const Term* terms, const Eigen::Vector2d* keypoints, std::size
                   IftResult& out, const IftOptions& options = {}) {
   CONFORMAL_POSE_CHECK_OBJECTIVE_TERM(Term, double);
   if (!detail::pose_and_keypoints_finite(pose_hat, keypoints, n)) {
-    detail::ift_refuse_non_finite_input(out, n);
+    detail::ift_refuse_non_finite_input(out, n, options);
     return;
   }
   ift_jacobian(TermObjectiveView<Term>{terms, keypoints, n}, pose_hat, out, options);

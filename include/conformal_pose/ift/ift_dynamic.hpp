@@ -69,11 +69,12 @@ void ift_jacobian_dynamic(const Objective& objective, const std::vector<Eigen::V
   using Inner = detail::IftDynInner;
   const std::size_t n = keypoints.size();
   if (!detail::pose_and_keypoints_finite(pose_hat, keypoints.data(), n)) {
-    detail::ift_refuse_non_finite_input(out, n);
+    detail::ift_refuse_non_finite_input(out, n, options);
     return;
   }
-  if (out.J_pose_keypoints.cols() != static_cast<Eigen::Index>(2 * n)) out.J_pose_keypoints.resize(6, static_cast<Eigen::Index>(2 * n));
-  out.J_pose_keypoints.setZero();
+  detail::size_jacobian(out, n, options);
+  if (out.H_yx.cols() != static_cast<Eigen::Index>(2 * n)) out.H_yx.resize(6, static_cast<Eigen::Index>(2 * n));
+  out.H_yx.setZero();
   out.H_yy.setZero();
   const int nv = static_cast<int>(6 + 2 * n);
   Eigen::Matrix<Outer, 3, 1> t;
@@ -102,9 +103,9 @@ void ift_jacobian_dynamic(const Objective& objective, const std::vector<Eigen::V
     const Eigen::VectorXd& row = o.derivatives()(i).derivatives();
     if (row.size() != nv) continue;  // zero row
     out.H_yy.row(i) = row.head<6>().transpose();
-    out.J_pose_keypoints.row(i) = row.tail(nv - 6).transpose();
+    out.H_yx.row(i) = row.tail(nv - 6).transpose();
   }
-  const double scale = gradient.cwiseAbs().sum() + out.J_pose_keypoints.cwiseAbs().sum();
+  const double scale = gradient.cwiseAbs().sum() + out.H_yx.cwiseAbs().sum();
   detail::ift_finish(out, gradient, scale, options);
 }
 

@@ -7,15 +7,22 @@
 ///     template <class T> T operator()(const T& s) const;  // rho(s), any scalar (autodiff passes through)
 ///     double d1(double s) const;                          // rho'(s)
 ///     double d2(double s) const;                          // rho''(s)
+///     // optional: rho, rho', rho'' of four s at once, equal lane by lane to the three above
+///     void evaluate4(const Eigen::Array4d& s, Eigen::Array4d& rho, Eigen::Array4d& d1, Eigen::Array4d& d2) const;
 ///   };
 /// \endcode
-/// d1 and d2 feed the closed-form pinhole kernel (objective/pinhole_objective.hpp);
-/// check_loss (testing/numeric_diff.hpp) compares them with central differences of rho.
+/// d1 and d2 feed the closed-form pinhole kernel (objective/pinhole_objective.hpp), which runs four
+/// terms at a time and calls evaluate4 when the loss has it (branch-free selects instead of a
+/// mispredicted branch per term: the built-in losses have it), the scalar functions lane by lane
+/// otherwise. check_loss (testing/numeric_diff.hpp) compares d1 and d2 with central differences of
+/// rho, and evaluate4 with the scalar functions bit for bit.
 #pragma once
 
 #include <cmath>
 #include <type_traits>
 #include <utility>
+
+#include <Eigen/Core>
 
 #include "conformal_pose/core/common.hpp"
 #include "conformal_pose/core/scalar.hpp"
@@ -30,6 +37,11 @@ struct QuadraticLoss {
   }
   double d1(double) const { return 0.5; }
   double d2(double) const { return 0.0; }
+  void evaluate4(const Eigen::Array4d& s, Eigen::Array4d& rho, Eigen::Array4d& d1, Eigen::Array4d& d2) const {
+    rho = s * 0.5;
+    d1.setConstant(0.5);
+    d2.setZero();
+  }
 };
 
 /// Huber on the whitened norm e = sqrt(s): rho = e^2/2 for e <= delta, delta (e - delta/2) beyond
@@ -48,6 +60,14 @@ struct HuberLoss {
   }
   double d1(double s) const { return s <= delta * delta ? 0.5 : delta / (2.0 * std::sqrt(s)); }
   double d2(double s) const { return s <= delta * delta ? 0.0 : -delta / (4.0 * s * std::sqrt(s)); }
+  /// The three above on four s, one square root each and the same operations (so the same bits).
+  void evaluate4(const Eigen::Array4d& s, Eigen::Array4d& rho, Eigen::Array4d& d1, Eigen::Array4d& d2) const {
+    const auto inner = s <= delta * delta;
+    const Eigen::Array4d e = s.sqrt();
+    rho = inner.select(s * 0.5, (e - delta / 2) * delta);
+    d1 = inner.select(Eigen::Array4d::Constant(0.5), delta / (2.0 * e));
+    d2 = inner.select(Eigen::Array4d::Zero(), -delta / (4.0 * s * e));
+  }
 };
 
 /// Cauchy: rho = c^2/2 log(1 + s/c^2). Smooth everywhere; a user-style loss for the examples.
@@ -67,7 +87,27 @@ struct CauchyLoss {
     const double a = 1.0 + s / (c * c);
     return -0.5 / (c * c * a * a);
   }
+  /// The three above on four s: rho by std::log lane by lane (a packet log rounds differently).
+  void evaluate4(const Eigen::Array4d& s, Eigen::Array4d& rho, Eigen::Array4d& d1, Eigen::Array4d& d2) const {
+    const Eigen::Array4d a = 1.0 + s / (c * c);
+    d1 = 0.5 / a;
+    d2 = -0.5 / (c * c * a * a);
+    for (int l = 0; l < 4; ++l) rho(l) = (*this)(s(l));
+  }
 };
+
+namespace detail {
+template <class Loss, class = void>
+struct has_evaluate4 : std::false_type {};
+template <class Loss>
+struct has_evaluate4<Loss, std::void_t<decltype(std::declval<const Loss&>().evaluate4(
+                               std::declval<const Eigen::Array4d&>(), std::declval<Eigen::Array4d&>(),
+                               std::declval<Eigen::Array4d&>(), std::declval<Eigen::Array4d&>()))>> : std::true_type {};
+}  // namespace detail
+
+/// Whether a loss has the optional packet form evaluate4.
+template <class Loss>
+inline constexpr bool has_evaluate4_v = detail::has_evaluate4<Loss>::value;
 
 /// Detector for the loss contract.
 template <class Loss, class = void>

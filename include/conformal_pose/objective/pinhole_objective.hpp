@@ -14,6 +14,12 @@
 /// adjustment, a modern synthesis", sec. 4.3). HessianKind::Exact matches the nested-autodiff
 /// TermObjective of the same term to rounding (test_ift).
 ///
+/// Speed: PinholeObjective keeps a copy of its terms in blocks of four (structure of arrays within a
+/// block) and linearizes them in Eigen packets, four keypoints per packet, with the loss's branch-free
+/// evaluate4; a PinholeTermsView over the caller's terms gathers the same fields and gives the same
+/// numbers (test_ift). The whole loop is one flattened function (CONFORMAL_POSE_FLATTEN): with the
+/// per-term kernel called out of line it ran at half the speed.
+///
 /// Usage:
 /// \code
 ///   PinholeObjective<HuberLoss> objective(camera, object_points, HuberLoss(1.345));
@@ -112,7 +118,7 @@ inline Eigen::Array4d lane_if_negative(const Eigen::Array4d& c, const Eigen::Arr
 /// Everything is written out in scalars (or packets): small Eigen products cost more than the
 /// arithmetic here.
 template <HessianKind kMode, class V>
-inline void term_derivatives(const V& q0, const V& q1, const V& q2, const V& iz, const V& m0, const V& m1, const V& w0,
+CONFORMAL_POSE_ALWAYS_INLINE void term_derivatives(const V& q0, const V& q1, const V& q2, const V& iz, const V& m0, const V& m1, const V& w0,
                              const V& w1, const V& W00, const V& W01, const V& W11, const V& fx, const V& fy,
                              const V& sk, const V& rho1, const V& rho2, TermSums<V>& sums, V h[12]) {
   const V k = 2.0 * rho1;
@@ -211,90 +217,134 @@ inline void term_derivatives(const V& q0, const V& q1, const V& q2, const V& iz,
   sums.dd[5] += d22;
 }
 
-/// Adds term (z, W) with keypoint x at pose (R, t) to `sums` (term_derivatives on doubles);
-/// writes d2O_n/dy dx_n (6x2, column-major) to `hyx` unless null. Returns false (nothing added)
-/// if the point is not in front of the camera.
+inline double lane_inverse(double x) { return 1.0 / x; }
+inline Eigen::Array4d lane_inverse(const Eigen::Array4d& x) { return x.inverse(); }
+
+/// q = R z, one point (V = double) or four (Array4d).
+template <class V>
+inline void rotate_point(const Eigen::Matrix3d& R, const V& z0, const V& z1, const V& z2, V& q0, V& q1, V& q2) {
+  q0 = R(0, 0) * z0 + R(0, 1) * z1 + R(0, 2) * z2;
+  q1 = R(1, 0) * z0 + R(1, 1) * z1 + R(1, 2) * z2;
+  q2 = R(2, 0) * z0 + R(2, 1) * z1 + R(2, 2) * z2;
+}
+
+/// rho, rho', rho'' at s: the loss's scalar functions; for four s its evaluate4 when it has one,
+/// the scalar functions lane by lane otherwise.
+template <class Loss>
+inline void loss_values(const Loss& loss, double s, double& rho, double& d1, double& d2) {
+  rho = loss(s);
+  d1 = loss.d1(s);
+  d2 = loss.d2(s);
+}
+template <class Loss>
+inline void loss_values(const Loss& loss, const Eigen::Array4d& s, Eigen::Array4d& rho, Eigen::Array4d& d1,
+                        Eigen::Array4d& d2) {
+  if constexpr (has_evaluate4_v<Loss>) {
+    loss.evaluate4(s, rho, d1, d2);
+  } else {
+    for (int l = 0; l < 4; ++l) loss_values(loss, s(l), rho(l), d1(l), d2(l));
+  }
+}
+
+/// One term (V = double) or four (V = Array4d) whose rotated point q = R z has depth Z = q2 + t2 > 0
+/// (the caller checks): projection, residual, the loss (loss_at(s, rho, rho', rho'')), then
+/// term_derivatives; cost and derivatives are
+/// added to `sums`, the H_yx columns written to h. Every loader below ends here, so the scalar, the
+/// packet, the gathered and the blocked paths do the same arithmetic.
+template <HessianKind kMode, class V, class LossAt>
+CONFORMAL_POSE_ALWAYS_INLINE void pinhole_term(const V& q0, const V& q1, const V& q2, const V& Z, const Eigen::Vector3d& t, const V& x0,
+                         const V& x1, const V& W00, const V& W01, const V& W11, const V& fx, const V& fy, const V& sk,
+                         const V& cx, const V& cy, const LossAt& loss_at, TermSums<V>& sums, V h[12]) {
+  const V iz = lane_inverse(Z);
+  const V m0 = (q0 + t(0)) * iz, m1 = (q1 + t(1)) * iz;
+  const V r0 = fx * m0 + sk * m1 + cx - x0, r1 = fy * m1 + cy - x1;
+  const V w0 = W00 * r0 + W01 * r1, w1 = W01 * r0 + W11 * r1;
+  const V s = r0 * w0 + r1 * w1;
+  V rho, rho1, rho2;
+  loss_at(s, rho, rho1, rho2);
+  sums.cost += rho;
+  term_derivatives<kMode>(q0, q1, q2, iz, m0, m1, w0, w1, W00, W01, W11, fx, fy, sk, rho1, rho2, sums, h);
+}
+
+/// Adds term (z, W) with keypoint x at pose (R, t) to `sums`; writes d2O_n/dy dx_n (6x2,
+/// column-major) to `hyx` unless null. Returns false (nothing added) if the point is not in front
+/// of the camera.
 template <HessianKind kMode, class Loss>
 inline bool add_reprojection_term(const PinholeReprojectionTerm<Loss>& term, const Eigen::Matrix3d& R,
                                   const Eigen::Vector3d& t, const Eigen::Vector2d& x, ChartSums& sums, double* hyx,
                                   double* depth = nullptr) {
   const PinholeCamera<double>& cam = term.camera;
-  const double z0 = term.z(0), z1 = term.z(1), z2 = term.z(2);
-  const double q0 = R(0, 0) * z0 + R(0, 1) * z1 + R(0, 2) * z2;
-  const double q1 = R(1, 0) * z0 + R(1, 1) * z1 + R(1, 2) * z2;
-  const double q2 = R(2, 0) * z0 + R(2, 1) * z1 + R(2, 2) * z2;
+  double q0, q1, q2;
+  rotate_point(R, term.z(0), term.z(1), term.z(2), q0, q1, q2);
   const double Z = q2 + t(2);
   if (depth) *depth = Z;
   if (!(Z > 0.0)) return false;
-  const double iz = 1.0 / Z;
-  const double m0 = (q0 + t(0)) * iz, m1 = (q1 + t(1)) * iz;
-  const double fx = cam.fx(), fy = cam.fy(), sk = cam.skew();
-  const double r0 = fx * m0 + sk * m1 + cam.cx() - x(0), r1 = fy * m1 + cam.cy() - x(1);
-  const double W00 = term.W(0, 0), W11 = term.W(1, 1), W01 = 0.5 * (term.W(0, 1) + term.W(1, 0));
-  const double w0 = W00 * r0 + W01 * r1, w1 = W01 * r0 + W11 * r1;
-  const double s = r0 * w0 + r1 * w1;
-  sums.cost += term.loss(s);
   double h[12];
-  term_derivatives<kMode>(q0, q1, q2, iz, m0, m1, w0, w1, W00, W01, W11, fx, fy, sk, term.loss.d1(s), term.loss.d2(s),
-                          sums, h);
+  pinhole_term<kMode>(q0, q1, q2, Z, t, x(0), x(1), term.W(0, 0), 0.5 * (term.W(0, 1) + term.W(1, 0)), term.W(1, 1),
+                      cam.fx(), cam.fy(), cam.skew(), cam.cx(), cam.cy(),
+                      [&](double v, double& rho, double& d1, double& d2) { loss_values(term.loss, v, rho, d1, d2); },
+                      sums, h);
   if (hyx)
     for (int e = 0; e < 12; ++e) hyx[e] = h[e];
   return true;
 }
 
+/// The first lane of Z not in front of the camera (depth in `bad_depth`), or -1.
+inline int first_behind(const Eigen::Array4d& Z, double& bad_depth) {
+  for (int l = 0; l < 4; ++l)
+    if (!(Z(l) > 0.0)) {
+      bad_depth = Z(l);
+      return l;
+    }
+  return -1;
+}
+
+inline void store_hyx4(const Eigen::Array4d h[12], double* hyx) {
+  if (hyx)
+    for (int l = 0; l < 4; ++l)
+      for (int e = 0; e < 12; ++e) hyx[12 * l + e] = h[e](l);
+}
+
 /// add_reprojection_term on four terms at once, in Eigen packets (Array4d: two SSE2 packets, one
-/// AVX packet): the same term_derivatives, so each lane's contribution equals the scalar kernel's
-/// to the last bit (unless the compiler contracts products into FMAs differently in the two, e.g.
-/// with -march=x86-64-v3: then to rounding); only the order of the final sums differs. Returns -1,
-/// or the first lane whose point is not in front of the camera (its depth in `bad_depth`; nothing
-/// is added then).
+/// AVX packet), their fields gathered lane by lane: the same pinhole_term, so each lane's
+/// contribution equals the scalar kernel's to the last bit (unless the compiler contracts products
+/// into FMAs differently in the two, e.g. with -march=x86-64-v3: then to rounding); only the order
+/// of the final sums differs. Returns -1, or the first lane whose point is not in front of the
+/// camera (its depth in `bad_depth`; nothing is added then).
 template <HessianKind kMode, class Loss>
 inline int add_reprojection_terms4(const PinholeReprojectionTerm<Loss>* T, const Eigen::Vector2d* x,
                                    const Eigen::Matrix3d& R, const Eigen::Vector3d& t, LaneSums& S, double* hyx,
                                    double& bad_depth) {
   using A4 = Eigen::Array4d;
   const auto lanes = [&](auto&& f) { return A4(f(0), f(1), f(2), f(3)); };
-  const A4 z0 = lanes([&](int l) { return T[l].z(0); }), z1 = lanes([&](int l) { return T[l].z(1); }),
-           z2 = lanes([&](int l) { return T[l].z(2); });
-  const A4 q0 = R(0, 0) * z0 + R(0, 1) * z1 + R(0, 2) * z2;
-  const A4 q1 = R(1, 0) * z0 + R(1, 1) * z1 + R(1, 2) * z2;
-  const A4 q2 = R(2, 0) * z0 + R(2, 1) * z1 + R(2, 2) * z2;
+  A4 q0, q1, q2;
+  rotate_point(R, lanes([&](int l) { return T[l].z(0); }), lanes([&](int l) { return T[l].z(1); }),
+               lanes([&](int l) { return T[l].z(2); }), q0, q1, q2);
   const A4 Z = q2 + t(2);
-  for (int l = 0; l < 4; ++l)
-    if (!(Z(l) > 0.0)) {
-      bad_depth = Z(l);
-      return l;
-    }
-  const A4 fx = lanes([&](int l) { return T[l].camera.fx(); }), fy = lanes([&](int l) { return T[l].camera.fy(); });
-  const A4 sk = lanes([&](int l) { return T[l].camera.skew(); });
-  const A4 cx = lanes([&](int l) { return T[l].camera.cx(); }), cy = lanes([&](int l) { return T[l].camera.cy(); });
-  const A4 x0 = lanes([&](int l) { return x[l](0); }), x1 = lanes([&](int l) { return x[l](1); });
-  const A4 W00 = lanes([&](int l) { return T[l].W(0, 0); }), W11 = lanes([&](int l) { return T[l].W(1, 1); });
-  const A4 W01 = lanes([&](int l) { return 0.5 * (T[l].W(0, 1) + T[l].W(1, 0)); });
-  const A4 iz = Z.inverse();
-  const A4 m0 = (q0 + t(0)) * iz, m1 = (q1 + t(1)) * iz;
-  const A4 r0 = fx * m0 + sk * m1 + cx - x0, r1 = fy * m1 + cy - x1;
-  const A4 w0 = W00 * r0 + W01 * r1, w1 = W01 * r0 + W11 * r1;
-  const A4 s = r0 * w0 + r1 * w1;
-  A4 rho1, rho2;
-  for (int l = 0; l < 4; ++l) {  // the loss is the user's scalar functor
-    rho1(l) = T[l].loss.d1(s(l));
-    rho2(l) = T[l].loss.d2(s(l));
-    S.cost(l) += T[l].loss(s(l));
-  }
+  const int bad = first_behind(Z, bad_depth);
+  if (bad >= 0) return bad;
   A4 h[12];
-  term_derivatives<kMode>(q0, q1, q2, iz, m0, m1, w0, w1, W00, W01, W11, fx, fy, sk, rho1, rho2, S, h);
-  if (hyx)
-    for (int l = 0; l < 4; ++l)
-      for (int e = 0; e < 12; ++e) hyx[12 * l + e] = h[e](l);
+  // A view's terms may each have their own loss (and camera): the loss is called lane by lane.
+  const auto loss_at = [&](const A4& v, A4& rho, A4& d1, A4& d2) {
+    for (int l = 0; l < 4; ++l) loss_values(T[l].loss, v(l), rho(l), d1(l), d2(l));
+  };
+  pinhole_term<kMode>(q0, q1, q2, Z, t, lanes([&](int l) { return x[l](0); }), lanes([&](int l) { return x[l](1); }),
+                      lanes([&](int l) { return T[l].W(0, 0); }),
+                      lanes([&](int l) { return 0.5 * (T[l].W(0, 1) + T[l].W(1, 0)); }),
+                      lanes([&](int l) { return T[l].W(1, 1); }), lanes([&](int l) { return T[l].camera.fx(); }),
+                      lanes([&](int l) { return T[l].camera.fy(); }), lanes([&](int l) { return T[l].camera.skew(); }),
+                      lanes([&](int l) { return T[l].camera.cx(); }), lanes([&](int l) { return T[l].camera.cy(); }),
+                      loss_at, S, h);
+  store_hyx4(h, hyx);
   return -1;
 }
 
-/// All terms at (R, t) with the Hessian kind fixed at compile time: four at a time in packets,
-/// the remainder (n mod 4) by the scalar kernel.
-template <HessianKind kMode, class Loss>
-bool linearize_pinhole_terms(const PinholeReprojectionTerm<Loss>* terms, const Eigen::Vector2d* keypoints, std::size_t n,
-                             const Pose<double>& pose, Linearization& out) {
+/// One linearization over terms the caller loads: `packet(i, lanes, hyx, depth)` adds terms
+/// i..i+3 (returns -1, or the first lane behind the camera), `single(i, sums, hyx, depth)` adds term
+/// i (returns false if it is behind). Four at a time in packets, the remainder (n mod 4) by the
+/// scalar kernel; lane sums reduced once.
+template <HessianKind kMode, class Packet, class Single>
+bool linearize_in_packets(std::size_t n, Linearization& out, const Packet& packet, const Single& single) {
   out.prepare(n, kMode);
   ChartSums sums;
   double* hyx = out.with_H_yx ? out.H_yx.data() : nullptr;
@@ -303,21 +353,110 @@ bool linearize_pinhole_terms(const PinholeReprojectionTerm<Loss>* terms, const E
     LaneSums lanes;
     for (std::size_t i = 0; i < packed; i += 4) {
       double depth = 0.0;
-      const int bad = add_reprojection_terms4<kMode>(terms + i, keypoints + i, pose.R, pose.t, lanes,
-                                                     hyx ? hyx + 12 * i : nullptr, depth);
+      const int bad = packet(i, lanes, hyx ? hyx + 12 * i : nullptr, depth);
       if (bad >= 0) return out.fail_behind_camera(i + static_cast<std::size_t>(bad), depth);
     }
     lanes.reduce_into(sums);
   }
   for (std::size_t i = packed; i < n; ++i) {
     double depth = 0.0;
-    if (!add_reprojection_term<kMode>(terms[i], pose.R, pose.t, keypoints[i], sums, hyx ? hyx + 12 * i : nullptr, &depth))
-      return out.fail_behind_camera(i, depth);
+    if (!single(i, sums, hyx ? hyx + 12 * i : nullptr, depth)) return out.fail_behind_camera(i, depth);
   }
   out.cost = sums.cost;
   out.gradient_scale = sums.scale;
   sums.store(out.gradient, out.H_yy);
   return out.finish();
+}
+
+/// All terms of a view at (R, t) with the Hessian kind fixed at compile time.
+template <HessianKind kMode, class Loss>
+CONFORMAL_POSE_FLATTEN bool linearize_pinhole_terms(const PinholeReprojectionTerm<Loss>* terms, const Eigen::Vector2d* keypoints, std::size_t n,
+                             const Pose<double>& pose, Linearization& out) {
+  return linearize_in_packets<kMode>(
+      n, out,
+      [&](std::size_t i, LaneSums& lanes, double* hyx, double& depth) {
+        return add_reprojection_terms4<kMode>(terms + i, keypoints + i, pose.R, pose.t, lanes, hyx, depth);
+      },
+      [&](std::size_t i, ChartSums& sums, double* hyx, double& depth) {
+        return add_reprojection_term<kMode>(terms[i], pose.R, pose.t, keypoints[i], sums, hyx, &depth);
+      });
+}
+
+/// The terms of one camera and one loss in blocks of four, structure of arrays within a block
+/// (field f of term i at data[32 (i / 4) + 4 f + i % 4]): the packet kernel loads each field of
+/// four terms with one aligned-size load instead of gathering it from four terms.
+struct PinholeTermBlocks {
+  enum Field { Z0, Z1, Z2, X0, X1, W00, W01, W11, kFields };
+  std::vector<double> data;
+  std::size_t n = 0;
+
+  void resize(std::size_t count) {
+    n = count;
+    data.assign(4 * kFields * ((count + 3) / 4), 0.0);
+  }
+  double& at(std::size_t i, Field f) { return data[4 * kFields * (i / 4) + 4 * f + i % 4]; }
+  double at(std::size_t i, Field f) const { return data[4 * kFields * (i / 4) + 4 * f + i % 4]; }
+  /// Fields f of terms i..i+3 (i a multiple of 4).
+  Eigen::Map<const Eigen::Array4d> lanes(std::size_t i, Field f) const {
+    return Eigen::Map<const Eigen::Array4d>(data.data() + 4 * kFields * (i / 4) + 4 * f);
+  }
+  void set_point(std::size_t i, const Eigen::Vector3d& z) {
+    at(i, Z0) = z(0);
+    at(i, Z1) = z(1);
+    at(i, Z2) = z(2);
+  }
+  /// Keypoint x and weight W (stored symmetrised, as the kernel uses it).
+  void set_observation(std::size_t i, const Eigen::Vector2d& x, const Eigen::Matrix2d& W) {
+    at(i, X0) = x(0);
+    at(i, X1) = x(1);
+    at(i, W00) = W(0, 0);
+    at(i, W01) = 0.5 * (W(0, 1) + W(1, 0));
+    at(i, W11) = W(1, 1);
+  }
+};
+
+/// All terms of `blocks` at (R, t) on one camera and one loss (its evaluate4 when it has one).
+template <HessianKind kMode, class Loss>
+CONFORMAL_POSE_FLATTEN bool linearize_pinhole_blocks(const PinholeTermBlocks& blocks, const PinholeCamera<double>& cam, const Loss& loss,
+                              const Pose<double>& pose, Linearization& out) {
+  using A4 = Eigen::Array4d;
+  using F = PinholeTermBlocks;
+  const Eigen::Matrix3d& R = pose.R;
+  const Eigen::Vector3d& t = pose.t;
+  const A4 fx = A4::Constant(cam.fx()), fy = A4::Constant(cam.fy()), sk = A4::Constant(cam.skew());
+  const A4 cx = A4::Constant(cam.cx()), cy = A4::Constant(cam.cy());
+  return linearize_in_packets<kMode>(
+      blocks.n, out,
+      [&](std::size_t i, LaneSums& lanes, double* hyx, double& depth) {
+        A4 q0, q1, q2;
+        rotate_point(R, A4(blocks.lanes(i, F::Z0)), A4(blocks.lanes(i, F::Z1)), A4(blocks.lanes(i, F::Z2)), q0, q1, q2);
+        const A4 Z = q2 + t(2);
+        const int bad = first_behind(Z, depth);
+        if (bad >= 0) return bad;
+        A4 h[12];
+        pinhole_term<kMode>(q0, q1, q2, Z, t, A4(blocks.lanes(i, F::X0)), A4(blocks.lanes(i, F::X1)),
+                            A4(blocks.lanes(i, F::W00)), A4(blocks.lanes(i, F::W01)), A4(blocks.lanes(i, F::W11)), fx,
+                            fy, sk, cx, cy,
+                            [&](const A4& v, A4& rho, A4& d1, A4& d2) { loss_values(loss, v, rho, d1, d2); }, lanes,
+                            h);
+        store_hyx4(h, hyx);
+        return -1;
+      },
+      [&](std::size_t i, ChartSums& sums, double* hyx, double& depth) {
+        double q0, q1, q2;
+        rotate_point(R, blocks.at(i, F::Z0), blocks.at(i, F::Z1), blocks.at(i, F::Z2), q0, q1, q2);
+        const double Z = q2 + t(2);
+        depth = Z;
+        if (!(Z > 0.0)) return false;
+        double h[12];
+        pinhole_term<kMode>(q0, q1, q2, Z, t, blocks.at(i, F::X0), blocks.at(i, F::X1), blocks.at(i, F::W00),
+                            blocks.at(i, F::W01), blocks.at(i, F::W11), cam.fx(), cam.fy(), cam.skew(), cam.cx(),
+                            cam.cy(), [&](double v, double& rho, double& d1, double& d2) { loss_values(loss, v, rho, d1, d2); },
+                            sums, h);
+        if (hyx)
+          for (int e = 0; e < 12; ++e) hyx[e] = h[e];
+        return true;
+      });
 }
 
 }  // namespace detail
@@ -354,12 +493,15 @@ class PinholeObjective {
 
   PinholeObjective(const PinholeCamera<double>& camera, const std::vector<Eigen::Vector3d>& object_points,
                    const Loss& loss = Loss{})
-      : camera_(camera), terms_(object_points.size()), keypoints_(object_points.size(), Eigen::Vector2d::Zero()) {
+      : camera_(camera), loss_(loss), terms_(object_points.size()), keypoints_(object_points.size(), Eigen::Vector2d::Zero()) {
+    blocks_.resize(object_points.size());
     for (std::size_t n = 0; n < object_points.size(); ++n) {
       if (!all_finite(object_points[n])) detail::throw_invalid("object point " + detail::to_string(n) + " is not finite");
       terms_[n].z = object_points[n];
       terms_[n].camera = camera;
       terms_[n].loss = loss;
+      blocks_.set_point(n, object_points[n]);
+      blocks_.set_observation(n, keypoints_[n], terms_[n].W);
     }
   }
 
@@ -368,8 +510,21 @@ class PinholeObjective {
   void observe(std::size_t n, const Eigen::Vector2d& x, const Eigen::Matrix2d& W) {
     keypoints_.at(n) = x;
     terms_[n].W = W;
+    blocks_.set_observation(n, x, W);
   }
-  bool linearize(const Pose<double>& pose, HessianKind kind, Linearization& out) const { return view().linearize(pose, kind, out); }
+  /// The same numbers as view().linearize (to the bit), from the blocked copy of the terms: one
+  /// camera and one loss for all, fields loaded four at a time, the loss's evaluate4 when it has one.
+  bool linearize(const Pose<double>& pose, HessianKind kind, Linearization& out) const {
+    switch (kind) {
+      case HessianKind::Exact:
+        return detail::linearize_pinhole_blocks<HessianKind::Exact>(blocks_, camera_, loss_, pose, out);
+      case HessianKind::GaussNewton:
+        return detail::linearize_pinhole_blocks<HessianKind::GaussNewton>(blocks_, camera_, loss_, pose, out);
+      case HessianKind::RobustGaussNewton:
+        return detail::linearize_pinhole_blocks<HessianKind::RobustGaussNewton>(blocks_, camera_, loss_, pose, out);
+    }
+    return false;
+  }
 
   PinholeTermsView<Loss> view() const { return {terms_.data(), keypoints_.data(), terms_.size()}; }
   const PinholeCamera<double>& camera() const { return camera_; }
@@ -378,8 +533,10 @@ class PinholeObjective {
 
  private:
   PinholeCamera<double> camera_;
-  std::vector<Term> terms_;
+  Loss loss_;
+  std::vector<Term> terms_;  ///< what view() and terms() show
   std::vector<Eigen::Vector2d> keypoints_;
+  detail::PinholeTermBlocks blocks_;  ///< the same terms, blocked for linearize()
 };
 
 }  // namespace conformal_pose

@@ -217,7 +217,8 @@ struct PoseBatchWorker {
   explicit PoseBatchWorker(const Estimator& e) : estimator(e) {
     predictions.resize(e.size());
     regions.resize(e.size());
-    solution.ift.J_pose_keypoints.resize(6, static_cast<Eigen::Index>(2 * e.size()));
+    solution.ift.J_pose_keypoints.resize(6, e.options().ift.jacobian ? static_cast<Eigen::Index>(2 * e.size()) : 0);
+    solution.ift.H_yx.resize(6, static_cast<Eigen::Index>(2 * e.size()));
     solution.reset();
   }
 };
@@ -279,14 +280,21 @@ void write_item(const PoseBatchOutput& o, std::size_t i, std::size_t N, const Po
   if (o.t) write_matrix<3, 1>(o.t + 3 * i, p.t);
   if (o.euler_zyx_deg) write_matrix<3, 1>(o.euler_zyx_deg + 3 * i, Eigen::Vector3d(matrix_to_euler_zyx(p.R)));
   if (o.gradient_norm) o.gradient_norm[i] = s.refine.gradient_norm;
+  // J as the solve formed it, or (IftOptions::jacobian = false) -H_inv H_yx here.
+  const auto tangent_J = [&](auto&& dst, const Matrix6d& left) {
+    if (s.ift.jacobian_formed)
+      dst.noalias() = left * s.J_pose_keypoints();
+    else
+      dst.noalias() = (-left * s.ift.H_inv) * s.ift.H_yx;
+  };
   if (o.jacobian) {
     // The same product as to_parameterization (the CLI's "jacobian"), into the caller's row-major rows.
     Eigen::Map<Eigen::Matrix<double, 6, Eigen::Dynamic, Eigen::RowMajor>> J(o.jacobian + 12 * N * i, 6, cols);
-    J.noalias() = J_pose_param_tangent<Param>(p.R) * s.J_pose_keypoints();
+    tangent_J(J, J_pose_param_tangent<Param>(p.R));
   }
   if (o.J_tangent) {
     Eigen::Map<Eigen::Matrix<double, 6, Eigen::Dynamic, Eigen::RowMajor>> J(o.J_tangent + 12 * N * i, 6, cols);
-    J = s.J_pose_keypoints();
+    tangent_J(J, Matrix6d::Identity());
   }
   if (o.H_yy) write_matrix<6, 6>(o.H_yy + 36 * i, s.H_yy());
   if (o.pose_covariance) write_matrix<6, 6>(o.pose_covariance + 36 * i, region.covariance);
@@ -418,7 +426,7 @@ bool finish_item(const PoseBatchOutput& out, std::size_t i, std::size_t N, const
     write_item<Param>(out, i, N, s, none, to_batch_status(s.status), s.message);
     return false;
   }
-  const PoseRegion<Param> region = make_pose_region<Param>(s.pose(), s.J_pose_keypoints(), regions, region_options);
+  const PoseRegion<Param> region = make_pose_region<Param>(s.pose(), s.ift, regions, region_options);
   if (!region.formed()) {
     write_item<Param>(out, i, N, s, region, BatchItemStatus::RegionFailed, "region: " + region.message);
     return false;

@@ -78,7 +78,8 @@ struct CorrespondenceWorker {
   KeypointRegions<double> regions;
   PoseSolution solution;
   CorrespondenceWorker(const Loss& l, const EstimatorOptions& o, std::size_t N) : loss(l), options(o), points(N), regions(N) {
-    solution.ift.J_pose_keypoints.resize(6, static_cast<Eigen::Index>(2 * N));
+    solution.ift.J_pose_keypoints.resize(6, o.ift.jacobian ? static_cast<Eigen::Index>(2 * N) : 0);
+    solution.ift.H_yx.resize(6, static_cast<Eigen::Index>(2 * N));
     solution.reset();
   }
 };

@@ -48,7 +48,8 @@ class DeterministicPoseRegion {
       : options_(std::move(options)),
         estimator_(PinholeObjective<Loss>(camera, object_points, options_.loss), EpnpInitializer(camera, object_points),
                    EstimatorOptions{options_.refine, options_.ift, options_.hessian}) {
-    result_.ift.J_pose_keypoints.resize(6, static_cast<Eigen::Index>(2 * object_points.size()));
+    result_.ift.J_pose_keypoints.resize(6, options_.ift.jacobian ? static_cast<Eigen::Index>(2 * object_points.size()) : 0);
+    result_.ift.H_yx.resize(6, static_cast<Eigen::Index>(2 * object_points.size()));
     reset_region();
   }
 
@@ -98,7 +99,7 @@ class DeterministicPoseRegion {
     reset_region();
     estimator_.solve_into(r, initial);
     if (!r.ok()) return r;
-    r.region = make_pose_region<Param>(r.refine.pose, r.ift.J_pose_keypoints, regions, options_.region);
+    r.region = make_pose_region<Param>(r.refine.pose, r.ift, regions, options_.region);
     if (!r.region.formed()) {
       r.status = PipelineStatus::RegionFailed;
       r.message = "region: " + r.region.message;

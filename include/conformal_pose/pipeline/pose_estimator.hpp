@@ -84,19 +84,25 @@ struct PoseSolution {
   bool ok() const { return status == PipelineStatus::Success; }
   /// The refined pose of THIS call: converged only when refine.ok(); identity when it did not run.
   const Pose<double>& pose() const { return refine.pose; }
-  /// dy*/dx (6 x 2N, rows tangent delta [rad] then t [m]); NaN unless ift.ok().
+  /// dy*/dx (6 x 2N, rows tangent delta [rad] then t [m]); NaN unless ift.ok(). With
+  /// IftOptions::jacobian = false it has 0 columns (a copy's ift.form_jacobian() makes it).
   const Matrix6Xd& J_pose_keypoints() const { return ift.J_pose_keypoints; }
   const Matrix6d& H_yy() const { return ift.H_yy; }
 
-  /// Back to "nothing ran" (keeps the storage of J).
+  /// Back to "nothing ran" (keeps the storage of J and H_yx, filled with NaN).
   void reset() {
+    reset_keeping_arrays();
+    ift.invalidate_arrays();
+  }
+  /// reset() without the NaN fill of the two 6 x 2N arrays (see IftResult::reset_keeping_arrays).
+  void reset_keeping_arrays() {
     status = PipelineStatus::InitializationFailed;
     message = "not run";
     init_status = PnpStatus::NotRun;
     init_message = "not run";
     initial_pose = Pose<double>{};
     refine.reset();
-    ift.reset();
+    ift.reset_keeping_arrays();
   }
 };
 
@@ -114,8 +120,8 @@ class PoseEstimator {
     const std::size_t n = objective_.size();
     keypoints_.assign(n, Eigen::Vector2d::Zero());
     weights_.assign(n, 1.0);
-    workspace_.last.with_H_yx = true;
-    solution_.ift.J_pose_keypoints.resize(6, static_cast<Eigen::Index>(2 * n));
+    solution_.ift.J_pose_keypoints.resize(6, options_.ift.jacobian ? static_cast<Eigen::Index>(2 * n) : 0);
+    solution_.ift.H_yx.resize(6, static_cast<Eigen::Index>(2 * n));
     solution_.reset();
   }
 
@@ -167,9 +173,36 @@ class PoseEstimator {
     return solution_;
   }
 
-  /// The pipeline into caller-owned storage (reset first; allocation-free once its J has 2N columns).
+  /// The pipeline into caller-owned storage (reset first; allocation-free once its J and H_yx have
+  /// 2N columns). J and H_yx are written by a successful IFT and filled with NaN on every other
+  /// outcome (not filled first and then overwritten: two O(N) passes saved).
   void solve_into(Solution& s, const Pose<double>* initial = nullptr) {
-    s.reset();
+    s.reset_keeping_arrays();
+    try {
+      run_stages(s, initial);
+    } catch (...) {  // bad input: no stale J either
+      s.ift.invalidate_arrays();
+      throw;
+    }
+    if (!s.ift.ok()) s.ift.invalidate_arrays();
+  }
+
+  /// The pose region of the last solution in chart Param under `options` (rule, scales). A failed
+  /// solution gives a region with status NotRun.
+  template <class Param>
+  PoseRegion<Param> region(const KeypointRegions<double>& regions, const PoseRegionOptions& options = {}) const {
+    return make_pose_region<Param>(solution_, regions, options);
+  }
+
+  const Solution& solution() const { return solution_; }
+  Objective& objective() { return objective_; }
+  const Objective& objective() const { return objective_; }
+  Initializer& initializer() { return initializer_; }
+  const Options& options() const { return options_; }
+  Options& options() { return options_; }
+
+ private:
+  void run_stages(Solution& s, const Pose<double>* initial) {
     if (initial) {
       if (!is_rotation(initial->R) || !all_finite(initial->t))
         detail::throw_invalid("initial pose: R is not a rotation or t is not finite; max |R^T R - I|",
@@ -188,6 +221,7 @@ class PoseEstimator {
         return;
       }
     }
+    workspace_.last.with_H_yx = true;
     s.refine = refine_pose(objective_, s.initial_pose, options_.refine, workspace_);
     if (!s.refine.ok()) {
       s.status = PipelineStatus::RefinementFailed;
@@ -210,21 +244,6 @@ class PoseEstimator {
     s.message.clear();
   }
 
-  /// The pose region of the last solution in chart Param under `options` (rule, scales). A failed
-  /// solution gives a region with status NotRun.
-  template <class Param>
-  PoseRegion<Param> region(const KeypointRegions<double>& regions, const PoseRegionOptions& options = {}) const {
-    return make_pose_region<Param>(solution_, regions, options);
-  }
-
-  const Solution& solution() const { return solution_; }
-  Objective& objective() { return objective_; }
-  const Objective& objective() const { return objective_; }
-  Initializer& initializer() { return initializer_; }
-  const Options& options() const { return options_; }
-  Options& options() { return options_; }
-
- private:
   void check_count(std::size_t got, const char* what) const {
     if (got != objective_.size())
       detail::throw_invalid(std::string(what) + ": count does not match the objective's " +
@@ -254,7 +273,7 @@ PoseRegion<Param> make_pose_region(const PoseSolution& solution, const KeypointR
     r.rotation.scale = r.translation.scale = std::numeric_limits<double>::infinity();
     return r;
   }
-  return make_pose_region<Param>(solution.pose(), solution.J_pose_keypoints(), regions, options);
+  return make_pose_region<Param>(solution.pose(), solution.ift, regions, options);
 }
 
 }  // namespace conformal_pose

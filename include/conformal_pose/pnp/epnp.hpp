@@ -45,6 +45,7 @@
 
 #include "conformal_pose/camera/pinhole.hpp"
 #include "conformal_pose/core/common.hpp"
+#include "conformal_pose/core/spd_solve.hpp"
 #include "conformal_pose/core/pose.hpp"
 #include "conformal_pose/pnp/p3p.hpp"
 #include "conformal_pose/pnp/pnp_status.hpp"
@@ -155,40 +156,6 @@ void symmetric_eigen_jacobi(const Eigen::Matrix<Scalar, D, D>& A_in, Eigen::Matr
   }
 }
 
-/// LDL^T solve of a small SPD system without pivoting or square roots (latency, not flops,
-/// is the cost at D = 4); false if a pivot is not positive, then x is untouched.
-template <class Scalar, int D>
-bool solve_spd(const Eigen::Matrix<Scalar, D, D>& A, const Eigen::Matrix<Scalar, D, 1>& b, Eigen::Matrix<Scalar, D, 1>& x) {
-  Scalar L[D][D], dg[D], d_inv[D];
-  for (int j = 0; j < D; ++j) {
-    Scalar LD[D];  // L(j, k) D(k)
-    Scalar d = A(j, j);
-    for (int k = 0; k < j; ++k) {
-      LD[k] = L[j][k] * dg[k];
-      d -= LD[k] * L[j][k];
-    }
-    if (!(d > Scalar(0))) return false;
-    dg[j] = d;
-    d_inv[j] = Scalar(1) / d;
-    for (int i = j + 1; i < D; ++i) {
-      Scalar e = A(i, j);
-      for (int k = 0; k < j; ++k) e -= L[i][k] * LD[k];
-      L[i][j] = e * d_inv[j];
-    }
-  }
-  Scalar y[D];
-  for (int i = 0; i < D; ++i) {
-    Scalar e = b(i);
-    for (int k = 0; k < i; ++k) e -= L[i][k] * y[k];
-    y[i] = e;
-  }
-  for (int i = D - 1; i >= 0; --i) {
-    Scalar e = y[i] * d_inv[i];
-    for (int k = i + 1; k < D; ++k) e -= L[k][i] * x(k);
-    x(i) = e;
-  }
-  return true;
-}
 
 /// The rotation R maximising tr(R^T H), H = sum a_i b_i^T, i.e. the best rigid fit R b_i ~ a_i
 /// with det R = +1 (Kabsch with reflection correction). Horn's (1987) quaternion form:

@@ -44,10 +44,10 @@
 #include <utility>
 #include <vector>
 
-#include <Eigen/Cholesky>
 #include <Eigen/Core>
 
 #include "conformal_pose/core/common.hpp"
+#include "conformal_pose/core/spd_solve.hpp"
 #include "conformal_pose/core/pose.hpp"
 #include "conformal_pose/core/types.hpp"
 #include "conformal_pose/objective/linearization.hpp"
@@ -93,8 +93,10 @@ struct RefineResult {
 
 /// The refiner's two linearizations. After refine_pose(objective, initial, options, workspace),
 /// `last` is the linearization at the returned pose (its kind says whether H_yy is exact); set
-/// `last.with_H_yx` before the call to have it hold H_yx too (what the IFT needs). Kept across calls,
-/// a workspace makes repeated refinements allocation-free.
+/// `last.with_H_yx` before each call to have its exact linearizations hold H_yx too (what the IFT
+/// needs; the IRLS ones never do: they are not derivatives, and skipping the stores is cheaper).
+/// Afterwards last.with_H_yx says whether `last` holds it. Kept across calls, a workspace makes
+/// repeated refinements allocation-free.
 struct RefineWorkspace {
   Linearization last, scratch;
 };
@@ -130,12 +132,17 @@ RefineResult<double> levenberg_marquardt(const Objective& model, const Pose<doub
   RefineResult<double> res;
   res.pose = initial;
   res.message.clear();
-  probe.with_H_yx = cur.with_H_yx;
+  // H_yx only in exact linearizations: the one at the returned pose is what the IFT uses.
+  const bool want_H_yx = cur.with_H_yx;
+  const auto linearize = [&](const Pose<double>& pose, bool exact, Linearization& lin) {
+    lin.with_H_yx = want_H_yx && (exact || !kHasGaussNewton);
+    return model.linearize(pose, lm_kind(exact), lin);
+  };
   // Gauss-Newton (IRLS) model while far from the minimum, where it is robust; damped exact
   // Newton once the cost has settled (relative decrease below kSwitchToNewton), because the
   // tight gradient test needs its quadratic convergence when the residuals are not zero.
   bool use_exact = !kHasGaussNewton;
-  if (!model.linearize(initial, lm_kind(use_exact), cur)) {
+  if (!linearize(initial, use_exact, cur)) {
     if (cur.status == LinearizationStatus::PointBehindCamera) {
       res.status = PnpStatus::PointBehindCamera;
       res.message = "point " + to_string(cur.bad_index) + " is behind the camera at the initial pose (depth " +
@@ -179,26 +186,29 @@ RefineResult<double> levenberg_marquardt(const Objective& model, const Pose<doub
       exact_damping_started = true;
     }
     Damping* damping = cur.exact() ? &exact_damping : &irls_damping;
-    Eigen::LLT<Matrix6d> llt(damped(cur.H_yy, damping->lambda));
-    if (llt.info() != Eigen::Success && cur.exact() && kHasGaussNewton) {
+    // (H + lambda D) step = g by an LDL^T in fixed loops (core/spd_solve.hpp); dy = -step.
+    Vector6d step;
+    const auto solve = [&] { return solve_spd<double, 6>(damped(cur.H_yy, damping->lambda), cur.gradient, step); };
+    bool pd = solve();
+    if (!pd && cur.exact() && kHasGaussNewton) {
       // The damped exact Hessian is indefinite (negative curvature far from the minimum): raise
-      // its damping until it is positive definite (a 6x6 Cholesky per try, no linearization) ...
-      for (int k = 0; k < kMaxDampingRaises && llt.info() != Eigen::Success; ++k) {
+      // its damping until it is positive definite (a 6x6 factorization per try, no linearization) ...
+      for (int k = 0; k < kMaxDampingRaises && !pd; ++k) {
         damping->fail();
-        llt.compute(damped(cur.H_yy, damping->lambda));
+        pd = solve();
       }
-      if (llt.info() != Eigen::Success) {
+      if (!pd) {
         // ... or, should that not happen, fall back to the PSD model at this point.
-        model.linearize(res.pose, lm_kind(false), cur);
+        linearize(res.pose, false, cur);
         damping = &irls_damping;
-        llt.compute(damped(cur.H_yy, damping->lambda));
+        pd = solve();
       }
     }
-    if (llt.info() != Eigen::Success) {
+    if (!pd) {
       damping->fail();
       continue;
     }
-    const Vector6d dy = -llt.solve(cur.gradient);
+    const Vector6d dy = -step;
     if (!all_finite(dy)) break;
     if (dy.norm() <= opt.step_tolerance * (1.0 + res.pose.t.norm())) {
       stalled = true;
@@ -209,7 +219,7 @@ RefineResult<double> levenberg_marquardt(const Objective& model, const Pose<doub
     // a good start), with the Hessian kind the predicted decrease says the next step will use.
     const double predicted = -(cur.gradient.dot(dy) + 0.5 * dy.dot(cur.H_yy * dy));
     const bool guess_exact = use_exact || !(predicted > kSwitchToNewton * cur.cost);
-    const bool valid = model.linearize(candidate, lm_kind(guess_exact), probe);
+    const bool valid = linearize(candidate, guess_exact, probe);
     bool accept = valid && probe.cost < cur.cost;
     if (valid && !accept && probe.cost <= cur.cost + kCostRounding * std::abs(cur.cost)) {
       // Near the minimum the predicted decrease falls below the rounding of the cost (about
@@ -225,13 +235,13 @@ RefineResult<double> levenberg_marquardt(const Objective& model, const Pose<doub
       const bool next_exact = use_exact || !(cur.cost - probe.cost > kSwitchToNewton * cur.cost);
       res.pose = candidate;
       std::swap(cur, probe);  // swaps the H_yx storage along with the evaluation (no allocation)
-      if (next_exact != cur.exact() && kHasGaussNewton) model.linearize(res.pose, lm_kind(next_exact), cur);
+      if (next_exact != cur.exact() && kHasGaussNewton) linearize(res.pose, next_exact, cur);
       use_exact = next_exact;
     } else {
       damping->fail();
       if (kHasGaussNewton && use_exact) {
         use_exact = false;
-        model.linearize(res.pose, lm_kind(false), cur);
+        linearize(res.pose, false, cur);
       }
     }
   }

@@ -62,8 +62,18 @@ inline Eigen::Vector3d Ellipsoid3::semi_axes() const {
 
 /// Whether a 3x3 is symmetric positive definite to within a relative eigenvalue floor (finite,
 /// largest eigenvalue positive, smallest above rel_floor times the largest): a usable ellipsoid shape.
+/// Like the eigen-solvers, reads the lower triangle. A Cholesky factor L answers first when it
+/// proves the floor: lambda_min / lambda_max >= 1 / (tr(m) tr(m^-1)), tr(m^-1) = |L^-1|_F^2, so a
+/// product below 1e-2 / rel_floor (a margin far above rounding) settles it; the eigenvalues decide
+/// otherwise.
 inline bool is_positive_definite(const Eigen::Matrix3d& m, double rel_floor = 1e-14) {
   if (!all_finite(m)) return false;
+  const Eigen::LLT<Eigen::Matrix3d> llt(m);
+  if (llt.info() == Eigen::Success) {
+    const Eigen::Matrix3d L_inv = llt.matrixL().solve(Eigen::Matrix3d::Identity());
+    const double bound = m.trace() * L_inv.squaredNorm();
+    if (std::isfinite(bound) && bound * rel_floor < 1e-2) return true;
+  }
   const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(m, Eigen::EigenvaluesOnly);
   const double hi = es.eigenvalues().maxCoeff(), lo = es.eigenvalues().minCoeff();
   return hi > 0.0 && lo > rel_floor * hi;

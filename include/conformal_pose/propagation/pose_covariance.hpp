@@ -8,7 +8,9 @@
 ///   J_param = A J,        Sigma_y = J_param Sigma_x J_param^T = sum_n J_n S_n J_n^T,
 /// where Sigma_x = blockdiag(S_n) holds the calibrated keypoint regions' shapes (q^2 Sigma_n for
 /// Mahalanobis ellipses, r_n^2 I for balls) and J_n is the 6x2 column block of keypoint n.
-/// The sum over n is O(N) and never forms the 2N x 2N Sigma_x.
+/// The sum over n is O(N) and never forms the 2N x 2N Sigma_x. Without J (IftOptions::jacobian =
+/// false), J_n = -H_yy^-1 H_yx,n gives the same matrix as H_yy^-1 (sum_n H_yx,n S_n H_yx,n^T) H_yy^-1:
+/// propagate_covariance computes either inner sum (make_pose_region from an IftResult uses H_yx).
 #pragma once
 
 #include <vector>

@@ -24,7 +24,9 @@
 /// of another chart. Tangent is recommended (no singularity, no wrap of the Euler error).
 #pragma once
 
+#include <algorithm>
 #include <cmath>
+#include <cstddef>
 #include <limits>
 #include <string>
 #include <vector>
@@ -35,6 +37,7 @@
 #include "conformal_pose/calibration/pose_scale_calibration.hpp"
 #include "conformal_pose/core/pose.hpp"
 #include "conformal_pose/core/types.hpp"
+#include "conformal_pose/ift/ift.hpp"
 #include "conformal_pose/keypoints/keypoint_region.hpp"
 #include "conformal_pose/propagation/ellipsoid.hpp"
 #include "conformal_pose/propagation/joint_region.hpp"
@@ -166,10 +169,21 @@ inline Eigen::Matrix3d minkowski_outer(const std::vector<Eigen::Matrix3d>& Q, bo
 
 }  // namespace detail
 
-/// The pose region from the IFT Jacobian in the tangent chart (rows delta [rad], t [m]).
-template <class Param>
-PoseRegion<Param> make_pose_region(const Pose<double>& pose_hat, const Matrix6Xd& J_tangent,
-                                   const KeypointRegions<double>& regions, const PoseRegionOptions& options = {}) {
+namespace detail {
+
+/// Largest eigenvalue of a symmetric 3x3 (closed form: the near-singularity reach needs no more).
+inline double largest_eigenvalue(const Eigen::Matrix3d& m) {
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es;
+  es.computeDirect(m, Eigen::EigenvaluesOnly);
+  return es.eigenvalues()(2);
+}
+
+/// The region from the tangent-chart covariance, computed by `tangent_covariance()` (6x6, rows
+/// delta [rad], t [m]; called only once the regions are known bounded), and the tangent Jacobian
+/// blocks `J_block(n)` (6x2, for the Linearized rule).
+template <class Param, class Covariance, class Block>
+PoseRegion<Param> pose_region(const Pose<double>& pose_hat, const Covariance& tangent_covariance, const Block& J_block,
+                              const KeypointRegions<double>& regions, const PoseRegionOptions& options) {
   PoseRegion<Param> out;
   out.status = PoseRegionStatus::Success;
   out.message.clear();
@@ -180,9 +194,6 @@ PoseRegion<Param> make_pose_region(const Pose<double>& pose_hat, const Matrix6Xd
   out.joint.center << out.rotation.center, pose_hat.t;
   out.singularity_margin_deg = Param::singularity_margin_deg(pose_hat.R);
   out.near_singularity = out.singularity_margin_deg < options.singularity_warning_deg;
-  if (J_tangent.cols() != 2 * static_cast<Eigen::Index>(regions.size()))
-    detail::throw_invalid("Jacobian columns do not match 2 x keypoint regions", J_tangent.cols());
-  if (!detail::all_finite(J_tangent)) detail::throw_invalid("IFT Jacobian is not finite");
 
   bool unbounded = false;
   for (const auto& k : regions) unbounded = unbounded || !k.bounded();
@@ -204,7 +215,7 @@ PoseRegion<Param> make_pose_region(const Pose<double>& pose_hat, const Matrix6Xd
   }
   // Sigma = (A J) Sigma_x (A J)^T = A (J Sigma_x J^T) A^T: the same matrix without a 6 x 2N temporary
   // (no heap allocation on the default path; tests/test_no_allocation.cpp).
-  out.covariance = A * propagate_covariance(J_tangent, regions) * A.transpose();
+  out.covariance = A * tangent_covariance() * A.transpose();
   out.covariance = (0.5 * (out.covariance + out.covariance.transpose())).eval();
   out.rotation.shape = out.covariance.template topLeftCorner<3, 3>();
   out.translation.shape = out.covariance.template bottomRightCorner<3, 3>();
@@ -212,7 +223,7 @@ PoseRegion<Param> make_pose_region(const Pose<double>& pose_hat, const Matrix6Xd
   if (options.rule == RegionRule::Linearized) {
     std::vector<Eigen::Matrix3d> QR(regions.size()), Qt(regions.size());
     for (std::size_t n = 0; n < regions.size(); ++n) {
-      const Eigen::Matrix<double, 6, 2> Jn = A * J_tangent.middleCols<2>(2 * static_cast<Eigen::Index>(n));
+      const Eigen::Matrix<double, 6, 2> Jn = A * J_block(n);
       QR[n] = Jn.topRows<3>() * regions[n].shape() * Jn.topRows<3>().transpose();
       Qt[n] = Jn.bottomRows<3>() * regions[n].shape() * Jn.bottomRows<3>().transpose();
     }
@@ -287,10 +298,44 @@ PoseRegion<Param> make_pose_region(const Pose<double>& pose_hat, const Matrix6Xd
   // than its largest semi-axis sqrt(c lambda_max), so a region that may come within the warning
   // distance is flagged (a wide region at pitch 70 can cross pitch 90, where Euler angles fold).
   if (std::isfinite(out.singularity_margin_deg) && detail::all_finite(out.rotation.shape)) {
-    const double reach = out.rotation.semi_axes()(2);
+    const double reach = std::sqrt(std::max(0.0, largest_eigenvalue(out.rotation.shape)) * out.rotation.scale);
     if (!(out.singularity_margin_deg - reach >= options.singularity_warning_deg)) out.near_singularity = true;
   }
   return out;
+}
+
+}  // namespace detail
+
+/// The pose region from the IFT Jacobian in the tangent chart (rows delta [rad], t [m]).
+template <class Param>
+PoseRegion<Param> make_pose_region(const Pose<double>& pose_hat, const Matrix6Xd& J_tangent,
+                                   const KeypointRegions<double>& regions, const PoseRegionOptions& options = {}) {
+  if (J_tangent.cols() != 2 * static_cast<Eigen::Index>(regions.size()))
+    detail::throw_invalid("Jacobian columns do not match 2 x keypoint regions", J_tangent.cols());
+  if (!detail::all_finite(J_tangent)) detail::throw_invalid("IFT Jacobian is not finite");
+  return detail::pose_region<Param>(
+      pose_hat, [&] { return propagate_covariance(J_tangent, regions); },
+      [&](std::size_t n) { return Eigen::Matrix<double, 6, 2>(J_tangent.middleCols<2>(2 * static_cast<Eigen::Index>(n))); },
+      regions, options);
+}
+
+/// The pose region from an IFT result at pose_hat without its J: Sigma = H_inv (sum_n H_yx,n S_n
+/// H_yx,n^T) H_inv, which equals sum_n J_n S_n J_n^T (J_n = -H_inv H_yx,n) to rounding, at about half
+/// the flops of forming J and propagating it. Works with IftOptions::jacobian = false. Throws
+/// invalid_argument unless ift.ok() and its H_yx has 2 x regions columns.
+template <class Param>
+PoseRegion<Param> make_pose_region(const Pose<double>& pose_hat, const IftResult& ift, const KeypointRegions<double>& regions,
+                                   const PoseRegionOptions& options = {}) {
+  if (!ift.ok()) detail::throw_invalid("make_pose_region: the IFT did not succeed (" + std::string(to_string(ift.status)) + ")");
+  if (ift.H_yx.cols() != 2 * static_cast<Eigen::Index>(regions.size()))
+    detail::throw_invalid("H_yx columns do not match 2 x keypoint regions", ift.H_yx.cols());
+  // H_yx is finite here: the IFT's gradient scale, a sum of its absolute entries, was.
+  return detail::pose_region<Param>(
+      pose_hat, [&] { return Matrix6d(ift.H_inv * propagate_covariance(ift.H_yx, regions) * ift.H_inv); },
+      [&](std::size_t n) {
+        return Eigen::Matrix<double, 6, 2>(-ift.H_inv * ift.H_yx.middleCols<2>(2 * static_cast<Eigen::Index>(n)));
+      },
+      regions, options);
 }
 
 /// The record of one calibration instance (calibration/pose_scale_calibration.hpp); uses the

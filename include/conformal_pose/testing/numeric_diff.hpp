@@ -510,7 +510,9 @@ inline const char* pose_row_name(Eigen::Index i) {
 /// max(1, s)). Points within twice the finest step of a declared kink (Huber: delta^2), or of 0
 /// (the domain's end), are skipped and counted in `skipped`. There every stencil crosses the
 /// kink: the numeric d2 blends both sides and d1 errs at O(h), whichever side's value the code
-/// returns at the kink itself. Throws invalid_argument for a negative or non-finite s or kink.
+/// returns at the kink itself. A loss with the packet form evaluate4 (objective/losses.hpp) must
+/// also give exactly the scalar functions' numbers at every s. Throws invalid_argument for a
+/// negative or non-finite s or kink.
 template <class Loss>
 CheckResult check_loss(const Loss& loss, const std::vector<double>& s_values, const std::vector<double>& kinks = {},
                        const NumericDiffOptions& options = {}) {
@@ -543,7 +545,25 @@ CheckResult check_loss(const Loss& loss, const std::vector<double>& s_values, co
     cmp.compare("d1" + at, d1, first.value, d1_scale, first.rounding, first.spread);
     cmp.compare("d2" + at, d2, second.value, std::max(std::abs(d2), std::abs(second.value)), second.rounding, second.spread);
   }
-  cmp.hint("d1 and d2 must be the first and second derivatives of operator()(s) in s = r^T W r (not in the norm sqrt(s)); declare every kink in `kinks`");
+  if constexpr (has_evaluate4_v<Loss>) {
+    // The packet form must give the scalar functions' numbers to the bit: the pinhole kernel runs
+    // packets and the scalar remainder (N mod 4) side by side.
+    for (std::size_t i = 0; i < s_values.size(); i += 4) {
+      Eigen::Array4d s4, rho, d1, d2;
+      for (int l = 0; l < 4; ++l) s4(l) = s_values[std::min(i + static_cast<std::size_t>(l), s_values.size() - 1)];
+      loss.evaluate4(s4, rho, d1, d2);
+      for (int l = 0; l < 4; ++l) {
+        const double s = s4(l);
+        if (!(rho(l) == static_cast<double>(loss(s)) && d1(l) == static_cast<double>(loss.d1(s)) &&
+              d2(l) == static_cast<double>(loss.d2(s))))
+          cmp.fail("evaluate4 differs from the scalar functions at s=" + detail::fmt(s) + ": rho " + detail::fmt(rho(l)) +
+                   " vs " + detail::fmt(static_cast<double>(loss(s))) + ", d1 " + detail::fmt(d1(l)) + " vs " +
+                   detail::fmt(static_cast<double>(loss.d1(s))) + ", d2 " + detail::fmt(d2(l)) + " vs " +
+                   detail::fmt(static_cast<double>(loss.d2(s))));
+      }
+    }
+  }
+  cmp.hint("d1 and d2 must be the first and second derivatives of operator()(s) in s = r^T W r (not in the norm sqrt(s)); declare every kink in `kinks`; evaluate4, if the loss has it, must equal the scalar functions lane by lane");
   return cmp.result();
 }
 
