@@ -661,7 +661,7 @@ TEST_CASE("refiner: only exact linearizations carry H_yx, and the IFT without J 
   start.R = cp::so3_exp(Eigen::Vector3d(0.05, -0.04, 0.03)) * start.R;
   start.t += Eigen::Vector3d(0.01, -0.01, 0.03);
   cp::RefineWorkspace ws;
-  ws.last.with_H_yx = true;
+  ws.with_H_yx = true;
   const auto fit = cp::refine_pose(counting, start, tight(), ws);
   REQUIRE(fit.ok());
   CHECK(counting.irls_with == 0);
@@ -681,4 +681,15 @@ TEST_CASE("refiner: only exact linearizations carry H_yx, and the IFT without J 
   CHECK(a.H_yx == b.H_yx);
   CHECK(cp_test::max_abs_diff(a.H_inv * a.H_yy, cp::Matrix6d::Identity()) <= 1e-8);
   CHECK(b.form_jacobian() == a.J_pose_keypoints);
+  // The request is the workspace's and lasts; a call that ends on an IRLS linearization (started at
+  // the optimum, the first linearization is IRLS and already passes the gradient test) says it
+  // holds no H_yx, and the next call still fills it.
+  const auto at_optimum = cp::refine_pose(counting, fit.pose, tight(), ws);
+  REQUIRE(at_optimum.ok());
+  CHECK(at_optimum.iterations == 0);
+  CHECK_FALSE(ws.last.exact());
+  CHECK_FALSE(ws.last.with_H_yx);
+  REQUIRE(cp::refine_pose(counting, start, tight(), ws).ok());
+  CHECK(ws.last.exact());
+  CHECK(ws.last.with_H_yx);
 }

@@ -18,7 +18,7 @@
 ///
 /// Usage:
 /// \code
-///   RefineWorkspace ws;  ws.last.with_H_yx = true;
+///   RefineWorkspace ws;  ws.with_H_yx = true;
 ///   RefineResult<double> fit = refine_pose(objective, start, {}, ws);
 ///   IftResult ift;
 ///   if (fit.ok() && ws.last.exact()) ift_from_linearization(ws.last, ift);  // no second pass

@@ -120,6 +120,7 @@ class PoseEstimator {
     const std::size_t n = objective_.size();
     keypoints_.assign(n, Eigen::Vector2d::Zero());
     weights_.assign(n, 1.0);
+    workspace_.with_H_yx = true;
     solution_.ift.J_pose_keypoints.resize(6, options_.ift.jacobian ? static_cast<Eigen::Index>(2 * n) : 0);
     solution_.ift.H_yx.resize(6, static_cast<Eigen::Index>(2 * n));
     solution_.reset();
@@ -221,7 +222,6 @@ class PoseEstimator {
         return;
       }
     }
-    workspace_.last.with_H_yx = true;
     s.refine = refine_pose(objective_, s.initial_pose, options_.refine, workspace_);
     if (!s.refine.ok()) {
       s.status = PipelineStatus::RefinementFailed;

@@ -92,13 +92,14 @@ struct RefineResult {
 };
 
 /// The refiner's two linearizations. After refine_pose(objective, initial, options, workspace),
-/// `last` is the linearization at the returned pose (its kind says whether H_yy is exact); set
-/// `last.with_H_yx` before each call to have its exact linearizations hold H_yx too (what the IFT
-/// needs; the IRLS ones never do: they are not derivatives, and skipping the stores is cheaper).
-/// Afterwards last.with_H_yx says whether `last` holds it. Kept across calls, a workspace makes
-/// repeated refinements allocation-free.
+/// `last` is the linearization at the returned pose (its kind says whether H_yy is exact, and
+/// last.with_H_yx whether it holds H_yx). Set `with_H_yx` to have every exact linearization hold
+/// H_yx (what the IFT needs; the IRLS ones never do: they are not derivatives, and skipping the
+/// stores is cheaper); setting last.with_H_yx before a call asks for it for that call. Kept across
+/// calls, a workspace makes repeated refinements allocation-free.
 struct RefineWorkspace {
   Linearization last, scratch;
+  bool with_H_yx = false;
 };
 
 namespace detail {
@@ -320,6 +321,7 @@ RefineResult<double> refine_pose(const Objective& objective, const Pose<double>&
                                  RefineWorkspace& workspace) {
   RefineResult<double> res;
   workspace.last.status = LinearizationStatus::NotRun;
+  workspace.last.with_H_yx = workspace.last.with_H_yx || workspace.with_H_yx;  // the request, read by the LM
   if (!detail::refine_precheck(initial, objective.size(), res)) return res;
   return detail::levenberg_marquardt(objective, initial, options, workspace.last, workspace.scratch);
 }
