@@ -10,6 +10,7 @@
 #include <catch2/catch.hpp>
 
 #include "conformal_pose/pnp/epnp.hpp"
+#include "conformal_pose/pnp/initializers.hpp"
 #include "test_util.hpp"
 
 #ifdef CONFORMAL_POSE_HAVE_OPENCV
@@ -331,4 +332,58 @@ TEST_CASE("epnp helpers: Jacobi eigen-decomposition and the det-corrected rigid-
       CHECK(R.determinant() == Approx(1.0).margin(1e-12));
     }
   }
+}
+
+TEST_CASE("EpnpInitializer, with the object frame computed once, gives epnp()'s result to the bit", "[epnp]") {
+  // The initializer keeps the centroid, scatter and principal axes of its object points from its
+  // constructor instead of recomputing them per call: the same arithmetic, so the same bits, for
+  // non-planar and planar objects, with and without weights, and the same statuses and messages.
+  auto rng = cp_test::rng_for_test();
+  const auto cam = cp_test::linemod_camera();
+  std::uniform_real_distribution<double> uw(0.2, 2.0);
+  for (int N : {4, 5, 9, 32}) {
+    for (int planar = 0; planar < 2; ++planar) {
+      for (int s = 0; s < 10; ++s) {
+        const cp_test::Scene sc = planar ? planar_scene(rng, N, cam) : cp_test::random_scene(rng, N, cam);
+        const std::vector<Vec2> px = add_noise(rng, sc.keypoints, 1.0);
+        std::vector<double> w(static_cast<std::size_t>(N));
+        for (double& v : w) v = uw(rng);
+        cp::EpnpInitializer init(cam, sc.points_obj);
+        for (const double* weights : {static_cast<const double*>(nullptr), static_cast<const double*>(w.data())}) {
+          cp::Pose<double> pose;
+          const char* msg = "unset";
+          const cp::PnpStatus st = init.initialize(px.data(), weights, px.size(), pose, msg);
+          const cp::EpnpResult<double> ref = cp::epnp(cam, sc.points_obj.data(), px.data(), px.size(), weights);
+          INFO("N = " << N << ", planar " << planar << ", weights " << (weights != nullptr));
+          REQUIRE(st == ref.status);
+          CHECK(std::string(msg) == ref.message);
+          if (ref.ok()) {
+            CHECK(cp_test::max_abs_diff(pose.R, ref.pose.R) == 0.0);
+            CHECK(cp_test::max_abs_diff(pose.t, ref.pose.t) == 0.0);
+          }
+        }
+      }
+    }
+  }
+  // Statuses through the kept frame: collinear object points, too few positive weights, a NaN pixel.
+  const cp_test::Scene sc = cp_test::random_scene(rng, 6, cam);
+  std::vector<Vec3> line;
+  for (int i = 0; i < 6; ++i) line.push_back(Vec3(0.01 * i, 0.02 * i, 0.5 + 0.01 * i));
+  cp::EpnpInitializer collinear(cam, line);
+  cp::Pose<double> pose;
+  const char* msg = "";
+  CHECK(collinear.initialize(sc.keypoints.data(), nullptr, 6, pose, msg) == cp::PnpStatus::DegenerateGeometry);
+  CHECK(std::string(msg) == cp::epnp(cam, line, sc.keypoints).message);
+  cp::EpnpInitializer init(cam, sc.points_obj);
+  const std::vector<double> three = {1.0, 1.0, 1.0, 0.0, 0.0, 0.0};
+  CHECK(init.initialize(sc.keypoints.data(), three.data(), 6, pose, msg) == cp::PnpStatus::TooFewPoints);
+  CHECK(std::string(msg).find("positive weight") != std::string::npos);
+  std::vector<Vec2> bad = sc.keypoints;
+  bad[2](1) = std::numeric_limits<double>::quiet_NaN();
+  CHECK(init.initialize(bad.data(), nullptr, 6, pose, msg) == cp::PnpStatus::NonFiniteInput);
+  // A frame of another point count is refused (the kept frame must be the object's).
+  const auto frame = cp::detail::epnp_object_frame(sc.points_obj.data(), 5);
+  CHECK_THROWS_WITH(cp::detail::epnp_in_frame(cam, frame, sc.points_obj.data(), sc.keypoints.data(), 6,
+                                              static_cast<const double*>(nullptr), 6, cp::EpnpOptions<double>{}),
+                    Catch::Contains("different number of points"));
 }

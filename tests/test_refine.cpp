@@ -251,3 +251,38 @@ TEST_CASE("refine_pose converges from a large perturbation on a well-spread scen
   }
   CHECK(ok >= 18);
 }
+
+TEST_CASE("refine_pose leaves the linearization at the returned pose in workspace.last, whatever the step count",
+          "[refine]") {
+  // The LM swaps its two linearizations by pointer on each accepted step and moves the last one into
+  // workspace.last once at the end: after an odd or an even number of steps, last must be the
+  // linearization at the returned pose, identical to a fresh one there.
+  auto rng = cp_test::rng_for_test();
+  const auto cam = cp_test::linemod_camera();
+  bool odd = false, even = false;
+  cp::RefineWorkspace ws;
+  ws.with_H_yx = true;
+  for (int rep = 0; rep < 12; ++rep) {
+    const auto scene = cp_test::random_scene(rng, 10 + rep, cam);
+    const auto x = noisy(scene.keypoints, rng, 1.0);
+    cp::PinholeObjective<cp::HuberLoss> objective(cam, scene.points_obj, cp::HuberLoss(1.345));
+    for (std::size_t n = 0; n < x.size(); ++n) objective.observe(n, x[n], Eigen::Matrix2d::Identity());
+    const auto res = cp::refine_pose(objective, perturbed(scene.pose, rng, 0.02 * (1 + rep % 4), 0.01), {}, ws);
+    REQUIRE(res.ok());
+    (res.iterations % 2 ? odd : even) = true;
+    REQUIRE(ws.last.ok());
+    REQUIRE(ws.last.exact());
+    REQUIRE(ws.last.with_H_yx);
+    cp::Linearization fresh;
+    fresh.with_H_yx = true;
+    REQUIRE(objective.linearize(res.pose, cp::HessianKind::Exact, fresh));
+    CHECK(ws.last.cost == fresh.cost);
+    CHECK(ws.last.cost == res.cost);
+    CHECK(ws.last.gradient.norm() == res.gradient_norm);
+    CHECK(cp_test::max_abs_diff(ws.last.gradient, fresh.gradient) == 0.0);
+    CHECK(cp_test::max_abs_diff(ws.last.H_yy, fresh.H_yy) == 0.0);
+    CHECK(cp_test::max_abs_diff(ws.last.H_yx, fresh.H_yx) == 0.0);
+  }
+  CHECK(odd);
+  CHECK(even);
+}

@@ -6,6 +6,8 @@
 
 #include <Eigen/Core>
 
+#include "conformal_pose/core/common.hpp"
+
 namespace conformal_pose {
 namespace detail {
 
@@ -14,31 +16,31 @@ namespace detail {
 template <class Scalar, int D>
 bool solve_spd(const Eigen::Matrix<Scalar, D, D>& A, const Eigen::Matrix<Scalar, D, 1>& b, Eigen::Matrix<Scalar, D, 1>& x) {
   Scalar L[D][D], dg[D], d_inv[D];
-  for (int j = 0; j < D; ++j) {
+  CONFORMAL_POSE_UNROLL for (int j = 0; j < D; ++j) {
     Scalar LD[D];  // L(j, k) D(k)
     Scalar d = A(j, j);
-    for (int k = 0; k < j; ++k) {
+    CONFORMAL_POSE_UNROLL for (int k = 0; k < j; ++k) {
       LD[k] = L[j][k] * dg[k];
       d -= LD[k] * L[j][k];
     }
     if (!(d > Scalar(0))) return false;
     dg[j] = d;
     d_inv[j] = Scalar(1) / d;
-    for (int i = j + 1; i < D; ++i) {
+    CONFORMAL_POSE_UNROLL for (int i = j + 1; i < D; ++i) {
       Scalar e = A(i, j);
-      for (int k = 0; k < j; ++k) e -= L[i][k] * LD[k];
+      CONFORMAL_POSE_UNROLL for (int k = 0; k < j; ++k) e -= L[i][k] * LD[k];
       L[i][j] = e * d_inv[j];
     }
   }
   Scalar y[D];
-  for (int i = 0; i < D; ++i) {
+  CONFORMAL_POSE_UNROLL for (int i = 0; i < D; ++i) {
     Scalar e = b(i);
-    for (int k = 0; k < i; ++k) e -= L[i][k] * y[k];
+    CONFORMAL_POSE_UNROLL for (int k = 0; k < i; ++k) e -= L[i][k] * y[k];
     y[i] = e;
   }
-  for (int i = D - 1; i >= 0; --i) {
+  CONFORMAL_POSE_UNROLL for (int i = D - 1; i >= 0; --i) {
     Scalar e = y[i] * d_inv[i];
-    for (int k = i + 1; k < D; ++k) e -= L[k][i] * x(k);
+    CONFORMAL_POSE_UNROLL for (int k = i + 1; k < D; ++k) e -= L[k][i] * x(k);
     x(i) = e;
   }
   return true;

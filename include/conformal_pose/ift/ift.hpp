@@ -163,31 +163,31 @@ namespace detail {
 inline bool spd_inverse6(const Matrix6d& S, Matrix6d& S_inv) {
   double L[6][6] = {};
   double inv_diag[6];  // 1 / L_jj: multiplications instead of 21 divisions on the critical path
-  for (int j = 0; j < 6; ++j) {
+  CONFORMAL_POSE_UNROLL for (int j = 0; j < 6; ++j) {
     double d = S(j, j);
-    for (int k = 0; k < j; ++k) d -= L[j][k] * L[j][k];
+    CONFORMAL_POSE_UNROLL for (int k = 0; k < j; ++k) d -= L[j][k] * L[j][k];
     if (!(d > 0.0)) return false;
     L[j][j] = std::sqrt(d);
     inv_diag[j] = 1.0 / L[j][j];
-    for (int i = j + 1; i < 6; ++i) {
+    CONFORMAL_POSE_UNROLL for (int i = j + 1; i < 6; ++i) {
       double v = S(i, j);
-      for (int k = 0; k < j; ++k) v -= L[i][k] * L[j][k];
+      CONFORMAL_POSE_UNROLL for (int k = 0; k < j; ++k) v -= L[i][k] * L[j][k];
       L[i][j] = v * inv_diag[j];
     }
   }
   double Li[6][6] = {};  // L^-1, lower triangular
-  for (int j = 0; j < 6; ++j) {
+  CONFORMAL_POSE_UNROLL for (int j = 0; j < 6; ++j) {
     Li[j][j] = inv_diag[j];
-    for (int i = j + 1; i < 6; ++i) {
+    CONFORMAL_POSE_UNROLL for (int i = j + 1; i < 6; ++i) {
       double v = 0.0;
-      for (int k = j; k < i; ++k) v -= L[i][k] * Li[k][j];
+      CONFORMAL_POSE_UNROLL for (int k = j; k < i; ++k) v -= L[i][k] * Li[k][j];
       Li[i][j] = v * inv_diag[i];
     }
   }
-  for (int i = 0; i < 6; ++i)
-    for (int j = 0; j <= i; ++j) {
+  CONFORMAL_POSE_UNROLL for (int i = 0; i < 6; ++i)
+    CONFORMAL_POSE_UNROLL for (int j = 0; j <= i; ++j) {
       double v = 0.0;
-      for (int k = i; k < 6; ++k) v += Li[k][i] * Li[k][j];
+      CONFORMAL_POSE_UNROLL for (int k = i; k < 6; ++k) v += Li[k][i] * Li[k][j];
       S_inv(i, j) = S_inv(j, i) = v;
     }
   return true;
@@ -208,13 +208,13 @@ inline void extreme_eigenvalues_spd(const Matrix6d& S, const Matrix6d& S_inv, do
   constexpr int kStepsS = 3, kStepsInv = 5;
   double a[6][6], b[6][6];
   double m = 0.0;
-  for (int c = 0; c < 6; ++c) m = std::max(m, S_inv(c, c));
+  CONFORMAL_POSE_UNROLL for (int c = 0; c < 6; ++c) m = std::max(m, S_inv(c, c));
   const double im = m > 0.0 ? 1.0 / m : 1.0;
   int ka = 0, kb = 0;
   double best_a = -1.0, best_b = -1.0;
-  for (int c = 0; c < 6; ++c) {
+  CONFORMAL_POSE_UNROLL for (int c = 0; c < 6; ++c) {
     double na = 0.0, nb = 0.0;
-    for (int r = 0; r < 6; ++r) {
+    CONFORMAL_POSE_UNROLL for (int r = 0; r < 6; ++r) {
       a[r][c] = S(r, c);
       b[r][c] = S_inv(r, c) * im;
       na += a[r][c] * a[r][c];
@@ -224,24 +224,24 @@ inline void extreme_eigenvalues_spd(const Matrix6d& S, const Matrix6d& S_inv, do
     if (nb > best_b) best_b = nb, kb = c;
   }
   double v[6], u[6], w[6], z[6];
-  for (int r = 0; r < 6; ++r) {
+  CONFORMAL_POSE_UNROLL for (int r = 0; r < 6; ++r) {
     v[r] = a[r][ka];
     u[r] = b[r][kb];
   }
-  for (int it = 0; it <= kStepsInv; ++it) {
-    for (int r = 0; r < 6; ++r)
+  CONFORMAL_POSE_UNROLL for (int it = 0; it <= kStepsInv; ++it) {
+    CONFORMAL_POSE_UNROLL for (int r = 0; r < 6; ++r)
       z[r] = b[r][0] * u[0] + b[r][1] * u[1] + b[r][2] * u[2] + b[r][3] * u[3] + b[r][4] * u[4] + b[r][5] * u[5];
     if (it <= kStepsS)
-      for (int r = 0; r < 6; ++r)
+      CONFORMAL_POSE_UNROLL for (int r = 0; r < 6; ++r)
         w[r] = a[r][0] * v[0] + a[r][1] * v[1] + a[r][2] * v[2] + a[r][3] * v[3] + a[r][4] * v[4] + a[r][5] * v[5];
     if (it < kStepsInv)
-      for (int r = 0; r < 6; ++r) u[r] = z[r];
+      CONFORMAL_POSE_UNROLL for (int r = 0; r < 6; ++r) u[r] = z[r];
     if (it < kStepsS)
-      for (int r = 0; r < 6; ++r) v[r] = w[r];
+      CONFORMAL_POSE_UNROLL for (int r = 0; r < 6; ++r) v[r] = w[r];
   }
   auto rayleigh = [](const double* x, const double* Ax) {
     double xy = 0.0, xx = 0.0;
-    for (int r = 0; r < 6; ++r) {
+    CONFORMAL_POSE_UNROLL for (int r = 0; r < 6; ++r) {
       xy += x[r] * Ax[r];
       xx += x[r] * x[r];
     }

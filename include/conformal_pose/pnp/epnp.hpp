@@ -105,16 +105,16 @@ void symmetric_eigen_jacobi(const Eigen::Matrix<Scalar, D, D>& A_in, Eigen::Matr
   using std::abs;
   using std::sqrt;
   Scalar a[D][D];
-  for (int i = 0; i < D; ++i)
-    for (int j = 0; j < D; ++j) a[i][j] = A_in(i, j);
+  CONFORMAL_POSE_UNROLL for (int i = 0; i < D; ++i)
+    CONFORMAL_POSE_UNROLL for (int j = 0; j < D; ++j) a[i][j] = A_in(i, j);
   Scalar v[D][D];
-  for (int i = 0; i < D; ++i)
-    for (int j = 0; j < D; ++j) v[i][j] = i == j ? Scalar(1) : Scalar(0);
+  CONFORMAL_POSE_UNROLL for (int i = 0; i < D; ++i)
+    CONFORMAL_POSE_UNROLL for (int j = 0; j < D; ++j) v[i][j] = i == j ? Scalar(1) : Scalar(0);
   const Scalar eps = std::numeric_limits<Scalar>::epsilon();
   for (int sweep = 0; sweep < 30; ++sweep) {
     bool rotated = false;
-    for (int p = 0; p < D - 1; ++p) {
-      for (int q = p + 1; q < D; ++q) {
+    CONFORMAL_POSE_UNROLL for (int p = 0; p < D - 1; ++p) {
+      CONFORMAL_POSE_UNROLL for (int q = p + 1; q < D; ++q) {
         const Scalar apq = a[p][q];
         // Negligible against the diagonal (the relative criterion of Demmel & Veselic 1992).
         if (abs(apq) <= eps * sqrt(abs(a[p][p] * a[q][q])) || apq == Scalar(0)) {
@@ -131,13 +131,13 @@ void symmetric_eigen_jacobi(const Eigen::Matrix<Scalar, D, D>& A_in, Eigen::Matr
         a[p][p] -= t * apq;
         a[q][q] += t * apq;
         a[p][q] = a[q][p] = Scalar(0);
-        for (int r = 0; r < D; ++r) {
+        CONFORMAL_POSE_UNROLL for (int r = 0; r < D; ++r) {
           if (r == p || r == q) continue;
           const Scalar arp = a[r][p], arq = a[r][q];
           a[r][p] = a[p][r] = c * arp - s * arq;
           a[r][q] = a[q][r] = s * arp + c * arq;
         }
-        for (int r = 0; r < D; ++r) {
+        CONFORMAL_POSE_UNROLL for (int r = 0; r < D; ++r) {
           const Scalar vrp = v[r][p], vrq = v[r][q];
           v[r][p] = c * vrp - s * vrq;
           v[r][q] = s * vrp + c * vrq;
@@ -147,12 +147,12 @@ void symmetric_eigen_jacobi(const Eigen::Matrix<Scalar, D, D>& A_in, Eigen::Matr
     if (!rotated) break;
   }
   int order[D];
-  for (int i = 0; i < D; ++i) order[i] = i;
-  for (int i = 1; i < D; ++i)  // insertion sort of the indices, ascending eigenvalue
+  CONFORMAL_POSE_UNROLL for (int i = 0; i < D; ++i) order[i] = i;
+  CONFORMAL_POSE_UNROLL for (int i = 1; i < D; ++i)  // insertion sort of the indices, ascending eigenvalue
     for (int j = i; j > 0 && a[order[j]][order[j]] < a[order[j - 1]][order[j - 1]]; --j) std::swap(order[j], order[j - 1]);
-  for (int k = 0; k < D; ++k) {
+  CONFORMAL_POSE_UNROLL for (int k = 0; k < D; ++k) {
     values(k) = a[order[k]][order[k]];
-    for (int r = 0; r < D; ++r) vectors(r, k) = v[r][order[k]];
+    CONFORMAL_POSE_UNROLL for (int r = 0; r < D; ++r) vectors(r, k) = v[r][order[k]];
   }
 }
 
@@ -288,7 +288,7 @@ struct BetaSystem {
       Eigen::Matrix<Scalar, C, C> JtJ = Eigen::Matrix<Scalar, C, C>::Zero();
       VecC Jtr = VecC::Zero();
       Scalar err = Scalar(0);
-      for (int p = 0; p < P; ++p) {
+      CONFORMAL_POSE_UNROLL for (int p = 0; p < P; ++p) {
         const VecC g = gram[static_cast<std::size_t>(p)] * beta;  // J row / 2
         const Scalar r = beta.dot(g) - rho(p);
         err += r * r;
@@ -640,6 +640,115 @@ EpnpResult<Scalar> epnp_with_control_points(const PinholeCamera<Scalar>& cam, co
 
 }  // namespace detail
 
+namespace detail {
+
+/// The object's half of EPnP: centroid, scatter and principal axes of the object points (any
+/// orthonormal frame gives valid control points). They do not change from image to image, so
+/// EpnpInitializer computes them once per object; epnp() computes them per call. Either way the
+/// arithmetic is the same, and so are the results, to the bit.
+template <class Scalar>
+struct EpnpObjectFrame {
+  Eigen::Matrix<Scalar, 3, 1> centroid = Eigen::Matrix<Scalar, 3, 1>::Zero();
+  Eigen::Matrix<Scalar, 3, 3> scatter = Eigen::Matrix<Scalar, 3, 3>::Zero();
+  Eigen::Matrix<Scalar, 3, 3> axes = Eigen::Matrix<Scalar, 3, 3>::Identity();  ///< principal directions (columns), largest variance first
+  Eigen::Matrix<Scalar, 3, 1> lambdas = Eigen::Matrix<Scalar, 3, 1>::Zero();   ///< their scatter, the smallest floored at 0
+  std::size_t n = 0;  ///< the number of points it was computed from
+};
+
+/// The frame of n finite points (all zero, so degenerate, for n = 0).
+template <class Scalar>
+EpnpObjectFrame<Scalar> epnp_object_frame(const Eigen::Matrix<Scalar, 3, 1>* points, std::size_t n) {
+  using Vec3 = Eigen::Matrix<Scalar, 3, 1>;
+  using Mat3 = Eigen::Matrix<Scalar, 3, 3>;
+  EpnpObjectFrame<Scalar> f;
+  f.n = n;
+  if (n == 0) return f;
+  f.centroid = Vec3::Zero();
+  for (std::size_t i = 0; i < n; ++i) f.centroid += points[i];
+  f.centroid /= Scalar(n);
+  f.scatter = Mat3::Zero();
+  for (std::size_t i = 0; i < n; ++i) {
+    const Vec3 d = points[i] - f.centroid;
+    f.scatter.noalias() += d * d.transpose();
+  }
+  // The closed form is accurate enough for an orthonormal frame and for the normal of a planar
+  // set, whose eigenvalue 0 is isolated.
+  Eigen::SelfAdjointEigenSolver<Mat3> eig;
+  eig.computeDirect(f.scatter);
+  const Vec3 lambdas = eig.eigenvalues();  // ascending
+  const Mat3 vecs = eig.eigenvectors();
+  f.lambdas = Vec3(lambdas(2), lambdas(1), lambdas(0) > Scalar(0) ? lambdas(0) : Scalar(0));
+  f.axes << vecs.col(2), vecs.col(1), vecs.col(0);
+  return f;
+}
+
+/// The checks of epnp() on its arguments: misuse throws invalid_argument; too few points and
+/// non-finite input are a status in `res` (false returned). `positive` counts the points with
+/// positive weight.
+template <class Scalar>
+bool epnp_check_input(const Eigen::Matrix<Scalar, 3, 1>* points, const Eigen::Matrix<Scalar, 2, 1>* pixels,
+                      std::size_t n, const Scalar* weights, const EpnpOptions<Scalar>& options, EpnpResult<Scalar>& res,
+                      std::size_t& positive) {
+  if (n > 0 && (points == nullptr || pixels == nullptr)) detail::throw_invalid("epnp: points / pixels must not be null");
+  if (weights) {
+    for (std::size_t i = 0; i < n; ++i)
+      if (!(weights[i] >= Scalar(0)) || !std::isfinite(static_cast<double>(weights[i])))
+        detail::throw_invalid("epnp: weights[" + std::to_string(i) + "] must be finite and >= 0", weights[i]);
+  }
+  if (!(options.planar_tolerance >= Scalar(0)) || !(options.degenerate_tolerance >= Scalar(0)) ||
+      options.gauss_newton_iterations < 0)
+    detail::throw_invalid("epnp: options must be non-negative");
+  if (n < 4) {
+    res.status = PnpStatus::TooFewPoints;
+    res.message = "EPnP needs at least 4 correspondences";
+    return false;
+  }
+  for (std::size_t i = 0; i < n; ++i) {
+    if (!detail::all_finite(points[i]) || !detail::all_finite(pixels[i])) {
+      res.status = PnpStatus::NonFiniteInput;
+      res.message = "non-finite object point or pixel";
+      return false;
+    }
+  }
+  positive = n;
+  if (weights) {
+    positive = 0;
+    for (std::size_t i = 0; i < n; ++i) positive += weights[i] > Scalar(0) ? 1 : 0;
+    if (positive < 4) {
+      res.status = PnpStatus::TooFewPoints;
+      res.message = "EPnP needs at least 4 correspondences with positive weight";
+      return false;
+    }
+  }
+  return true;
+}
+
+/// EPnP on checked input (epnp_check_input) with the frame of `points` (epnp_object_frame of the
+/// same n points: the caller's promise, n is checked).
+template <class Scalar>
+EpnpResult<Scalar> epnp_in_frame(const PinholeCamera<Scalar>& cam, const EpnpObjectFrame<Scalar>& frame,
+                                 const Eigen::Matrix<Scalar, 3, 1>* points, const Eigen::Matrix<Scalar, 2, 1>* pixels,
+                                 std::size_t n, const Scalar* weights, std::size_t positive,
+                                 const EpnpOptions<Scalar>& options) {
+  using std::sqrt;
+  if (frame.n != n) detail::throw_invalid("epnp: the object frame was computed from a different number of points", frame.n);
+  const auto& lam = frame.lambdas;
+  const Scalar s1 = sqrt(lam(0)), s2 = sqrt(lam(1) > Scalar(0) ? lam(1) : Scalar(0)), s3 = sqrt(lam(2));
+  if (!(s1 > Scalar(0)) || !(s2 > options.degenerate_tolerance * s1)) {
+    EpnpResult<Scalar> res;
+    res.status = PnpStatus::DegenerateGeometry;
+    res.message = "object points are collinear or coincident";
+    return res;
+  }
+  if (s3 < options.planar_tolerance * s1)
+    return epnp_with_control_points<Scalar, 3>(cam, points, pixels, n, weights, frame.centroid, frame.scatter,
+                                               frame.axes, lam, positive, options);
+  return epnp_with_control_points<Scalar, 4>(cam, points, pixels, n, weights, frame.centroid, frame.scatter, frame.axes,
+                                             lam, positive, options);
+}
+
+}  // namespace detail
+
 /// EPnP on raw arrays: n correspondences points[i] <-> pixels[i], optional weights[i] >= 0 that
 /// scale both equations of correspondence i (so w_i^2 weights its squared residual).
 /// Misuse (null arrays with n > 0, negative or non-finite weights) throws invalid_argument;
@@ -650,73 +759,10 @@ EpnpResult<Scalar> epnp(const PinholeCamera<Scalar>& cam, const Eigen::Matrix<Sc
                         const Eigen::Matrix<Scalar, 2, 1>* pixels, std::size_t n,
                         const typename detail::non_deduced<Scalar>::type* weights = nullptr,
                         const EpnpOptions<typename detail::non_deduced<Scalar>::type>& options = {}) {
-  using Vec3 = Eigen::Matrix<Scalar, 3, 1>;
-  using Mat3 = Eigen::Matrix<Scalar, 3, 3>;
-  using std::sqrt;
-  if (n > 0 && (points == nullptr || pixels == nullptr)) detail::throw_invalid("epnp: points / pixels must not be null");
-  if (weights) {
-    for (std::size_t i = 0; i < n; ++i)
-      if (!(weights[i] >= Scalar(0)) || !std::isfinite(static_cast<double>(weights[i])))
-        detail::throw_invalid("epnp: weights[" + std::to_string(i) + "] must be finite and >= 0", weights[i]);
-  }
-  if (!(options.planar_tolerance >= Scalar(0)) || !(options.degenerate_tolerance >= Scalar(0)) ||
-      options.gauss_newton_iterations < 0)
-    detail::throw_invalid("epnp: options must be non-negative");
-
   EpnpResult<Scalar> res;
-  if (n < 4) {
-    res.status = PnpStatus::TooFewPoints;
-    res.message = "EPnP needs at least 4 correspondences";
-    return res;
-  }
-  for (std::size_t i = 0; i < n; ++i) {
-    if (!detail::all_finite(points[i]) || !detail::all_finite(pixels[i])) {
-      res.status = PnpStatus::NonFiniteInput;
-      res.message = "non-finite object point or pixel";
-      return res;
-    }
-  }
-  std::size_t positive = n;
-  if (weights) {
-    positive = 0;
-    for (std::size_t i = 0; i < n; ++i) positive += weights[i] > Scalar(0) ? 1 : 0;
-    if (positive < 4) {
-      res.status = PnpStatus::TooFewPoints;
-      res.message = "EPnP needs at least 4 correspondences with positive weight";
-      return res;
-    }
-  }
-
-  Vec3 centroid = Vec3::Zero();
-  for (std::size_t i = 0; i < n; ++i) centroid += points[i];
-  centroid /= Scalar(n);
-  Mat3 scatter = Mat3::Zero();
-  for (std::size_t i = 0; i < n; ++i) {
-    const Vec3 d = points[i] - centroid;
-    scatter.noalias() += d * d.transpose();
-  }
-  // The principal axes only have to be an orthonormal frame (any frame gives valid control
-  // points, and B below is consistent with it); the closed form is accurate enough for that and
-  // for the normal of a planar set, whose eigenvalue 0 is isolated.
-  Eigen::SelfAdjointEigenSolver<Mat3> eig;
-  eig.computeDirect(scatter);
-  const Vec3 lambdas = eig.eigenvalues();  // ascending
-  const Mat3 vecs = eig.eigenvectors();
-  // Largest variance first.
-  const Vec3 lam(lambdas(2), lambdas(1), lambdas(0) > Scalar(0) ? lambdas(0) : Scalar(0));
-  Mat3 axes;
-  axes << vecs.col(2), vecs.col(1), vecs.col(0);
-  const Scalar s1 = sqrt(lam(0)), s2 = sqrt(lam(1) > Scalar(0) ? lam(1) : Scalar(0)), s3 = sqrt(lam(2));
-  if (!(s1 > Scalar(0)) || !(s2 > options.degenerate_tolerance * s1)) {
-    res.status = PnpStatus::DegenerateGeometry;
-    res.message = "object points are collinear or coincident";
-    return res;
-  }
-  if (s3 < options.planar_tolerance * s1)
-    return detail::epnp_with_control_points<Scalar, 3>(cam, points, pixels, n, weights, centroid, scatter, axes, lam,
-                                                       positive, options);
-  return detail::epnp_with_control_points<Scalar, 4>(cam, points, pixels, n, weights, centroid, scatter, axes, lam,
-                                                     positive, options);
+  std::size_t positive = 0;
+  if (!detail::epnp_check_input(points, pixels, n, weights, options, res, positive)) return res;
+  return detail::epnp_in_frame(cam, detail::epnp_object_frame(points, n), points, pixels, n, weights, positive, options);
 }
 
 /// EPnP on vectors (sizes must match; `weights`, if given, has one entry per point).

@@ -57,7 +57,9 @@ class EpnpInitializer {
       sub_keypoints_.resize(max_points_);
       sub_weights_.resize(max_points_);
       for (std::size_t j = 0; j < max_points_; ++j) sub_points_[j] = points_[subset_index(j)];
+      sub_frame_ = detail::epnp_object_frame(sub_points_.data(), max_points_);
     }
+    frame_ = detail::epnp_object_frame(points_.data(), points_.size());
   }
   PnpStatus initialize(const Eigen::Vector2d* keypoints, const double* weights, std::size_t n, Pose<double>& pose,
                        const char*& message) {
@@ -82,7 +84,7 @@ class EpnpInitializer {
       }
       if (2 * sub_positive * n >= positive * max_points_) {
         const EpnpResult<double> e =
-            epnp(camera_, sub_points_.data(), sub_keypoints_.data(), max_points_, sub_weights_.data(), options_);
+            run(sub_frame_, sub_points_.data(), sub_keypoints_.data(), max_points_, sub_weights_.data());
         if (e.ok()) {
           message = e.message;
           pose = e.pose;
@@ -90,7 +92,7 @@ class EpnpInitializer {
         }
       }
     }
-    const EpnpResult<double> e = epnp(camera_, points_.data(), keypoints, n, weights, options_);
+    const EpnpResult<double> e = run(frame_, points_.data(), keypoints, n, weights);
     message = e.message;
     if (e.ok()) pose = e.pose;
     return e.status;
@@ -101,6 +103,14 @@ class EpnpInitializer {
 
  private:
   std::size_t subset_index(std::size_t j) const { return j * points_.size() / max_points_; }
+  /// epnp() with the object's frame computed once (the same result to the bit).
+  EpnpResult<double> run(const detail::EpnpObjectFrame<double>& frame, const Eigen::Vector3d* points,
+                         const Eigen::Vector2d* keypoints, std::size_t n, const double* weights) const {
+    EpnpResult<double> res;
+    std::size_t positive = 0;
+    if (!detail::epnp_check_input(points, keypoints, n, weights, options_, res, positive)) return res;
+    return detail::epnp_in_frame(camera_, frame, points, keypoints, n, weights, positive, options_);
+  }
 
   PinholeCamera<double> camera_;
   std::vector<Eigen::Vector3d> points_;
@@ -109,6 +119,7 @@ class EpnpInitializer {
   std::vector<Eigen::Vector3d> sub_points_;
   std::vector<Eigen::Vector2d> sub_keypoints_;
   std::vector<double> sub_weights_;
+  detail::EpnpObjectFrame<double> frame_, sub_frame_;  ///< of points_ and of sub_points_
 };
 
 class UndistortedEpnpInitializer {

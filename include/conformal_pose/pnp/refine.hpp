@@ -129,12 +129,16 @@ inline HessianKind lm_kind(bool exact) { return exact ? HessianKind::Exact : Hes
 template <class Objective>
 RefineResult<double> levenberg_marquardt(const Objective& model, const Pose<double>& initial, const RefineOptions& opt,
                                          Linearization& cur, Linearization& probe) {
+  // The two linearizations change roles by pointer on every accepted step; the last one is moved
+  // into `cur` once at the end.
+  Linearization* c = &cur;
+  Linearization* pr = &probe;
   constexpr bool kHasGaussNewton = has_gauss_newton_v<Objective>;
   RefineResult<double> res;
   res.pose = initial;
   res.message.clear();
   // H_yx only in exact linearizations: the one at the returned pose is what the IFT uses.
-  const bool want_H_yx = cur.with_H_yx;
+  const bool want_H_yx = c->with_H_yx;
   const auto linearize = [&](const Pose<double>& pose, bool exact, Linearization& lin) {
     lin.with_H_yx = want_H_yx && (exact || !kHasGaussNewton);
     return model.linearize(pose, lm_kind(exact), lin);
@@ -143,11 +147,11 @@ RefineResult<double> levenberg_marquardt(const Objective& model, const Pose<doub
   // Newton once the cost has settled (relative decrease below kSwitchToNewton), because the
   // tight gradient test needs its quadratic convergence when the residuals are not zero.
   bool use_exact = !kHasGaussNewton;
-  if (!linearize(initial, use_exact, cur)) {
-    if (cur.status == LinearizationStatus::PointBehindCamera) {
+  if (!linearize(initial, use_exact, *c)) {
+    if (c->status == LinearizationStatus::PointBehindCamera) {
       res.status = PnpStatus::PointBehindCamera;
-      res.message = "point " + to_string(cur.bad_index) + " is behind the camera at the initial pose (depth " +
-                    to_string(cur.bad_depth) + ")";
+      res.message = "point " + to_string(c->bad_index) + " is behind the camera at the initial pose (depth " +
+                    to_string(c->bad_depth) + ")";
     } else {
       res.status = PnpStatus::NonFiniteInput;
       res.message = "objective or its derivatives not finite at the initial pose (a point at depth ~0, or extreme scale)";
@@ -180,18 +184,18 @@ RefineResult<double> levenberg_marquardt(const Objective& model, const Pose<doub
   bool exact_damping_started = !kHasGaussNewton;
   bool stalled = false;
   int it = 0;
-  while (!converged(cur) && it < opt.max_iterations) {
+  while (!converged(*c) && it < opt.max_iterations) {
     ++it;
-    if (cur.exact() && !exact_damping_started) {
+    if (c->exact() && !exact_damping_started) {
       exact_damping = irls_damping;
       exact_damping_started = true;
     }
-    Damping* damping = cur.exact() ? &exact_damping : &irls_damping;
+    Damping* damping = c->exact() ? &exact_damping : &irls_damping;
     // (H + lambda D) step = g by an LDL^T in fixed loops (core/spd_solve.hpp); dy = -step.
     Vector6d step;
-    const auto solve = [&] { return solve_spd<double, 6>(damped(cur.H_yy, damping->lambda), cur.gradient, step); };
+    const auto solve = [&] { return solve_spd<double, 6>(damped(c->H_yy, damping->lambda), c->gradient, step); };
     bool pd = solve();
-    if (!pd && cur.exact() && kHasGaussNewton) {
+    if (!pd && c->exact() && kHasGaussNewton) {
       // The damped exact Hessian is indefinite (negative curvature far from the minimum): raise
       // its damping until it is positive definite (a 6x6 factorization per try, no linearization) ...
       for (int k = 0; k < kMaxDampingRaises && !pd; ++k) {
@@ -200,7 +204,7 @@ RefineResult<double> levenberg_marquardt(const Objective& model, const Pose<doub
       }
       if (!pd) {
         // ... or, should that not happen, fall back to the PSD model at this point.
-        linearize(res.pose, false, cur);
+        linearize(res.pose, false, *c);
         damping = &irls_damping;
         pd = solve();
       }
@@ -218,38 +222,40 @@ RefineResult<double> levenberg_marquardt(const Objective& model, const Pose<doub
     const Pose<double> candidate{so3_exp(Eigen::Vector3d(dy.head<3>())) * res.pose.R, res.pose.t + dy.tail<3>()};
     // One pass per step: the candidate is linearized right away (steps are rarely rejected from
     // a good start), with the Hessian kind the predicted decrease says the next step will use.
-    const double predicted = -(cur.gradient.dot(dy) + 0.5 * dy.dot(cur.H_yy * dy));
-    const bool guess_exact = use_exact || !(predicted > kSwitchToNewton * cur.cost);
-    const bool valid = linearize(candidate, guess_exact, probe);
-    bool accept = valid && probe.cost < cur.cost;
-    if (valid && !accept && probe.cost <= cur.cost + kCostRounding * std::abs(cur.cost)) {
+    const double predicted = -(c->gradient.dot(dy) + 0.5 * dy.dot(c->H_yy * dy));
+    const bool guess_exact = use_exact || !(predicted > kSwitchToNewton * c->cost);
+    const bool valid = linearize(candidate, guess_exact, *pr);
+    bool accept = valid && pr->cost < c->cost;
+    if (valid && !accept && pr->cost <= c->cost + kCostRounding * std::abs(c->cost)) {
       // Near the minimum the predicted decrease falls below the rounding of the cost (about
       // 1e-15 relative): accept a step that lowers the gradient without raising the cost beyond
       // rounding, or the tight gradient test could never be reached.
-      accept = probe.gradient.norm() < cur.gradient.norm();
+      accept = pr->gradient.norm() < c->gradient.norm();
     }
     if (accept) {
-      const double gain = predicted > 0.0 ? (cur.cost - probe.cost) / predicted : 0.0;
+      const double gain = predicted > 0.0 ? (c->cost - pr->cost) / predicted : 0.0;
       const double f = 2.0 * gain - 1.0;
       damping->lambda = std::max(damping->lambda * std::max(1.0 / 3.0, 1.0 - f * f * f), 1e-15);
       damping->nu = 2.0;
-      const bool next_exact = use_exact || !(cur.cost - probe.cost > kSwitchToNewton * cur.cost);
+      const bool next_exact = use_exact || !(c->cost - pr->cost > kSwitchToNewton * c->cost);
       res.pose = candidate;
-      std::swap(cur, probe);  // swaps the H_yx storage along with the evaluation (no allocation)
-      if (next_exact != cur.exact() && kHasGaussNewton) linearize(res.pose, next_exact, cur);
+      std::swap(c, pr);  // the evaluation and its H_yx storage change roles (no copy, no allocation)
+      if (next_exact != c->exact() && kHasGaussNewton) linearize(res.pose, next_exact, *c);
       use_exact = next_exact;
     } else {
       damping->fail();
       if (kHasGaussNewton && use_exact) {
         use_exact = false;
-        linearize(res.pose, false, cur);
+        linearize(res.pose, false, *c);
       }
     }
   }
+  if (c != &cur) std::swap(cur, probe);
+  c = &cur;
   res.iterations = it;
-  res.cost = cur.cost;
-  res.gradient_norm = cur.gradient.norm();
-  if (!cur.ok() || !std::isfinite(cur.cost) || !std::isfinite(res.gradient_norm) || !all_finite(cur.H_yy)) {
+  res.cost = c->cost;
+  res.gradient_norm = c->gradient.norm();
+  if (!c->ok() || !std::isfinite(c->cost) || !std::isfinite(res.gradient_norm) || !all_finite(c->H_yy)) {
     // A re-linearization at an accepted pose (model switch) overflowed: no usable result.
     res.status = PnpStatus::NonFiniteInput;
     res.message = "objective, gradient or Hessian not finite at the current pose after " + to_string(it) +
@@ -258,13 +264,13 @@ RefineResult<double> levenberg_marquardt(const Objective& model, const Pose<doub
     res.gradient_norm = std::numeric_limits<double>::quiet_NaN();
     return res;
   }
-  if (converged(cur)) {
+  if (converged(*c)) {
     res.status = PnpStatus::Success;
   } else {
     res.status = PnpStatus::NoConvergence;
     res.message = std::string(stalled ? "step below step_tolerance" : "max_iterations reached") +
                   " with gradient norm " + to_string(res.gradient_norm) + " above " +
-                  to_string(opt.gradient_tolerance * cur.gradient_scale) + " after " + to_string(it) +
+                  to_string(opt.gradient_tolerance * c->gradient_scale) + " after " + to_string(it) +
                   " iterations";
   }
   return res;
