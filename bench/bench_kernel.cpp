@@ -115,12 +115,11 @@ Scene make_scene(int N) {
   }
   s.regions = cp::KeypointCalibrator<cp::MahalanobisScore>::regions(s.predictions, 3.0);
   cp::PinholeObjective<cp::HuberLoss> objective = make_objective(s);
-  cp::RefineWorkspace ws;
-  ws.with_H_yx = true;
-  s.pose = cp::refine_pose(objective, truth, {}, ws).pose;
+  const auto refined = cp::refine_pose(objective, truth);
+  s.pose = refined.pose;
   cp::IftOptions no_j;
   no_j.jacobian = false;
-  cp::ift_from_linearization(ws.last, s.ift, no_j);
+  if (refined.ok()) cp::ift_jacobian(objective, s.pose, s.ift, no_j);  // otherwise s.ift stays NotRun
   return s;
 }
 
@@ -144,7 +143,7 @@ void BM_Linearize(benchmark::State& state) {
     ok = objective.linearize(s.pose, K, lin) && ok;
     benchmark::DoNotOptimize(lin.H_yy.data());
   }
-  if (!ok) state.SkipWithError("linearization failed");
+  if (!ok || !s.ift.ok()) state.SkipWithError("the scene's refinement, IFT or linearization failed");
   set_counters(state, static_cast<double>(opcount::kernel_ops<K>().total()));
   // The 12 H_yx entries per keypoint are stores, not operations.
 }
@@ -153,6 +152,7 @@ void BM_Linearize(benchmark::State& state) {
 // multiplications, 5 additions): 132 operations.
 void BM_FormJacobian(benchmark::State& state) {
   Scene s = make_scene(static_cast<int>(state.range(0)));
+  if (!s.ift.ok()) return state.SkipWithError("the scene's IFT failed");
   for (auto _ : state) {
     s.ift.jacobian_formed = false;
     benchmark::DoNotOptimize(s.ift.form_jacobian().data());
@@ -166,6 +166,7 @@ void BM_FormJacobian(benchmark::State& state) {
 // in scalars it ran slower than Eigen's packets of the whole: 12.2 against 10.5 ns per keypoint.)
 void BM_PropagateCovariance(benchmark::State& state) {
   const Scene s = make_scene(static_cast<int>(state.range(0)));
+  if (!s.ift.ok()) return state.SkipWithError("the scene's IFT failed");
   for (auto _ : state) {
     const cp::Matrix6d S = cp::propagate_covariance(s.ift.H_yx, s.regions);
     benchmark::DoNotOptimize(S.data());

@@ -95,7 +95,7 @@ using ::conformal_pose::all_finite;
 /// Before a loop with a small trip count fixed at compile time (the 4x4 to 6x6 kernels of
 /// core/spd_solve.hpp, pnp/epnp.hpp, ift/ift.hpp): unrolled fully, their matrices stay in
 /// registers. GCC 12 at -O3 keeps the triangular loops of a 6x6 LDL^T rolled, with L on the stack:
-/// 108 ns per dependent solve against 41 unrolled (same operations, same bits).
+/// 108 ns per dependent solve against 33 unrolled (same operations, same bits).
 #if defined(__clang__)
 #define CONFORMAL_POSE_UNROLL _Pragma("unroll")
 #elif defined(__GNUC__) && __GNUC__ >= 8
