@@ -650,8 +650,10 @@ template <class Scalar>
 struct EpnpObjectFrame {
   Eigen::Matrix<Scalar, 3, 1> centroid = Eigen::Matrix<Scalar, 3, 1>::Zero();
   Eigen::Matrix<Scalar, 3, 3> scatter = Eigen::Matrix<Scalar, 3, 3>::Zero();
-  Eigen::Matrix<Scalar, 3, 3> axes = Eigen::Matrix<Scalar, 3, 3>::Identity();  ///< principal directions (columns), largest variance first
-  Eigen::Matrix<Scalar, 3, 1> lambdas = Eigen::Matrix<Scalar, 3, 1>::Zero();   ///< their scatter, the smallest floored at 0
+  /// Principal directions (columns), largest variance first.
+  Eigen::Matrix<Scalar, 3, 3> axes = Eigen::Matrix<Scalar, 3, 3>::Identity();
+  /// Their scatter, the smallest floored at 0.
+  Eigen::Matrix<Scalar, 3, 1> lambdas = Eigen::Matrix<Scalar, 3, 1>::Zero();
   std::size_t n = 0;  ///< the number of points it was computed from
 };
 
