@@ -684,6 +684,20 @@ EpnpObjectFrame<Scalar> epnp_object_frame(const Eigen::Matrix<Scalar, 3, 1>* poi
   return f;
 }
 
+/// The weights' check of epnp() (each finite and >= 0, else invalid_argument naming it) and the
+/// number of positive ones (n without weights).
+template <class Scalar>
+std::size_t epnp_check_weights(const Scalar* weights, std::size_t n) {
+  if (!weights) return n;
+  std::size_t positive = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    if (!(weights[i] >= Scalar(0)) || !std::isfinite(static_cast<double>(weights[i])))
+      detail::throw_invalid("epnp: weights[" + std::to_string(i) + "] must be finite and >= 0", weights[i]);
+    positive += weights[i] > Scalar(0) ? 1 : 0;
+  }
+  return positive;
+}
+
 /// The checks of epnp() on its arguments: misuse throws invalid_argument; too few points and
 /// non-finite input are a status in `res` (false returned). `positive` counts the points with
 /// positive weight.
@@ -692,11 +706,7 @@ bool epnp_check_input(const Eigen::Matrix<Scalar, 3, 1>* points, const Eigen::Ma
                       std::size_t n, const Scalar* weights, const EpnpOptions<Scalar>& options, EpnpResult<Scalar>& res,
                       std::size_t& positive) {
   if (n > 0 && (points == nullptr || pixels == nullptr)) detail::throw_invalid("epnp: points / pixels must not be null");
-  if (weights) {
-    for (std::size_t i = 0; i < n; ++i)
-      if (!(weights[i] >= Scalar(0)) || !std::isfinite(static_cast<double>(weights[i])))
-        detail::throw_invalid("epnp: weights[" + std::to_string(i) + "] must be finite and >= 0", weights[i]);
-  }
+  positive = epnp_check_weights(weights, n);
   if (!(options.planar_tolerance >= Scalar(0)) || !(options.degenerate_tolerance >= Scalar(0)) ||
       options.gauss_newton_iterations < 0)
     detail::throw_invalid("epnp: options must be non-negative");
@@ -712,15 +722,10 @@ bool epnp_check_input(const Eigen::Matrix<Scalar, 3, 1>* points, const Eigen::Ma
       return false;
     }
   }
-  positive = n;
-  if (weights) {
-    positive = 0;
-    for (std::size_t i = 0; i < n; ++i) positive += weights[i] > Scalar(0) ? 1 : 0;
-    if (positive < 4) {
-      res.status = PnpStatus::TooFewPoints;
-      res.message = "EPnP needs at least 4 correspondences with positive weight";
-      return false;
-    }
+  if (weights && positive < 4) {
+    res.status = PnpStatus::TooFewPoints;
+    res.message = "EPnP needs at least 4 correspondences with positive weight";
+    return false;
   }
   return true;
 }

@@ -67,16 +67,8 @@ class EpnpInitializer {
     if (n > max_points_) {
       // Every weight is checked as epnp() would (the subset must not hide a bad one), and the subset
       // is used only if it keeps at least half its share of the positive weights.
-      std::size_t positive = n, sub_positive = max_points_;
-      if (weights) {
-        positive = 0;
-        for (std::size_t i = 0; i < n; ++i) {
-          if (!(weights[i] >= 0.0) || !std::isfinite(weights[i]))
-            detail::throw_invalid("epnp: weights[" + std::to_string(i) + "] must be finite and >= 0", weights[i]);
-          positive += weights[i] > 0.0 ? 1 : 0;
-        }
-      }
-      sub_positive = 0;
+      const std::size_t positive = detail::epnp_check_weights(weights, n);
+      std::size_t sub_positive = 0;
       for (std::size_t j = 0; j < max_points_; ++j) {
         sub_keypoints_[j] = keypoints[subset_index(j)];
         sub_weights_[j] = weights ? weights[subset_index(j)] : 1.0;
