@@ -634,6 +634,94 @@ TEMPLATE_TEST_CASE("PinholeObjective's blocked kernel equals the view's gathered
   }
 }
 
+TEMPLATE_TEST_CASE("single-precision linearization: double cost, derivatives to float rounding, declined where it must be",
+                   "[ift][linearization]", cp::QuadraticLoss, cp::HuberLoss, cp::CauchyLoss) {
+  // The refiner's steps far from the minimum (Linearization::allow_single_precision): the cost is
+  // computed in double by the same operations (bit for bit), the sums of the derivatives in float
+  // packets flushed into double every 64 terms, so their error is float rounding of the terms'
+  // magnitudes (~1e-7 of gradient_scale) whatever N; the n mod 4 remainder stays double.
+  auto rng = cp_test::rng_for_test();
+  const TestType loss = make_loss<TestType>();
+  const std::size_t min_terms = cp::PinholeObjective<TestType>::kSinglePrecisionMinTerms;
+  double worst_g = 0.0, worst_H = 0.0, worst_scale = 0.0;
+  for (int N : {static_cast<int>(min_terms) - 1, static_cast<int>(min_terms), 35, 67, 257, 1024}) {
+    const Problem pb = make_problem(rng, N);
+    const auto terms = make_terms(pb, loss);
+    const cp::PinholeCamera<double> skewed(terms[0].camera.fx(), terms[0].camera.fy(), terms[0].camera.cx(),
+                                           terms[0].camera.cy(), 3.5);
+    std::vector<Eigen::Vector3d> points;
+    for (const auto& t : terms) points.push_back(t.z);
+    cp::PinholeObjective<TestType> objective(skewed, points, loss);
+    for (int n = 0; n < N; ++n) objective.observe(static_cast<std::size_t>(n), pb.keypoints[n], pb.W[n]);
+    cp::Pose<double> off = pb.scene.pose;  // off the optimum: a gradient worth a step
+    off.R = cp::so3_exp(Eigen::Vector3d(0.01, -0.02, 0.015)) * off.R;
+    off.t += Eigen::Vector3d(0.002, -0.001, 0.004);
+    for (cp::HessianKind kind : {cp::HessianKind::Exact, cp::HessianKind::GaussNewton, cp::HessianKind::RobustGaussNewton}) {
+      CAPTURE(N, cp::to_string(kind));
+      cp::Linearization dbl, sgl;
+      REQUIRE(objective.linearize(off, kind, dbl));
+      CHECK_FALSE(dbl.single_precision);
+      sgl.allow_single_precision = true;
+      REQUIRE(objective.linearize(off, kind, sgl));
+      CHECK(sgl.kind == kind);
+      if (static_cast<std::size_t>(N) < min_terms || !cp::PinholeObjective<TestType>::kSinglePrecisionPays) {
+        // Too few terms to pay (or an AVX build): declined, the double numbers (and H_yx if asked).
+        CHECK_FALSE(sgl.single_precision);
+        cp::Linearization with_hyx;
+        with_hyx.allow_single_precision = with_hyx.with_H_yx = true;
+        REQUIRE(objective.linearize(off, kind, with_hyx));
+        CHECK(with_hyx.with_H_yx);
+        CHECK(with_hyx.H_yx.cols() == 2 * N);
+        CHECK(sgl.gradient == dbl.gradient);
+        CHECK(sgl.H_yy == dbl.H_yy);
+        continue;
+      }
+      REQUIRE(sgl.single_precision);
+      CHECK(sgl.cost == dbl.cost);
+      const double scale = dbl.gradient_scale;
+      const double g_err = cp_test::max_abs_diff(sgl.gradient, dbl.gradient) / scale;
+      const double H_err = cp_test::max_abs_diff(sgl.H_yy, dbl.H_yy) / dbl.H_yy.cwiseAbs().maxCoeff();
+      const double s_err = std::abs(sgl.gradient_scale - scale) / scale;
+      // Seen (GCC 12, SSE2): gradient 1.3e-8, H_yy 1.2e-7, scale 4.7e-8 at worst; ~2x that at
+      // N = 1024 without the flush every 64 terms.
+      CHECK(g_err <= 1e-7);
+      CHECK(H_err <= 1e-6);
+      CHECK(s_err <= 3e-7);
+      worst_g = std::max(worst_g, g_err);
+      worst_H = std::max(worst_H, H_err);
+      worst_scale = std::max(worst_scale, s_err);
+      // Not exact to the bit either (a kernel that ignored the request would pass the bounds above).
+      CHECK(sgl.gradient != dbl.gradient);
+      const cp::Vector6d sgl_gradient = sgl.gradient;
+      // The flag is the objective's answer for this call: the next double linearization clears it.
+      sgl.allow_single_precision = false;
+      REQUIRE(objective.linearize(off, kind, sgl));
+      CHECK_FALSE(sgl.single_precision);
+      CHECK(sgl.gradient == dbl.gradient);
+      // Asked for H_yx too: a single-precision linearization holds none and says so.
+      cp::Linearization with_hyx;
+      with_hyx.allow_single_precision = with_hyx.with_H_yx = true;
+      REQUIRE(objective.linearize(off, kind, with_hyx));
+      CHECK(with_hyx.single_precision);
+      CHECK_FALSE(with_hyx.with_H_yx);
+      CHECK(with_hyx.gradient == sgl_gradient);
+    }
+    // A point behind the camera is named in single precision too, in a packet lane and in the remainder.
+    for (int bad : {0, N / 2, N - 1}) {
+      std::vector<Eigen::Vector3d> moved = points;
+      moved[static_cast<std::size_t>(bad)] = pb.scene.pose.R.transpose() * (Eigen::Vector3d(0.0, 0.0, -2.0) - pb.scene.pose.t);
+      cp::PinholeObjective<TestType> behind(skewed, moved, loss);
+      cp::Linearization lin;
+      lin.allow_single_precision = true;
+      CHECK_FALSE(behind.linearize(pb.scene.pose, cp::HessianKind::RobustGaussNewton, lin));
+      CHECK(lin.status == cp::LinearizationStatus::PointBehindCamera);
+      CHECK(lin.bad_index == static_cast<std::size_t>(bad));
+    }
+  }
+  INFO("worst relative errors: gradient " << worst_g << ", H_yy " << worst_H << ", gradient_scale " << worst_scale);
+  CHECK((worst_g > 0.0) == cp::PinholeObjective<TestType>::kSinglePrecisionPays);
+}
+
 namespace {
 /// Counts the linearizations asked for with H_yx, by kind.
 struct CountingObjective {

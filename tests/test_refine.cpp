@@ -286,3 +286,103 @@ TEST_CASE("refine_pose leaves the linearization at the returned pose in workspac
   CHECK(odd);
   CHECK(even);
 }
+
+namespace {
+/// Counts the linearizations the refiner makes, by precision, and remembers the last pose.
+struct PrecisionCounter {
+  const cp::PinholeObjective<cp::HuberLoss>* inner;
+  mutable int single = 0, dbl = 0, single_near = 0;
+  static constexpr bool has_gauss_newton = true;
+  std::size_t size() const { return inner->size(); }
+  bool linearize(const cp::Pose<double>& p, cp::HessianKind k, cp::Linearization& out) const {
+    const bool ok = inner->linearize(p, k, out);
+    (out.single_precision ? single : dbl)++;
+    // A single-precision gradient this close to the minimum is not fit for a step (refine.hpp).
+    if (ok && out.single_precision && out.gradient.norm() <= 1e-5 * out.gradient_scale) ++single_near;
+    return ok;
+  }
+};
+}  // namespace
+
+TEST_CASE("single-precision steps far from the minimum: the same minimum, a double linearization handed back",
+          "[refine]") {
+  if (!cp::PinholeObjective<cp::HuberLoss>::kSinglePrecisionPays) {
+    WARN("this build (AVX) makes no single-precision linearizations: nothing to test");
+    return;
+  }
+  auto rng = cp_test::rng_for_test();
+  const auto cam = cp_test::linemod_camera();
+  int saved = 0;
+  for (int rep = 0; rep < 8; ++rep) {
+    const int N = rep % 2 ? 300 : 64;
+    const auto scene = cp_test::random_scene(rng, N, cam);
+    const auto x = noisy(scene.keypoints, rng, 2.0);
+    cp::PinholeObjective<cp::HuberLoss> objective(cam, scene.points_obj, cp::HuberLoss(1.345));
+    for (std::size_t n = 0; n < x.size(); ++n) objective.observe(n, x[n], Eigen::Matrix2d::Identity() / 4.0);
+    const auto start = perturbed(scene.pose, rng, 0.05, 0.02);
+    CAPTURE(rep, N);
+    PrecisionCounter with{&objective}, without{&objective};
+    cp::RefineOptions double_only;
+    double_only.single_precision_steps = false;
+    cp::RefineWorkspace ws, ws_double;
+    ws.with_H_yx = ws_double.with_H_yx = true;
+    const auto a = cp::refine_pose(with, start, {}, ws);
+    const auto b = cp::refine_pose(without, start, double_only, ws_double);
+    REQUIRE(a.ok());
+    REQUIRE(b.ok());
+    CHECK(with.single >= 1);
+    CHECK(with.single_near == 0);
+    CHECK(without.single == 0);
+    // Both stop where the double gradient test holds: the same minimum to far below 1e-9.
+    CHECK(cp::rotation_angle(a.pose.R, b.pose.R) <= 1e-11);
+    CHECK((a.pose.t - b.pose.t).norm() <= 1e-11 * b.pose.t.norm());
+    CHECK(std::abs(a.cost - b.cost) <= 1e-12 * b.cost);
+    // No more steps than double-only refinement, and fewer double passes.
+    CHECK(with.single + with.dbl <= without.dbl + 1);
+    saved += without.dbl - with.dbl;
+    // The linearization handed back is double, exact, with H_yx, at the returned pose.
+    REQUIRE(ws.last.ok());
+    CHECK_FALSE(ws.last.single_precision);
+    CHECK(ws.last.exact());
+    CHECK(ws.last.with_H_yx);
+    cp::Linearization fresh;
+    fresh.with_H_yx = true;
+    REQUIRE(objective.linearize(a.pose, cp::HessianKind::Exact, fresh));
+    CHECK(cp_test::max_abs_diff(ws.last.gradient, fresh.gradient) == 0.0);
+    CHECK(cp_test::max_abs_diff(ws.last.H_yy, fresh.H_yy) == 0.0);
+    CHECK(cp_test::max_abs_diff(ws.last.H_yx, fresh.H_yx) == 0.0);
+  }
+  CHECK(saved >= 8);
+
+  // Stopped by max_iterations after one single-precision step: still a double linearization, at the
+  // returned pose, and NoConvergence with a finite gradient norm.
+  const auto scene = cp_test::random_scene(rng, 128, cam);
+  const auto x = noisy(scene.keypoints, rng, 2.0);
+  cp::PinholeObjective<cp::HuberLoss> objective(cam, scene.points_obj, cp::HuberLoss(1.345));
+  for (std::size_t n = 0; n < x.size(); ++n) objective.observe(n, x[n], Eigen::Matrix2d::Identity() / 4.0);
+  PrecisionCounter counter{&objective};
+  cp::RefineOptions one;
+  one.max_iterations = 1;
+  cp::RefineWorkspace ws;
+  const auto lim = cp::refine_pose(counter, perturbed(scene.pose, rng, 0.2, 0.05), one, ws);
+  CHECK(lim.status == cp::PnpStatus::NoConvergence);
+  CHECK(counter.single >= 1);
+  REQUIRE(ws.last.ok());
+  CHECK_FALSE(ws.last.single_precision);
+  CHECK_FALSE(ws.last.allow_single_precision);
+  cp::Linearization fresh;
+  REQUIRE(objective.linearize(lim.pose, ws.last.kind, fresh));
+  CHECK(ws.last.gradient == fresh.gradient);
+  CHECK(lim.gradient_norm == fresh.gradient.norm());
+
+  // Zero noise, started at the truth: the single-precision first linearization is too close to the
+  // minimum for a step, is redone in double, and the refinement succeeds with no step at all.
+  cp::PinholeObjective<cp::HuberLoss> exact_obj(cam, scene.points_obj, cp::HuberLoss(1.345));
+  for (std::size_t n = 0; n < x.size(); ++n) exact_obj.observe(n, scene.keypoints[n], Eigen::Matrix2d::Identity());
+  PrecisionCounter at_truth{&exact_obj};
+  const auto z = cp::refine_pose(at_truth, scene.pose);
+  CHECK(z.ok());
+  CHECK(z.iterations == 0);
+  CHECK(at_truth.single == 1);
+  CHECK(at_truth.dbl == 1);
+}

@@ -8,7 +8,14 @@
 ///   H_yx = d2O/dy dx (6 x 2N, column pair n = d2O_n/dy dx_n), filled only when `with_H_yx`,
 ///   gradient_scale = sum_n (|dO_n/dy|_1 + |d2O_n/dy dx_n|_1 * 1 px)  (entrywise 1-norms),
 /// the scale of the relative stationarity tests of both the refiner and the IFT. The gradient and
-/// H_yx are always exact; only H_yy depends on `kind`.
+/// H_yx are always exact (in double unless `single_precision`); only H_yy depends on `kind`.
+///
+/// Precision: a caller that needs only a step (the refiner, far from the minimum) may set
+/// `allow_single_precision`; an objective that can (PinholeObjective, with enough terms) then sums
+/// the gradient, H_yy and gradient_scale in single precision and says so in `single_precision`.
+/// Such a gradient is accurate to about 1e-7 gradient_scale (test_ift sees 1e-8; the cost stays
+/// double): good for a step while |gradient| is well above that, never for a stationarity test
+/// or the IFT. It holds no H_yx: an objective that makes one clears `with_H_yx`.
 #pragma once
 
 #include <cmath>
@@ -59,8 +66,14 @@ struct Linearization {
   Vector6d gradient = Vector6d::Zero();
   Matrix6d H_yy = Matrix6d::Zero();
   double gradient_scale = 0.0;
-  /// Set by the caller: fill H_yx (sized 6 x 2N by `prepare`).
+  /// Set by the caller: fill H_yx (sized 6 x 2N by `prepare`). Cleared by an objective that makes
+  /// a single-precision linearization (which holds no H_yx).
   bool with_H_yx = false;
+  /// Set by the caller: single precision is acceptable (see the file header); objectives may ignore it.
+  bool allow_single_precision = false;
+  /// Set by the objective after prepare() (which clears it): gradient, H_yy and gradient_scale are
+  /// single-precision sums.
+  bool single_precision = false;
   Matrix6Xd H_yx;
   std::size_t bad_index = 0;  ///< with PointBehindCamera: the correspondence
   double bad_depth = std::numeric_limits<double>::quiet_NaN();
@@ -73,6 +86,7 @@ struct Linearization {
   void prepare(std::size_t n, HessianKind k) {
     kind = k;
     status = LinearizationStatus::NotRun;
+    single_precision = false;
     cost = 0.0;
     gradient.setZero();
     H_yy.setZero();

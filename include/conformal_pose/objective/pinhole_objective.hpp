@@ -32,6 +32,7 @@
 #include <cmath>
 #include <cstddef>
 #include <string>
+#include <type_traits>
 #include <utility>
 #include <vector>
 
@@ -49,6 +50,17 @@ namespace conformal_pose {
 
 namespace detail {
 
+/// The scalar of a lane type: an Eigen array's coefficient type, or the type itself (double, or a
+/// scalar such as bench_kernel's operation counter).
+template <class V, class = void>
+struct LaneScalar {
+  using type = V;
+};
+template <class V>
+struct LaneScalar<V, std::void_t<typename V::Scalar>> {
+  using type = typename V::Scalar;
+};
+
 /// Sums over terms of one linearization at the chart origin: cost, gradient, the upper triangle
 /// of H_yy in 3x3 blocks (dd: delta-delta, dt: delta-t, tt: t-t) and the gradient scale. V is
 /// double (ChartSums, the result) or Eigen::Array4d (LaneSums: lane l sums terms 4b + l, kept in
@@ -60,12 +72,14 @@ struct TermSums {
   V dd[6];  ///< (00, 01, 02, 11, 12, 22)
   V dt[9];  ///< row-major, rows delta, columns t
   V tt[6];  ///< (00, 01, 02, 11, 12, 22)
-  TermSums() {
-    cost = scale = V(0.0);
-    for (auto& a : g) a = V(0.0);
-    for (auto& a : dd) a = V(0.0);
-    for (auto& a : dt) a = V(0.0);
-    for (auto& a : tt) a = V(0.0);
+  TermSums() { clear(); }
+  void clear() {
+    using S = typename LaneScalar<V>::type;
+    cost = scale = V(S(0));
+    for (auto& a : g) a = V(S(0));
+    for (auto& a : dd) a = V(S(0));
+    for (auto& a : dt) a = V(S(0));
+    for (auto& a : tt) a = V(S(0));
   }
 };
 
@@ -96,11 +110,16 @@ struct LaneSums : TermSums<Eigen::Array4d> {
 };
 
 inline double lane_abs(double x) { return std::abs(x); }
-inline Eigen::Array4d lane_abs(const Eigen::Array4d& x) { return x.abs(); }
+template <class S>
+inline Eigen::Array<S, 4, 1> lane_abs(const Eigen::Array<S, 4, 1>& x) {
+  return x.abs();
+}
 /// c < 0 ? a : b, per lane.
 inline double lane_if_negative(double c, double a, double b) { return c < 0.0 ? a : b; }
-inline Eigen::Array4d lane_if_negative(const Eigen::Array4d& c, const Eigen::Array4d& a, const Eigen::Array4d& b) {
-  return (c < 0.0).select(a, b);
+template <class S>
+inline Eigen::Array<S, 4, 1> lane_if_negative(const Eigen::Array<S, 4, 1>& c, const Eigen::Array<S, 4, 1>& a,
+                                              const Eigen::Array<S, 4, 1>& b) {
+  return (c < S(0)).select(a, b);
 }
 
 /// The derivatives of one term (V = double) or four (V = Array4d) from the projection, the weight
@@ -121,7 +140,8 @@ template <HessianKind kMode, class V>
 CONFORMAL_POSE_ALWAYS_INLINE void term_derivatives(const V& q0, const V& q1, const V& q2, const V& iz, const V& m0, const V& m1, const V& w0,
                              const V& w1, const V& W00, const V& W01, const V& W11, const V& fx, const V& fy,
                              const V& sk, const V& rho1, const V& rho2, TermSums<V>& sums, V h[12]) {
-  const V k = 2.0 * rho1;
+  using S = typename LaneScalar<V>::type;
+  const V k = S(2) * rho1;
   const V wp0 = fx * w0, wp1 = sk * w0 + fy * w1;  // w' = K2^T w
   const V wm = wp0 * m0 + wp1 * m1;
   const V a0 = k * iz * wp0, a1 = k * iz * wp1, a2 = -k * iz * wm;  // p-space gradient
@@ -136,7 +156,7 @@ CONFORMAL_POSE_ALWAYS_INLINE void term_derivatives(const V& q0, const V& q1, con
   V scale = lane_abs(g0) + lane_abs(g1) + lane_abs(g2) + lane_abs(a0) + lane_abs(a1) + lane_abs(a2);
 
   // Mixed block: C = N^T K2^T Mx (3x2), Mx = 2 rho' W + 4 rho'' w w^T; d2O/dy dx = -(q x C_j, C_j).
-  const V c_true = 4.0 * rho2;
+  const V c_true = S(4) * rho2;
   const V Mx00 = k * W00 + c_true * w0 * w0, Mx01 = k * W01 + c_true * w0 * w1, Mx11 = k * W11 + c_true * w1 * w1;
   {
     // P = K2^T Mx, C = N^T P.
@@ -166,7 +186,7 @@ CONFORMAL_POSE_ALWAYS_INLINE void term_derivatives(const V& q0, const V& q1, con
   }
   const V Mn00 = fx * fx * M00;
   const V Mn01 = fx * (sk * M00 + fy * M01);
-  const V Mn11 = sk * sk * M00 + 2.0 * sk * fy * M01 + fy * fy * M11;
+  const V Mn11 = sk * sk * M00 + S(2) * sk * fy * M01 + fy * fy * M11;
   // Q = N^T Mn N = 1/Z^2 [Mn, -Mn m; -(Mn m)^T, m^T Mn m] (symmetric), plus the curvature.
   const V iz2 = iz * iz;
   const V b0 = Mn00 * m0 + Mn01 * m1, b1 = Mn01 * m0 + Mn11 * m1;
@@ -175,7 +195,7 @@ CONFORMAL_POSE_ALWAYS_INLINE void term_derivatives(const V& q0, const V& q1, con
   if (kMode == HessianKind::Exact) {
     Q02 -= a0 * iz;
     Q12 -= a1 * iz;
-    Q22 -= 2.0 * a2 * iz;
+    Q22 -= S(2) * a2 * iz;
   }
   sums.tt[0] += Q00;
   sums.tt[1] += Q01;
@@ -205,9 +225,9 @@ CONFORMAL_POSE_ALWAYS_INLINE void term_derivatives(const V& q0, const V& q1, con
     d00 += a0 * q0 - aq;
     d11 += a1 * q1 - aq;
     d22 += a2 * q2 - aq;
-    d01 += 0.5 * (a0 * q1 + q0 * a1);
-    d02 += 0.5 * (a0 * q2 + q0 * a2);
-    d12 += 0.5 * (a1 * q2 + q1 * a2);
+    d01 += S(0.5) * (a0 * q1 + q0 * a1);
+    d02 += S(0.5) * (a0 * q2 + q0 * a2);
+    d12 += S(0.5) * (a1 * q2 + q1 * a2);
   }
   sums.dd[0] += d00;
   sums.dd[1] += d01;
@@ -246,11 +266,38 @@ inline void loss_values(const Loss& loss, const Eigen::Array4d& s, Eigen::Array4
   }
 }
 
+/// What term_derivatives needs of four terms besides the point and the weight: inverse depth,
+/// normalized point, w = W r, and the loss at s = r^T W r.
+template <class V>
+struct TermResidual {
+  V iz, m0, m1, w0, w1, rho, rho1, rho2;
+};
+
+/// The first half of pinhole_term (projection, residual, loss) for the single-precision path,
+/// which rounds its results to float before term_derivatives. The same operations in the same
+/// order as pinhole_term, so the cost is the same to the bit (test_ift checks it); pinhole_term
+/// keeps its own copy because GCC 12 ran the double kernel 3% slower with this function in it
+/// (and 17% slower with the derivatives passed in as a lambda).
+template <class V, class LossAt>
+CONFORMAL_POSE_ALWAYS_INLINE void pinhole_residual(const V& q0, const V& q1, const V& Z, const Eigen::Vector3d& t,
+                                                   const V& x0, const V& x1, const V& W00, const V& W01, const V& W11,
+                                                   const V& fx, const V& fy, const V& sk, const V& cx, const V& cy,
+                                                   const LossAt& loss_at, TermResidual<V>& e) {
+  e.iz = lane_inverse(Z);
+  e.m0 = (q0 + t(0)) * e.iz;
+  e.m1 = (q1 + t(1)) * e.iz;
+  const V r0 = fx * e.m0 + sk * e.m1 + cx - x0, r1 = fy * e.m1 + cy - x1;
+  e.w0 = W00 * r0 + W01 * r1;
+  e.w1 = W01 * r0 + W11 * r1;
+  const V s = r0 * e.w0 + r1 * e.w1;
+  loss_at(s, e.rho, e.rho1, e.rho2);
+}
+
 /// One term (V = double) or four (V = Array4d) whose rotated point q = R z has depth Z = q2 + t2 > 0
 /// (the caller checks): projection, residual, the loss (loss_at(s, rho, rho', rho'')), then
-/// term_derivatives; cost and derivatives are
-/// added to `sums`, the H_yx columns written to h. Every loader below ends here, so the scalar, the
-/// packet, the gathered and the blocked paths do the same arithmetic.
+/// term_derivatives; cost and derivatives are added to `sums`, the H_yx columns written to h.
+/// Every double-precision loader below ends here, so the scalar, the packet, the gathered and the
+/// blocked paths do the same arithmetic.
 template <HessianKind kMode, class V, class LossAt>
 CONFORMAL_POSE_ALWAYS_INLINE void pinhole_term(const V& q0, const V& q1, const V& q2, const V& Z, const Eigen::Vector3d& t, const V& x0,
                          const V& x1, const V& W00, const V& W01, const V& W11, const V& fx, const V& fy, const V& sk,
@@ -415,17 +462,44 @@ struct PinholeTermBlocks {
   }
 };
 
+/// Derivative sums of single-precision packets (lane l of block b: term 4b + l), added into the
+/// double lane sums and cleared every kSingleFlushBlocks blocks, so no float sum runs over more
+/// than 64 terms: its rounding stays near float epsilon of the terms' magnitudes whatever N (at
+/// N = 1024, gradient 1.3e-8 of gradient_scale with the flushes, 2e-8 without; test_ift).
+struct SingleLaneSums : TermSums<Eigen::Array4f> {
+  void flush_into(LaneSums& d) {
+    d.scale += scale.cast<double>();
+    for (int k = 0; k < 6; ++k) {
+      d.g[k] += g[k].cast<double>();
+      d.dd[k] += dd[k].cast<double>();
+      d.tt[k] += tt[k].cast<double>();
+    }
+    for (int k = 0; k < 9; ++k) d.dt[k] += dt[k].cast<double>();
+    clear();
+  }
+};
+constexpr std::size_t kSingleFlushBlocks = 16;
+
 /// All terms of `blocks` at (R, t) on one camera and one loss (its evaluate4 when it has one).
-template <HessianKind kMode, class Loss>
+/// kSingle: the packets' derivatives (gradient, H_yy, gradient scale; no H_yx) in single
+/// precision, four terms per SSE register instead of two: the rotation, projection, residual,
+/// loss and cost stay double, then q, 1/Z, m, w, W and rho', rho'' are rounded to float for
+/// term_derivatives. The n mod 4 remainder is double either way.
+template <HessianKind kMode, bool kSingle, class Loss>
 CONFORMAL_POSE_FLATTEN bool linearize_pinhole_blocks(const PinholeTermBlocks& blocks, const PinholeCamera<double>& cam, const Loss& loss,
                               const Pose<double>& pose, Linearization& out) {
   using A4 = Eigen::Array4d;
+  using F4 = Eigen::Array4f;
   using F = PinholeTermBlocks;
   const Eigen::Matrix3d& R = pose.R;
   const Eigen::Vector3d& t = pose.t;
   const A4 fx = A4::Constant(cam.fx()), fy = A4::Constant(cam.fy()), sk = A4::Constant(cam.skew());
   const A4 cx = A4::Constant(cam.cx()), cy = A4::Constant(cam.cy());
-  return linearize_in_packets<kMode>(
+  const F4 fx_f = F4::Constant(float(cam.fx())), fy_f = F4::Constant(float(cam.fy())), sk_f = F4::Constant(float(cam.skew()));
+  const std::size_t packed = blocks.n - blocks.n % 4;
+  std::conditional_t<kSingle, SingleLaneSums, int> single{};
+  const auto loss_at = [&](const A4& v, A4& rho, A4& d1, A4& d2) { loss_values(loss, v, rho, d1, d2); };
+  const bool ok = linearize_in_packets<kMode>(
       blocks.n, out,
       [&](std::size_t i, LaneSums& lanes, double* hyx, double& depth) {
         A4 q0, q1, q2;
@@ -433,13 +507,30 @@ CONFORMAL_POSE_FLATTEN bool linearize_pinhole_blocks(const PinholeTermBlocks& bl
         const A4 Z = q2 + t(2);
         const int bad = first_behind(Z, depth);
         if (bad >= 0) return bad;
-        A4 h[12];
-        pinhole_term<kMode>(q0, q1, q2, Z, t, A4(blocks.lanes(i, F::X0)), A4(blocks.lanes(i, F::X1)),
-                            A4(blocks.lanes(i, F::W00)), A4(blocks.lanes(i, F::W01)), A4(blocks.lanes(i, F::W11)), fx,
-                            fy, sk, cx, cy,
-                            [&](const A4& v, A4& rho, A4& d1, A4& d2) { loss_values(loss, v, rho, d1, d2); }, lanes,
-                            h);
-        store_hyx4(h, hyx);
+        if constexpr (kSingle) {
+          const A4 W00(blocks.lanes(i, F::W00)), W01(blocks.lanes(i, F::W01)), W11(blocks.lanes(i, F::W11));
+          TermResidual<A4> e;
+          pinhole_residual(q0, q1, Z, t, A4(blocks.lanes(i, F::X0)), A4(blocks.lanes(i, F::X1)), W00, W01, W11, fx, fy,
+                           sk, cx, cy, loss_at, e);
+          lanes.cost += e.rho;
+          F4 h[12];
+          term_derivatives<kMode>(F4(q0.cast<float>()), F4(q1.cast<float>()), F4(q2.cast<float>()),
+                                  F4(e.iz.cast<float>()), F4(e.m0.cast<float>()), F4(e.m1.cast<float>()),
+                                  F4(e.w0.cast<float>()), F4(e.w1.cast<float>()), F4(W00.cast<float>()),
+                                  F4(W01.cast<float>()), F4(W11.cast<float>()), fx_f, fy_f, sk_f,
+                                  F4(e.rho1.cast<float>()), F4(e.rho2.cast<float>()), single, h);
+          if ((i / 4 + 1) % kSingleFlushBlocks == 0 || i + 4 == packed) single.flush_into(lanes);
+        } else {
+          // Its own loads and loss lambda, and no float sums in this instantiation: sharing them
+          // with the branch above ran the double kernel ~10% slower (GCC 12, N = 1024).
+          A4 h[12];
+          pinhole_term<kMode>(q0, q1, q2, Z, t, A4(blocks.lanes(i, F::X0)), A4(blocks.lanes(i, F::X1)),
+                              A4(blocks.lanes(i, F::W00)), A4(blocks.lanes(i, F::W01)), A4(blocks.lanes(i, F::W11)),
+                              fx, fy, sk, cx, cy,
+                              [&](const A4& v, A4& rho, A4& d1, A4& d2) { loss_values(loss, v, rho, d1, d2); }, lanes,
+                              h);
+          store_hyx4(h, hyx);
+        }
         return -1;
       },
       [&](std::size_t i, ChartSums& sums, double* hyx, double& depth) {
@@ -457,6 +548,8 @@ CONFORMAL_POSE_FLATTEN bool linearize_pinhole_blocks(const PinholeTermBlocks& bl
           for (int e = 0; e < 12; ++e) hyx[e] = h[e];
         return true;
       });
+  out.single_precision = kSingle;
+  return ok;
 }
 
 }  // namespace detail
@@ -514,17 +607,29 @@ class PinholeObjective {
   }
   /// The same numbers as view().linearize (to the bit), from the blocked copy of the terms: one
   /// camera and one loss for all, fields loaded four at a time, the loss's evaluate4 when it has one.
+  /// With out.allow_single_precision, at least kSinglePrecisionMinTerms terms and
+  /// kSinglePrecisionPays, the derivatives in single precision instead, without H_yx
+  /// (out.single_precision says which was made, and with_H_yx is cleared; see Linearization).
   bool linearize(const Pose<double>& pose, HessianKind kind, Linearization& out) const {
-    switch (kind) {
-      case HessianKind::Exact:
-        return detail::linearize_pinhole_blocks<HessianKind::Exact>(blocks_, camera_, loss_, pose, out);
-      case HessianKind::GaussNewton:
-        return detail::linearize_pinhole_blocks<HessianKind::GaussNewton>(blocks_, camera_, loss_, pose, out);
-      case HessianKind::RobustGaussNewton:
-        return detail::linearize_pinhole_blocks<HessianKind::RobustGaussNewton>(blocks_, camera_, loss_, pose, out);
+    if constexpr (kSinglePrecisionPays) {
+      if (out.allow_single_precision && size() >= kSinglePrecisionMinTerms) {
+        out.with_H_yx = false;  // a single-precision linearization holds none
+        return run<true>(pose, kind, out);
+      }
     }
-    return false;
+    return run<false>(pose, kind, out);
   }
+  /// Fewest terms for which a single-precision linearization is made when allowed: below, the
+  /// double one costs little more and keeps every refinement step in double.
+  static constexpr std::size_t kSinglePrecisionMinTerms = 32;
+  /// Whether this build gains from single precision: with SSE2 only, four doubles take two
+  /// registers and four floats one (bench_kernel, N = 1024: exact pass 24 -> 16 ns per keypoint).
+  /// With AVX, four doubles are one register already and the float path ran 5% slower.
+#ifdef EIGEN_VECTORIZE_AVX
+  static constexpr bool kSinglePrecisionPays = false;
+#else
+  static constexpr bool kSinglePrecisionPays = true;
+#endif
 
   PinholeTermsView<Loss> view() const { return {terms_.data(), keypoints_.data(), terms_.size()}; }
   const PinholeCamera<double>& camera() const { return camera_; }
@@ -532,6 +637,20 @@ class PinholeObjective {
   const std::vector<Eigen::Vector2d>& keypoints() const { return keypoints_; }
 
  private:
+  template <bool kSingle>
+  bool run(const Pose<double>& pose, HessianKind kind, Linearization& out) const {
+    switch (kind) {
+      case HessianKind::Exact:
+        return detail::linearize_pinhole_blocks<HessianKind::Exact, kSingle>(blocks_, camera_, loss_, pose, out);
+      case HessianKind::GaussNewton:
+        return detail::linearize_pinhole_blocks<HessianKind::GaussNewton, kSingle>(blocks_, camera_, loss_, pose, out);
+      case HessianKind::RobustGaussNewton:
+        return detail::linearize_pinhole_blocks<HessianKind::RobustGaussNewton, kSingle>(blocks_, camera_, loss_, pose,
+                                                                                         out);
+    }
+    return false;
+  }
+
   PinholeCamera<double> camera_;
   Loss loss_;
   std::vector<Term> terms_;  ///< what view() and terms() show

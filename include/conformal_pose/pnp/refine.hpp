@@ -25,6 +25,17 @@
 ///   scenes less deep below the tolerance; not worth it.)
 /// - Objectives without (e.g. TermObjective, the autodiff adapter): Newton-LM with the exact
 ///   gradient and Hessian throughout.
+/// - Precision (RefineOptions::single_precision_steps): the first linearization, and the one after
+///   each Gauss-Newton step taken where |g| > kSingleAbove * gradient_scale, may be made in single
+///   precision (Linearization::allow_single_precision; PinholeObjective does it from 32 terms in
+///   builds without AVX, at about 2/3 of the double pass's time): the cost, and so every
+///   accept/reject decision, stays double; the gradient and H_yy are good to ~1e-7 of the scale,
+///   plenty for a step that only has to shrink a gradient 1e4 times larger. One whose gradient is
+///   below kSingleUsable * scale (too close to the minimum for its rounding; or non-finite) is
+///   redone in double at once, the gradient test never looks at one, and the linearization handed
+///   back is always double. On the
+///   benchmark scenes at N = 1024 that is three of five passes; pose, J and regions agree with
+///   double-only refinement to ~1e-13 relative (the same minimum, reached by other steps).
 /// Convergence: |g|_2 <= gradient_tolerance * sum_n (|dO_n/dy|_1 + |d2O_n/dy dx_n|_1 * 1 px)
 /// (entrywise 1-norms):
 /// the remaining gradient is what a keypoint shift of ~gradient_tolerance px would cause, next to
@@ -67,6 +78,10 @@ struct RefineOptions {
   double step_tolerance = 1e-14;
   /// Initial Marquardt damping (relative to diag(H)).
   double initial_lambda = 1e-4;
+  /// Let the objective linearize in single precision while the pose is far from the minimum
+  /// (Linearization::allow_single_precision; see the file header). The returned pose and its
+  /// linearization are double either way.
+  bool single_precision_steps = true;
 };
 
 /// Fewest correspondences the refiner accepts: 2N >= 6 residuals for 6 unknowns.
@@ -114,6 +129,14 @@ constexpr double kCostRounding = 1e-12;
 constexpr double kSwitchToNewton = 1e-2;
 /// Nielsen increases of the exact model's damping tried when its damped Hessian is indefinite.
 constexpr int kMaxDampingRaises = 16;
+/// Relative gradient |g| / gradient_scale above which the pose after a Gauss-Newton (IRLS) step
+/// may be linearized in single precision: such steps shrink the gradient about 4x on noisy data,
+/// so the next one is not the last. After an exact Newton step (quadratic: 3e-3 -> 4e-6 at
+/// N = 1024) the next linearization is always double.
+constexpr double kSingleAbove = 3e-3;
+/// Relative gradient below which a single-precision linearization is redone in double before
+/// its step is taken: its rounding (~1e-7 of gradient_scale) would be ~1% of the gradient.
+constexpr double kSingleUsable = 1e-5;
 
 /// H + lambda D, D = diag(|H_kk|) floored at 1e-12 max_k |H_kk| (Marquardt scaling).
 inline Matrix6d damped(const Matrix6d& H, double lambda) {
@@ -137,17 +160,32 @@ RefineResult<double> levenberg_marquardt(const Objective& model, const Pose<doub
   RefineResult<double> res;
   res.pose = initial;
   res.message.clear();
-  // H_yx only in exact linearizations: the one at the returned pose is what the IFT uses.
+  // H_yx only in exact linearizations: the one at the returned pose is what the IFT uses (a
+  // single-precision one holds none: the objective clears with_H_yx when it makes one).
   const bool want_H_yx = c->with_H_yx;
-  const auto linearize = [&](const Pose<double>& pose, bool exact, Linearization& lin) {
+  // `single`: single precision allowed (objectives may decline). A single-precision one that
+  // overflowed, or whose gradient is too small for its rounding, is redone in double at once.
+  const auto linearize = [&](const Pose<double>& pose, bool exact, bool single, Linearization& lin) {
+    lin.allow_single_precision = single;
     lin.with_H_yx = want_H_yx && (exact || !kHasGaussNewton);
-    return model.linearize(pose, lm_kind(exact), lin);
+    bool ok = model.linearize(pose, lm_kind(exact), lin);
+    if (lin.single_precision &&
+        (ok ? !(lin.gradient.norm() > kSingleUsable * lin.gradient_scale) : lin.status == LinearizationStatus::NonFinite)) {
+      lin.allow_single_precision = false;
+      lin.with_H_yx = want_H_yx && (exact || !kHasGaussNewton);
+      ok = model.linearize(pose, lm_kind(exact), lin);
+    }
+    return ok;
+  };
+  // Whether the pose after a step from `e` is still far enough from the minimum for single precision.
+  const auto far = [&opt](const Linearization& e) {
+    return opt.single_precision_steps && !e.exact() && e.gradient.norm() > kSingleAbove * e.gradient_scale;
   };
   // Gauss-Newton (IRLS) model while far from the minimum, where it is robust; damped exact
   // Newton once the cost has settled (relative decrease below kSwitchToNewton), because the
   // tight gradient test needs its quadratic convergence when the residuals are not zero.
   bool use_exact = !kHasGaussNewton;
-  if (!linearize(initial, use_exact, *c)) {
+  if (!linearize(initial, use_exact, opt.single_precision_steps, *c)) {
     if (c->status == LinearizationStatus::PointBehindCamera) {
       res.status = PnpStatus::PointBehindCamera;
       res.message = "point " + to_string(c->bad_index) + " is behind the camera at the initial pose (depth " +
@@ -163,7 +201,7 @@ RefineResult<double> levenberg_marquardt(const Objective& model, const Pose<doub
   // Finite by construction (linearize refuses otherwise); the isfinite keeps inf <= inf out.
   auto converged = [&opt](const Linearization& e) {
     const double gn = e.gradient.norm();
-    return std::isfinite(gn) && gn <= opt.gradient_tolerance * e.gradient_scale;
+    return !e.single_precision && std::isfinite(gn) && gn <= opt.gradient_tolerance * e.gradient_scale;
   };
   // Marquardt damping with Nielsen's update, one state per Hessian model: a step of one model says
   // nothing about the damping the other needs. Far from the minimum the IRLS model is too stiff
@@ -204,7 +242,7 @@ RefineResult<double> levenberg_marquardt(const Objective& model, const Pose<doub
       }
       if (!pd) {
         // ... or, should that not happen, fall back to the PSD model at this point.
-        linearize(res.pose, false, *c);
+        linearize(res.pose, false, c->single_precision, *c);
         damping = &irls_damping;
         pd = solve();
       }
@@ -224,7 +262,7 @@ RefineResult<double> levenberg_marquardt(const Objective& model, const Pose<doub
     // a good start), with the Hessian kind the predicted decrease says the next step will use.
     const double predicted = -(c->gradient.dot(dy) + 0.5 * dy.dot(c->H_yy * dy));
     const bool guess_exact = use_exact || !(predicted > kSwitchToNewton * c->cost);
-    const bool valid = linearize(candidate, guess_exact, *pr);
+    const bool valid = linearize(candidate, guess_exact, far(*c), *pr);
     bool accept = valid && pr->cost < c->cost;
     if (valid && !accept && pr->cost <= c->cost + kCostRounding * std::abs(c->cost)) {
       // Near the minimum the predicted decrease falls below the rounding of the cost (about
@@ -240,18 +278,22 @@ RefineResult<double> levenberg_marquardt(const Objective& model, const Pose<doub
       const bool next_exact = use_exact || !(c->cost - pr->cost > kSwitchToNewton * c->cost);
       res.pose = candidate;
       std::swap(c, pr);  // the evaluation and its H_yx storage change roles (no copy, no allocation)
-      if (next_exact != c->exact() && kHasGaussNewton) linearize(res.pose, next_exact, *c);
+      if (next_exact != c->exact() && kHasGaussNewton) linearize(res.pose, next_exact, c->single_precision, *c);
       use_exact = next_exact;
     } else {
       damping->fail();
       if (kHasGaussNewton && use_exact) {
         use_exact = false;
-        linearize(res.pose, false, *c);
+        linearize(res.pose, false, c->single_precision, *c);
       }
     }
   }
   if (c != &cur) std::swap(cur, probe);
   c = &cur;
+  // Stopped on a single-precision linearization (max_iterations, a stalled or non-finite step):
+  // the one handed back is double.
+  if (c->single_precision) linearize(res.pose, c->exact(), false, *c);
+  cur.allow_single_precision = probe.allow_single_precision = false;
   res.iterations = it;
   res.cost = c->cost;
   res.gradient_norm = c->gradient.norm();
