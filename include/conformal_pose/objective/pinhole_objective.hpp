@@ -623,8 +623,9 @@ class PinholeObjective {
   /// double one costs little more and keeps every refinement step in double.
   static constexpr std::size_t kSinglePrecisionMinTerms = 32;
   /// Whether this build gains from single precision: with SSE2 only, four doubles take two
-  /// registers and four floats one (bench_kernel, N = 1024: exact pass 24 -> 16 ns per keypoint).
-  /// With AVX, four doubles are one register already and the float path ran 5% slower.
+  /// registers and four floats one (bench_kernel, N = 1024: exact pass 23 -> 15.5 ns per
+  /// keypoint). With AVX, four doubles are one register already and the float path was no faster
+  /// (exact 13.6-14.1 against 13.5-14.0 ns), so it is not worth its rounding.
 #ifdef EIGEN_VECTORIZE_AVX
   static constexpr bool kSinglePrecisionPays = false;
 #else
