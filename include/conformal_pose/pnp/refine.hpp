@@ -166,13 +166,14 @@ RefineResult<double> levenberg_marquardt(const Objective& model, const Pose<doub
   // `single`: single precision allowed (objectives may decline). A single-precision one that
   // overflowed, or whose gradient is too small for its rounding, is redone in double at once.
   const auto linearize = [&](const Pose<double>& pose, bool exact, bool single, Linearization& lin) {
+    const bool with_H_yx = want_H_yx && (exact || !kHasGaussNewton);
     lin.allow_single_precision = single;
-    lin.with_H_yx = want_H_yx && (exact || !kHasGaussNewton);
+    lin.with_H_yx = with_H_yx;
     bool ok = model.linearize(pose, lm_kind(exact), lin);
     if (lin.single_precision &&
         (ok ? !(lin.gradient.norm() > kSingleUsable * lin.gradient_scale) : lin.status == LinearizationStatus::NonFinite)) {
       lin.allow_single_precision = false;
-      lin.with_H_yx = want_H_yx && (exact || !kHasGaussNewton);
+      lin.with_H_yx = with_H_yx;  // the objective cleared it
       ok = model.linearize(pose, lm_kind(exact), lin);
     }
     return ok;
