@@ -1,8 +1,8 @@
 // The per-keypoint stages of the region at dense N, each timed and set against its operation
 // count, in one run: the built-in objective's linearization (one LM pass) by Hessian kind, in
 // double and in the single precision the refiner uses far from the minimum (the same operations,
-// those of the derivatives on float packets of four), the IFT's J = -H_yy^-1 H_yx, and the
-// covariance sum_n H_yx,n S_n H_yx,n^T. Counters:
+// those of the derivatives on float packets: of four with SSE2, of eight with AVX), the IFT's
+// J = -H_yy^-1 H_yx, and the covariance sum_n H_yx,n S_n H_yx,n^T. Counters:
 // ns_per_keypoint, ops_per_keypoint (floating-point operations of one keypoint) and
 // Gops_per_s (their rate). For the linearization the operations are counted, not estimated: the
 // kernel's own template body (objective/pinhole_objective.hpp) runs once on a counting scalar.
@@ -134,26 +134,18 @@ void set_counters(benchmark::State& state, double ops_per_keypoint) {
   state.counters["Gops_per_s"] = benchmark::Counter(N * ops_per_keypoint * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
 }
 
-// kSingle: the single-precision kernel, called directly (PinholeObjective declines it in AVX
-// builds, where it does not pay: this shows by how much).
+// kSingle: the single-precision linearization the refiner asks for far from the minimum
+// (Linearization::allow_single_precision; four float lanes with SSE2, eight with AVX).
 template <cp::HessianKind K, bool kWithHyx, bool kSingle = false>
 void BM_Linearize(benchmark::State& state) {
   const Scene s = make_scene(static_cast<int>(state.range(0)));
   const cp::PinholeObjective<cp::HuberLoss> objective = make_objective(s);
-  cp::detail::PinholeTermBlocks blocks;
-  blocks.resize(s.points.size());
-  for (std::size_t n = 0; n < s.points.size(); ++n) {
-    blocks.set_point(n, s.points[n]);
-    blocks.set_observation(n, s.predictions[n].mean(), s.predictions[n].cov().inverse());
-  }
   cp::Linearization lin;
-  lin.with_H_yx = kWithHyx;
   bool ok = true;
   for (auto _ : state) {
-    if constexpr (kSingle)
-      ok = cp::detail::linearize_pinhole_blocks<K, true>(blocks, s.camera, objective.terms()[0].loss, s.pose, lin) && ok;
-    else
-      ok = objective.linearize(s.pose, K, lin) && ok;
+    lin.with_H_yx = kWithHyx;  // a single-precision linearization clears it
+    lin.allow_single_precision = kSingle;
+    ok = objective.linearize(s.pose, K, lin) && ok;
     benchmark::DoNotOptimize(lin.H_yy.data());
   }
   if (!ok || !s.ift.ok()) state.SkipWithError("the scene's refinement, IFT or linearization failed");

@@ -34,6 +34,28 @@ foreach(src ${CONFORMAL_POSE_TEST_SOURCES})
   catch_discover_tests(${name} TEST_PREFIX "${name}:" PROPERTIES TIMEOUT 600)
 endforeach()
 
+# With AVX the kernels take other code paths (PinholeObjective's single precision in eight float
+# lanes, Eigen's four-double packets, FMA contraction): the kernel and refiner tests again, built
+# with -march=x86-64-v3, on a host that runs it (the compile-and-run check below).
+option(CONFORMAL_POSE_TEST_X86_64_V3 "also build test_ift and test_refine with -march=x86-64-v3 where the host runs it" ON)
+if(CONFORMAL_POSE_TEST_X86_64_V3 AND CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AMD64)$")
+  set(v3_probe ${CMAKE_CURRENT_BINARY_DIR}/x86_64_v3_probe.cpp)
+  file(WRITE ${v3_probe} "int main() { __builtin_cpu_init(); return __builtin_cpu_supports(\"avx2\") && __builtin_cpu_supports(\"fma\") && __builtin_cpu_supports(\"bmi2\") ? 0 : 1; }\n")
+  try_run(v3_runs v3_compiles ${CMAKE_CURRENT_BINARY_DIR}/x86_64_v3_probe_build ${v3_probe}
+          COMPILE_DEFINITIONS -march=x86-64-v3)
+  if(v3_compiles AND v3_runs EQUAL 0)
+    message(STATUS "conformal_pose: test_ift and test_refine also built with -march=x86-64-v3")
+    foreach(name test_ift test_refine)
+      add_executable(${name}_x86_64_v3 ${name}.cpp)
+      target_compile_options(${name}_x86_64_v3 PRIVATE -march=x86-64-v3)
+      target_link_libraries(${name}_x86_64_v3 PRIVATE conformal_pose_catch_main conformal_pose::evaluation)
+      conformal_pose_link_peers(${name}_x86_64_v3)
+      catch_discover_tests(${name}_x86_64_v3 TEST_PREFIX "${name}_x86_64_v3:" PROPERTIES TIMEOUT 600)
+    endforeach()
+  else()
+    message(STATUS "conformal_pose: this host does not run -march=x86-64-v3 code: no AVX test build")
+  endif()
+endif()
 
 # Packaging: a consumer project through find_package (installed tree) and through add_subdirectory.
 if(CONFORMAL_POSE_INSTALL)

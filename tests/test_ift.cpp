@@ -414,6 +414,32 @@ TEST_CASE("IFT never returns NaN with Success, and flags non-finite input", "[if
   behind.t(2) = -1.0;
   CHECK(cp::ift_jacobian_fast(s.terms, s.pb.keypoints, behind).status == cp::IftStatus::PointBehindCamera);
   CHECK_THROWS_AS(cp::ift_jacobian(s.terms, std::vector<Eigen::Vector2d>(3), s.pose), cp::invalid_argument);
+
+  // Finite H_yy^-1 and H_yx whose product overflows in one entry: J is checked (a pass over it only
+  // when |H_inv| row sums times gradient_scale overflow), and the refusal leaves NaN, not a
+  // half-finite J.
+  cp::Linearization lin;
+  lin.with_H_yx = true;
+  lin.prepare(5, cp::HessianKind::Exact);
+  lin.H_yy = 1e-6 * cp::Matrix6d::Identity();
+  lin.H_yx.setConstant(1.0);
+  lin.gradient_scale = lin.H_yx.cwiseAbs().sum();
+  lin.finish();
+  REQUIRE(lin.ok());
+  cp::Linearization big = lin;
+  big.H_yx(4, 7) = 1e303;  // times H_inv = 1e6: inf
+  big.gradient_scale = big.H_yx.cwiseAbs().sum();  // as objectives sum it (Linearization)
+  cp::IftResult over;
+  cp::ift_from_linearization(big, over);
+  CHECK(over.status == cp::IftStatus::NonFinite);
+  CHECK_THAT(over.message, Catch::Matchers::Contains("non-finite Jacobian"));
+  CHECK_FALSE(over.jacobian_formed);
+  CHECK(over.J_pose_keypoints.hasNaN());
+  cp::IftResult fine;
+  cp::ift_from_linearization(lin, fine);
+  REQUIRE(fine.ok());
+  CHECK(fine.jacobian_formed);
+  CHECK(fine.J_pose_keypoints.isApproxToConstant(-1e6));
 }
 
 TEST_CASE("condition-number estimate agrees with the eigen-decomposition", "[ift]") {
@@ -639,12 +665,14 @@ TEMPLATE_TEST_CASE("single-precision linearization: double cost, derivatives to 
   // The refiner's steps far from the minimum (Linearization::allow_single_precision): the cost is
   // computed in double by the same operations (bit for bit), the sums of the derivatives in float
   // packets flushed into double every 64 terms, so their error is float rounding of the terms'
-  // magnitudes (~1e-7 of gradient_scale) whatever N; the n mod 4 remainder stays double.
+  // magnitudes (~1e-7 of gradient_scale) whatever N; the n mod 4 remainder stays double. With AVX
+  // the floats go eight to a register, two blocks of four terms: N = 36 and 45 end on an odd
+  // number of blocks, the last one paired with zeros.
   auto rng = cp_test::rng_for_test();
   const TestType loss = make_loss<TestType>();
   const std::size_t min_terms = cp::PinholeObjective<TestType>::kSinglePrecisionMinTerms;
   double worst_g = 0.0, worst_H = 0.0, worst_scale = 0.0;
-  for (int N : {static_cast<int>(min_terms) - 1, static_cast<int>(min_terms), 35, 67, 257, 1024}) {
+  for (int N : {static_cast<int>(min_terms) - 1, static_cast<int>(min_terms), 35, 36, 45, 67, 257, 1024}) {
     const Problem pb = make_problem(rng, N);
     const auto terms = make_terms(pb, loss);
     const cp::PinholeCamera<double> skewed(terms[0].camera.fx(), terms[0].camera.fy(), terms[0].camera.cx(),
@@ -664,8 +692,8 @@ TEMPLATE_TEST_CASE("single-precision linearization: double cost, derivatives to 
       sgl.allow_single_precision = true;
       REQUIRE(objective.linearize(off, kind, sgl));
       CHECK(sgl.kind == kind);
-      if (static_cast<std::size_t>(N) < min_terms || !cp::PinholeObjective<TestType>::kSinglePrecisionPays) {
-        // Too few terms to pay (or an AVX build): declined, the double numbers (and H_yx if asked).
+      if (static_cast<std::size_t>(N) < min_terms) {
+        // Too few terms to pay: declined, the double numbers (and H_yx if asked).
         CHECK_FALSE(sgl.single_precision);
         cp::Linearization with_hyx;
         with_hyx.allow_single_precision = with_hyx.with_H_yx = true;
@@ -677,13 +705,19 @@ TEMPLATE_TEST_CASE("single-precision linearization: double cost, derivatives to 
         continue;
       }
       REQUIRE(sgl.single_precision);
+#ifdef __FMA__
+      // The compiler contracts products into FMAs where it sees fit, not always alike in the two
+      // copies of the residual: the same cost to rounding (seen: 1 ulp at N = 257).
+      CHECK(std::abs(sgl.cost - dbl.cost) <= 1e-14 * dbl.cost);
+#else
       CHECK(sgl.cost == dbl.cost);
+#endif
       const double scale = dbl.gradient_scale;
       const double g_err = cp_test::max_abs_diff(sgl.gradient, dbl.gradient) / scale;
       const double H_err = cp_test::max_abs_diff(sgl.H_yy, dbl.H_yy) / dbl.H_yy.cwiseAbs().maxCoeff();
       const double s_err = std::abs(sgl.gradient_scale - scale) / scale;
-      // Seen (GCC 12, SSE2): gradient 1.3e-8, H_yy 1.2e-7, scale 4.7e-8 at worst; ~2x that at
-      // N = 1024 without the flush every 64 terms.
+      // Seen (GCC 12): gradient 1.3e-8, H_yy 1.2e-7, scale 4.7e-8 at worst with SSE2 (1.2e-8, 1.2e-7,
+      // 3.1e-8 with AVX); ~2x that at N = 1024 without the flush every 64 terms.
       CHECK(g_err <= 1e-7);
       CHECK(H_err <= 1e-6);
       CHECK(s_err <= 3e-7);
@@ -719,7 +753,7 @@ TEMPLATE_TEST_CASE("single-precision linearization: double cost, derivatives to 
     }
   }
   INFO("worst relative errors: gradient " << worst_g << ", H_yy " << worst_H << ", gradient_scale " << worst_scale);
-  CHECK((worst_g > 0.0) == cp::PinholeObjective<TestType>::kSinglePrecisionPays);
+  CHECK(worst_g > 0.0);
 }
 
 namespace {

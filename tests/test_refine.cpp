@@ -306,10 +306,6 @@ struct PrecisionCounter {
 
 TEST_CASE("single-precision steps far from the minimum: the same minimum, a double linearization handed back",
           "[refine]") {
-  if (!cp::PinholeObjective<cp::HuberLoss>::kSinglePrecisionPays) {
-    WARN("this build (AVX) makes no single-precision linearizations: nothing to test");
-    return;
-  }
   auto rng = cp_test::rng_for_test();
   const auto cam = cp_test::linemod_camera();
   int saved = 0;

@@ -325,7 +325,12 @@ inline void ift_finish(IftResult& out, const Vector6d& gradient, double gradient
   out.message.clear();
   if (options.jacobian) {
     out.form_jacobian();
-    if (!all_finite(out.J_pose_keypoints)) refuse(IftStatus::NonFinite, "non-finite Jacobian after the solve");
+    // |J_ij| <= (sum_k |H_inv_ik|) max |H_yx| <= that row sum times gradient_scale, which sums |H_yx|
+    // entrywise: while the bound is below overflow J is finite, and only an overflowing bound
+    // costs a pass over the 6 x 2N J.
+    const double bound = out.H_inv.cwiseAbs().rowwise().sum().maxCoeff() * gradient_scale;
+    if (!(bound <= 0.5 * std::numeric_limits<double>::max()) && !all_finite(out.J_pose_keypoints))
+      refuse(IftStatus::NonFinite, "non-finite Jacobian after the solve (H_yy^-1 H_yx overflows)");
   }
 }
 

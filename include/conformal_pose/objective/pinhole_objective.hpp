@@ -36,7 +36,7 @@
 #include <utility>
 #include <vector>
 
-#include <Eigen/Core>
+#include <Eigen/Core>  // with EIGEN_VECTORIZE_AVX, also the AVX intrinsics (immintrin.h)
 
 #include "conformal_pose/camera/pinhole.hpp"
 #include "conformal_pose/core/common.hpp"
@@ -110,15 +110,15 @@ struct LaneSums : TermSums<Eigen::Array4d> {
 };
 
 inline double lane_abs(double x) { return std::abs(x); }
-template <class S>
-inline Eigen::Array<S, 4, 1> lane_abs(const Eigen::Array<S, 4, 1>& x) {
+template <class S, int L>
+inline Eigen::Array<S, L, 1> lane_abs(const Eigen::Array<S, L, 1>& x) {
   return x.abs();
 }
 /// c < 0 ? a : b, per lane.
 inline double lane_if_negative(double c, double a, double b) { return c < 0.0 ? a : b; }
-template <class S>
-inline Eigen::Array<S, 4, 1> lane_if_negative(const Eigen::Array<S, 4, 1>& c, const Eigen::Array<S, 4, 1>& a,
-                                              const Eigen::Array<S, 4, 1>& b) {
+template <class S, int L>
+inline Eigen::Array<S, L, 1> lane_if_negative(const Eigen::Array<S, L, 1>& c, const Eigen::Array<S, L, 1>& a,
+                                              const Eigen::Array<S, L, 1>& b) {
   return (c < S(0)).select(a, b);
 }
 
@@ -275,7 +275,8 @@ struct TermResidual {
 
 /// The first half of pinhole_term (projection, residual, loss) for the single-precision path,
 /// which rounds its results to float before term_derivatives. The same operations in the same
-/// order as pinhole_term, so the cost is the same to the bit (test_ift checks it); pinhole_term
+/// order as pinhole_term, so the cost is the same to the bit (to rounding where the compiler
+/// contracts products into FMAs, which it may do differently in the two; test_ift); pinhole_term
 /// keeps its own copy because GCC 12 ran the double kernel 3% slower with this function in it
 /// (and 17% slower with the derivatives passed in as a lambda).
 template <class V, class LossAt>
@@ -462,42 +463,85 @@ struct PinholeTermBlocks {
   }
 };
 
-/// Derivative sums of single-precision packets (lane l of block b: term 4b + l), added into the
-/// double lane sums and cleared every kSingleFlushBlocks blocks, so no float sum runs over more
-/// than 64 terms: its rounding stays near float epsilon of the terms' magnitudes whatever N (at
-/// N = 1024, gradient 1.3e-8 of gradient_scale with the flushes, 2e-8 without; test_ift).
-struct SingleLaneSums : TermSums<Eigen::Array4f> {
+/// The float lanes of the single-precision path: one SSE register of four floats, or with AVX one
+/// register of eight (two blocks of four terms; Eigen 3.4 has no vectorized double-to-float cast
+/// for AVX, so to_single converts with the intrinsic).
+#ifdef EIGEN_VECTORIZE_AVX
+constexpr int kSingleLanes = 8;
+#else
+constexpr int kSingleLanes = 4;
+#endif
+using SingleLanes = Eigen::Array<float, kSingleLanes, 1>;
+
+/// Four doubles as floats (lanes 0-3).
+inline Eigen::Array4f to_single(const Eigen::Array4d& a) { return a.cast<float>(); }
+/// Two blocks' doubles as eight floats: lo in lanes 0-3, hi in 4-7.
+inline Eigen::Array<float, 8, 1> to_single(const Eigen::Array4d& lo, const Eigen::Array4d& hi) {
+  Eigen::Array<float, 8, 1> r;
+#ifdef EIGEN_VECTORIZE_AVX
+  const __m256 v = _mm256_insertf128_ps(_mm256_castps128_ps256(_mm256_cvtpd_ps(_mm256_loadu_pd(lo.data()))),
+                                        _mm256_cvtpd_ps(_mm256_loadu_pd(hi.data())), 1);
+  _mm256_storeu_ps(r.data(), v);
+#else
+  r << lo.cast<float>(), hi.cast<float>();
+#endif
+  return r;
+}
+
+/// Lanes l and l + 4 of an eight-float sum fall on double lane l.
+inline Eigen::Array4d to_double_lanes(const Eigen::Array4f& a) { return a.cast<double>(); }
+inline Eigen::Array4d to_double_lanes(const Eigen::Array<float, 8, 1>& a) {
+  return a.head<4>().cast<double>() + a.tail<4>().cast<double>();
+}
+
+/// Derivative sums of single-precision packets (float lane l of block b: term 4b + l; with eight
+/// lanes, lanes 4-7 hold the odd block of a pair), added into the double lane sums and cleared
+/// every kSingleFlushBlocks blocks, so no float sum runs over more than 64 terms: its rounding
+/// stays near float epsilon of the terms' magnitudes whatever N (at N = 1024, gradient 1.3e-8 of
+/// gradient_scale with the flushes, 2e-8 without; test_ift).
+struct SingleLaneSums : TermSums<SingleLanes> {
   void flush_into(LaneSums& d) {
-    d.scale += scale.cast<double>();
+    d.scale += to_double_lanes(scale);
     for (int k = 0; k < 6; ++k) {
-      d.g[k] += g[k].cast<double>();
-      d.dd[k] += dd[k].cast<double>();
-      d.tt[k] += tt[k].cast<double>();
+      d.g[k] += to_double_lanes(g[k]);
+      d.dd[k] += to_double_lanes(dd[k]);
+      d.tt[k] += to_double_lanes(tt[k]);
     }
-    for (int k = 0; k < 9; ++k) d.dt[k] += dt[k].cast<double>();
+    for (int k = 0; k < 9; ++k) d.dt[k] += to_double_lanes(dt[k]);
     clear();
   }
+};
+
+/// What term_derivatives takes of four terms, in double: with eight float lanes the even block of
+/// a pair waits here for the odd one (or for zeros, if it is the last: zero terms add nothing).
+struct SingleInputs {
+  using A4 = Eigen::Array4d;
+  A4 q0 = A4::Zero(), q1 = A4::Zero(), q2 = A4::Zero(), iz = A4::Zero(), m0 = A4::Zero(), m1 = A4::Zero();
+  A4 w0 = A4::Zero(), w1 = A4::Zero(), W00 = A4::Zero(), W01 = A4::Zero(), W11 = A4::Zero();
+  A4 rho1 = A4::Zero(), rho2 = A4::Zero();
 };
 constexpr std::size_t kSingleFlushBlocks = 16;
 
 /// All terms of `blocks` at (R, t) on one camera and one loss (its evaluate4 when it has one).
 /// kSingle: the packets' derivatives (gradient, H_yy, gradient scale; no H_yx) in single
-/// precision, four terms per SSE register instead of two: the rotation, projection, residual,
+/// precision, four terms per SSE register instead of two (with AVX eight instead of four, two
+/// blocks at a time: the even block waits in SingleInputs): the rotation, projection, residual,
 /// loss and cost stay double, then q, 1/Z, m, w, W and rho', rho'' are rounded to float for
 /// term_derivatives. The n mod 4 remainder is double either way.
 template <HessianKind kMode, bool kSingle, class Loss>
 CONFORMAL_POSE_FLATTEN bool linearize_pinhole_blocks(const PinholeTermBlocks& blocks, const PinholeCamera<double>& cam, const Loss& loss,
                               const Pose<double>& pose, Linearization& out) {
   using A4 = Eigen::Array4d;
-  using F4 = Eigen::Array4f;
   using F = PinholeTermBlocks;
   const Eigen::Matrix3d& R = pose.R;
   const Eigen::Vector3d& t = pose.t;
   const A4 fx = A4::Constant(cam.fx()), fy = A4::Constant(cam.fy()), sk = A4::Constant(cam.skew());
   const A4 cx = A4::Constant(cam.cx()), cy = A4::Constant(cam.cy());
-  const F4 fx_f = F4::Constant(float(cam.fx())), fy_f = F4::Constant(float(cam.fy())), sk_f = F4::Constant(float(cam.skew()));
+  using FL = SingleLanes;
+  const FL fx_f = FL::Constant(float(cam.fx())), fy_f = FL::Constant(float(cam.fy())), sk_f = FL::Constant(float(cam.skew()));
   const std::size_t packed = blocks.n - blocks.n % 4;
   std::conditional_t<kSingle, SingleLaneSums, int> single{};
+  std::conditional_t<kSingle && kSingleLanes == 8, SingleInputs, int> waiting{};
   const auto loss_at = [&](const A4& v, A4& rho, A4& d1, A4& d2) { loss_values(loss, v, rho, d1, d2); };
   const bool ok = linearize_in_packets<kMode>(
       blocks.n, out,
@@ -513,13 +557,31 @@ CONFORMAL_POSE_FLATTEN bool linearize_pinhole_blocks(const PinholeTermBlocks& bl
           pinhole_residual(q0, q1, Z, t, A4(blocks.lanes(i, F::X0)), A4(blocks.lanes(i, F::X1)), W00, W01, W11, fx, fy,
                            sk, cx, cy, loss_at, e);
           lanes.cost += e.rho;
-          F4 h[12];
-          term_derivatives<kMode>(F4(q0.cast<float>()), F4(q1.cast<float>()), F4(q2.cast<float>()),
-                                  F4(e.iz.cast<float>()), F4(e.m0.cast<float>()), F4(e.m1.cast<float>()),
-                                  F4(e.w0.cast<float>()), F4(e.w1.cast<float>()), F4(W00.cast<float>()),
-                                  F4(W01.cast<float>()), F4(W11.cast<float>()), fx_f, fy_f, sk_f,
-                                  F4(e.rho1.cast<float>()), F4(e.rho2.cast<float>()), single, h);
-          if ((i / 4 + 1) % kSingleFlushBlocks == 0 || i + 4 == packed) single.flush_into(lanes);
+          const bool last = i + 4 == packed;
+          if constexpr (kSingleLanes == 4) {
+            FL h[12];
+            term_derivatives<kMode>(to_single(q0), to_single(q1), to_single(q2), to_single(e.iz), to_single(e.m0),
+                                    to_single(e.m1), to_single(e.w0), to_single(e.w1), to_single(W00),
+                                    to_single(W01), to_single(W11), fx_f, fy_f, sk_f, to_single(e.rho1),
+                                    to_single(e.rho2), single, h);
+          } else {
+            if ((i / 4) % 2 == 0 && !last) {  // the even block of a pair waits for the odd one
+              waiting = SingleInputs{q0, q1, q2, e.iz, e.m0, e.m1, e.w0, e.w1, W00, W01, W11, e.rho1, e.rho2};
+              return -1;
+            }
+            const bool pair = (i / 4) % 2 == 1;  // else the last block is even: its pair is zeros
+            if (!pair) waiting = SingleInputs{q0, q1, q2, e.iz, e.m0, e.m1, e.w0, e.w1, W00, W01, W11, e.rho1, e.rho2};
+            const SingleInputs& p = waiting;
+            const A4 z = A4::Zero();
+            const auto hi = [&](const A4& v) -> const A4& { return pair ? v : z; };
+            FL h[12];
+            term_derivatives<kMode>(to_single(p.q0, hi(q0)), to_single(p.q1, hi(q1)), to_single(p.q2, hi(q2)),
+                                    to_single(p.iz, hi(e.iz)), to_single(p.m0, hi(e.m0)), to_single(p.m1, hi(e.m1)),
+                                    to_single(p.w0, hi(e.w0)), to_single(p.w1, hi(e.w1)), to_single(p.W00, hi(W00)),
+                                    to_single(p.W01, hi(W01)), to_single(p.W11, hi(W11)), fx_f, fy_f, sk_f,
+                                    to_single(p.rho1, hi(e.rho1)), to_single(p.rho2, hi(e.rho2)), single, h);
+          }
+          if ((i / 4 + 1) % kSingleFlushBlocks == 0 || last) single.flush_into(lanes);
         } else {
           // Its own loads and loss lambda, and no float sums in this instantiation: sharing them
           // with the branch above ran the double kernel ~10% slower (GCC 12, N = 1024).
@@ -607,30 +669,21 @@ class PinholeObjective {
   }
   /// The same numbers as view().linearize (to the bit), from the blocked copy of the terms: one
   /// camera and one loss for all, fields loaded four at a time, the loss's evaluate4 when it has one.
-  /// With out.allow_single_precision, at least kSinglePrecisionMinTerms terms and
-  /// kSinglePrecisionPays, the derivatives in single precision instead, without H_yx
-  /// (out.single_precision says which was made, and with_H_yx is cleared; see Linearization).
+  /// With out.allow_single_precision and at least kSinglePrecisionMinTerms terms, the derivatives
+  /// in single precision instead, without H_yx (out.single_precision says which was made, and
+  /// with_H_yx is cleared; see Linearization).
   bool linearize(const Pose<double>& pose, HessianKind kind, Linearization& out) const {
-    if constexpr (kSinglePrecisionPays) {
-      if (out.allow_single_precision && size() >= kSinglePrecisionMinTerms) {
-        out.with_H_yx = false;  // a single-precision linearization holds none
-        return run<true>(pose, kind, out);
-      }
+    if (out.allow_single_precision && size() >= kSinglePrecisionMinTerms) {
+      out.with_H_yx = false;  // a single-precision linearization holds none
+      return run<true>(pose, kind, out);
     }
     return run<false>(pose, kind, out);
   }
   /// Fewest terms for which a single-precision linearization is made when allowed: below, the
-  /// double one costs little more and keeps every refinement step in double.
+  /// double one costs little more and keeps every refinement step in double. Above, it pays in
+  /// every build: with SSE2 four floats take one register where four doubles take two, with AVX
+  /// eight floats one where eight doubles take two (README, "Dense correspondences").
   static constexpr std::size_t kSinglePrecisionMinTerms = 32;
-  /// Whether this build gains from single precision: with SSE2 only, four doubles take two
-  /// registers and four floats one (bench_kernel, N = 1024: exact pass 23 -> 15.5 ns per
-  /// keypoint). With AVX, four doubles are one register already and the float path was no faster
-  /// (exact 13.6-14.1 against 13.5-14.0 ns), so it is not worth its rounding.
-#ifdef EIGEN_VECTORIZE_AVX
-  static constexpr bool kSinglePrecisionPays = false;
-#else
-  static constexpr bool kSinglePrecisionPays = true;
-#endif
 
   PinholeTermsView<Loss> view() const { return {terms_.data(), keypoints_.data(), terms_.size()}; }
   const PinholeCamera<double>& camera() const { return camera_; }

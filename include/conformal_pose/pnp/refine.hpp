@@ -27,8 +27,8 @@
 ///   gradient and Hessian throughout.
 /// - Precision (RefineOptions::single_precision_steps): the first linearization, and the one after
 ///   each Gauss-Newton step taken where |g| > kSingleAbove * gradient_scale, may be made in single
-///   precision (Linearization::allow_single_precision; PinholeObjective does it from 32 terms in
-///   builds without AVX, at about 2/3 of the double pass's time): the cost, and so every
+///   precision (Linearization::allow_single_precision; PinholeObjective does it from 32 terms, at
+///   about 3/4 of the double pass's time with SSE2 and 5/6 with AVX): the cost, and so every
 ///   accept/reject decision, stays double; the gradient and H_yy are good to ~1e-7 of the scale,
 ///   plenty for a step that only has to shrink a gradient 1e4 times larger. One whose gradient is
 ///   below kSingleUsable * scale (too close to the minimum for its rounding; or non-finite) is
