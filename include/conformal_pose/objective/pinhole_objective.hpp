@@ -521,6 +521,7 @@ struct SingleInputs {
   A4 rho1 = A4::Zero(), rho2 = A4::Zero();
 };
 constexpr std::size_t kSingleFlushBlocks = 16;
+static_assert(kSingleFlushBlocks % 2 == 0, "with eight float lanes a flush must fall after the odd block of a pair");
 
 /// All terms of `blocks` at (R, t) on one camera and one loss (its evaluate4 when it has one).
 /// kSingle: the packets' derivatives (gradient, H_yy, gradient scale; no H_yx) in single
