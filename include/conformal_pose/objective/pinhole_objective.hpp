@@ -566,12 +566,12 @@ CONFORMAL_POSE_FLATTEN bool linearize_pinhole_blocks(const PinholeTermBlocks& bl
                                     to_single(W01), to_single(W11), fx_f, fy_f, sk_f, to_single(e.rho1),
                                     to_single(e.rho2), single, h);
           } else {
-            if ((i / 4) % 2 == 0 && !last) {  // the even block of a pair waits for the odd one
+            // The even block of a pair waits for the odd one; a last even block is paired with zeros.
+            const bool pair = (i / 4) % 2 == 1;
+            if (!pair) {
               waiting = SingleInputs{q0, q1, q2, e.iz, e.m0, e.m1, e.w0, e.w1, W00, W01, W11, e.rho1, e.rho2};
-              return -1;
+              if (!last) return -1;
             }
-            const bool pair = (i / 4) % 2 == 1;  // else the last block is even: its pair is zeros
-            if (!pair) waiting = SingleInputs{q0, q1, q2, e.iz, e.m0, e.m1, e.w0, e.w1, W00, W01, W11, e.rho1, e.rho2};
             const SingleInputs& p = waiting;
             const A4 z = A4::Zero();
             const auto hi = [&](const A4& v) -> const A4& { return pair ? v : z; };
