@@ -771,7 +771,8 @@ struct CountingObjective {
 };
 }  // namespace
 
-TEST_CASE("refiner: only exact linearizations carry H_yx, and the IFT without J keeps H_yx and H_inv", "[ift][refine]") {
+TEST_CASE("refiner: only exact linearizations carry H_yx (the last one always), and the IFT without J keeps H_yx and H_inv",
+          "[ift][refine]") {
   auto rng = cp_test::rng_for_test();
   const auto s = solved_problem(rng, 12, cp::HuberLoss(1.345));
   std::vector<Eigen::Vector3d> points;
@@ -787,8 +788,10 @@ TEST_CASE("refiner: only exact linearizations carry H_yx, and the IFT without J 
   const auto fit = cp::refine_pose(counting, start, tight(), ws);
   REQUIRE(fit.ok());
   CHECK(counting.irls_with == 0);
-  CHECK(counting.exact_without == 0);
+  // Only exact ones that may be the last (refine.hpp, kMayBeLast): one or two, not every one.
   CHECK(counting.exact_with >= 1);
+  CHECK(counting.exact_with <= 2);
+  CHECK(counting.exact_without + counting.exact_with >= 2);
   REQUIRE(ws.last.exact());
   CHECK(ws.last.with_H_yx);
   cp::IftOptions no_J;

@@ -252,6 +252,24 @@ TEST_CASE("refine_pose converges from a large perturbation on a well-spread scen
   CHECK(ok >= 18);
 }
 
+namespace {
+/// `last` is a double, exact linearization holding H_yx, the same to the bit as a fresh one at `pose`.
+void check_last_is_fresh(const cp::PinholeObjective<cp::HuberLoss>& objective, const cp::Pose<double>& pose,
+                         const cp::Linearization& last) {
+  REQUIRE(last.ok());
+  REQUIRE(last.exact());
+  REQUIRE(last.with_H_yx);
+  CHECK_FALSE(last.single_precision);
+  cp::Linearization fresh;
+  fresh.with_H_yx = true;
+  REQUIRE(objective.linearize(pose, cp::HessianKind::Exact, fresh));
+  CHECK(last.cost == fresh.cost);
+  CHECK(cp_test::max_abs_diff(last.gradient, fresh.gradient) == 0.0);
+  CHECK(cp_test::max_abs_diff(last.H_yy, fresh.H_yy) == 0.0);
+  CHECK(cp_test::max_abs_diff(last.H_yx, fresh.H_yx) == 0.0);
+}
+}  // namespace
+
 TEST_CASE("refine_pose leaves the linearization at the returned pose in workspace.last, whatever the step count",
           "[refine]") {
   // The LM swaps its two linearizations by pointer on each accepted step and moves the last one into
@@ -270,18 +288,9 @@ TEST_CASE("refine_pose leaves the linearization at the returned pose in workspac
     const auto res = cp::refine_pose(objective, perturbed(scene.pose, rng, 0.02 * (1 + rep % 4), 0.01), {}, ws);
     REQUIRE(res.ok());
     (res.iterations % 2 ? odd : even) = true;
-    REQUIRE(ws.last.ok());
-    REQUIRE(ws.last.exact());
-    REQUIRE(ws.last.with_H_yx);
-    cp::Linearization fresh;
-    fresh.with_H_yx = true;
-    REQUIRE(objective.linearize(res.pose, cp::HessianKind::Exact, fresh));
-    CHECK(ws.last.cost == fresh.cost);
+    check_last_is_fresh(objective, res.pose, ws.last);
     CHECK(ws.last.cost == res.cost);
     CHECK(ws.last.gradient.norm() == res.gradient_norm);
-    CHECK(cp_test::max_abs_diff(ws.last.gradient, fresh.gradient) == 0.0);
-    CHECK(cp_test::max_abs_diff(ws.last.H_yy, fresh.H_yy) == 0.0);
-    CHECK(cp_test::max_abs_diff(ws.last.H_yx, fresh.H_yx) == 0.0);
   }
   CHECK(odd);
   CHECK(even);
@@ -337,16 +346,7 @@ TEST_CASE("single-precision steps far from the minimum: the same minimum, a doub
     CHECK(with.single + with.dbl <= without.dbl + 1);
     saved += without.dbl - with.dbl;
     // The linearization handed back is double, exact, with H_yx, at the returned pose.
-    REQUIRE(ws.last.ok());
-    CHECK_FALSE(ws.last.single_precision);
-    CHECK(ws.last.exact());
-    CHECK(ws.last.with_H_yx);
-    cp::Linearization fresh;
-    fresh.with_H_yx = true;
-    REQUIRE(objective.linearize(a.pose, cp::HessianKind::Exact, fresh));
-    CHECK(cp_test::max_abs_diff(ws.last.gradient, fresh.gradient) == 0.0);
-    CHECK(cp_test::max_abs_diff(ws.last.H_yy, fresh.H_yy) == 0.0);
-    CHECK(cp_test::max_abs_diff(ws.last.H_yx, fresh.H_yx) == 0.0);
+    check_last_is_fresh(objective, a.pose, ws.last);
   }
   CHECK(saved >= 8);
 
@@ -381,4 +381,79 @@ TEST_CASE("single-precision steps far from the minimum: the same minimum, a doub
   CHECK(z.iterations == 0);
   CHECK(at_truth.single == 1);
   CHECK(at_truth.dbl == 1);
+}
+
+namespace {
+/// Records, per linearization the refiner makes, whether it was asked to hold H_yx.
+struct HyxCounter {
+  const cp::PinholeObjective<cp::HuberLoss>* inner;
+  mutable int with = 0, total = 0;
+  static constexpr bool has_gauss_newton = true;
+  std::size_t size() const { return inner->size(); }
+  bool linearize(const cp::Pose<double>& p, cp::HessianKind k, cp::Linearization& out) const {
+    const bool ok = inner->linearize(p, k, out);
+    ++total;
+    with += out.with_H_yx;
+    return ok;
+  }
+};
+}  // namespace
+
+TEST_CASE("H_yx only in linearizations that may be the last, and always in the last exact one", "[refine]") {
+  // The LM asks for H_yx only after a step from a gradient small enough to reach the test
+  // (refine.hpp, kMayBeLast); whenever it stops on an exact linearization without it, that one is
+  // made again with H_yx. Checked on converged refinements (one or two passes with H_yx, not
+  // every exact one) and on ones cut short by max_iterations (where the last exact linearization
+  // was not expected to be the last).
+  auto rng = cp_test::rng_for_test();
+  const auto cam = cp_test::linemod_camera();
+  int converged = 0, cut = 0, exact_passes = 0, hyx_passes = 0;
+  for (int rep = 0; rep < 12; ++rep) {
+    const int N = rep % 3 == 0 ? 16 : rep % 3 == 1 ? 64 : 300;
+    const auto scene = cp_test::random_scene(rng, N, cam);
+    const auto x = noisy(scene.keypoints, rng, 2.0);
+    cp::PinholeObjective<cp::HuberLoss> objective(cam, scene.points_obj, cp::HuberLoss(1.345));
+    for (std::size_t n = 0; n < x.size(); ++n) objective.observe(n, x[n], Eigen::Matrix2d::Identity() / 4.0);
+    const auto start = perturbed(scene.pose, rng, 0.05, 0.02);
+    for (int max_it : {1, 2, 3, 4, 50}) {
+      CAPTURE(rep, N, max_it);
+      cp::RefineOptions opt;
+      opt.max_iterations = max_it;
+      HyxCounter counter{&objective};
+      cp::RefineWorkspace ws;
+      ws.with_H_yx = true;
+      const auto res = cp::refine_pose(counter, start, opt, ws);
+      REQUIRE(ws.last.ok());
+      if (res.ok()) {
+        ++converged;
+        REQUIRE(ws.last.exact());
+        CHECK(counter.with <= 2);
+      } else {
+        CHECK(res.status == cp::PnpStatus::NoConvergence);
+      }
+      if (!ws.last.exact()) continue;
+      if (!res.ok()) ++cut;
+      // The last exact linearization holds H_yx, the same to the bit as a fresh one at the pose.
+      check_last_is_fresh(objective, res.pose, ws.last);
+      if (max_it == 50) {
+        hyx_passes += counter.with;
+        exact_passes += counter.total;
+      }
+    }
+  }
+  CHECK(converged >= 12);
+  CHECK(cut >= 3);                       // cut short on an exact linearization: the one made again
+  CHECK(hyx_passes <= 2 * 12);           // at most two per refinement ...
+  CHECK(hyx_passes < exact_passes / 2);  // ... against four to six linearizations each
+
+  // Without the request, none holds H_yx.
+  const auto scene = cp_test::random_scene(rng, 64, cam);
+  cp::PinholeObjective<cp::HuberLoss> objective(cam, scene.points_obj, cp::HuberLoss(1.345));
+  const auto x = noisy(scene.keypoints, rng, 2.0);
+  for (std::size_t n = 0; n < x.size(); ++n) objective.observe(n, x[n], Eigen::Matrix2d::Identity() / 4.0);
+  HyxCounter counter{&objective};
+  cp::RefineWorkspace ws;
+  REQUIRE(cp::refine_pose(counter, perturbed(scene.pose, rng, 0.05, 0.02), {}, ws).ok());
+  CHECK(counter.with == 0);
+  CHECK_FALSE(ws.last.with_H_yx);
 }

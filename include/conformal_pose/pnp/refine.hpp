@@ -108,9 +108,11 @@ struct RefineResult {
 
 /// The refiner's two linearizations. After refine_pose(objective, initial, options, workspace),
 /// `last` is the linearization at the returned pose (its kind says whether H_yy is exact, and
-/// last.with_H_yx whether it holds H_yx). Set `with_H_yx` to have every exact linearization hold
-/// H_yx (what the IFT needs; the IRLS ones never do: they are not derivatives, and skipping the
-/// stores is cheaper); setting last.with_H_yx before a call asks for it for that call. Kept across
+/// last.with_H_yx whether it holds H_yx). Set `with_H_yx` to have `last` hold H_yx whenever it is
+/// exact (what the IFT needs). Of the LM's own linearizations only exact ones that may be the last
+/// hold it (kMayBeLast; IRLS ones never do: they are not derivatives, and skipping the stores is
+/// cheaper); should the last be one without, it is made again with H_yx. Setting last.with_H_yx
+/// before a call asks for it for that call. Kept across
 /// calls, a workspace makes repeated refinements allocation-free.
 struct RefineWorkspace {
   Linearization last, scratch;
@@ -137,6 +139,13 @@ constexpr double kSingleAbove = 3e-3;
 /// Relative gradient below which a single-precision linearization is redone in double before
 /// its step is taken: its rounding (~1e-7 of gradient_scale) would be ~1% of the gradient.
 constexpr double kSingleUsable = 1e-5;
+/// Near the minimum a Newton step squares the relative gradient |g| / gradient_scale times ~1
+/// (1.1e-5 -> 1.4e-10, 2.5e-7 -> 3.4e-12 on the benchmark scenes), so a step from above
+/// kMayBeLast * sqrt(gradient_tolerance) (1e-4 by default) lands near 1e-8, not at the test's 1e-10:
+/// the exact linearization after it is made without H_yx (12 products and stores per term, ~4 ns
+/// per keypoint of an exact double pass), which could only be overwritten. A step that does pass
+/// the test from above costs one more exact pass at the end (test_refine counts them).
+constexpr double kMayBeLast = 10.0;
 
 /// H + lambda D, D = diag(|H_kk|) floored at 1e-12 max_k |H_kk| (Marquardt scaling).
 inline Matrix6d damped(const Matrix6d& H, double lambda) {
@@ -160,13 +169,14 @@ RefineResult<double> levenberg_marquardt(const Objective& model, const Pose<doub
   RefineResult<double> res;
   res.pose = initial;
   res.message.clear();
-  // H_yx only in exact linearizations: the one at the returned pose is what the IFT uses (a
-  // single-precision one holds none: the objective clears with_H_yx when it makes one).
+  // H_yx only where the IFT may use it: with Gauss-Newton models, in exact linearizations that may
+  // be the last (`may_be_last`, see kMayBeLast; a single-precision one holds none: the objective
+  // clears with_H_yx when it makes one). One that turns out last without it is redone after the loop.
   const bool want_H_yx = c->with_H_yx;
   // `single`: single precision allowed (objectives may decline). A single-precision one that
   // overflowed, or whose gradient is too small for its rounding, is redone in double at once.
-  const auto linearize = [&](const Pose<double>& pose, bool exact, bool single, Linearization& lin) {
-    const bool with_H_yx = want_H_yx && (exact || !kHasGaussNewton);
+  const auto linearize = [&](const Pose<double>& pose, bool exact, bool single, bool may_be_last, Linearization& lin) {
+    const bool with_H_yx = want_H_yx && (!kHasGaussNewton || (exact && may_be_last));
     lin.allow_single_precision = single;
     lin.with_H_yx = with_H_yx;
     bool ok = model.linearize(pose, lm_kind(exact), lin);
@@ -182,11 +192,16 @@ RefineResult<double> levenberg_marquardt(const Objective& model, const Pose<doub
   const auto far = [&opt](const Linearization& e) {
     return opt.single_precision_steps && !e.exact() && e.gradient.norm() > kSingleAbove * e.gradient_scale;
   };
+  // Whether the pose after a step from `e` (or `e`'s own pose, re-linearized) may pass the gradient test.
+  const double last_below = kMayBeLast * std::sqrt(opt.gradient_tolerance);
+  const auto may_be_last = [last_below](const Linearization& e) {
+    return !(e.gradient.norm() > last_below * e.gradient_scale);
+  };
   // Gauss-Newton (IRLS) model while far from the minimum, where it is robust; damped exact
   // Newton once the cost has settled (relative decrease below kSwitchToNewton), because the
   // tight gradient test needs its quadratic convergence when the residuals are not zero.
   bool use_exact = !kHasGaussNewton;
-  if (!linearize(initial, use_exact, opt.single_precision_steps, *c)) {
+  if (!linearize(initial, use_exact, opt.single_precision_steps, false, *c)) {
     if (c->status == LinearizationStatus::PointBehindCamera) {
       res.status = PnpStatus::PointBehindCamera;
       res.message = "point " + to_string(c->bad_index) + " is behind the camera at the initial pose (depth " +
@@ -243,7 +258,7 @@ RefineResult<double> levenberg_marquardt(const Objective& model, const Pose<doub
       }
       if (!pd) {
         // ... or, should that not happen, fall back to the PSD model at this point.
-        linearize(res.pose, false, c->single_precision, *c);
+        linearize(res.pose, false, c->single_precision, false, *c);
         damping = &irls_damping;
         pd = solve();
       }
@@ -263,7 +278,7 @@ RefineResult<double> levenberg_marquardt(const Objective& model, const Pose<doub
     // a good start), with the Hessian kind the predicted decrease says the next step will use.
     const double predicted = -(c->gradient.dot(dy) + 0.5 * dy.dot(c->H_yy * dy));
     const bool guess_exact = use_exact || !(predicted > kSwitchToNewton * c->cost);
-    const bool valid = linearize(candidate, guess_exact, far(*c), *pr);
+    const bool valid = linearize(candidate, guess_exact, far(*c), may_be_last(*c), *pr);
     bool accept = valid && pr->cost < c->cost;
     if (valid && !accept && pr->cost <= c->cost + kCostRounding * std::abs(c->cost)) {
       // Near the minimum the predicted decrease falls below the rounding of the cost (about
@@ -279,21 +294,23 @@ RefineResult<double> levenberg_marquardt(const Objective& model, const Pose<doub
       const bool next_exact = use_exact || !(c->cost - pr->cost > kSwitchToNewton * c->cost);
       res.pose = candidate;
       std::swap(c, pr);  // the evaluation and its H_yx storage change roles (no copy, no allocation)
-      if (next_exact != c->exact() && kHasGaussNewton) linearize(res.pose, next_exact, c->single_precision, *c);
+      if (next_exact != c->exact() && kHasGaussNewton)
+        linearize(res.pose, next_exact, c->single_precision, may_be_last(*c), *c);
       use_exact = next_exact;
     } else {
       damping->fail();
       if (kHasGaussNewton && use_exact) {
         use_exact = false;
-        linearize(res.pose, false, c->single_precision, *c);
+        linearize(res.pose, false, c->single_precision, false, *c);
       }
     }
   }
   if (c != &cur) std::swap(cur, probe);
   c = &cur;
   // Stopped on a single-precision linearization (max_iterations, a stalled or non-finite step):
-  // the one handed back is double.
-  if (c->single_precision) linearize(res.pose, c->exact(), false, *c);
+  // the one handed back is double. An exact one made without the H_yx asked for (it was not
+  // expected to be the last) is made again with it: the same numbers, to the bit, plus H_yx.
+  if (c->single_precision || (want_H_yx && c->exact() && !c->with_H_yx)) linearize(res.pose, c->exact(), false, true, *c);
   cur.allow_single_precision = probe.allow_single_precision = false;
   res.iterations = it;
   res.cost = c->cost;
