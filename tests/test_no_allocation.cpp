@@ -31,12 +31,12 @@ inline void eigen_assert_failed(const char* expr) {
 #include <cstddef>
 #include <new>
 #include <random>
+#include <set>
 #include <vector>
 
 #include "test_util.hpp"
 
 #include "conformal_pose/calibration/keypoint_calibrator.hpp"
-#include "conformal_pose/ift/ift.hpp"
 #include "conformal_pose/ift/ift.hpp"
 #include "conformal_pose/pipeline/deterministic_region.hpp"
 #include "conformal_pose/pnp/epnp.hpp"
@@ -252,5 +252,40 @@ TEST_CASE("the pipeline's estimate() does not allocate after a warm-up call", "[
       // make_pose_region propagates in the chart first (A Sigma_local A^T), so no 6 x 2N temporary.
       CHECK(a.eigen == 0);
     }
+  }
+}
+
+TEST_CASE("the pipeline's estimate() does not allocate on new images after one warm-up call", "[allocation]") {
+  // New noise each image, so the LM's step count (and which of its two linearizations ends with
+  // H_yx) changes from call to call; only the warm-up may size its arrays.
+  auto rng = cp_test::rng_for_test();
+  std::normal_distribution<double> n01(0.0, 1.0);
+  for (int N : {9, 64, 300}) {
+    CAPTURE(N);
+    const NoisyScene s = make_scene(rng, N);
+    cp::DeterministicPoseRegion<cp::EulerZYX, cp::HuberLoss> est(s.cam, s.scene.points_obj);
+    REQUIRE(est.estimate(s.predictions, s.regions).ok());  // warm-up
+    std::set<int> steps;
+    for (int image = 0; image < 12; ++image) {
+      CAPTURE(image);
+      cp::KeypointPrediction<double> predictions;
+      const double px = 0.25 + 0.25 * image;
+      for (int n = 0; n < N; ++n)
+        predictions.emplace_back(s.scene.keypoints[static_cast<std::size_t>(n)] + px * Eigen::Vector2d(n01(rng), n01(rng)),
+                                 s.predictions[static_cast<std::size_t>(n)].cov());
+      const auto regions = cp::KeypointCalibrator<cp::MahalanobisScore>::regions(predictions, 3.0);
+      bool ok = false;
+      int iterations = 0;
+      const Allocations a = count_allocations([&] {
+        const auto& r = est.estimate(predictions, regions);
+        ok = r.ok();
+        iterations = r.refine.iterations;
+      });
+      REQUIRE(ok);
+      steps.insert(iterations);
+      CHECK(a.news == 0);
+      CHECK(a.eigen == 0);
+    }
+    CHECK(steps.size() >= 2);  // both parities of the LM's pointer swaps, or at least two step counts
   }
 }

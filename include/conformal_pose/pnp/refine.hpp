@@ -173,6 +173,13 @@ RefineResult<double> levenberg_marquardt(const Objective& model, const Pose<doub
   // be the last (`may_be_last`, see kMayBeLast; a single-precision one holds none: the objective
   // clears with_H_yx when it makes one). One that turns out last without it is redone after the loop.
   const bool want_H_yx = c->with_H_yx;
+  // Either of the two may end as the last, whatever held H_yx in the previous call: both are sized
+  // now, so a kept workspace allocates on its first call only (test_no_allocation).
+  if (want_H_yx) {
+    const auto cols = static_cast<Eigen::Index>(2 * model.size());
+    for (Linearization* l : {c, pr})
+      if (l->H_yx.cols() != cols) l->H_yx.resize(6, cols);
+  }
   // `single`: single precision allowed (objectives may decline). A single-precision one that
   // overflowed, or whose gradient is too small for its rounding, is redone in double at once.
   const auto linearize = [&](const Pose<double>& pose, bool exact, bool single, bool may_be_last, Linearization& lin) {
