@@ -134,9 +134,12 @@ void set_counters(benchmark::State& state, double ops_per_keypoint) {
   state.counters["Gops_per_s"] = benchmark::Counter(N * ops_per_keypoint * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
 }
 
-// kSingle: the single-precision linearization the refiner asks for far from the minimum
+// Single: the single-precision linearization the refiner asks for far from the minimum
 // (Linearization::allow_single_precision; four float lanes with SSE2, eight with AVX).
-template <cp::HessianKind K, bool kWithHyx, bool kSingle = false>
+// SingleHessian: the same with the gradient in double (allow_single_precision_hessian), for the
+// refiner's steps that cannot yet reach the gradient test.
+enum Precision { Double, Single, SingleHessian };
+template <cp::HessianKind K, bool kWithHyx, int kPrecision = Double>
 void BM_Linearize(benchmark::State& state) {
   const Scene s = make_scene(static_cast<int>(state.range(0)));
   const cp::PinholeObjective<cp::HuberLoss> objective = make_objective(s);
@@ -144,12 +147,14 @@ void BM_Linearize(benchmark::State& state) {
   bool ok = true;
   for (auto _ : state) {
     lin.with_H_yx = kWithHyx;  // a single-precision linearization clears it
-    lin.allow_single_precision = kSingle;
+    lin.allow_single_precision = kPrecision == Single;
+    lin.allow_single_precision_hessian = kPrecision == SingleHessian;
     ok = objective.linearize(s.pose, K, lin) && ok;
     benchmark::DoNotOptimize(lin.H_yy.data());
   }
   if (!ok || !s.ift.ok()) state.SkipWithError("the scene's refinement, IFT or linearization failed");
-  if (lin.single_precision != kSingle) state.SkipWithError("the linearization was not made in the precision asked for");
+  if (lin.single_precision != (kPrecision == Single) || lin.single_precision_hessian != (kPrecision == SingleHessian))
+    state.SkipWithError("the linearization was not made in the precision asked for");
   set_counters(state, static_cast<double>(opcount::kernel_ops<K>().total()));
   // The 12 H_yx entries per keypoint are stores, not operations.
 }
@@ -186,8 +191,10 @@ BENCHMARK_TEMPLATE(BM_Linearize, cp::HessianKind::Exact, true)->Arg(256)->Arg(10
 BENCHMARK_TEMPLATE(BM_Linearize, cp::HessianKind::Exact, false)->Arg(256)->Arg(1024)->Unit(benchmark::kMicrosecond);
 BENCHMARK_TEMPLATE(BM_Linearize, cp::HessianKind::RobustGaussNewton, false)
     ->Arg(256)->Arg(1024)->Unit(benchmark::kMicrosecond);
-BENCHMARK_TEMPLATE(BM_Linearize, cp::HessianKind::Exact, false, true)->Arg(256)->Arg(1024)->Unit(benchmark::kMicrosecond);
-BENCHMARK_TEMPLATE(BM_Linearize, cp::HessianKind::RobustGaussNewton, false, true)
+BENCHMARK_TEMPLATE(BM_Linearize, cp::HessianKind::Exact, false, Single)->Arg(256)->Arg(1024)->Unit(benchmark::kMicrosecond);
+BENCHMARK_TEMPLATE(BM_Linearize, cp::HessianKind::Exact, false, SingleHessian)
+    ->Arg(256)->Arg(1024)->Unit(benchmark::kMicrosecond);
+BENCHMARK_TEMPLATE(BM_Linearize, cp::HessianKind::RobustGaussNewton, false, Single)
     ->Arg(256)->Arg(1024)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_FormJacobian)->Arg(256)->Arg(1024)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_PropagateCovariance)->Arg(256)->Arg(1024)->Unit(benchmark::kMicrosecond);

@@ -660,8 +660,9 @@ TEMPLATE_TEST_CASE("PinholeObjective's blocked kernel equals the view's gathered
   }
 }
 
-TEMPLATE_TEST_CASE("single-precision linearization: double cost, derivatives to float rounding, declined where it must be",
-                   "[ift][linearization]", cp::QuadraticLoss, cp::HuberLoss, cp::CauchyLoss) {
+TEMPLATE_TEST_CASE(
+    "single-precision linearization: double cost (and gradient if asked), derivatives to float rounding, declined where it must be",
+    "[ift][linearization]", cp::QuadraticLoss, cp::HuberLoss, cp::CauchyLoss) {
   // The refiner's steps far from the minimum (Linearization::allow_single_precision): the cost is
   // computed in double by the same operations (bit for bit), the sums of the derivatives in float
   // packets flushed into double every 64 terms, so their error is float rounding of the terms'
@@ -702,6 +703,12 @@ TEMPLATE_TEST_CASE("single-precision linearization: double cost, derivatives to 
         CHECK(with_hyx.H_yx.cols() == 2 * N);
         CHECK(sgl.gradient == dbl.gradient);
         CHECK(sgl.H_yy == dbl.H_yy);
+        cp::Linearization mixed;
+        mixed.allow_single_precision_hessian = true;
+        REQUIRE(objective.linearize(off, kind, mixed));
+        CHECK_FALSE(mixed.single_precision_hessian);
+        CHECK(mixed.gradient == dbl.gradient);
+        CHECK(mixed.H_yy == dbl.H_yy);
         continue;
       }
       REQUIRE(sgl.single_precision);
@@ -727,29 +734,58 @@ TEMPLATE_TEST_CASE("single-precision linearization: double cost, derivatives to 
       // Not exact to the bit either (a kernel that ignored the request would pass the bounds above).
       CHECK(sgl.gradient != dbl.gradient);
       const cp::Vector6d sgl_gradient = sgl.gradient;
-      // The flag is the objective's answer for this call: the next double linearization clears it.
-      sgl.allow_single_precision = false;
-      REQUIRE(objective.linearize(off, kind, sgl));
-      CHECK_FALSE(sgl.single_precision);
-      CHECK(sgl.gradient == dbl.gradient);
-      // Asked for H_yx too: a single-precision linearization holds none and says so.
+      // Asked for H_yx too: a single-precision linearization holds none and says so. Asked for a
+      // single-precision H_yy as well: single precision throughout takes precedence.
       cp::Linearization with_hyx;
-      with_hyx.allow_single_precision = with_hyx.with_H_yx = true;
+      with_hyx.allow_single_precision = with_hyx.with_H_yx = with_hyx.allow_single_precision_hessian = true;
       REQUIRE(objective.linearize(off, kind, with_hyx));
       CHECK(with_hyx.single_precision);
+      CHECK_FALSE(with_hyx.single_precision_hessian);
       CHECK_FALSE(with_hyx.with_H_yx);
       CHECK(with_hyx.gradient == sgl_gradient);
+
+      // A double gradient beside a single-precision H_yy (allow_single_precision_hessian, the
+      // refiner's steps that cannot yet reach the gradient test): cost and gradient are the double
+      // pass's, H_yy and the scale rounded as above; no H_yx either.
+      cp::Linearization mixed;
+      mixed.allow_single_precision_hessian = mixed.with_H_yx = true;
+      REQUIRE(objective.linearize(off, kind, mixed));
+      CHECK(mixed.single_precision_hessian);
+      CHECK_FALSE(mixed.single_precision);
+      CHECK_FALSE(mixed.with_H_yx);
+#ifdef __FMA__
+      // The double gradient's products may be contracted differently here too (seen: 3e-19 of the scale).
+      CHECK(cp_test::max_abs_diff(mixed.gradient, dbl.gradient) <= 1e-14 * scale);
+      CHECK(std::abs(mixed.cost - dbl.cost) <= 1e-14 * dbl.cost);
+#else
+      CHECK(mixed.gradient == dbl.gradient);
+      CHECK(mixed.cost == dbl.cost);
+#endif
+      CHECK(cp_test::max_abs_diff(mixed.H_yy, dbl.H_yy) <= 1e-6 * dbl.H_yy.cwiseAbs().maxCoeff());
+      CHECK(mixed.H_yy != dbl.H_yy);
+      CHECK(std::abs(mixed.gradient_scale - scale) <= 3e-7 * scale);
+      // The flags are the objective's answer for this call: the next double linearization clears them.
+      for (cp::Linearization* lin : {&sgl, &mixed}) {
+        lin->allow_single_precision = lin->allow_single_precision_hessian = false;
+        REQUIRE(objective.linearize(off, kind, *lin));
+        CHECK_FALSE(lin->single_precision);
+        CHECK_FALSE(lin->single_precision_hessian);
+        CHECK(lin->gradient == dbl.gradient);
+        CHECK(lin->H_yy == dbl.H_yy);
+      }
     }
     // A point behind the camera is named in single precision too, in a packet lane and in the remainder.
     for (int bad : {0, N / 2, N - 1}) {
       std::vector<Eigen::Vector3d> moved = points;
       moved[static_cast<std::size_t>(bad)] = pb.scene.pose.R.transpose() * (Eigen::Vector3d(0.0, 0.0, -2.0) - pb.scene.pose.t);
       cp::PinholeObjective<TestType> behind(skewed, moved, loss);
-      cp::Linearization lin;
-      lin.allow_single_precision = true;
-      CHECK_FALSE(behind.linearize(pb.scene.pose, cp::HessianKind::RobustGaussNewton, lin));
-      CHECK(lin.status == cp::LinearizationStatus::PointBehindCamera);
-      CHECK(lin.bad_index == static_cast<std::size_t>(bad));
+      for (bool hessian_only : {false, true}) {
+        cp::Linearization lin;
+        (hessian_only ? lin.allow_single_precision_hessian : lin.allow_single_precision) = true;
+        CHECK_FALSE(behind.linearize(pb.scene.pose, cp::HessianKind::RobustGaussNewton, lin));
+        CHECK(lin.status == cp::LinearizationStatus::PointBehindCamera);
+        CHECK(lin.bad_index == static_cast<std::size_t>(bad));
+      }
     }
   }
   INFO("worst relative errors: gradient " << worst_g << ", H_yy " << worst_H << ", gradient_scale " << worst_scale);

@@ -260,6 +260,7 @@ void check_last_is_fresh(const cp::PinholeObjective<cp::HuberLoss>& objective, c
   REQUIRE(last.exact());
   REQUIRE(last.with_H_yx);
   CHECK_FALSE(last.single_precision);
+  CHECK_FALSE(last.single_precision_hessian);
   cp::Linearization fresh;
   fresh.with_H_yx = true;
   REQUIRE(objective.linearize(pose, cp::HessianKind::Exact, fresh));
@@ -300,12 +301,12 @@ namespace {
 /// Counts the linearizations the refiner makes, by precision, and remembers the last pose.
 struct PrecisionCounter {
   const cp::PinholeObjective<cp::HuberLoss>* inner;
-  mutable int single = 0, dbl = 0, single_near = 0;
+  mutable int single = 0, dbl = 0, single_near = 0, mixed = 0;
   static constexpr bool has_gauss_newton = true;
   std::size_t size() const { return inner->size(); }
   bool linearize(const cp::Pose<double>& p, cp::HessianKind k, cp::Linearization& out) const {
     const bool ok = inner->linearize(p, k, out);
-    (out.single_precision ? single : dbl)++;
+    (out.single_precision ? single : out.single_precision_hessian ? mixed : dbl)++;
     // A single-precision gradient this close to the minimum is not fit for a step (refine.hpp).
     if (ok && out.single_precision && out.gradient.norm() <= 1e-5 * out.gradient_scale) ++single_near;
     return ok;
@@ -317,7 +318,7 @@ TEST_CASE("single-precision steps far from the minimum: the same minimum, a doub
           "[refine]") {
   auto rng = cp_test::rng_for_test();
   const auto cam = cp_test::linemod_camera();
-  int saved = 0;
+  int saved = 0, mixed = 0;
   for (int rep = 0; rep < 8; ++rep) {
     const int N = rep % 2 ? 300 : 64;
     const auto scene = cp_test::random_scene(rng, N, cam);
@@ -338,17 +339,22 @@ TEST_CASE("single-precision steps far from the minimum: the same minimum, a doub
     CHECK(with.single >= 1);
     CHECK(with.single_near == 0);
     CHECK(without.single == 0);
+    CHECK(without.mixed == 0);
     // Both stop where the double gradient test holds: the same minimum to far below 1e-9.
     CHECK(cp::rotation_angle(a.pose.R, b.pose.R) <= 1e-11);
     CHECK((a.pose.t - b.pose.t).norm() <= 1e-11 * b.pose.t.norm());
     CHECK(std::abs(a.cost - b.cost) <= 1e-12 * b.cost);
-    // No more steps than double-only refinement, and fewer double passes.
-    CHECK(with.single + with.dbl <= without.dbl + 1);
+    // No more steps than double-only refinement, and fewer double passes (those with a double
+    // gradient and a single-precision H_yy counted apart).
+    CHECK(with.single + with.mixed + with.dbl <= without.dbl + 1);
+    CHECK(with.dbl <= 2);
     saved += without.dbl - with.dbl;
+    mixed += with.mixed;
     // The linearization handed back is double, exact, with H_yx, at the returned pose.
     check_last_is_fresh(objective, a.pose, ws.last);
   }
   CHECK(saved >= 8);
+  CHECK(mixed >= 8);  // the step before last, at least, from a double gradient and a float H_yy
 
   // Stopped by max_iterations after one single-precision step: still a double linearization, at the
   // returned pose, and NoConvergence with a finite gradient norm.

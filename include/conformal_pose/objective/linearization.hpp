@@ -16,6 +16,12 @@
 /// Such a gradient is accurate to about 1e-7 gradient_scale (test_ift sees 1e-8; the cost stays
 /// double): good for a step while |gradient| is well above that, never for a stationarity test
 /// or the IFT. It holds no H_yx: an objective that makes one clears `with_H_yx`.
+/// Closer to the minimum, `allow_single_precision_hessian` asks for less: H_yy and gradient_scale
+/// in single precision, the cost and the gradient in double (`single_precision_hessian` says it
+/// was done). Such a gradient is the double pass's (to the bit, unless the compiler contracts
+/// products into FMAs differently: then to rounding), so a step from it shrinks the gradient as
+/// an exact one does whatever its size; H_yy's ~1e-7 relative rounding only perturbs the step
+/// (test_ift). Still not for a stationarity test or the IFT, and no H_yx either.
 #pragma once
 
 #include <cmath>
@@ -74,6 +80,12 @@ struct Linearization {
   /// Set by the objective after prepare() (which clears it): gradient, H_yy and gradient_scale are
   /// single-precision sums.
   bool single_precision = false;
+  /// Set by the caller: H_yy and gradient_scale in single precision are acceptable, the gradient
+  /// double (see the file header; allow_single_precision, when also set, takes precedence).
+  bool allow_single_precision_hessian = false;
+  /// Set by the objective after prepare() (which clears it): H_yy and gradient_scale are
+  /// single-precision sums, cost and gradient double.
+  bool single_precision_hessian = false;
   Matrix6Xd H_yx;
   std::size_t bad_index = 0;  ///< with PointBehindCamera: the correspondence
   double bad_depth = std::numeric_limits<double>::quiet_NaN();
@@ -86,7 +98,7 @@ struct Linearization {
   void prepare(std::size_t n, HessianKind k) {
     kind = k;
     status = LinearizationStatus::NotRun;
-    single_precision = false;
+    single_precision = single_precision_hessian = false;
     cost = 0.0;
     gradient.setZero();
     H_yy.setZero();

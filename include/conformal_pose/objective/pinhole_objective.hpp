@@ -136,23 +136,38 @@ inline Eigen::Array<S, L, 1> lane_if_negative(const Eigen::Array<S, L, 1>& c, co
 /// i.e. its entries (0,2), (1,2), (2,2) are -a0/Z, -a1/Z, -2 a2/Z after the factor 2 rho'.
 /// Everything is written out in scalars (or packets): small Eigen products cost more than the
 /// arithmetic here.
+/// The gradient part of term_derivatives (k = 2 rho'): the p-space gradient a and G^T a = (q x a, a),
+/// added to g_sums[0..5]. Also called alone, in double, by the single-precision-Hessian path.
+template <class V>
+CONFORMAL_POSE_ALWAYS_INLINE void add_term_gradient(const V& q0, const V& q1, const V& q2, const V& iz, const V& m0,
+                                                    const V& m1, const V& w0, const V& w1, const V& fx, const V& fy,
+                                                    const V& sk, const V& k, V g_sums[6], V a[3], V g[3]) {
+  const V wp0 = fx * w0, wp1 = sk * w0 + fy * w1;  // w' = K2^T w
+  const V wm = wp0 * m0 + wp1 * m1;
+  a[0] = k * iz * wp0;  // p-space gradient
+  a[1] = k * iz * wp1;
+  a[2] = -k * iz * wm;
+  // Gradient: G^T a = (q x a, a).
+  g[0] = q1 * a[2] - q2 * a[1];
+  g[1] = q2 * a[0] - q0 * a[2];
+  g[2] = q0 * a[1] - q1 * a[0];
+  g_sums[0] += g[0];
+  g_sums[1] += g[1];
+  g_sums[2] += g[2];
+  g_sums[3] += a[0];
+  g_sums[4] += a[1];
+  g_sums[5] += a[2];
+}
+
 template <HessianKind kMode, class V>
 CONFORMAL_POSE_ALWAYS_INLINE void term_derivatives(const V& q0, const V& q1, const V& q2, const V& iz, const V& m0, const V& m1, const V& w0,
                              const V& w1, const V& W00, const V& W01, const V& W11, const V& fx, const V& fy,
                              const V& sk, const V& rho1, const V& rho2, TermSums<V>& sums, V h[12]) {
   using S = typename LaneScalar<V>::type;
   const V k = S(2) * rho1;
-  const V wp0 = fx * w0, wp1 = sk * w0 + fy * w1;  // w' = K2^T w
-  const V wm = wp0 * m0 + wp1 * m1;
-  const V a0 = k * iz * wp0, a1 = k * iz * wp1, a2 = -k * iz * wm;  // p-space gradient
-  // Gradient: G^T a = (q x a, a).
-  const V g0 = q1 * a2 - q2 * a1, g1 = q2 * a0 - q0 * a2, g2 = q0 * a1 - q1 * a0;
-  sums.g[0] += g0;
-  sums.g[1] += g1;
-  sums.g[2] += g2;
-  sums.g[3] += a0;
-  sums.g[4] += a1;
-  sums.g[5] += a2;
+  V a[3], g[3];
+  add_term_gradient(q0, q1, q2, iz, m0, m1, w0, w1, fx, fy, sk, k, sums.g, a, g);
+  const V &a0 = a[0], &a1 = a[1], &a2 = a[2], &g0 = g[0], &g1 = g[1], &g2 = g[2];
   V scale = lane_abs(g0) + lane_abs(g1) + lane_abs(g2) + lane_abs(a0) + lane_abs(a1) + lane_abs(a2);
 
   // Mixed block: C = N^T K2^T Mx (3x2), Mx = 2 rho' W + 4 rho'' w w^T; d2O/dy dx = -(q x C_j, C_j).
@@ -500,10 +515,11 @@ inline Eigen::Array4d to_double_lanes(const Eigen::Array<float, 8, 1>& a) {
 /// stays near float epsilon of the terms' magnitudes whatever N (at N = 1024, gradient 1.3e-8 of
 /// gradient_scale with the flushes, 2e-8 without; test_ift).
 struct SingleLaneSums : TermSums<SingleLanes> {
-  void flush_into(LaneSums& d) {
+  /// with_gradient false: the float gradient is dropped (the caller summed it in double).
+  void flush_into(LaneSums& d, bool with_gradient) {
     d.scale += to_double_lanes(scale);
     for (int k = 0; k < 6; ++k) {
-      d.g[k] += to_double_lanes(g[k]);
+      if (with_gradient) d.g[k] += to_double_lanes(g[k]);
       d.dd[k] += to_double_lanes(dd[k]);
       d.tt[k] += to_double_lanes(tt[k]);
     }
@@ -523,15 +539,23 @@ struct SingleInputs {
 constexpr std::size_t kSingleFlushBlocks = 16;
 static_assert(kSingleFlushBlocks % 2 == 0, "with eight float lanes a flush must fall after the odd block of a pair");
 
+/// The precision of a blocked linearization (Linearization::allow_single_precision and
+/// allow_single_precision_hessian).
+enum class KernelPrecision { Double, Single, SingleHessian };
+
 /// All terms of `blocks` at (R, t) on one camera and one loss (its evaluate4 when it has one).
-/// kSingle: the packets' derivatives (gradient, H_yy, gradient scale; no H_yx) in single
+/// kSingle (KernelPrecision::Single): the packets' derivatives (gradient, H_yy, gradient scale; no H_yx) in single
 /// precision, four terms per SSE register instead of two (with AVX eight instead of four, two
 /// blocks at a time: the even block waits in SingleInputs): the rotation, projection, residual,
 /// loss and cost stay double, then q, 1/Z, m, w, W and rho', rho'' are rounded to float for
-/// term_derivatives. The n mod 4 remainder is double either way.
-template <HessianKind kMode, bool kSingle, class Loss>
+/// term_derivatives. KernelPrecision::SingleHessian: the same, but each packet's gradient is also
+/// summed in double (add_term_gradient, the double kernel's own arithmetic) and the float one is
+/// dropped. The n mod 4 remainder is double either way.
+template <HessianKind kMode, KernelPrecision kPrecision, class Loss>
 CONFORMAL_POSE_FLATTEN bool linearize_pinhole_blocks(const PinholeTermBlocks& blocks, const PinholeCamera<double>& cam, const Loss& loss,
                               const Pose<double>& pose, Linearization& out) {
+  constexpr bool kSingle = kPrecision != KernelPrecision::Double;
+  constexpr bool kDoubleGradient = kPrecision == KernelPrecision::SingleHessian;
   using A4 = Eigen::Array4d;
   using F = PinholeTermBlocks;
   const Eigen::Matrix3d& R = pose.R;
@@ -558,6 +582,10 @@ CONFORMAL_POSE_FLATTEN bool linearize_pinhole_blocks(const PinholeTermBlocks& bl
           pinhole_residual(q0, q1, Z, t, A4(blocks.lanes(i, F::X0)), A4(blocks.lanes(i, F::X1)), W00, W01, W11, fx, fy,
                            sk, cx, cy, loss_at, e);
           lanes.cost += e.rho;
+          if constexpr (kDoubleGradient) {
+            A4 a[3], g[3];
+            add_term_gradient(q0, q1, q2, e.iz, e.m0, e.m1, e.w0, e.w1, fx, fy, sk, A4(2.0 * e.rho1), lanes.g, a, g);
+          }
           const bool last = i + 4 == packed;
           if constexpr (kSingleLanes == 4) {
             FL h[12];
@@ -582,7 +610,7 @@ CONFORMAL_POSE_FLATTEN bool linearize_pinhole_blocks(const PinholeTermBlocks& bl
                                     to_single(p.W01, hi(W01)), to_single(p.W11, hi(W11)), fx_f, fy_f, sk_f,
                                     to_single(p.rho1, hi(e.rho1)), to_single(p.rho2, hi(e.rho2)), single, h);
           }
-          if ((i / 4 + 1) % kSingleFlushBlocks == 0 || last) single.flush_into(lanes);
+          if ((i / 4 + 1) % kSingleFlushBlocks == 0 || last) single.flush_into(lanes, !kDoubleGradient);
         } else {
           // Its own loads and loss lambda, and no float sums in this instantiation: sharing them
           // with the branch above ran the double kernel ~10% slower (GCC 12, N = 1024).
@@ -611,7 +639,8 @@ CONFORMAL_POSE_FLATTEN bool linearize_pinhole_blocks(const PinholeTermBlocks& bl
           for (int e = 0; e < 12; ++e) hyx[e] = h[e];
         return true;
       });
-  out.single_precision = kSingle;
+  out.single_precision = kSingle && !kDoubleGradient;
+  out.single_precision_hessian = kDoubleGradient;
   return ok;
 }
 
@@ -672,13 +701,15 @@ class PinholeObjective {
   /// camera and one loss for all, fields loaded four at a time, the loss's evaluate4 when it has one.
   /// With out.allow_single_precision and at least kSinglePrecisionMinTerms terms, the derivatives
   /// in single precision instead, without H_yx (out.single_precision says which was made, and
-  /// with_H_yx is cleared; see Linearization).
+  /// with_H_yx is cleared; see Linearization); with only out.allow_single_precision_hessian, the
+  /// same but with the gradient in double (out.single_precision_hessian).
   bool linearize(const Pose<double>& pose, HessianKind kind, Linearization& out) const {
-    if (out.allow_single_precision && size() >= kSinglePrecisionMinTerms) {
+    using P = detail::KernelPrecision;
+    if ((out.allow_single_precision || out.allow_single_precision_hessian) && size() >= kSinglePrecisionMinTerms) {
       out.with_H_yx = false;  // a single-precision linearization holds none
-      return run<true>(pose, kind, out);
+      return out.allow_single_precision ? run<P::Single>(pose, kind, out) : run<P::SingleHessian>(pose, kind, out);
     }
-    return run<false>(pose, kind, out);
+    return run<P::Double>(pose, kind, out);
   }
   /// Fewest terms for which a single-precision linearization is made when allowed: below, the
   /// double one costs little more and keeps every refinement step in double. Above, it pays in
@@ -692,16 +723,16 @@ class PinholeObjective {
   const std::vector<Eigen::Vector2d>& keypoints() const { return keypoints_; }
 
  private:
-  template <bool kSingle>
+  template <detail::KernelPrecision kPrecision>
   bool run(const Pose<double>& pose, HessianKind kind, Linearization& out) const {
     switch (kind) {
       case HessianKind::Exact:
-        return detail::linearize_pinhole_blocks<HessianKind::Exact, kSingle>(blocks_, camera_, loss_, pose, out);
+        return detail::linearize_pinhole_blocks<HessianKind::Exact, kPrecision>(blocks_, camera_, loss_, pose, out);
       case HessianKind::GaussNewton:
-        return detail::linearize_pinhole_blocks<HessianKind::GaussNewton, kSingle>(blocks_, camera_, loss_, pose, out);
+        return detail::linearize_pinhole_blocks<HessianKind::GaussNewton, kPrecision>(blocks_, camera_, loss_, pose, out);
       case HessianKind::RobustGaussNewton:
-        return detail::linearize_pinhole_blocks<HessianKind::RobustGaussNewton, kSingle>(blocks_, camera_, loss_, pose,
-                                                                                         out);
+        return detail::linearize_pinhole_blocks<HessianKind::RobustGaussNewton, kPrecision>(blocks_, camera_, loss_,
+                                                                                            pose, out);
     }
     return false;
   }

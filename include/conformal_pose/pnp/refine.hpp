@@ -33,9 +33,15 @@
 ///   plenty for a step that only has to shrink a gradient 1e4 times larger. One whose gradient is
 ///   below kSingleUsable * scale (too close to the minimum for its rounding; or non-finite) is
 ///   redone in double at once, the gradient test never looks at one, and the linearization handed
-///   back is always double. On the
-///   benchmark scenes at N = 1024 that is three of five passes; pose, J and regions agree with
-///   double-only refinement to ~1e-13 relative (the same minimum, reached by other steps).
+///   back is always double. After that, every linearization whose step cannot yet reach the
+///   gradient test (the step is taken from |g| > kMayBeLast sqrt(gradient_tolerance) scale, 1e-4 by
+///   default) has a double gradient and a single-precision H_yy
+///   (Linearization::allow_single_precision_hessian; about 5/6 of a double pass with SSE2 and
+///   about the same with AVX): a step from an exact gradient with H_yy rounded to ~1e-7 shrinks
+///   the gradient as a double one does. Only the linearization that may be the last is all double.
+///   On the benchmark scenes at N >= 256 that is three single passes, one with a double gradient
+///   and the double last one; pose, J and regions agree with double-only refinement to ~1e-11
+///   relative (the same minimum, reached by other steps), with the same step counts.
 /// Convergence: |g|_2 <= gradient_tolerance * sum_n (|dO_n/dy|_1 + |d2O_n/dy dx_n|_1 * 1 px)
 /// (entrywise 1-norms):
 /// the remaining gradient is what a keypoint shift of ~gradient_tolerance px would cause, next to
@@ -79,8 +85,9 @@ struct RefineOptions {
   /// Initial Marquardt damping (relative to diag(H)).
   double initial_lambda = 1e-4;
   /// Let the objective linearize in single precision while the pose is far from the minimum
-  /// (Linearization::allow_single_precision; see the file header). The returned pose and its
-  /// linearization are double either way.
+  /// (Linearization::allow_single_precision), and with a double gradient beside a single-precision
+  /// H_yy until a step may reach the gradient test (allow_single_precision_hessian); see the file
+  /// header. The returned pose and its linearization are double either way.
   bool single_precision_steps = true;
 };
 
@@ -134,7 +141,7 @@ constexpr int kMaxDampingRaises = 16;
 /// Relative gradient |g| / gradient_scale above which the pose after a Gauss-Newton (IRLS) step
 /// may be linearized in single precision: such steps shrink the gradient about 4x on noisy data,
 /// so the next one is not the last. After an exact Newton step (quadratic: 3e-3 -> 4e-6 at
-/// N = 1024) the next linearization is always double.
+/// N = 1024) the next linearization has a double gradient at least.
 constexpr double kSingleAbove = 3e-3;
 /// Relative gradient below which a single-precision linearization is redone in double before
 /// its step is taken: its rounding (~1e-7 of gradient_scale) would be ~1% of the gradient.
@@ -143,8 +150,9 @@ constexpr double kSingleUsable = 1e-5;
 /// (1.1e-5 -> 1.4e-10, 2.5e-7 -> 3.4e-12 on the benchmark scenes), so a step from above
 /// kMayBeLast * sqrt(gradient_tolerance) (1e-4 by default) lands near 1e-8, not at the test's 1e-10:
 /// the exact linearization after it is made without H_yx (12 products and stores per term, ~4 ns
-/// per keypoint of an exact double pass), which could only be overwritten. A step that does pass
-/// the test from above costs one more exact pass at the end (test_refine counts them).
+/// per keypoint of an exact double pass), which could only be overwritten, and its H_yy in single
+/// precision. A step that does pass the test from above costs one more exact pass at the end
+/// (test_refine counts them).
 constexpr double kMayBeLast = 10.0;
 
 /// H + lambda D, D = diag(|H_kk|) floored at 1e-12 max_k |H_kk| (Marquardt scaling).
@@ -154,6 +162,10 @@ inline Matrix6d damped(const Matrix6d& H, double lambda) {
   for (int k = 0; k < 6; ++k) A(k, k) += lambda * std::max(std::abs(H(k, k)), 1e-12 * dmax);
   return A;
 }
+
+/// The precision a linearization is asked for (Linearization::allow_single_precision, and
+/// allow_single_precision_hessian for SingleHessian); objectives may decline either.
+enum class StepPrecision { Double, SingleHessian, Single };
 
 /// The kind a linearization is asked for: exact, or the PSD model.
 inline HessianKind lm_kind(bool exact) { return exact ? HessianKind::Exact : HessianKind::RobustGaussNewton; }
@@ -182,18 +194,26 @@ RefineResult<double> levenberg_marquardt(const Objective& model, const Pose<doub
   }
   // `single`: single precision allowed (objectives may decline). A single-precision one that
   // overflowed, or whose gradient is too small for its rounding, is redone in double at once.
-  const auto linearize = [&](const Pose<double>& pose, bool exact, bool single, bool may_be_last, Linearization& lin) {
+  const auto linearize = [&](const Pose<double>& pose, bool exact, StepPrecision precision, bool may_be_last,
+                             Linearization& lin) {
     const bool with_H_yx = want_H_yx && (!kHasGaussNewton || (exact && may_be_last));
-    lin.allow_single_precision = single;
+    lin.allow_single_precision = precision == StepPrecision::Single;
+    lin.allow_single_precision_hessian = precision == StepPrecision::SingleHessian;
     lin.with_H_yx = with_H_yx;
     bool ok = model.linearize(pose, lm_kind(exact), lin);
-    if (lin.single_precision &&
-        (ok ? !(lin.gradient.norm() > kSingleUsable * lin.gradient_scale) : lin.status == LinearizationStatus::NonFinite)) {
-      lin.allow_single_precision = false;
+    const bool reduced = lin.single_precision || lin.single_precision_hessian;
+    if (reduced && (ok ? lin.single_precision && !(lin.gradient.norm() > kSingleUsable * lin.gradient_scale)
+                       : lin.status == LinearizationStatus::NonFinite)) {
+      lin.allow_single_precision = lin.allow_single_precision_hessian = false;
       lin.with_H_yx = with_H_yx;  // the objective cleared it
       ok = model.linearize(pose, lm_kind(exact), lin);
     }
     return ok;
+  };
+  // The precision `e` was made in, for a re-linearization at its pose.
+  const auto precision_of = [](const Linearization& e) {
+    return e.single_precision ? StepPrecision::Single
+                              : e.single_precision_hessian ? StepPrecision::SingleHessian : StepPrecision::Double;
   };
   // Whether the pose after a step from `e` is still far enough from the minimum for single precision.
   const auto far = [&opt](const Linearization& e) {
@@ -208,7 +228,8 @@ RefineResult<double> levenberg_marquardt(const Objective& model, const Pose<doub
   // Newton once the cost has settled (relative decrease below kSwitchToNewton), because the
   // tight gradient test needs its quadratic convergence when the residuals are not zero.
   bool use_exact = !kHasGaussNewton;
-  if (!linearize(initial, use_exact, opt.single_precision_steps, false, *c)) {
+  if (!linearize(initial, use_exact, opt.single_precision_steps ? StepPrecision::Single : StepPrecision::Double, false,
+                 *c)) {
     if (c->status == LinearizationStatus::PointBehindCamera) {
       res.status = PnpStatus::PointBehindCamera;
       res.message = "point " + to_string(c->bad_index) + " is behind the camera at the initial pose (depth " +
@@ -224,7 +245,8 @@ RefineResult<double> levenberg_marquardt(const Objective& model, const Pose<doub
   // Finite by construction (linearize refuses otherwise); the isfinite keeps inf <= inf out.
   auto converged = [&opt](const Linearization& e) {
     const double gn = e.gradient.norm();
-    return !e.single_precision && std::isfinite(gn) && gn <= opt.gradient_tolerance * e.gradient_scale;
+    return !e.single_precision && !e.single_precision_hessian && std::isfinite(gn) &&
+           gn <= opt.gradient_tolerance * e.gradient_scale;
   };
   // Marquardt damping with Nielsen's update, one state per Hessian model: a step of one model says
   // nothing about the damping the other needs. Far from the minimum the IRLS model is too stiff
@@ -265,7 +287,7 @@ RefineResult<double> levenberg_marquardt(const Objective& model, const Pose<doub
       }
       if (!pd) {
         // ... or, should that not happen, fall back to the PSD model at this point.
-        linearize(res.pose, false, c->single_precision, false, *c);
+        linearize(res.pose, false, precision_of(*c), false, *c);
         damping = &irls_damping;
         pd = solve();
       }
@@ -285,7 +307,13 @@ RefineResult<double> levenberg_marquardt(const Objective& model, const Pose<doub
     // a good start), with the Hessian kind the predicted decrease says the next step will use.
     const double predicted = -(c->gradient.dot(dy) + 0.5 * dy.dot(c->H_yy * dy));
     const bool guess_exact = use_exact || !(predicted > kSwitchToNewton * c->cost);
-    const bool valid = linearize(candidate, guess_exact, far(*c), may_be_last(*c), *pr);
+    // Far from the minimum in single precision; then, while the step cannot reach the gradient
+    // test, with a double gradient and a single-precision H_yy; the one that may be last in double.
+    const bool last_candidate = may_be_last(*c);
+    const StepPrecision precision = far(*c) ? StepPrecision::Single
+                                    : opt.single_precision_steps && !last_candidate ? StepPrecision::SingleHessian
+                                                                                    : StepPrecision::Double;
+    const bool valid = linearize(candidate, guess_exact, precision, last_candidate, *pr);
     bool accept = valid && pr->cost < c->cost;
     if (valid && !accept && pr->cost <= c->cost + kCostRounding * std::abs(c->cost)) {
       // Near the minimum the predicted decrease falls below the rounding of the cost (about
@@ -302,23 +330,25 @@ RefineResult<double> levenberg_marquardt(const Objective& model, const Pose<doub
       res.pose = candidate;
       std::swap(c, pr);  // the evaluation and its H_yx storage change roles (no copy, no allocation)
       if (next_exact != c->exact() && kHasGaussNewton)
-        linearize(res.pose, next_exact, c->single_precision, may_be_last(*c), *c);
+        linearize(res.pose, next_exact, may_be_last(*c) ? StepPrecision::Double : precision_of(*c), may_be_last(*c), *c);
       use_exact = next_exact;
     } else {
       damping->fail();
       if (kHasGaussNewton && use_exact) {
         use_exact = false;
-        linearize(res.pose, false, c->single_precision, false, *c);
+        linearize(res.pose, false, precision_of(*c), false, *c);
       }
     }
   }
   if (c != &cur) std::swap(cur, probe);
   c = &cur;
-  // Stopped on a single-precision linearization (max_iterations, a stalled or non-finite step):
-  // the one handed back is double. An exact one made without the H_yx asked for (it was not
-  // expected to be the last) is made again with it: the same numbers, to the bit, plus H_yx.
-  if (c->single_precision || (want_H_yx && c->exact() && !c->with_H_yx)) linearize(res.pose, c->exact(), false, true, *c);
+  // Stopped on a (partly) single-precision linearization (max_iterations, a stalled or non-finite
+  // step): the one handed back is double. An exact one made without the H_yx asked for (it was
+  // not expected to be the last) is made again with it: the same numbers, to the bit, plus H_yx.
+  if (c->single_precision || c->single_precision_hessian || (want_H_yx && c->exact() && !c->with_H_yx))
+    linearize(res.pose, c->exact(), StepPrecision::Double, true, *c);
   cur.allow_single_precision = probe.allow_single_precision = false;
+  cur.allow_single_precision_hessian = probe.allow_single_precision_hessian = false;
   res.iterations = it;
   res.cost = c->cost;
   res.gradient_norm = c->gradient.norm();
