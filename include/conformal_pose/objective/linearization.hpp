@@ -105,7 +105,11 @@ struct Linearization {
     gradient_scale = 0.0;
     bad_index = 0;
     bad_depth = std::numeric_limits<double>::quiet_NaN();
-    if (with_H_yx && H_yx.cols() != static_cast<Eigen::Index>(2 * n)) H_yx.resize(6, static_cast<Eigen::Index>(2 * n));
+    if (with_H_yx) size_H_yx(n);
+  }
+  /// H_yx sized 6 x 2N for n correspondences (no allocation when it has the size already).
+  void size_H_yx(std::size_t n) {
+    if (H_yx.cols() != static_cast<Eigen::Index>(2 * n)) H_yx.resize(6, static_cast<Eigen::Index>(2 * n));
   }
 
   /// Ends a linearization: Success only if everything is finite (a finite cost can still have an

@@ -188,9 +188,8 @@ RefineResult<double> levenberg_marquardt(const Objective& model, const Pose<doub
   // Either of the two may end as the last, whatever held H_yx in the previous call: both are sized
   // now, so a kept workspace allocates on its first call only (test_no_allocation).
   if (want_H_yx) {
-    const auto cols = static_cast<Eigen::Index>(2 * model.size());
-    for (Linearization* l : {c, pr})
-      if (l->H_yx.cols() != cols) l->H_yx.resize(6, cols);
+    c->size_H_yx(model.size());
+    pr->size_H_yx(model.size());
   }
   // `single`: single precision allowed (objectives may decline). A single-precision one that
   // overflowed, or whose gradient is too small for its rounding, is redone in double at once.
@@ -329,8 +328,10 @@ RefineResult<double> levenberg_marquardt(const Objective& model, const Pose<doub
       const bool next_exact = use_exact || !(c->cost - pr->cost > kSwitchToNewton * c->cost);
       res.pose = candidate;
       std::swap(c, pr);  // the evaluation and its H_yx storage change roles (no copy, no allocation)
-      if (next_exact != c->exact() && kHasGaussNewton)
-        linearize(res.pose, next_exact, may_be_last(*c) ? StepPrecision::Double : precision_of(*c), may_be_last(*c), *c);
+      if (next_exact != c->exact() && kHasGaussNewton) {
+        const bool last = may_be_last(*c);
+        linearize(res.pose, next_exact, last ? StepPrecision::Double : precision_of(*c), last, *c);
+      }
       use_exact = next_exact;
     } else {
       damping->fail();
