@@ -523,6 +523,24 @@ TEST_CASE("correspondence batch: per-item cameras, objects, covariances and weig
   cp::CorrespondenceBatch b5 = in;
   b5.keypoints = 3;
   throws(b5, "at least 4 correspondences");
+  // Misused region options: make_pose_region's own message (one check), before any item is written.
+  cp::PoseRegionOptions bad_rule;
+  bad_rule.rule = cp::RegionRule::PoseConformal;
+  bad_rule.scales = {0.0, 9.0};
+  std::string expected;
+  try {
+    cp::check_pose_region_options(bad_rule);
+  } catch (const cp::invalid_argument& e) {
+    expected = e.what();
+  }
+  REQUIRE_THAT(expected, Catch::Contains("got rotation 0, translation 9"));
+  std::vector<double> R_kept(B * 9, 7.0);
+  cp::PoseBatchOutput kept;
+  kept.R = R_kept.data();
+  CHECK_THROWS_WITH((cp::estimate_correspondence_batch<cp::Tangent, cp::MahalanobisScore>(cp::HuberLoss(1.345), in, q,
+                                                                                          bad_rule, kept, {2})),
+                    expected);
+  CHECK(std::all_of(R_kept.begin(), R_kept.end(), [](double v) { return v == 7.0; }));
 }
 
 TEST_CASE("EPnP initializer on dense input: an evenly spaced subset, the same optimum, fallback to all points",

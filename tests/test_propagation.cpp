@@ -345,6 +345,41 @@ TEST_CASE("Euler chart: flagged near pitch 90, Singular at 90, tangent stays fin
   REQUIRE(detail::all_finite(tan.covariance));
 }
 
+TEST_CASE("misused region options throw before any early return, naming both values", "[propagation]") {
+  auto rng = cp_test::rng_for_test();
+  auto regions = random_ellipses(rng, 5);
+  const Matrix6Xd J = Matrix6Xd::Random(6, 10);
+  // With an unbounded keypoint region a valid rule gives Unbounded; a misused one is still misuse.
+  auto unbounded = regions;
+  unbounded[2] = KeypointRegion<double>::unbounded(Eigen::Vector2d(1, 1), RegionShape::Ellipse);
+  const auto throws = [&](const PoseRegionOptions& o, const std::string& what) {
+    CHECK_THROWS_WITH(check_pose_region_options(o), Catch::Contains(what));
+    CHECK_THROWS_WITH(make_pose_region<Tangent>(Pose<double>{}, J, regions, o), Catch::Contains(what));
+    CHECK_THROWS_WITH(make_pose_region<Tangent>(Pose<double>{}, J, unbounded, o), Catch::Contains(what));
+  };
+  PoseRegionOptions o;
+  o.rule = RegionRule::PoseConformal;
+  o.scales = {0.0, 9.0};
+  throws(o, "pose-conformal scales must be positive (+inf allowed); got rotation 0, translation 9");
+  o.scales = {9.0, std::numeric_limits<double>::quiet_NaN()};
+  throws(o, "got rotation 9, translation nan");
+  o.scales = {std::numeric_limits<double>::infinity(), 9.0};  // +inf is a valid (unbounded) scale
+  CHECK_NOTHROW(check_pose_region_options(o));
+  CHECK(make_pose_region<Tangent>(Pose<double>{}, J, regions, o).status == PoseRegionStatus::Unbounded);
+  o.rule = RegionRule::Joint;
+  o.joint_scale = {-1.0, 1.0, 1.0};
+  throws(o, "joint scale must be positive (+inf allowed) (got -1)");
+  o.joint_scale = {16.0, 1.0, std::numeric_limits<double>::infinity()};
+  throws(o, "joint block weights must be positive and finite; got rotation 1, translation inf");
+  o.rule = RegionRule::JointProduct;
+  o.joint_product_scales = {7.0, -2.0};
+  throws(o, "joint-product scales must be positive (+inf allowed); got rotation 7, translation -2");
+  // Only the active rule's scales count: the bad joint-product ones do not matter to Unit.
+  o.rule = RegionRule::Unit;
+  CHECK_NOTHROW(check_pose_region_options(o));
+  CHECK(make_pose_region<Tangent>(Pose<double>{}, J, unbounded, o).status == PoseRegionStatus::Unbounded);
+}
+
 TEST_CASE("unbounded keypoint regions give an unbounded pose region, never a number", "[propagation]") {
   auto rng = cp_test::rng_for_test();
   auto regions = random_ellipses(rng, 5);

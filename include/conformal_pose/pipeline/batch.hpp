@@ -399,23 +399,6 @@ inline void check_batch_shape(std::size_t B, std::size_t N, std::size_t expected
   if (B > 0 && (a == nullptr || b == nullptr)) throw_invalid("batch: an input array is null");
 }
 
-/// The rule's scales, checked once for the whole batch (a bad scale is misuse, not an item's failure).
-inline void check_region_options(const PoseRegionOptions& o) {
-  if (o.rule == RegionRule::PoseConformal &&
-      (!(o.scales.rotation > 0.0) || !(o.scales.translation > 0.0)))
-    throw_invalid("pose-conformal scales must be positive (rotation, translation)", o.scales.rotation);
-  if (o.rule == RegionRule::Joint) {
-    const JointScale& j = o.joint_scale;
-    if (!(j.scale > 0.0)) throw_invalid("joint scale must be positive (+inf allowed)", j.scale);
-    if (!(j.rotation_weight > 0.0) || !std::isfinite(j.rotation_weight) || !(j.translation_weight > 0.0) ||
-        !std::isfinite(j.translation_weight))
-      throw_invalid("joint block weights must be positive and finite", j.rotation_weight);
-  }
-  if (o.rule == RegionRule::JointProduct &&
-      (!(o.joint_product_scales.rotation > 0.0) || !(o.joint_product_scales.translation > 0.0)))
-    throw_invalid("joint-product scales must be positive (+inf allowed)", o.joint_product_scales.rotation);
-}
-
 /// Finishes one solved item as DeterministicPoseRegion does: region from the solution, RegionFailed
 /// unless it was formed (Unbounded counts as success).
 template <class Param>
@@ -449,7 +432,7 @@ BatchSummary estimate_batch(const PoseEstimator<Objective, Initializer>& prototy
   using Worker = detail::PoseBatchWorker<PoseEstimator<Objective, Initializer>>;
   detail::check_batch_shape(in.batch, in.keypoints, prototype.size(), in.means, in.covs);
   if (std::isnan(q) || !(q > 0.0)) detail::throw_invalid("quantile must be positive (+inf allowed)", q);
-  detail::check_region_options(region_options);
+  check_pose_region_options(region_options);  // misuse, not an item's failure: once per batch
   const std::size_t N = in.keypoints;
   const Worker proto(prototype);
   return detail::run_pose_batch(in.batch, N, proto, out, options, [&](Worker& w, std::size_t i) {
@@ -468,7 +451,7 @@ BatchSummary estimate_batch(const PoseEstimator<Objective, Initializer>& prototy
                             const BatchOptions& options = {}) {
   using Worker = detail::PoseBatchWorker<PoseEstimator<Objective, Initializer>>;
   detail::check_batch_shape(in.batch, in.keypoints, prototype.size(), in.centers, in.radii);
-  detail::check_region_options(region_options);
+  check_pose_region_options(region_options);  // misuse, not an item's failure: once per batch
   const std::size_t N = in.keypoints;
   const Worker proto(prototype);
   return detail::run_pose_batch(in.batch, N, proto, out, options, [&](Worker& w, std::size_t i) {

@@ -119,7 +119,7 @@ BatchSummary estimate_correspondence_batch(const Loss& loss, const Correspondenc
   if (B > 0 && (in.x2d == nullptr || in.x3d == nullptr || in.K == nullptr))
     detail::throw_invalid("correspondence batch: x2d, x3d or K is null");
   if (std::isnan(q) || !(q > 0.0)) detail::throw_invalid("quantile must be positive (+inf allowed)", q);
-  detail::check_region_options(region_options);
+  check_pose_region_options(region_options);  // misuse, not an item's failure: once per batch
   const bool shared = !in.x3d_per_item && !in.K_per_item;
   Worker proto(loss, estimator_options, N);
   if (shared && B > 0) {

@@ -90,6 +90,32 @@ struct PoseRegionOptions {
   double singular_below_deg = 1e-6;
 };
 
+/// Throws invalid_argument, naming the value, unless the scales of `o.rule` are usable: positive
+/// (+inf allowed: an unbounded region), and for Joint block weights positive and finite. Misuse
+/// whatever the data: make_pose_region checks it first, before any early return, and the batch
+/// pipelines once per batch.
+inline void check_pose_region_options(const PoseRegionOptions& o) {
+  const auto pair = [](const char* what, double rotation, double translation) {
+    return std::string(what) + "; got rotation " + detail::to_string(rotation) + ", translation " +
+           detail::to_string(translation);
+  };
+  if (o.rule == RegionRule::PoseConformal && (!(o.scales.rotation > 0.0) || !(o.scales.translation > 0.0)))
+    detail::throw_invalid(pair("pose-conformal scales must be positive (+inf allowed)", o.scales.rotation,
+                               o.scales.translation));
+  if (o.rule == RegionRule::Joint) {
+    const JointScale& j = o.joint_scale;
+    if (!(j.scale > 0.0)) detail::throw_invalid("joint scale must be positive (+inf allowed)", j.scale);
+    if (!(j.rotation_weight > 0.0) || !std::isfinite(j.rotation_weight) || !(j.translation_weight > 0.0) ||
+        !std::isfinite(j.translation_weight))
+      detail::throw_invalid(pair("joint block weights must be positive and finite", j.rotation_weight,
+                                 j.translation_weight));
+  }
+  if (o.rule == RegionRule::JointProduct &&
+      (!(o.joint_product_scales.rotation > 0.0) || !(o.joint_product_scales.translation > 0.0)))
+    detail::throw_invalid(pair("joint-product scales must be positive (+inf allowed)", o.joint_product_scales.rotation,
+                               o.joint_product_scales.translation));
+}
+
 template <class Param>
 struct PoseRegion {
   CONFORMAL_POSE_CHECK_ROTATION_PARAMETERIZATION(Param);
@@ -184,6 +210,7 @@ inline double largest_eigenvalue(const Eigen::Matrix3d& m) {
 template <class Param, class Covariance, class Block>
 PoseRegion<Param> pose_region(const Pose<double>& pose_hat, const Covariance& tangent_covariance, const Block& J_block,
                               const KeypointRegions<double>& regions, const PoseRegionOptions& options) {
+  check_pose_region_options(options);
   PoseRegion<Param> out;
   out.status = PoseRegionStatus::Success;
   out.message.clear();
@@ -230,9 +257,6 @@ PoseRegion<Param> pose_region(const Pose<double>& pose_hat, const Covariance& ta
     out.rotation.shape = detail::minkowski_outer(QR, options.linearized_min_volume);
     out.translation.shape = detail::minkowski_outer(Qt, options.linearized_min_volume);
   } else if (options.rule == RegionRule::PoseConformal) {
-    if (!(options.scales.rotation > 0.0) || !(options.scales.translation > 0.0) || std::isnan(options.scales.rotation) ||
-        std::isnan(options.scales.translation))
-      detail::throw_invalid("pose-conformal scales must be positive", options.scales.rotation);
     out.rotation.scale = options.scales.rotation;
     out.translation.scale = options.scales.translation;
     if (!out.rotation.bounded() || !out.translation.bounded()) {
@@ -243,11 +267,6 @@ PoseRegion<Param> pose_region(const Pose<double>& pose_hat, const Covariance& ta
     }
   } else if (options.rule == RegionRule::Joint) {
     const JointScale& j = options.joint_scale;
-    if (!(j.scale > 0.0) || std::isnan(j.scale))
-      detail::throw_invalid("joint scale must be positive (+inf allowed)", j.scale);
-    if (!(j.rotation_weight > 0.0) || !std::isfinite(j.rotation_weight) || !(j.translation_weight > 0.0) ||
-        !std::isfinite(j.translation_weight))
-      detail::throw_invalid("joint block weights must be positive and finite", j.rotation_weight);
     Vector6d root_w;
     root_w << Eigen::Vector3d::Constant(std::sqrt(j.rotation_weight)),
         Eigen::Vector3d::Constant(std::sqrt(j.translation_weight));
@@ -265,8 +284,6 @@ PoseRegion<Param> pose_region(const Pose<double>& pose_hat, const Covariance& ta
     }
   } else if (options.rule == RegionRule::JointProduct) {
     const PoseScales& p = options.joint_product_scales;
-    if (!(p.rotation > 0.0) || !(p.translation > 0.0) || std::isnan(p.rotation) || std::isnan(p.translation))
-      detail::throw_invalid("joint-product scales must be positive (+inf allowed)", p.rotation);
     out.rotation.scale = p.rotation;
     out.translation.scale = p.translation;
     if (!out.rotation.bounded() || !out.translation.bounded()) {
