@@ -511,7 +511,12 @@ TEST_CASE("correspondence batch: per-item cameras, objects, covariances and weig
   K_bad[9 * 3 + 3] = 1.0;  // K(1, 0) != 0
   cp::CorrespondenceBatch b2 = in;
   b2.K = K_bad.data();
-  throws(b2, "K[3]: expected");
+  throws(b2, "K[3]: camera_K must be upper triangular with K(2,2) = 1");
+  std::vector<double> K_bad_f = K;
+  K_bad_f[9 * 1] = -500.0;  // fx of item 1
+  cp::CorrespondenceBatch b2f = in;
+  b2f.K = K_bad_f.data();
+  throws(b2f, "K[1]: camera focal lengths must be positive and finite (got -500)");
   x3d_bad[3 * (N * 1 + 4) + 2] = std::numeric_limits<double>::quiet_NaN();
   cp::CorrespondenceBatch b3 = in;
   b3.x3d = x3d_bad.data();
@@ -541,6 +546,27 @@ TEST_CASE("correspondence batch: per-item cameras, objects, covariances and weig
                                                                                           bad_rule, kept, {2})),
                     expected);
   CHECK(std::all_of(R_kept.begin(), R_kept.end(), [](double v) { return v == 7.0; }));
+  std::vector<double> x2d_bad = x2d;
+  x2d_bad[2 * (N * 2 + 3) + 1] = std::numeric_limits<double>::quiet_NaN();
+  cp::CorrespondenceBatch b6 = in;
+  b6.x2d = x2d_bad.data();
+  throws(b6, "x2d[2][3]: not finite");
+
+  // The prediction batch loads its Gaussians the same way: the same names for the same faults.
+  const cp::PoseEstimator<cp::PinholeObjective<cp::HuberLoss>, cp::EpnpInitializer> proto(
+      cp::PinholeObjective<cp::HuberLoss>(cams[0], objects[0], cp::HuberLoss(1.345)),
+      cp::EpnpInitializer(cams[0], objects[0]));
+  const auto prediction_throws = [&](const std::vector<double>& means, const std::vector<double>& pcovs,
+                                     const std::string& what) {
+    const cp::PredictionBatch pb{B, N, means.data(), pcovs.data()};
+    std::vector<double> R(B * 9);
+    cp::PoseBatchOutput out;
+    out.R = R.data();
+    CHECK_THROWS_WITH((cp::estimate_batch<cp::Tangent, cp::MahalanobisScore>(proto, pb, q, {}, out, {2})),
+                      Catch::Contains(what));
+  };
+  prediction_throws(x2d_bad, covs, "means[2][3]: not finite");
+  prediction_throws(x2d, cov_bad, "covs[5][0]");
 }
 
 TEST_CASE("EPnP initializer on dense input: an evenly spaced subset, the same optimum, fallback to all points",

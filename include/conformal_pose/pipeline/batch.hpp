@@ -325,21 +325,27 @@ inline std::string item_name(const char* array, std::size_t i, std::size_t n) {
   return std::string(array) + "[" + to_string(i) + "][" + to_string(n) + "]";
 }
 
-/// Item i of a prediction batch into `out` (validated by KeypointGaussian); throws BatchInputError.
+/// Keypoint n of item i from a flat mean (2 values, named `mean_array` in errors) and covariance
+/// (4 values, row-major; nullptr: the identity), validated by KeypointGaussian; throws BatchInputError.
+inline KeypointGaussian<double> load_gaussian(const double* mean, const double* cov, const char* mean_array,
+                                              std::size_t i, std::size_t n) {
+  const Eigen::Vector2d x(mean[0], mean[1]);
+  if (!all_finite(x)) throw BatchInputError{item_name(mean_array, i, n) + ": not finite"};
+  Eigen::Matrix2d S = Eigen::Matrix2d::Identity();
+  if (cov) S << cov[0], cov[1], cov[2], cov[3];
+  try {
+    return KeypointGaussian<double>(x, S);
+  } catch (const std::exception& e) {
+    throw BatchInputError{item_name("covs", i, n) + ": " + e.what()};
+  }
+}
+
+/// Item i of a prediction batch into `out`; throws BatchInputError.
 inline void load_predictions(const PredictionBatch& in, std::size_t i, KeypointPrediction<double>& out) {
   const std::size_t N = in.keypoints;
   for (std::size_t n = 0; n < N; ++n) {
-    const double* m = in.means + 2 * (N * i + n);
-    const double* c = in.covs + 4 * (N * i + n);
-    const Eigen::Vector2d mean(m[0], m[1]);
-    if (!all_finite(mean)) throw BatchInputError{item_name("means", i, n) + ": not finite"};
-    Eigen::Matrix2d cov;
-    cov << c[0], c[1], c[2], c[3];
-    try {
-      out[n] = KeypointGaussian<double>(mean, cov);
-    } catch (const std::exception& e) {
-      throw BatchInputError{item_name("covs", i, n) + ": " + e.what()};
-    }
+    const std::size_t k = N * i + n;
+    out[n] = load_gaussian(in.means + 2 * k, in.covs + 4 * k, "means", i, n);
   }
 }
 

@@ -88,11 +88,11 @@ inline PinholeCamera<double> batch_camera(const double* k, std::size_t i, bool p
   Eigen::Matrix3d K;
   for (int r = 0; r < 3; ++r)
     for (int c = 0; c < 3; ++c) K(r, c) = k[r * 3 + c];
-  const std::string name = per_item ? "K[" + to_string(i) + "]" : std::string("K");
-  if (!all_finite(K)) throw BatchInputError{name + ": not finite"};
-  if (!(K(0, 0) > 0.0) || !(K(1, 1) > 0.0) || K(1, 0) != 0.0 || K(2, 0) != 0.0 || K(2, 1) != 0.0 || K(2, 2) != 1.0)
-    throw BatchInputError{name + ": expected [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0"};
-  return PinholeCamera<double>(K);
+  try {
+    return PinholeCamera<double>(K);  // its own checks, under the batch's name for the array
+  } catch (const std::exception& e) {
+    throw BatchInputError{(per_item ? "K[" + to_string(i) + "]" : std::string("K")) + ": " + e.what()};
+  }
 }
 
 inline void load_points(const double* x3d, std::size_t i, std::size_t N, bool per_item, std::vector<Eigen::Vector3d>& out) {
@@ -141,16 +141,8 @@ BatchSummary estimate_correspondence_batch(const Loss& loss, const Correspondenc
     }
     for (std::size_t n = 0; n < N; ++n) {
       const std::size_t k = N * i + n;
-      const Eigen::Vector2d x(in.x2d[2 * k], in.x2d[2 * k + 1]);
-      if (!all_finite(x)) throw detail::BatchInputError{detail::item_name("x2d", i, n) + ": not finite"};
-      Eigen::Matrix2d S = Eigen::Matrix2d::Identity();
-      if (in.covs) S << in.covs[4 * k], in.covs[4 * k + 1], in.covs[4 * k + 2], in.covs[4 * k + 3];
-      KeypointGaussian<double> g;
-      try {
-        g = KeypointGaussian<double>(x, S);
-      } catch (const std::exception& e) {
-        throw detail::BatchInputError{detail::item_name("covs", i, n) + ": " + e.what()};
-      }
+      const KeypointGaussian<double> g =
+          detail::load_gaussian(in.x2d + 2 * k, in.covs ? in.covs + 4 * k : nullptr, "x2d", i, n);
       double weight = 1.0;
       if (in.weights) {
         weight = in.weights[k];
@@ -159,7 +151,7 @@ BatchSummary estimate_correspondence_batch(const Loss& loss, const Correspondenc
                                         detail::to_string(weight)};
       }
       w.regions[n] = score_region<Score>(g, q);
-      w.estimator->observe(n, x, weight == 1.0 ? g.cov() : Eigen::Matrix2d(g.cov() / weight));
+      w.estimator->observe(n, g.mean(), weight == 1.0 ? g.cov() : Eigen::Matrix2d(g.cov() / weight));
     }
     w.estimator->solve_into(w.solution);
     return detail::finish_item<Param>(out, i, N, w.solution, w.regions, region_options);
