@@ -199,6 +199,18 @@ TEST_CASE("estimator: without J (IftOptions::jacobian = false) every rule gives 
   CHECK_THROWS_WITH(failed.form_jacobian(), Catch::Contains("did not succeed (ill-conditioned)"));
   CHECK_THROWS_WITH(cp::make_pose_region<cp::Tangent>(r.pose(), r.ift, balls(pred, 4.0)),
                     Catch::Contains("the IFT did not succeed"));
+  // Misused region options are misuse whether or not the solve succeeded, and from construction on.
+  cp::PoseRegionOptions bad;
+  bad.rule = cp::RegionRule::JointProduct;
+  bad.joint_product_scales = {-1.0, 2.0};
+  CHECK(cp::make_pose_region<cp::Tangent>(r, balls(pred, 4.0)).status == cp::PoseRegionStatus::NotRun);
+  CHECK_THROWS_WITH(cp::make_pose_region<cp::Tangent>(r, balls(pred, 4.0), bad),
+                    Catch::Contains("joint-product scales must be positive"));
+  Pipeline::Options ob = o;
+  ob.region = bad;
+  CHECK_THROWS_WITH(Pipeline(cam, s.points_obj, ob), Catch::Contains("got rotation -1, translation 2"));
+  CHECK_THROWS_WITH(p.set_region_options(bad), Catch::Contains("joint-product scales must be positive"));
+  CHECK(p.options().region.rule == o.region.rule);  // the old options kept
 }
 
 TEST_CASE("estimator: an initializer failure resets refine, IFT, J and the pose", "[estimator]") {

@@ -49,6 +49,7 @@ class DeterministicPoseRegion {
         estimator_(PinholeObjective<Loss>(camera, object_points, options_.loss), EpnpInitializer(camera, object_points),
                    EstimatorOptions{options_.refine, options_.ift, options_.hessian}) {
     result_.ift.J_pose_keypoints.resize(6, options_.ift.jacobian ? static_cast<Eigen::Index>(2 * object_points.size()) : 0);
+    check_pose_region_options(options_.region);  // at construction, not at the first successful solve
     result_.ift.H_yx.resize(6, static_cast<Eigen::Index>(2 * object_points.size()));
     reset_region();
   }
@@ -68,7 +69,11 @@ class DeterministicPoseRegion {
   }
 
   const Options& options() const { return options_; }
-  void set_region_options(const PoseRegionOptions& o) { options_.region = o; }
+  /// Throws invalid_argument for misused options (check_pose_region_options), keeping the old ones.
+  void set_region_options(const PoseRegionOptions& o) {
+    check_pose_region_options(o);
+    options_.region = o;
+  }
   const PinholeCamera<double>& camera() const { return estimator_.objective().camera(); }
   const std::vector<Eigen::Vector3d>& object_points() const { return estimator_.initializer().object_points(); }
   Estimator& estimator() { return estimator_; }

@@ -262,10 +262,12 @@ class PoseEstimator {
 
 /// The pose region of a solution: make_pose_region on its pose and J when its IFT succeeded (so
 /// every stage before it did, in this call), otherwise a region with status NotRun whose message
-/// names the failed stage.
+/// names the failed stage. Throws invalid_argument for misused options either way
+/// (check_pose_region_options).
 template <class Param>
 PoseRegion<Param> make_pose_region(const PoseSolution& solution, const KeypointRegions<double>& regions,
                                    const PoseRegionOptions& options = {}) {
+  check_pose_region_options(options);  // misuse whether or not this solve succeeded
   if (!solution.ift.ok()) {
     PoseRegion<Param> r;
     r.rule = options.rule;
