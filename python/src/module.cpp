@@ -470,9 +470,13 @@ class PyPoseEstimator {
     check_finite(K, "camera_K");
     for (int r = 0; r < 3; ++r)
       for (int c = 0; c < 3; ++c) K_(r, c) = K.at(r, c);
-    if (!(K_(0, 0) > 0.0) || !(K_(1, 1) > 0.0) || K_(1, 0) != 0.0 || K_(2, 0) != 0.0 || K_(2, 1) != 0.0 ||
-        K_(2, 2) != 1.0)
-      value_error("camera_K: expected [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0");
+    const cp::PinholeCamera<double> cam = [&] {
+      try {
+        return cp::PinholeCamera<double>(K_);  // the camera's own checks, under the argument's name
+      } catch (const cp::invalid_argument& e) {
+        value_error(std::string("camera_K: ") + e.what());
+      }
+    }();
     Array P = as_array(keypoints_3d_m, "keypoints_3d_m", 2);
     check_shape(P, "keypoints_3d_m", {-1, 3}, "[N, 3]");
     check_finite(P, "keypoints_3d_m");
@@ -480,7 +484,6 @@ class PyPoseEstimator {
       value_error("keypoints_3d_m: " + std::to_string(P.shape(0)) + " points, at least 4 are needed (N >= 4)");
     for (py::ssize_t n = 0; n < P.shape(0); ++n) points_.emplace_back(P.at(n, 0), P.at(n, 1), P.at(n, 2));
     with_rotation(rotation_, [](auto) { return 0; });  // validates the name
-    const cp::PinholeCamera<double> cam(K_);
     if (loss_ == "huber") {
       if (!(huber_delta > 0.0) || !std::isfinite(huber_delta))
         value_error("huber_delta: must be positive and finite, got " + std::to_string(huber_delta));

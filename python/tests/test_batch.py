@@ -136,6 +136,18 @@ def test_bad_input_raises_value_error_naming_the_argument(duck):
         cp.PoseEstimator(K, P[:3])
     with pytest.raises(ValueError, match="camera_K"):
         cp.PoseEstimator(K[:2], P)
+    lower = K.copy()
+    lower[1, 0] = 1.0
+    with pytest.raises(ValueError, match=r"camera_K: camera_K must be upper triangular with K\(2,2\) = 1"):
+        cp.PoseEstimator(lower, P)
+    flat = K.copy()
+    flat[2, 2] = 2.0
+    with pytest.raises(ValueError, match="upper triangular"):
+        cp.PoseEstimator(flat, P)
+    negative = K.copy()
+    negative[1, 1] = -K[1, 1]
+    with pytest.raises(ValueError, match=r"camera_K: camera focal lengths must be positive and finite \(got -"):
+        cp.PoseEstimator(negative, P)
     with pytest.raises(ValueError, match="loss"):
         cp.PoseEstimator(K, P, loss="cauchy")
     with pytest.raises(ValueError, match="rotation"):
