@@ -139,10 +139,19 @@ void set_counters(benchmark::State& state, double ops_per_keypoint) {
 // SingleHessian: the same with the gradient in double (allow_single_precision_hessian), for the
 // refiner's steps that cannot yet reach the gradient test.
 enum Precision { Double, Single, SingleHessian };
+// The second argument, avx2, picks the kernel (core/lanes.hpp): 0 the build's own (Baseline; SSE2
+// in a default build), 1 its AVX2 copy, which a default GCC build carries and runs on CPUs that
+// have AVX2 (skipped where there is none: this build's flags have AVX2 already, or the CPU lacks it).
 template <cp::HessianKind K, bool kWithHyx, int kPrecision = Double>
 void BM_Linearize(benchmark::State& state) {
   const Scene s = make_scene(static_cast<int>(state.range(0)));
   const cp::PinholeObjective<cp::HuberLoss> objective = make_objective(s);
+  const cp::KernelIsa isa = state.range(1) ? cp::KernelIsa::Avx2 : cp::KernelIsa::Baseline;
+  const cp::KernelIsa old = cp::limit_kernel_isa(isa);
+  if (cp::kernel_isa() != isa) {
+    cp::limit_kernel_isa(old);
+    return state.SkipWithError("no AVX2 kernel to choose in this build or on this CPU");
+  }
   cp::Linearization lin;
   bool ok = true;
   for (auto _ : state) {
@@ -152,6 +161,7 @@ void BM_Linearize(benchmark::State& state) {
     ok = objective.linearize(s.pose, K, lin) && ok;
     benchmark::DoNotOptimize(lin.H_yy.data());
   }
+  cp::limit_kernel_isa(old);
   if (!ok || !s.ift.ok()) state.SkipWithError("the scene's refinement, IFT or linearization failed");
   if (lin.single_precision != (kPrecision == Single) || lin.single_precision_hessian != (kPrecision == SingleHessian))
     state.SkipWithError("the linearization was not made in the precision asked for");
@@ -187,15 +197,13 @@ void BM_PropagateCovariance(benchmark::State& state) {
 
 }  // namespace
 
-BENCHMARK_TEMPLATE(BM_Linearize, cp::HessianKind::Exact, true)->Arg(256)->Arg(1024)->Unit(benchmark::kMicrosecond);
-BENCHMARK_TEMPLATE(BM_Linearize, cp::HessianKind::Exact, false)->Arg(256)->Arg(1024)->Unit(benchmark::kMicrosecond);
-BENCHMARK_TEMPLATE(BM_Linearize, cp::HessianKind::RobustGaussNewton, false)
-    ->Arg(256)->Arg(1024)->Unit(benchmark::kMicrosecond);
-BENCHMARK_TEMPLATE(BM_Linearize, cp::HessianKind::Exact, false, Single)->Arg(256)->Arg(1024)->Unit(benchmark::kMicrosecond);
-BENCHMARK_TEMPLATE(BM_Linearize, cp::HessianKind::Exact, false, SingleHessian)
-    ->Arg(256)->Arg(1024)->Unit(benchmark::kMicrosecond);
-BENCHMARK_TEMPLATE(BM_Linearize, cp::HessianKind::RobustGaussNewton, false, Single)
-    ->Arg(256)->Arg(1024)->Unit(benchmark::kMicrosecond);
+#define KERNEL_ARGS ArgsProduct({{256, 1024}, {0, 1}})->ArgNames({"N", "avx2"})->Unit(benchmark::kMicrosecond)
+BENCHMARK_TEMPLATE(BM_Linearize, cp::HessianKind::Exact, true)->KERNEL_ARGS;
+BENCHMARK_TEMPLATE(BM_Linearize, cp::HessianKind::Exact, false)->KERNEL_ARGS;
+BENCHMARK_TEMPLATE(BM_Linearize, cp::HessianKind::RobustGaussNewton, false)->KERNEL_ARGS;
+BENCHMARK_TEMPLATE(BM_Linearize, cp::HessianKind::Exact, false, Single)->KERNEL_ARGS;
+BENCHMARK_TEMPLATE(BM_Linearize, cp::HessianKind::Exact, false, SingleHessian)->KERNEL_ARGS;
+BENCHMARK_TEMPLATE(BM_Linearize, cp::HessianKind::RobustGaussNewton, false, Single)->KERNEL_ARGS;
 BENCHMARK(BM_FormJacobian)->Arg(256)->Arg(1024)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_PropagateCovariance)->Arg(256)->Arg(1024)->Unit(benchmark::kMicrosecond);
 

@@ -45,8 +45,9 @@ Scene make_scene(int N) {
 }
 
 template <class Param>
-void region_loop(benchmark::State& state, bool jacobian) {
+void region_loop(benchmark::State& state, bool jacobian, KernelIsa isa = KernelIsa::Avx2) {
   const Scene s = make_scene(static_cast<int>(state.range(0)));
+  const KernelIsa old = limit_kernel_isa(isa);  // Avx2: whatever this build and CPU can run
   typename DeterministicPoseRegion<Param, HuberLoss>::Options options;
   options.ift.jacobian = jacobian;
   DeterministicPoseRegion<Param, HuberLoss> est(s.camera, s.points, options);
@@ -57,6 +58,8 @@ void region_loop(benchmark::State& state, bool jacobian) {
     ok += r.ok();
     ++runs;
   }
+  state.SetLabel(to_string(kernel_isa()));
+  limit_kernel_isa(old);
   state.counters["N"] = double(state.range(0));
   state.counters["success"] = double(ok) / runs;
   state.counters["ns_per_keypoint"] =
@@ -70,6 +73,11 @@ void BM_DeterministicRegion(benchmark::State& state) {
 // H_yy^-1 directly, what a dense-N caller that wants the region only should run.
 void BM_DeterministicRegion_NoJacobian(benchmark::State& state) { region_loop<EulerZYX>(state, false); }
 BENCHMARK(BM_DeterministicRegion_NoJacobian)->Arg(9)->Arg(16)->Arg(64)->Arg(256)->Arg(1024)->Unit(benchmark::kMicrosecond);
+// The region with the linearization kernel held to the build's own instruction set
+// (limit_kernel_isa(Baseline): SSE2 in a default build), against BM_DeterministicRegion, which
+// runs the AVX2 copy where the build carries one and the CPU has AVX2 (the label says which ran).
+void BM_DeterministicRegion_Baseline(benchmark::State& state) { region_loop<EulerZYX>(state, true, KernelIsa::Baseline); }
+BENCHMARK(BM_DeterministicRegion_Baseline)->Arg(9)->Arg(16)->Arg(64)->Arg(256)->Arg(1024)->Unit(benchmark::kMicrosecond);
 BENCHMARK_TEMPLATE(BM_DeterministicRegion, EulerZYX)
     ->Arg(4)->Arg(8)->Arg(9)->Arg(11)->Arg(16)->Arg(32)->Arg(64)->Arg(128)->Arg(256)->Arg(1024)->Unit(benchmark::kMicrosecond);
 BENCHMARK_TEMPLATE(BM_DeterministicRegion, Tangent)->Arg(9)->Unit(benchmark::kMicrosecond);

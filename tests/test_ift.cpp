@@ -660,6 +660,83 @@ TEMPLATE_TEST_CASE("PinholeObjective's blocked kernel equals the view's gathered
   }
 }
 
+TEMPLATE_TEST_CASE("the AVX2 kernel gives the baseline kernel's bits in double, float rounding in single precision",
+                   "[ift][linearization][isa]", cp::QuadraticLoss, cp::HuberLoss, cp::CauchyLoss) {
+  // A default GCC build carries an AVX2 copy of the blocked kernel (core/lanes.hpp), chosen at run
+  // time; without FMA it does the baseline's operations in the baseline's order, four doubles to a
+  // register instead of two. limit_kernel_isa(Baseline) holds one process to the SSE2 copy.
+  if (cp::kernel_isa() != cp::KernelIsa::Avx2) {
+    WARN("no AVX2 kernel to compare in this build or on this CPU (kernel: " << cp::to_string(cp::kernel_isa()) << ")");
+    return;
+  }
+  struct Restore {
+    ~Restore() { cp::limit_kernel_isa(cp::KernelIsa::Avx2); }
+  } restore;
+  auto rng = cp_test::rng_for_test();
+  const TestType loss = make_loss<TestType>();
+  for (int N : {3, 4, 9, 13, 36, 45, 67, 257}) {  // remainders 3, 0, 1, 1; odd block counts for the float pairs
+    const Problem pb = make_problem(rng, N);
+    const auto terms = make_terms(pb, loss);
+    const cp::PinholeCamera<double> skewed(terms[0].camera.fx(), terms[0].camera.fy(), terms[0].camera.cx(),
+                                           terms[0].camera.cy(), 3.5);
+    std::vector<Eigen::Vector3d> points;
+    for (const auto& t : terms) points.push_back(t.z);
+    cp::PinholeObjective<TestType> objective(skewed, points, loss);
+    for (int n = 0; n < N; ++n) objective.observe(static_cast<std::size_t>(n), pb.keypoints[n], pb.W[n]);
+    cp::Pose<double> off = pb.scene.pose;
+    off.R = cp::so3_exp(Eigen::Vector3d(0.01, -0.02, 0.015)) * off.R;
+    off.t += Eigen::Vector3d(0.002, -0.001, 0.004);
+    for (cp::HessianKind kind : {cp::HessianKind::Exact, cp::HessianKind::GaussNewton, cp::HessianKind::RobustGaussNewton}) {
+      for (int precision = 0; precision < 3; ++precision) {
+        CAPTURE(N, cp::to_string(kind), precision);
+        cp::Linearization lin[2];
+        for (int isa = 0; isa < 2; ++isa) {
+          cp::limit_kernel_isa(isa ? cp::KernelIsa::Avx2 : cp::KernelIsa::Baseline);
+          REQUIRE(cp::kernel_isa() == (isa ? cp::KernelIsa::Avx2 : cp::KernelIsa::Baseline));
+          lin[isa].with_H_yx = true;
+          lin[isa].allow_single_precision = precision == 1;
+          lin[isa].allow_single_precision_hessian = precision == 2;
+          REQUIRE(objective.linearize(off, kind, lin[isa]));
+        }
+        const cp::Linearization &base = lin[0], &avx = lin[1];
+        CHECK(avx.single_precision == base.single_precision);
+        CHECK(avx.single_precision_hessian == base.single_precision_hessian);
+        CHECK(avx.with_H_yx == base.with_H_yx);
+        CHECK(avx.cost == base.cost);  // the cost is double on every path
+        if (!base.single_precision && !base.single_precision_hessian) {
+          CHECK(avx.gradient == base.gradient);
+          CHECK(avx.H_yy == base.H_yy);
+          CHECK(avx.gradient_scale == base.gradient_scale);
+          CHECK(avx.H_yx == base.H_yx);
+          continue;
+        }
+        // Eight float lanes against four: the float sums round in another order. Seen: 2e-8
+        // (gradient), 6e-8 (H_yy), 2e-8 (scale); the bounds of the single-precision test below.
+        const double scale = base.gradient_scale;
+        if (base.single_precision_hessian) {
+          CHECK(avx.gradient == base.gradient);  // summed in double by both
+        } else {
+          CHECK(cp_test::max_abs_diff(avx.gradient, base.gradient) <= 1e-7 * scale);
+        }
+        CHECK(cp_test::max_abs_diff(avx.H_yy, base.H_yy) <= 1e-6 * base.H_yy.cwiseAbs().maxCoeff());
+        CHECK(std::abs(avx.gradient_scale - scale) <= 3e-7 * scale);
+      }
+    }
+    // A point behind the camera is named by its index in either kernel, in a lane and in the remainder.
+    for (int bad : {0, N - 1}) {
+      std::vector<Eigen::Vector3d> moved = points;
+      moved[static_cast<std::size_t>(bad)] = pb.scene.pose.R.transpose() * (Eigen::Vector3d(0.0, 0.0, -2.0) - pb.scene.pose.t);
+      cp::PinholeObjective<TestType> behind(skewed, moved, loss);
+      cp::limit_kernel_isa(cp::KernelIsa::Avx2);
+      cp::Linearization lin;
+      CHECK_FALSE(behind.linearize(pb.scene.pose, cp::HessianKind::Exact, lin));
+      CHECK(lin.status == cp::LinearizationStatus::PointBehindCamera);
+      CHECK(lin.bad_index == static_cast<std::size_t>(bad));
+      CHECK(lin.bad_depth == Approx(-2.0));
+    }
+  }
+}
+
 TEMPLATE_TEST_CASE(
     "single-precision linearization: double cost (and gradient if asked), derivatives to float rounding, declined where it must be",
     "[ift][linearization]", cp::QuadraticLoss, cp::HuberLoss, cp::CauchyLoss) {

@@ -649,3 +649,73 @@ TEST_CASE("EPnP initializer on dense input: an evenly spaced subset, the same op
   CHECK_THROWS_WITH(init.initialize(kp.data(), wbad.data(), N, fallback, msg), Catch::Contains("weights[1]"));
   CHECK_THROWS_AS(cp::EpnpInitializer(cam, s.points_obj, {}, 3), cp::invalid_argument);
 }
+
+TEST_CASE("region pipeline: the AVX2 kernel gives the baseline kernel's pose, J and region on dense scenes",
+          "[estimator][isa]") {
+  // bench_region's scenes (a 20 cm object 1 m away, 3 px by 2 px anisotropic noise, Mahalanobis
+  // regions), and the same with a fifth of the keypoints 40 px off. From N = 32 the refiner's
+  // steps far from the minimum are single precision (objective/pinhole_objective.hpp), whose float
+  // sums the AVX2 copy rounds eight lanes wide: the path to the minimum differs by float rounding,
+  // the minimum by the refiner's tolerance. Below 32 every pass is double and the bits are equal.
+  if (cp::kernel_isa() != cp::KernelIsa::Avx2) {
+    WARN("no AVX2 kernel to compare in this build or on this CPU (kernel: " << cp::to_string(cp::kernel_isa()) << ")");
+    return;
+  }
+  struct Restore {
+    ~Restore() { cp::limit_kernel_isa(cp::KernelIsa::Avx2); }
+  } restore;
+  const cp::PinholeCamera<double> cam = cp_test::linemod_camera();
+  double worst_pose = 0.0, worst_J = 0.0, worst_region = 0.0;
+  for (int N : {9, 16, 31, 32, 64, 256, 1024}) {
+    for (bool outliers : {false, true}) {
+      CAPTURE(N, outliers);
+      std::mt19937_64 rng(1000 + N + (outliers ? 7 : 0));
+      std::uniform_real_distribution<double> u(-0.1, 0.1);
+      std::normal_distribution<double> g(0.0, 1.0);
+      const cp::Pose<double> truth{cp::so3_exp(Eigen::Vector3d(0.4, -0.3, 0.2)), Eigen::Vector3d(0.05, -0.03, 1.0)};
+      std::vector<Eigen::Vector3d> points;
+      cp::KeypointPrediction<double> predictions;
+      const Eigen::Matrix2d cov = (Eigen::Matrix2d() << 9.0, 1.0, 1.0, 4.0).finished();
+      for (int n = 0; n < N; ++n) {
+        points.emplace_back(u(rng), u(rng), u(rng));
+        Eigen::Vector2d x = cam(Eigen::Vector3d(truth.transform(points.back()))) + Eigen::Vector2d(3 * g(rng), 2 * g(rng));
+        if (outliers && n % 5 == 0) x += Eigen::Vector2d(40.0, -40.0);
+        predictions.emplace_back(x, cov);
+      }
+      cp::KeypointRegions<double> regions;
+      for (const auto& p : predictions) regions.push_back(cp::score_region<cp::MahalanobisScore>(p, 3.0));
+      Pipeline est[2] = {Pipeline(cam, points), Pipeline(cam, points)};
+      const Pipeline::Result* r[2];
+      for (int isa = 0; isa < 2; ++isa) {
+        cp::limit_kernel_isa(isa ? cp::KernelIsa::Avx2 : cp::KernelIsa::Baseline);
+        r[isa] = &est[isa].estimate(predictions, regions);
+        REQUIRE(r[isa]->ok());
+      }
+      const Pipeline::Result &base = *r[0], &avx = *r[1];
+      const double dR = cp_test::max_abs_diff(avx.pose().R, base.pose().R);
+      const double dt = cp_test::max_abs_diff(avx.pose().t, base.pose().t) / base.pose().t.norm();
+      const double dJ = row_relative_error_of(avx.J_pose_keypoints(), base.J_pose_keypoints());
+      const double dQ =
+          std::max(cp_test::max_abs_diff(avx.region.rotation.shape, base.region.rotation.shape) /
+                       base.region.rotation.shape.cwiseAbs().maxCoeff(),
+                   cp_test::max_abs_diff(avx.region.translation.shape, base.region.translation.shape) /
+                       base.region.translation.shape.cwiseAbs().maxCoeff());
+      if (N < 32) {
+        CHECK(dR == 0.0);
+        CHECK(dt == 0.0);
+        CHECK(dJ == 0.0);
+        CHECK(dQ == 0.0);
+        CHECK(avx.refine.iterations == base.refine.iterations);
+      }
+      // The issue's bound for "the same answers" (issue 16): 1e-9 relative.
+      CHECK(std::max(dR, dt) <= 1e-9);
+      CHECK(dJ <= 1e-9);
+      CHECK(dQ <= 1e-9);
+      worst_pose = std::max({worst_pose, dR, dt});
+      worst_J = std::max(worst_J, dJ);
+      worst_region = std::max(worst_region, dQ);
+    }
+  }
+  WARN("AVX2 against baseline kernel, worst relative difference: pose " << worst_pose << ", J " << worst_J << ", region "
+                                                                        << worst_region);
+}

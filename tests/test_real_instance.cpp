@@ -110,3 +110,38 @@ TEST_CASE("Huber LM converges on the heavy-outlier regression image within the d
   REQUIRE(q.ok());
   CHECK(h.pose().t(2) - q.pose().t(2) == Approx(0.0793).margin(1e-3));  // the robust pose lies deeper
 }
+
+TEST_CASE("real duck instance: the AVX2 kernel gives the baseline kernel's region to the bit", "[real][isa]") {
+  json d;
+  if (!load(d)) {
+    WARN("shared data folder missing: skipped");
+    return;
+  }
+  if (kernel_isa() != KernelIsa::Avx2) {
+    WARN("no AVX2 kernel to compare in this build or on this CPU (kernel: " << to_string(kernel_isa()) << ")");
+    return;
+  }
+  struct Restore {
+    ~Restore() { limit_kernel_isa(KernelIsa::Avx2); }
+  } restore;
+  const std::vector<Eigen::Vector3d> pts = points3(d["keypoints_3d_m"]);
+  KeypointRegions<double> balls;
+  for (const auto& b : d["keypoint_balls"])
+    balls.push_back(KeypointRegion<double>::ball(Eigen::Vector2d(b["center_px"][0].get<double>(), b["center_px"][1].get<double>()),
+                                                 b["radius_px"].get<double>()));
+  const PinholeCamera<double> cam(mat3(d["camera_K"]));
+  // Nine keypoints: every linearization is double, where the two kernels do the same operations.
+  DeterministicPoseRegion<EulerZYX, HuberLoss> base(cam, pts), avx(cam, pts);
+  limit_kernel_isa(KernelIsa::Baseline);
+  const auto& a = base.estimate(balls);
+  limit_kernel_isa(KernelIsa::Avx2);
+  const auto& b = avx.estimate(balls);
+  REQUIRE(a.ok());
+  REQUIRE(b.ok());
+  CHECK(b.pose().R == a.pose().R);
+  CHECK(b.pose().t == a.pose().t);
+  CHECK(b.refine.iterations == a.refine.iterations);
+  CHECK(b.J_pose_keypoints() == a.J_pose_keypoints());
+  CHECK(b.region.rotation.shape == a.region.rotation.shape);
+  CHECK(b.region.translation.shape == a.region.translation.shape);
+}

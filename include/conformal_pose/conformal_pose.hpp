@@ -4,6 +4,7 @@
 #pragma once
 
 #include "conformal_pose/core/common.hpp"
+#include "conformal_pose/core/lanes.hpp"
 #include "conformal_pose/core/pose.hpp"
 #include "conformal_pose/core/scalar.hpp"
 #include "conformal_pose/core/types.hpp"

@@ -37,7 +37,7 @@ struct QuadraticLoss {
   }
   double d1(double) const { return 0.5; }
   double d2(double) const { return 0.0; }
-  void evaluate4(const Eigen::Array4d& s, Eigen::Array4d& rho, Eigen::Array4d& d1, Eigen::Array4d& d2) const {
+  CONFORMAL_POSE_ALWAYS_INLINE void evaluate4(const Eigen::Array4d& s, Eigen::Array4d& rho, Eigen::Array4d& d1, Eigen::Array4d& d2) const {
     rho = s * 0.5;
     d1.setConstant(0.5);
     d2.setZero();
@@ -61,7 +61,7 @@ struct HuberLoss {
   double d1(double s) const { return s <= delta * delta ? 0.5 : delta / (2.0 * std::sqrt(s)); }
   double d2(double s) const { return s <= delta * delta ? 0.0 : -delta / (4.0 * s * std::sqrt(s)); }
   /// The three above on four s, one square root each and the same operations (so the same bits).
-  void evaluate4(const Eigen::Array4d& s, Eigen::Array4d& rho, Eigen::Array4d& d1, Eigen::Array4d& d2) const {
+  CONFORMAL_POSE_ALWAYS_INLINE void evaluate4(const Eigen::Array4d& s, Eigen::Array4d& rho, Eigen::Array4d& d1, Eigen::Array4d& d2) const {
     const auto inner = s <= delta * delta;
     const Eigen::Array4d e = s.sqrt();
     rho = inner.select(s * 0.5, (e - delta / 2) * delta);
@@ -88,7 +88,7 @@ struct CauchyLoss {
     return -0.5 / (c * c * a * a);
   }
   /// The three above on four s: rho by std::log lane by lane (a packet log rounds differently).
-  void evaluate4(const Eigen::Array4d& s, Eigen::Array4d& rho, Eigen::Array4d& d1, Eigen::Array4d& d2) const {
+  CONFORMAL_POSE_ALWAYS_INLINE void evaluate4(const Eigen::Array4d& s, Eigen::Array4d& rho, Eigen::Array4d& d1, Eigen::Array4d& d2) const {
     const Eigen::Array4d a = 1.0 + s / (c * c);
     d1 = 0.5 / a;
     d2 = -0.5 / (c * c * a * a);

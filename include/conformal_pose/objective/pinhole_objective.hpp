@@ -40,6 +40,7 @@
 
 #include "conformal_pose/camera/pinhole.hpp"
 #include "conformal_pose/core/common.hpp"
+#include "conformal_pose/core/lanes.hpp"
 #include "conformal_pose/core/pose.hpp"
 #include "conformal_pose/core/types.hpp"
 #include "conformal_pose/objective/linearization.hpp"
@@ -96,18 +97,26 @@ struct ChartSums : TermSums<double> {
   }
 };
 
-struct LaneSums : TermSums<Eigen::Array4d> {
+inline double lane_sum(const Eigen::Array4d& x) { return x.sum(); }
+#if CONFORMAL_POSE_DISPATCH_AVX2
+inline double lane_sum(const Lanes4d& x) { return to_eigen(x).sum(); }  // Eigen's order of the four
+#endif
+
+/// Lane sums of four-double packets (A4: Eigen::Array4d, or Lanes4d in the AVX2 kernel).
+template <class A4>
+struct LaneSumsOf : TermSums<A4> {
   void reduce_into(ChartSums& s) const {
-    s.cost += cost.sum();
-    s.scale += scale.sum();
+    s.cost += lane_sum(this->cost);
+    s.scale += lane_sum(this->scale);
     for (int k = 0; k < 6; ++k) {
-      s.g[k] += g[k].sum();
-      s.dd[k] += dd[k].sum();
-      s.tt[k] += tt[k].sum();
+      s.g[k] += lane_sum(this->g[k]);
+      s.dd[k] += lane_sum(this->dd[k]);
+      s.tt[k] += lane_sum(this->tt[k]);
     }
-    for (int k = 0; k < 9; ++k) s.dt[k] += dt[k].sum();
+    for (int k = 0; k < 9; ++k) s.dt[k] += lane_sum(this->dt[k]);
   }
 };
+using LaneSums = LaneSumsOf<Eigen::Array4d>;
 
 inline double lane_abs(double x) { return std::abs(x); }
 template <class S, int L>
@@ -272,14 +281,26 @@ inline void loss_values(const Loss& loss, double s, double& rho, double& d1, dou
   d2 = loss.d2(s);
 }
 template <class Loss>
-inline void loss_values(const Loss& loss, const Eigen::Array4d& s, Eigen::Array4d& rho, Eigen::Array4d& d1,
-                        Eigen::Array4d& d2) {
+CONFORMAL_POSE_ALWAYS_INLINE void loss_values(const Loss& loss, const Eigen::Array4d& s, Eigen::Array4d& rho,
+                                              Eigen::Array4d& d1, Eigen::Array4d& d2) {
   if constexpr (has_evaluate4_v<Loss>) {
     loss.evaluate4(s, rho, d1, d2);
   } else {
     for (int l = 0; l < 4; ++l) loss_values(loss, s(l), rho(l), d1(l), d2(l));
   }
 }
+#if CONFORMAL_POSE_DISPATCH_AVX2
+/// The AVX2 kernel's lanes through the loss's own evaluate4 (its interface is Eigen's).
+template <class Loss>
+CONFORMAL_POSE_ALWAYS_INLINE void loss_values(const Loss& loss, const Lanes4d& s, Lanes4d& rho, Lanes4d& d1,
+                                              Lanes4d& d2) {
+  Eigen::Array4d r, a, b;
+  loss_values(loss, to_eigen(s), r, a, b);
+  rho = from_eigen(r);
+  d1 = from_eigen(a);
+  d2 = from_eigen(b);
+}
+#endif
 
 /// What term_derivatives needs of four terms besides the point and the weight: inverse depth,
 /// normalized point, w = W r, and the loss at s = r^T W r.
@@ -353,7 +374,8 @@ inline bool add_reprojection_term(const PinholeReprojectionTerm<Loss>& term, con
 }
 
 /// The first lane of Z not in front of the camera (depth in `bad_depth`), or -1.
-inline int first_behind(const Eigen::Array4d& Z, double& bad_depth) {
+template <class A4>
+inline int first_behind(const A4& Z, double& bad_depth) {
   for (int l = 0; l < 4; ++l)
     if (!(Z(l) > 0.0)) {
       bad_depth = Z(l);
@@ -362,7 +384,8 @@ inline int first_behind(const Eigen::Array4d& Z, double& bad_depth) {
   return -1;
 }
 
-inline void store_hyx4(const Eigen::Array4d h[12], double* hyx) {
+template <class A4>
+inline void store_hyx4(const A4 h[12], double* hyx) {
   if (hyx)
     for (int l = 0; l < 4; ++l)
       for (int e = 0; e < 12; ++e) hyx[12 * l + e] = h[e](l);
@@ -406,14 +429,14 @@ inline int add_reprojection_terms4(const PinholeReprojectionTerm<Loss>* T, const
 /// i..i+3 (returns -1, or the first lane behind the camera), `single(i, sums, hyx, depth)` adds term
 /// i (returns false if it is behind). Four at a time in packets, the remainder (n mod 4) by the
 /// scalar kernel; lane sums reduced once.
-template <HessianKind kMode, class Packet, class Single>
+template <HessianKind kMode, class Lanes = LaneSums, class Packet, class Single>
 bool linearize_in_packets(std::size_t n, Linearization& out, const Packet& packet, const Single& single) {
   out.prepare(n, kMode);
   ChartSums sums;
   double* hyx = out.with_H_yx ? out.H_yx.data() : nullptr;
   const std::size_t packed = n - n % 4;
   if (packed > 0) {
-    LaneSums lanes;
+    Lanes lanes;
     for (std::size_t i = 0; i < packed; i += 4) {
       double depth = 0.0;
       const int bad = packet(i, lanes, hyx ? hyx + 12 * i : nullptr, depth);
@@ -459,10 +482,8 @@ struct PinholeTermBlocks {
   }
   double& at(std::size_t i, Field f) { return data[4 * kFields * (i / 4) + 4 * f + i % 4]; }
   double at(std::size_t i, Field f) const { return data[4 * kFields * (i / 4) + 4 * f + i % 4]; }
-  /// Fields f of terms i..i+3 (i a multiple of 4).
-  Eigen::Map<const Eigen::Array4d> lanes(std::size_t i, Field f) const {
-    return Eigen::Map<const Eigen::Array4d>(data.data() + 4 * kFields * (i / 4) + 4 * f);
-  }
+  /// Fields f of terms i..i+3 (i a multiple of 4), contiguous.
+  const double* lanes(std::size_t i, Field f) const { return data.data() + 4 * kFields * (i / 4) + 4 * f; }
   void set_point(std::size_t i, const Eigen::Vector3d& z) {
     at(i, Z0) = z(0);
     at(i, Z1) = z(1);
@@ -480,7 +501,8 @@ struct PinholeTermBlocks {
 
 /// The float lanes of the single-precision path: one SSE register of four floats, or with AVX one
 /// register of eight (two blocks of four terms; Eigen 3.4 has no vectorized double-to-float cast
-/// for AVX, so to_single converts with the intrinsic).
+/// for AVX, so to_single converts with the intrinsic). Eight floats in two SSE registers ran the
+/// SSE2 float pass 7% slower (GCC 12, N = 1024), so an SSE2 build keeps four.
 #ifdef EIGEN_VECTORIZE_AVX
 constexpr int kSingleLanes = 8;
 #else
@@ -509,32 +531,56 @@ inline Eigen::Array4d to_double_lanes(const Eigen::Array<float, 8, 1>& a) {
   return a.head<4>().cast<double>() + a.tail<4>().cast<double>();
 }
 
+/// The lane types of a blocked linearization: four doubles (D) and the float lanes of the
+/// single-precision path (F, kFloatLanes of them). EigenLanes: the build's Eigen packets;
+/// AvxLanes (core/lanes.hpp): GCC vectors, for the copy compiled for AVX2.
+struct EigenLanes {
+  using D = Eigen::Array4d;
+  using F = SingleLanes;
+  static constexpr int kFloatLanes = kSingleLanes;
+  static D load(const double* p) { return D(Eigen::Map<const D>(p)); }
+};
+#if CONFORMAL_POSE_DISPATCH_AVX2
+/// Eight floats, as an AVX build of Eigen: four ran the AVX2 copy's float pass slower than the
+/// SSE2 one (17.4 against 16.4 ns per keypoint at N = 1024; eight: 12.5). The float sums then
+/// round in another order than the SSE2 build's four lanes: the single-precision passes agree
+/// with the SSE2 kernel's to float rounding, not to the bit (test_ift).
+struct AvxLanes {
+  using D = Lanes4d;
+  using F = Lanes8f;
+  static constexpr int kFloatLanes = 8;
+  static D load(const double* p) { return D::load(p); }
+};
+#endif
+
 /// Derivative sums of single-precision packets (float lane l of block b: term 4b + l; with eight
 /// lanes, lanes 4-7 hold the odd block of a pair), added into the double lane sums and cleared
 /// every kSingleFlushBlocks blocks, so no float sum runs over more than 64 terms: its rounding
 /// stays near float epsilon of the terms' magnitudes whatever N (at N = 1024, gradient 1.3e-8 of
 /// gradient_scale with the flushes, 2e-8 without; test_ift).
-struct SingleLaneSums : TermSums<SingleLanes> {
+template <class FL>
+struct SingleLaneSums : TermSums<FL> {
   /// with_gradient false: the float gradient is dropped (the caller summed it in double).
-  void flush_into(LaneSums& d, bool with_gradient) {
-    d.scale += to_double_lanes(scale);
+  template <class A4>
+  void flush_into(LaneSumsOf<A4>& d, bool with_gradient) {
+    d.scale += to_double_lanes(this->scale);
     for (int k = 0; k < 6; ++k) {
-      if (with_gradient) d.g[k] += to_double_lanes(g[k]);
-      d.dd[k] += to_double_lanes(dd[k]);
-      d.tt[k] += to_double_lanes(tt[k]);
+      if (with_gradient) d.g[k] += to_double_lanes(this->g[k]);
+      d.dd[k] += to_double_lanes(this->dd[k]);
+      d.tt[k] += to_double_lanes(this->tt[k]);
     }
-    for (int k = 0; k < 9; ++k) d.dt[k] += to_double_lanes(dt[k]);
-    clear();
+    for (int k = 0; k < 9; ++k) d.dt[k] += to_double_lanes(this->dt[k]);
+    this->clear();
   }
 };
 
 /// What term_derivatives takes of four terms, in double: with eight float lanes the even block of
 /// a pair waits here for the odd one (or for zeros, if it is the last: zero terms add nothing).
+template <class A4>
 struct SingleInputs {
-  using A4 = Eigen::Array4d;
-  A4 q0 = A4::Zero(), q1 = A4::Zero(), q2 = A4::Zero(), iz = A4::Zero(), m0 = A4::Zero(), m1 = A4::Zero();
-  A4 w0 = A4::Zero(), w1 = A4::Zero(), W00 = A4::Zero(), W01 = A4::Zero(), W11 = A4::Zero();
-  A4 rho1 = A4::Zero(), rho2 = A4::Zero();
+  A4 q0{0.0}, q1{0.0}, q2{0.0}, iz{0.0}, m0{0.0}, m1{0.0};
+  A4 w0{0.0}, w1{0.0}, W00{0.0}, W01{0.0}, W11{0.0};
+  A4 rho1{0.0}, rho2{0.0};
 };
 constexpr std::size_t kSingleFlushBlocks = 16;
 static_assert(kSingleFlushBlocks % 2 == 0, "with eight float lanes a flush must fall after the odd block of a pair");
@@ -543,7 +589,11 @@ static_assert(kSingleFlushBlocks % 2 == 0, "with eight float lanes a flush must 
 /// allow_single_precision_hessian).
 enum class KernelPrecision { Double, Single, SingleHessian };
 
-/// All terms of `blocks` at (R, t) on one camera and one loss (its evaluate4 when it has one).
+/// All terms of `blocks` at (R, t) on one camera and one loss (its evaluate4 when it has one), in
+/// the lanes of `Lanes` (EigenLanes or AvxLanes), inlined into linearize_pinhole_blocks and its
+/// AVX2 copy. Flattened itself and not always_inline: as an always_inline body of the flattened
+/// wrapper, GCC 12 left the loss's evaluate4 and a dozen Eigen assignments out of line in the SSE2
+/// kernel, which then ran the N = 256 region 27% slower.
 /// kSingle (KernelPrecision::Single): the packets' derivatives (gradient, H_yy, gradient scale; no H_yx) in single
 /// precision, four terms per SSE register instead of two (with AVX eight instead of four, two
 /// blocks at a time: the even block waits in SingleInputs): the rotation, projection, residual,
@@ -551,43 +601,43 @@ enum class KernelPrecision { Double, Single, SingleHessian };
 /// term_derivatives. KernelPrecision::SingleHessian: the same, but each packet's gradient is also
 /// summed in double (add_term_gradient, the double kernel's own arithmetic) and the float one is
 /// dropped. The n mod 4 remainder is double either way.
-template <HessianKind kMode, KernelPrecision kPrecision, class Loss>
-CONFORMAL_POSE_FLATTEN bool linearize_pinhole_blocks(const PinholeTermBlocks& blocks, const PinholeCamera<double>& cam, const Loss& loss,
-                              const Pose<double>& pose, Linearization& out) {
+template <HessianKind kMode, KernelPrecision kPrecision, class Lanes, class Loss>
+CONFORMAL_POSE_FLATTEN inline bool linearize_blocks_in(const PinholeTermBlocks& blocks, const PinholeCamera<double>& cam,
+                                                      const Loss& loss, const Pose<double>& pose, Linearization& out) {
   constexpr bool kSingle = kPrecision != KernelPrecision::Double;
   constexpr bool kDoubleGradient = kPrecision == KernelPrecision::SingleHessian;
-  using A4 = Eigen::Array4d;
+  using A4 = typename Lanes::D;
+  using FL = typename Lanes::F;
   using F = PinholeTermBlocks;
   const Eigen::Matrix3d& R = pose.R;
   const Eigen::Vector3d& t = pose.t;
-  const A4 fx = A4::Constant(cam.fx()), fy = A4::Constant(cam.fy()), sk = A4::Constant(cam.skew());
-  const A4 cx = A4::Constant(cam.cx()), cy = A4::Constant(cam.cy());
-  using FL = SingleLanes;
-  const FL fx_f = FL::Constant(float(cam.fx())), fy_f = FL::Constant(float(cam.fy())), sk_f = FL::Constant(float(cam.skew()));
+  const A4 fx(cam.fx()), fy(cam.fy()), sk(cam.skew());
+  const A4 cx(cam.cx()), cy(cam.cy());
+  const FL fx_f(float(cam.fx())), fy_f(float(cam.fy())), sk_f(float(cam.skew()));
   const std::size_t packed = blocks.n - blocks.n % 4;
-  std::conditional_t<kSingle, SingleLaneSums, int> single{};
-  std::conditional_t<kSingle && kSingleLanes == 8, SingleInputs, int> waiting{};
+  std::conditional_t<kSingle, SingleLaneSums<FL>, int> single{};
+  std::conditional_t<kSingle && Lanes::kFloatLanes == 8, SingleInputs<A4>, int> waiting{};
+  const auto load = [&](std::size_t i, F::Field f) { return Lanes::load(blocks.lanes(i, f)); };
   const auto loss_at = [&](const A4& v, A4& rho, A4& d1, A4& d2) { loss_values(loss, v, rho, d1, d2); };
-  const bool ok = linearize_in_packets<kMode>(
+  const bool ok = linearize_in_packets<kMode, LaneSumsOf<A4>>(
       blocks.n, out,
-      [&](std::size_t i, LaneSums& lanes, double* hyx, double& depth) {
+      [&](std::size_t i, LaneSumsOf<A4>& lanes, double* hyx, double& depth) {
         A4 q0, q1, q2;
-        rotate_point(R, A4(blocks.lanes(i, F::Z0)), A4(blocks.lanes(i, F::Z1)), A4(blocks.lanes(i, F::Z2)), q0, q1, q2);
+        rotate_point(R, load(i, F::Z0), load(i, F::Z1), load(i, F::Z2), q0, q1, q2);
         const A4 Z = q2 + t(2);
         const int bad = first_behind(Z, depth);
         if (bad >= 0) return bad;
         if constexpr (kSingle) {
-          const A4 W00(blocks.lanes(i, F::W00)), W01(blocks.lanes(i, F::W01)), W11(blocks.lanes(i, F::W11));
+          const A4 W00 = load(i, F::W00), W01 = load(i, F::W01), W11 = load(i, F::W11);
           TermResidual<A4> e;
-          pinhole_residual(q0, q1, Z, t, A4(blocks.lanes(i, F::X0)), A4(blocks.lanes(i, F::X1)), W00, W01, W11, fx, fy,
-                           sk, cx, cy, loss_at, e);
+          pinhole_residual(q0, q1, Z, t, load(i, F::X0), load(i, F::X1), W00, W01, W11, fx, fy, sk, cx, cy, loss_at, e);
           lanes.cost += e.rho;
           if constexpr (kDoubleGradient) {
             A4 a[3], g[3];
             add_term_gradient(q0, q1, q2, e.iz, e.m0, e.m1, e.w0, e.w1, fx, fy, sk, A4(2.0 * e.rho1), lanes.g, a, g);
           }
           const bool last = i + 4 == packed;
-          if constexpr (kSingleLanes == 4) {
+          if constexpr (Lanes::kFloatLanes == 4) {
             FL h[12];
             term_derivatives<kMode>(to_single(q0), to_single(q1), to_single(q2), to_single(e.iz), to_single(e.m0),
                                     to_single(e.m1), to_single(e.w0), to_single(e.w1), to_single(W00),
@@ -597,11 +647,11 @@ CONFORMAL_POSE_FLATTEN bool linearize_pinhole_blocks(const PinholeTermBlocks& bl
             // The even block of a pair waits for the odd one; a last even block is paired with zeros.
             const bool pair = (i / 4) % 2 == 1;
             if (!pair) {
-              waiting = SingleInputs{q0, q1, q2, e.iz, e.m0, e.m1, e.w0, e.w1, W00, W01, W11, e.rho1, e.rho2};
+              waiting = SingleInputs<A4>{q0, q1, q2, e.iz, e.m0, e.m1, e.w0, e.w1, W00, W01, W11, e.rho1, e.rho2};
               if (!last) return -1;
             }
-            const SingleInputs& p = waiting;
-            const A4 z = A4::Zero();
+            const SingleInputs<A4>& p = waiting;
+            const A4 z(0.0);
             const auto hi = [&](const A4& v) -> const A4& { return pair ? v : z; };
             FL h[12];
             term_derivatives<kMode>(to_single(p.q0, hi(q0)), to_single(p.q1, hi(q1)), to_single(p.q2, hi(q2)),
@@ -615,9 +665,9 @@ CONFORMAL_POSE_FLATTEN bool linearize_pinhole_blocks(const PinholeTermBlocks& bl
           // Its own loads and loss lambda, and no float sums in this instantiation: sharing them
           // with the branch above ran the double kernel ~10% slower (GCC 12, N = 1024).
           A4 h[12];
-          pinhole_term<kMode>(q0, q1, q2, Z, t, A4(blocks.lanes(i, F::X0)), A4(blocks.lanes(i, F::X1)),
-                              A4(blocks.lanes(i, F::W00)), A4(blocks.lanes(i, F::W01)), A4(blocks.lanes(i, F::W11)),
-                              fx, fy, sk, cx, cy,
+          pinhole_term<kMode>(q0, q1, q2, Z, t, Lanes::load(blocks.lanes(i, F::X0)), Lanes::load(blocks.lanes(i, F::X1)),
+                              Lanes::load(blocks.lanes(i, F::W00)), Lanes::load(blocks.lanes(i, F::W01)),
+                              Lanes::load(blocks.lanes(i, F::W11)), fx, fy, sk, cx, cy,
                               [&](const A4& v, A4& rho, A4& d1, A4& d2) { loss_values(loss, v, rho, d1, d2); }, lanes,
                               h);
           store_hyx4(h, hyx);
@@ -643,6 +693,29 @@ CONFORMAL_POSE_FLATTEN bool linearize_pinhole_blocks(const PinholeTermBlocks& bl
   out.single_precision_hessian = kDoubleGradient;
   return ok;
 }
+
+/// linearize_blocks_in in the build's Eigen packets.
+template <HessianKind kMode, KernelPrecision kPrecision, class Loss>
+CONFORMAL_POSE_FLATTEN bool linearize_pinhole_blocks(const PinholeTermBlocks& blocks, const PinholeCamera<double>& cam,
+                                                     const Loss& loss, const Pose<double>& pose, Linearization& out) {
+  return linearize_blocks_in<kMode, kPrecision, EigenLanes>(blocks, cam, loss, pose, out);
+}
+
+#if CONFORMAL_POSE_DISPATCH_AVX2
+/// The same, compiled for AVX2 (without FMA: the same operations, so the same bits) in GCC vectors.
+/// Everything it calls is inlined into it (flatten), so it all runs in AVX registers; the loss's
+/// evaluate4 and the final reductions go through Eigen's arrays, in Eigen's order. GCC does not
+/// inline a default-target function with floating point into a target("avx2") one unless it is
+/// always_inline: the built-in losses' evaluate4 are; a user's loss whose evaluate4 is not runs
+/// out of line here (the same numbers, a call per four terms).
+template <HessianKind kMode, KernelPrecision kPrecision, class Loss>
+__attribute__((target("avx2"), flatten)) bool linearize_pinhole_blocks_avx2(const PinholeTermBlocks& blocks,
+                                                                            const PinholeCamera<double>& cam,
+                                                                            const Loss& loss, const Pose<double>& pose,
+                                                                            Linearization& out) {
+  return linearize_blocks_in<kMode, kPrecision, AvxLanes>(blocks, cam, loss, pose, out);
+}
+#endif
 
 }  // namespace detail
 
@@ -725,6 +798,21 @@ class PinholeObjective {
  private:
   template <detail::KernelPrecision kPrecision>
   bool run(const Pose<double>& pose, HessianKind kind, Linearization& out) const {
+#if CONFORMAL_POSE_DISPATCH_AVX2
+    if (kernel_isa() == KernelIsa::Avx2) {
+      switch (kind) {
+        case HessianKind::Exact:
+          return detail::linearize_pinhole_blocks_avx2<HessianKind::Exact, kPrecision>(blocks_, camera_, loss_, pose, out);
+        case HessianKind::GaussNewton:
+          return detail::linearize_pinhole_blocks_avx2<HessianKind::GaussNewton, kPrecision>(blocks_, camera_, loss_,
+                                                                                             pose, out);
+        case HessianKind::RobustGaussNewton:
+          return detail::linearize_pinhole_blocks_avx2<HessianKind::RobustGaussNewton, kPrecision>(blocks_, camera_,
+                                                                                                   loss_, pose, out);
+      }
+      return false;
+    }
+#endif
     switch (kind) {
       case HessianKind::Exact:
         return detail::linearize_pinhole_blocks<HessianKind::Exact, kPrecision>(blocks_, camera_, loss_, pose, out);
