@@ -78,6 +78,21 @@ std::vector<Term<Loss>> make_terms(const Problem& pb, const Loss& loss) {
   return terms;
 }
 
+/// The built-in objective on pb with a skewed LINEMOD camera (every skew term counts), observed.
+template <class Loss>
+struct SkewedObjective {
+  cp::PinholeCamera<double> camera;
+  std::vector<Eigen::Vector3d> points;
+  cp::PinholeObjective<Loss> objective;
+  SkewedObjective(const Problem& pb, const Loss& loss)
+      : camera(cp_test::linemod_camera().fx(), cp_test::linemod_camera().fy(), cp_test::linemod_camera().cx(),
+               cp_test::linemod_camera().cy(), 3.5),
+        points(pb.scene.points_obj),
+        objective(camera, points, loss) {
+    for (std::size_t n = 0; n < points.size(); ++n) objective.observe(n, pb.keypoints[n], pb.W[n]);
+  }
+};
+
 cp::RefineOptions tight() {
   cp::RefineOptions o;
   // The remaining gradient is worth ~1e-12 px of keypoint shift per term: far below h = 1e-3 px
@@ -665,24 +680,13 @@ TEMPLATE_TEST_CASE("the AVX2 kernel gives the baseline kernel's bits in double, 
   // A default GCC build carries an AVX2 copy of the blocked kernel (core/lanes.hpp), chosen at run
   // time; without FMA it does the baseline's operations in the baseline's order, four doubles to a
   // register instead of two. limit_kernel_isa(Baseline) holds one process to the SSE2 copy.
-  if (cp::kernel_isa() != cp::KernelIsa::Avx2) {
-    WARN("no AVX2 kernel to compare in this build or on this CPU (kernel: " << cp::to_string(cp::kernel_isa()) << ")");
-    return;
-  }
-  struct Restore {
-    ~Restore() { cp::limit_kernel_isa(cp::KernelIsa::Avx2); }
-  } restore;
+  CP_TEST_NEED_AVX2_KERNEL(restore);
   auto rng = cp_test::rng_for_test();
   const TestType loss = make_loss<TestType>();
   for (int N : {3, 4, 9, 13, 36, 45, 67, 257}) {  // remainders 3, 0, 1, 1; odd block counts for the float pairs
     const Problem pb = make_problem(rng, N);
-    const auto terms = make_terms(pb, loss);
-    const cp::PinholeCamera<double> skewed(terms[0].camera.fx(), terms[0].camera.fy(), terms[0].camera.cx(),
-                                           terms[0].camera.cy(), 3.5);
-    std::vector<Eigen::Vector3d> points;
-    for (const auto& t : terms) points.push_back(t.z);
-    cp::PinholeObjective<TestType> objective(skewed, points, loss);
-    for (int n = 0; n < N; ++n) objective.observe(static_cast<std::size_t>(n), pb.keypoints[n], pb.W[n]);
+    const SkewedObjective<TestType> so(pb, loss);
+    const cp::PinholeObjective<TestType>& objective = so.objective;
     cp::Pose<double> off = pb.scene.pose;
     off.R = cp::so3_exp(Eigen::Vector3d(0.01, -0.02, 0.015)) * off.R;
     off.t += Eigen::Vector3d(0.002, -0.001, 0.004);
@@ -724,9 +728,9 @@ TEMPLATE_TEST_CASE("the AVX2 kernel gives the baseline kernel's bits in double, 
     }
     // A point behind the camera is named by its index in either kernel, in a lane and in the remainder.
     for (int bad : {0, N - 1}) {
-      std::vector<Eigen::Vector3d> moved = points;
+      std::vector<Eigen::Vector3d> moved = so.points;
       moved[static_cast<std::size_t>(bad)] = pb.scene.pose.R.transpose() * (Eigen::Vector3d(0.0, 0.0, -2.0) - pb.scene.pose.t);
-      cp::PinholeObjective<TestType> behind(skewed, moved, loss);
+      cp::PinholeObjective<TestType> behind(so.camera, moved, loss);
       cp::limit_kernel_isa(cp::KernelIsa::Avx2);
       cp::Linearization lin;
       CHECK_FALSE(behind.linearize(pb.scene.pose, cp::HessianKind::Exact, lin));
@@ -752,13 +756,8 @@ TEMPLATE_TEST_CASE(
   double worst_g = 0.0, worst_H = 0.0, worst_scale = 0.0;
   for (int N : {static_cast<int>(min_terms) - 1, static_cast<int>(min_terms), 35, 36, 45, 67, 257, 1024}) {
     const Problem pb = make_problem(rng, N);
-    const auto terms = make_terms(pb, loss);
-    const cp::PinholeCamera<double> skewed(terms[0].camera.fx(), terms[0].camera.fy(), terms[0].camera.cx(),
-                                           terms[0].camera.cy(), 3.5);
-    std::vector<Eigen::Vector3d> points;
-    for (const auto& t : terms) points.push_back(t.z);
-    cp::PinholeObjective<TestType> objective(skewed, points, loss);
-    for (int n = 0; n < N; ++n) objective.observe(static_cast<std::size_t>(n), pb.keypoints[n], pb.W[n]);
+    const SkewedObjective<TestType> so(pb, loss);
+    const cp::PinholeObjective<TestType>& objective = so.objective;
     cp::Pose<double> off = pb.scene.pose;  // off the optimum: a gradient worth a step
     off.R = cp::so3_exp(Eigen::Vector3d(0.01, -0.02, 0.015)) * off.R;
     off.t += Eigen::Vector3d(0.002, -0.001, 0.004);
@@ -853,9 +852,9 @@ TEMPLATE_TEST_CASE(
     }
     // A point behind the camera is named in single precision too, in a packet lane and in the remainder.
     for (int bad : {0, N / 2, N - 1}) {
-      std::vector<Eigen::Vector3d> moved = points;
+      std::vector<Eigen::Vector3d> moved = so.points;
       moved[static_cast<std::size_t>(bad)] = pb.scene.pose.R.transpose() * (Eigen::Vector3d(0.0, 0.0, -2.0) - pb.scene.pose.t);
-      cp::PinholeObjective<TestType> behind(skewed, moved, loss);
+      cp::PinholeObjective<TestType> behind(so.camera, moved, loss);
       for (bool hessian_only : {false, true}) {
         cp::Linearization lin;
         (hessian_only ? lin.allow_single_precision_hessian : lin.allow_single_precision) = true;

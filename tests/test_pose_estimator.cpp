@@ -657,13 +657,7 @@ TEST_CASE("region pipeline: the AVX2 kernel gives the baseline kernel's pose, J 
   // steps far from the minimum are single precision (objective/pinhole_objective.hpp), whose float
   // sums the AVX2 copy rounds eight lanes wide: the path to the minimum differs by float rounding,
   // the minimum by the refiner's tolerance. Below 32 every pass is double and the bits are equal.
-  if (cp::kernel_isa() != cp::KernelIsa::Avx2) {
-    WARN("no AVX2 kernel to compare in this build or on this CPU (kernel: " << cp::to_string(cp::kernel_isa()) << ")");
-    return;
-  }
-  struct Restore {
-    ~Restore() { cp::limit_kernel_isa(cp::KernelIsa::Avx2); }
-  } restore;
+  CP_TEST_NEED_AVX2_KERNEL(restore);
   const cp::PinholeCamera<double> cam = cp_test::linemod_camera();
   double worst_pose = 0.0, worst_J = 0.0, worst_region = 0.0;
   for (int N : {9, 16, 31, 32, 64, 256, 1024}) {

@@ -30,6 +30,14 @@ std::vector<Eigen::Vector3d> points3(const json& j) {
   for (const auto& p : j) pts.emplace_back(p[0].get<double>(), p[1].get<double>(), p[2].get<double>());
   return pts;
 }
+/// The instance's nine conformal balls.
+KeypointRegions<double> keypoint_balls(const json& d) {
+  KeypointRegions<double> balls;
+  for (const auto& b : d["keypoint_balls"])
+    balls.push_back(KeypointRegion<double>::ball(Eigen::Vector2d(b["center_px"][0].get<double>(), b["center_px"][1].get<double>()),
+                                                 b["radius_px"].get<double>()));
+  return balls;
+}
 Pose<double> pose(const json& j) {
   return Pose<double>{mat3(j["R"]), Eigen::Vector3d(j["t_m"][0].get<double>(), j["t_m"][1].get<double>(), j["t_m"][2].get<double>())};
 }
@@ -43,10 +51,7 @@ TEMPLATE_TEST_CASE("real duck instance: unit ellipsoids do not reach the baselin
     return;
   }
   const std::vector<Eigen::Vector3d> pts = points3(d["keypoints_3d_m"]);
-  KeypointRegions<double> balls;
-  for (const auto& b : d["keypoint_balls"])
-    balls.push_back(KeypointRegion<double>::ball(Eigen::Vector2d(b["center_px"][0].get<double>(), b["center_px"][1].get<double>()),
-                                                 b["radius_px"].get<double>()));
+  const KeypointRegions<double> balls = keypoint_balls(d);
   const PinholeCamera<double> cam(mat3(d["camera_K"]));
   DeterministicPoseRegion<EulerZYX, TestType> est(cam, pts);
   const auto& r = est.estimate(balls);
@@ -117,18 +122,9 @@ TEST_CASE("real duck instance: the AVX2 kernel gives the baseline kernel's regio
     WARN("shared data folder missing: skipped");
     return;
   }
-  if (kernel_isa() != KernelIsa::Avx2) {
-    WARN("no AVX2 kernel to compare in this build or on this CPU (kernel: " << to_string(kernel_isa()) << ")");
-    return;
-  }
-  struct Restore {
-    ~Restore() { limit_kernel_isa(KernelIsa::Avx2); }
-  } restore;
+  CP_TEST_NEED_AVX2_KERNEL(restore);
   const std::vector<Eigen::Vector3d> pts = points3(d["keypoints_3d_m"]);
-  KeypointRegions<double> balls;
-  for (const auto& b : d["keypoint_balls"])
-    balls.push_back(KeypointRegion<double>::ball(Eigen::Vector2d(b["center_px"][0].get<double>(), b["center_px"][1].get<double>()),
-                                                 b["radius_px"].get<double>()));
+  const KeypointRegions<double> balls = keypoint_balls(d);
   const PinholeCamera<double> cam(mat3(d["camera_K"]));
   // Nine keypoints: every linearization is double, where the two kernels do the same operations.
   DeterministicPoseRegion<EulerZYX, HuberLoss> base(cam, pts), avx(cam, pts);

@@ -11,10 +11,25 @@
 #include <catch2/catch.hpp>
 
 #include "conformal_pose/camera/pinhole.hpp"
+#include "conformal_pose/core/lanes.hpp"
 #include "conformal_pose/core/pose.hpp"
 #include "conformal_pose/rotation/so3.hpp"
 
 namespace cp_test {
+
+/// For a test that compares the AVX2 kernel with the baseline one (core/lanes.hpp): returns from
+/// the test, with a warning, when this build or CPU has no AVX2 kernel; otherwise declares `name`,
+/// which lifts the kernel cap again when the test ends (or fails).
+struct KernelIsaRestore {
+  ~KernelIsaRestore() { conformal_pose::limit_kernel_isa(conformal_pose::KernelIsa::Avx2); }
+};
+#define CP_TEST_NEED_AVX2_KERNEL(name)                                                                            \
+  if (conformal_pose::kernel_isa() != conformal_pose::KernelIsa::Avx2) {                                          \
+    WARN("no AVX2 kernel to compare in this build or on this CPU (kernel: "                                      \
+         << conformal_pose::to_string(conformal_pose::kernel_isa()) << ")");                                      \
+    return;                                                                                                       \
+  }                                                                                                               \
+  const cp_test::KernelIsaRestore name {}
 
 /// FNV-1a of the running test case's name: deterministic, different per test, no clock.
 inline std::uint64_t seed_from_test_name(const std::string& salt = "") {
