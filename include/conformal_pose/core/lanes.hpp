@@ -16,7 +16,10 @@
 /// The AVX2 copy is built when the compiler is GCC on x86-64, optimising, without AddressSanitizer,
 /// and the translation unit's own flags lack AVX2 (with -march=x86-64-v3 Eigen already uses AVX and
 /// FMA, and there is nothing to choose). Define CONFORMAL_POSE_NO_DISPATCH to build the portable
-/// kernel only. Clang and MSVC builds run the kernel of their flags.
+/// kernel only. Clang and MSVC builds run the kernel of their flags. As with Eigen itself, compile
+/// every translation unit of a program with the same instruction-set flags: inline functions built
+/// with -mavx2 in one and without in another are two definitions of one function, and the linker
+/// keeps either.
 #pragma once
 
 #include <atomic>

@@ -18,7 +18,10 @@
 /// block) and linearizes them in Eigen packets, four keypoints per packet, with the loss's branch-free
 /// evaluate4; a PinholeTermsView over the caller's terms gathers the same fields and gives the same
 /// numbers (test_ift). The whole loop is one flattened function (CONFORMAL_POSE_FLATTEN): with the
-/// per-term kernel called out of line it ran at half the speed.
+/// per-term kernel called out of line it ran at half the speed. A default GCC x86-64 build also
+/// carries a copy of the blocked loop compiled for AVX2, which PinholeObjective::linearize runs on
+/// CPUs that have it (core/lanes.hpp: kernel_isa, limit_kernel_isa): the same double arithmetic,
+/// so the same bits, at 1.4x the SSE2 rate at N = 1024 (bench_kernel).
 ///
 /// Usage:
 /// \code
