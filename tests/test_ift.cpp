@@ -681,6 +681,10 @@ TEMPLATE_TEST_CASE("the AVX2 kernel gives the baseline kernel's bits in double, 
   // time; without FMA it does the baseline's operations in the baseline's order, four doubles to a
   // register instead of two. limit_kernel_isa(Baseline) holds one process to the SSE2 copy.
   CP_TEST_NEED_AVX2_KERNEL(restore);
+  // A cap that is no KernelIsa is refused, and the cap stays as it was.
+  CHECK_THROWS_WITH(cp::limit_kernel_isa(static_cast<cp::KernelIsa>(2)),
+                    "kernel ISA cap must be KernelIsa::Baseline or KernelIsa::Avx2 (got 2)");
+  CHECK(cp::kernel_isa() == cp::KernelIsa::Avx2);
   auto rng = cp_test::rng_for_test();
   const TestType loss = make_loss<TestType>();
   for (int N : {3, 4, 9, 13, 36, 45, 67, 257}) {  // remainders 3, 0, 1, 1; odd block counts for the float pairs

@@ -24,6 +24,7 @@
 
 #include <atomic>
 #include <cstring>
+#include <type_traits>
 
 #include <Eigen/Core>
 
@@ -74,8 +75,10 @@ inline KernelIsa kernel_isa() {
 /// Caps the kernel's instruction set for the whole process (all threads): Baseline runs the build's
 /// own kernel on any CPU, for measuring one against the other in one run (bench_region,
 /// bench_kernel), testing both on one machine, or reproducing an SSE2 machine's numbers to the bit.
-/// Returns the previous cap.
+/// Returns the previous cap. Throws invalid_argument for a value that is not a KernelIsa.
 inline KernelIsa limit_kernel_isa(KernelIsa cap) {
+  if (cap != KernelIsa::Baseline && cap != KernelIsa::Avx2)
+    detail::throw_invalid("kernel ISA cap must be KernelIsa::Baseline or KernelIsa::Avx2", static_cast<int>(cap));
   return static_cast<KernelIsa>(detail::kernel_isa_limit().exchange(static_cast<int>(cap)));
 }
 
