@@ -545,7 +545,7 @@ struct EigenLanes {
 };
 #if CONFORMAL_POSE_DISPATCH_AVX2
 /// Eight floats, as an AVX build of Eigen: four ran the AVX2 copy's float pass slower than the
-/// SSE2 one (17.4 against 16.4 ns per keypoint at N = 1024; eight: 12.5). The float sums then
+/// SSE2 one (17.0 against 16.0 ns per keypoint at N = 1024; eight: 12.2). The float sums then
 /// round in another order than the SSE2 build's four lanes: the single-precision passes agree
 /// with the SSE2 kernel's to float rounding, not to the bit (test_ift).
 struct AvxLanes {
