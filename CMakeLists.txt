@@ -72,6 +72,9 @@ if(Qhull_FOUND)
   target_link_libraries(conformal_pose_baselines INTERFACE conformal_pose Qhull::qhull_r)
 endif()
 
+# The repository's real data (data/README.md names the sources), read by the tests and benchmarks.
+set(CONFORMAL_POSE_DATA_DIR ${CMAKE_CURRENT_SOURCE_DIR}/data)
+
 # The seeded LM-O / SPEED replicas (simulated detector on real geometry): the evaluation's component.
 add_library(conformal_pose_evaluation INTERFACE)
 add_library(conformal_pose::evaluation ALIAS conformal_pose_evaluation)

@@ -4,20 +4,24 @@
 // Scenes:
 //  - the real duck instance (primary names, BM_DeterministicRegion, BM_Ransag/TRIALS, ...): the
 //    nine conformal keypoint balls of Yang & Pavone's detector on one LM-O test image (object 9,
-//    duck, epsilon 0.1), copied as data from shared/data/lmo_duck_purse_instance.json (source:
-//    github.com/hankyang94/PURSE duck_sample_radius-maxp.mat; 3D keypoints from
-//    github.com/NVlabs/ConformalKeypoint kpts3d.json, lmo object 9; the LINEMOD camera);
+//    duck, epsilon 0.1), read from the repository's data/lmo_duck_purse_instance.json (sources in
+//    data/README.md);
 //  - a fixed synthetic N = 9 scene (names BM_Synthetic9_*): 9 points of a 0.1 m cube at 1 m,
 //    3 px balls around noisy projections, seed 2025.
 // Run: bench_sampling --benchmark_format=json > sampling.json; python3 bench/report.py sampling.json
 #include <array>
 #include <cstdint>
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
 #include <random>
+#include <string>
 #include <vector>
 
 #include <benchmark/benchmark.h>
 
 #include <Eigen/Geometry>
+#include <nlohmann/json.hpp>
 
 #include "conformal_pose/baselines/monte_carlo.hpp"
 #include "conformal_pose/baselines/ransag.hpp"
@@ -40,23 +44,22 @@ struct Instance {
 };
 
 Instance duck_instance() {
+  const std::string path = std::string(CONFORMAL_POSE_DATA_DIR) + "/lmo_duck_purse_instance.json";
+  std::ifstream f(path);
+  if (!f) {
+    std::fprintf(stderr, "bench_sampling: cannot read %s (the repository's data/)\n", path.c_str());
+    std::exit(2);
+  }
+  const nlohmann::json d = nlohmann::json::parse(f);
   Instance in;
-  in.camera = cp::evaluation::linemod_camera();
-  in.points = {{0.04476286697387695, 0.0008715333143870036, 0.021882333755493165},
-               {0.02085076713562012, -0.012663866678873698, 0.026419733683268228},
-               {0.021275400161743164, 0.012862500190734863, 0.026390300750732423},
-               {-0.01549020004272461, 0.0006639999747276306, 0.03675220108032227},
-               {-0.04134260177612305, 0.00011379999667406083, 0.0013524999618530274},
-               {-0.009209033330281575, -0.031106300354003903, -0.01523513348897298},
-               {-0.007377699851989746, 0.03420669937133789, -0.01736520004272461},
-               {0.047891799926757815, 0.015793999671936034, -0.028491100311279296},
-               {0.03983060073852539, -0.01939299964904785, -0.02189259910583496}};
-  const double balls[9][3] = {{364.173828, 113.341797, 8.185903}, {373.490234, 101.955078, 11.527292},
-                              {377.630859, 111.271484, 10.777365}, {394.193359, 94.708984, 9.027343},
-                              {407.650391, 104.025391, 11.863661}, {387.982422, 106.095703, 5.349476},
-                              {398.333984, 129.904297, 6.210492},  {368.314453, 137.150391, 6.696989},
-                              {365.208984, 120.587891, 5.871832}};
-  for (const auto& b : balls) in.balls.push_back(cp::KeypointRegion<double>::ball(Eigen::Vector2d(b[0], b[1]), b[2]));
+  Eigen::Matrix3d K;
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) K(r, c) = d["camera_K"][r][c].get<double>();
+  in.camera = cp::PinholeCamera<double>(K);
+  for (const auto& p : d["keypoints_3d_m"]) in.points.emplace_back(p[0].get<double>(), p[1].get<double>(), p[2].get<double>());
+  for (const auto& b : d["keypoint_balls"])
+    in.balls.push_back(cp::KeypointRegion<double>::ball(
+        Eigen::Vector2d(b["center_px"][0].get<double>(), b["center_px"][1].get<double>()), b["radius_px"].get<double>()));
   return in;
 }
 

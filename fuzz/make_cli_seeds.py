@@ -1,18 +1,18 @@
 #!/usr/bin/env python3
 """Writes the hand-made seeds of fuzz_cli (valid inputs of every subcommand) into
-tests/fuzz_corpus/fuzz_cli/. Scene: the real LM-O duck instance of ../shared/data
-(lmo_duck_purse_instance.json: LINEMOD camera, nine keypoints, the baseline's conformal balls),
-rounded to 4-6 digits. See fuzz/fuzz_cli.cpp for the input layout."""
+tests/fuzz_corpus/fuzz_cli/. Scene: the real LM-O duck instance of the repository's
+data/lmo_duck_purse_instance.json (LINEMOD camera, nine keypoints, the baseline's conformal balls),
+the points rounded to 6 digits and the balls to 4. See fuzz/fuzz_cli.cpp for the input layout."""
 import json, os, sys
 
-OUT = os.path.join(os.path.dirname(__file__), "..", "tests", "fuzz_corpus", "fuzz_cli")
-K = [[572.4114, 0.0, 325.2611], [0.0, 573.57043, 242.04899], [0.0, 0.0, 1.0]]
-P = [[0.044763, 0.000872, 0.021882], [0.020851, -0.012664, 0.02642], [0.021275, 0.012863, 0.02639],
-     [-0.01549, 0.000664, 0.036752], [-0.041343, 0.000114, 0.001352], [-0.009209, -0.031106, -0.015235],
-     [-0.007378, 0.034207, -0.017365], [0.047892, 0.015794, -0.028491], [0.039831, -0.019393, -0.021893]]
-C = [[364.1738, 113.3418], [373.4902, 101.9551], [377.6309, 111.2715], [394.1934, 94.709], [407.6504, 104.0254],
-     [387.9824, 106.0957], [398.334, 129.9043], [368.3145, 137.1504], [365.209, 120.5879]]
-Rad = [8.1859, 11.5273, 10.7774, 9.0273, 11.8637, 5.3495, 6.2105, 6.697, 5.8718]
+HERE = os.path.dirname(os.path.abspath(__file__))
+OUT = os.path.join(HERE, "..", "tests", "fuzz_corpus", "fuzz_cli")
+with open(os.path.join(HERE, "..", "data", "lmo_duck_purse_instance.json")) as f:
+    DUCK = json.load(f)
+K = DUCK["camera_K"]
+P = [[round(x, 6) for x in p] for p in DUCK["keypoints_3d_m"]]
+C = [[round(x, 4) for x in b["center_px"]] for b in DUCK["keypoint_balls"]]
+Rad = [round(b["radius_px"], 4) for b in DUCK["keypoint_balls"]]
 
 COMMANDS = ["calibrate", "region", "calibrate-pose", "sample"]
 OPTIONS = {  # name -> number of table entries, in the order of fuzz_cli.cpp

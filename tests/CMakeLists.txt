@@ -1,23 +1,20 @@
 # One executable per test_*.cpp (one test file per header family), registered with catch_discover_tests.
 find_package(Catch2 2 REQUIRED)
 include(Catch)
-find_package(nlohmann_json 3 QUIET)
+find_package(nlohmann_json 3 REQUIRED)  # the tests read data/ and the CLI's output
 
 add_library(conformal_pose_catch_main STATIC catch_main.cpp)
 target_link_libraries(conformal_pose_catch_main PUBLIC Catch2::Catch2 conformal_pose conformal_pose_dev_flags)
 # GCC 12 warns (falsely) inside libstdc++'s <regex>, which catch.hpp includes, at some -O levels.
 target_compile_options(conformal_pose_catch_main PRIVATE -Wno-maybe-uninitialized)
-target_compile_definitions(conformal_pose_catch_main PUBLIC
-  CONFORMAL_POSE_SHARED_DATA_DIR="${CMAKE_CURRENT_SOURCE_DIR}/../../shared/data")
+target_compile_definitions(conformal_pose_catch_main PUBLIC CONFORMAL_POSE_DATA_DIR="${CONFORMAL_POSE_DATA_DIR}")
 
 # One test program: the Catch2 main, the evaluation layer, the peers, JSON when found, ctest entries.
 function(conformal_pose_add_test name src)
   add_executable(${name} ${src})
   target_link_libraries(${name} PRIVATE conformal_pose_catch_main conformal_pose::evaluation)
   conformal_pose_link_peers(${name})
-  if(TARGET nlohmann_json::nlohmann_json)
-    target_link_libraries(${name} PRIVATE nlohmann_json::nlohmann_json)
-  endif()
+  target_link_libraries(${name} PRIVATE nlohmann_json::nlohmann_json)
   catch_discover_tests(${name} TEST_PREFIX "${name}:" PROPERTIES TIMEOUT 600)
 endfunction()
 
@@ -78,5 +75,19 @@ add_executable(odr_two_translation_units odr/odr_a.cpp odr/odr_b.cpp)
 target_link_libraries(odr_two_translation_units PRIVATE conformal_pose conformal_pose_dev_flags)
 add_test(NAME odr_two_translation_units COMMAND odr_two_translation_units)
 
+# data/ holds the files it was copied with (data/README.md), byte for byte.
+add_test(NAME data_sha256 COMMAND ${CMAKE_COMMAND} -DDATA_DIR=${CONFORMAL_POSE_DATA_DIR}
+         -P ${CMAKE_CURRENT_SOURCE_DIR}/check_data.cmake)
+find_package(Python3 REQUIRED COMPONENTS Interpreter)
+add_test(NAME data_examples_reproducible COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/tools/make_cli_examples.py --check)
+
 # The layering of design.md section 7 on the include lines, and no detail:: in applications.
 add_test(NAME layering COMMAND bash ${PROJECT_SOURCE_DIR}/tools/check-layers.sh)
+# Nothing refers to a folder beside the checkout: a plain clone has only what it holds.
+add_test(NAME standalone COMMAND bash ${PROJECT_SOURCE_DIR}/tools/check-standalone.sh)
+
+# The README's conformal-pose command lines, run as written on the files of data/.
+if(TARGET conformal-pose)
+  add_test(NAME readme_cli COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/run_readme_cli.py
+           --repo ${PROJECT_SOURCE_DIR} --cli $<TARGET_FILE:conformal-pose>)
+endif()

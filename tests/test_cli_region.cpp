@@ -8,6 +8,7 @@
 #include <nlohmann/json.hpp>
 
 #include "cli_util.hpp"
+#include "data_util.hpp"
 #include "test_util.hpp"
 
 using nlohmann::json;
@@ -17,9 +18,7 @@ using cp_test::run_cli;
 
 namespace {
 json duck_balls() {
-  std::ifstream f(std::string(CONFORMAL_POSE_SHARED_DATA_DIR) + "/lmo_duck_purse_instance.json");
-  if (!f) return json();
-  const json d = json::parse(f);
+  const json d = json::parse(cp_test::read_data("lmo_duck_purse_instance.json"));
   return json{{"camera_K", d["camera_K"]}, {"keypoints_3d_m", d["keypoints_3d_m"]}, {"keypoint_balls", d["keypoint_balls"]}};
 }
 
@@ -85,10 +84,6 @@ Eigen::VectorXd pose_vector(const json& out) {
 
 TEST_CASE("region on the real duck balls: fields, sizes, and the Jacobian by central differences through the tool", "[cli]") {
   const json in = duck_balls();
-  if (in.is_null()) {
-    WARN("shared data folder missing: skipped");
-    return;
-  }
   const auto r = run_cli("region --rotation euler-zyx", in.dump());
   INFO(r.err);
   REQUIRE(r.exit_code == 0);

@@ -1,8 +1,6 @@
 // The conformal-pose tool's `sample` subcommand (RANSAG + hulls): output contract, reproducibility,
 // agreement with the library, and the error contract (exit 2, one line naming the field).
 #include <cmath>
-#include <fstream>
-#include <sstream>
 #include <string>
 #include <vector>
 
@@ -16,6 +14,7 @@
 
 #include "cli_util.hpp"
 #include "conformal_pose/baselines/ransag.hpp"
+#include "data_util.hpp"
 
 using nlohmann::json;
 using cp_test::require_cli_error;
@@ -195,15 +194,8 @@ TEST_CASE("sample: bad input exits 2 with one line naming the field", "[cli][sam
 }
 
 TEST_CASE("sample: the real duck instance", "[cli][sample]") {
-  const std::string path = std::string(CONFORMAL_POSE_SHARED_DATA_DIR) + "/lmo_duck_purse_instance.json";
-  std::ifstream f(path);
-  if (!f) {
-    WARN("shared data not found at " << path << "; skipped");
-    return;
-  }
-  std::stringstream ss;
-  ss << f.rdbuf();
-  const auto r = run_cli("sample --trials 5000 --seed 0", ss.str());
+  const std::string text = cp_test::read_data("lmo_duck_purse_instance.json");
+  const auto r = run_cli("sample --trials 5000 --seed 0", text);
   INFO(r.err);
   REQUIRE(r.exit_code == 0);
   const json out = json::parse(r.out);
@@ -211,7 +203,7 @@ TEST_CASE("sample: the real duck instance", "[cli][sample]") {
   REQUIRE(out["valid"].get<int>() > 100);
   REQUIRE(out["rotation_hull_volume_deg3"].get<double>() > 0.0);
   // The baseline's own average pose is within a few degrees of ours: same algorithm, other draws.
-  const json in = json::parse(ss.str());
+  const json in = json::parse(text);
   Eigen::Matrix3d Ra, Rb;
   for (int i = 0; i < 9; ++i) {
     Ra(i / 3, i % 3) = out["average_pose"]["R"][i / 3][i % 3].get<double>();

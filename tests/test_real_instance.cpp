@@ -1,24 +1,19 @@
-// The real LM-O duck instance of the sampling baseline (../shared/data/lmo_duck_purse_instance.json):
+// The real LM-O duck instance of the sampling baseline (data/lmo_duck_purse_instance.json):
 // nine real conformal balls, the baseline's average pose and its two worst-case poses.
-#include <fstream>
 #include <nlohmann/json.hpp>
 
 #include "conformal_pose/calibration/keypoint_calibrator.hpp"
 #include "conformal_pose/pipeline/deterministic_region.hpp"
 #include "conformal_pose/rotation/euler_zyx.hpp"
 #include "conformal_pose/scores/nonconformity_scores.hpp"
+#include "data_util.hpp"
 #include "test_util.hpp"
 
 using namespace conformal_pose;
 using nlohmann::json;
 
 namespace {
-bool load(json& out, const char* file = "/lmo_duck_purse_instance.json") {
-  std::ifstream f(std::string(CONFORMAL_POSE_SHARED_DATA_DIR) + file);
-  if (!f) return false;
-  out = json::parse(f);
-  return true;
-}
+json load(const char* file = "lmo_duck_purse_instance.json") { return json::parse(cp_test::read_data(file)); }
 Eigen::Matrix3d mat3(const json& j) {
   Eigen::Matrix3d m;
   for (int r = 0; r < 3; ++r)
@@ -45,11 +40,7 @@ Pose<double> pose(const json& j) {
 
 TEMPLATE_TEST_CASE("real duck instance: unit ellipsoids do not reach the baseline's worst-case poses", "[real]",
                    HuberLoss, QuadraticLoss) {
-  json d;
-  if (!load(d)) {
-    WARN("shared data folder missing: skipped");
-    return;
-  }
+  const json d = load();
   const std::vector<Eigen::Vector3d> pts = points3(d["keypoints_3d_m"]);
   const KeypointRegions<double> balls = keypoint_balls(d);
   const PinholeCamera<double> cam(mat3(d["camera_K"]));
@@ -79,18 +70,14 @@ TEMPLATE_TEST_CASE("real duck instance: unit ellipsoids do not reach the baselin
 }
 
 // Regression (issue 11): t-distributed keypoint errors and occluded keypoints
-// (../shared/data/regressions/huber_lm_no_convergence.json, `region --quantile 3 --score mahalanobis`).
+// (data/regressions/huber_lm_no_convergence.json, `region --quantile 3 --score mahalanobis`).
 // The damped exact Huber Hessian is indefinite here for dozens of iterations. LM used to fall back to
 // the IRLS model at the same damping, and every IRLS step divided by 3 the damping the exact model
 // needed, so it crawled on IRLS steps and stopped at max_iterations (50) with |g| ~ 20, while the
 // quadratic loss converged. The robust minimum is the one max_iterations = 200 reached then (54
 // iterations). Each model now keeps its own damping (pnp/refine.hpp).
 TEST_CASE("Huber LM converges on the heavy-outlier regression image within the default iterations", "[real][refine]") {
-  json d;
-  if (!load(d, "/regressions/huber_lm_no_convergence.json")) {
-    WARN("shared data folder missing: skipped");
-    return;
-  }
+  const json d = load("regressions/huber_lm_no_convergence.json");
   const std::vector<Eigen::Vector3d> pts = points3(d["keypoints_3d_m"]);
   KeypointPrediction<double> preds;
   for (const auto& p : d["predictions"]) {
@@ -117,11 +104,7 @@ TEST_CASE("Huber LM converges on the heavy-outlier regression image within the d
 }
 
 TEST_CASE("real duck instance: the AVX2 kernel gives the baseline kernel's region to the bit", "[real][isa]") {
-  json d;
-  if (!load(d)) {
-    WARN("shared data folder missing: skipped");
-    return;
-  }
+  const json d = load();
   CP_TEST_NEED_AVX2_KERNEL(restore);
   const std::vector<Eigen::Vector3d> pts = points3(d["keypoints_3d_m"]);
   const KeypointRegions<double> balls = keypoint_balls(d);

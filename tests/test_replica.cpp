@@ -1,42 +1,25 @@
 // Tests for evaluation/geometry_data.hpp and evaluation/replica.hpp: the embedded figures against
-// ../shared/data, the SPEED conventions on real images, determinism and the detector model's statistics.
+// the repository's data/, the SPEED conventions on real images, determinism and the detector model's statistics.
 #include <cmath>
 #include <cstdint>
-#include <filesystem>
-#include <fstream>
 #include <string>
 #include <vector>
 
 #include <Eigen/Geometry>
+#include <nlohmann/json.hpp>
 
 #include "conformal_pose/evaluation/geometry_data.hpp"
 #include "conformal_pose/evaluation/replica.hpp"
 #include "conformal_pose/metrics/metrics.hpp"
+#include "data_util.hpp"
 #include "test_util.hpp"
-
-#if __has_include(<nlohmann/json.hpp>)
-#include <nlohmann/json.hpp>
-#define CP_TEST_HAVE_JSON 1
-#endif
 
 using namespace conformal_pose;
 using namespace conformal_pose::evaluation;
 
 namespace {
 
-#ifdef CP_TEST_HAVE_JSON
-/// The shared data file, or null (with a WARN) when ../shared/data is not there.
-bool load_shared(const std::string& file, nlohmann::json& out) {
-  const std::filesystem::path p = std::filesystem::path(CONFORMAL_POSE_SHARED_DATA_DIR) / file;
-  if (!std::filesystem::exists(p)) {
-    WARN("shared data not found, check skipped: " << p.string());
-    return false;
-  }
-  std::ifstream in(p);
-  in >> out;
-  return true;
-}
-#endif
+nlohmann::json load_data(const std::string& file) { return nlohmann::json::parse(cp_test::read_data(file)); }
 
 void check_images_equal(const ReplicaImage& a, const ReplicaImage& b) {
   REQUIRE(a.object_id == b.object_id);
@@ -113,14 +96,10 @@ void check_geometry(const ReplicaSplit& sp) {
 // ---------------------------------------------------------------------------------------------
 // Embedded geometry.
 
-TEST_CASE("embedded geometry equals ../shared/data exactly", "[replica][data]") {
-#ifndef CP_TEST_HAVE_JSON
-  WARN("nlohmann/json.hpp not available: embedded data not checked against the files");
-#else
-  nlohmann::json kp, speed, duck;
-  if (!load_shared("semantic_keypoints_3d_mm.json", kp) || !load_shared("speed_tango_geometry.json", speed) ||
-      !load_shared("lmo_duck_purse_instance.json", duck))
-    return;
+TEST_CASE("embedded geometry equals data/ exactly", "[replica][data]") {
+  const nlohmann::json kp = load_data("semantic_keypoints_3d_mm.json");
+  const nlohmann::json speed = load_data("speed_tango_geometry.json");
+  const nlohmann::json duck = load_data("lmo_duck_purse_instance.json");
 
   // LINEMOD camera (the duck instance's camera_K and image size).
   for (int r = 0; r < 3; ++r)
@@ -169,7 +148,6 @@ TEST_CASE("embedded geometry equals ../shared/data exactly", "[replica][data]") 
     CHECK(kTangoKeypointErrorMeanPx[n] == stats["mean"][n].get<double>());
     CHECK(kTangoKeypointErrorStdPx[n] == stats["std"][n].get<double>());
   }
-#endif
 }
 
 TEST_CASE("lmo_object rejects ids outside LM-O", "[replica][data]") {
@@ -181,11 +159,7 @@ TEST_CASE("lmo_object rejects ids outside LM-O", "[replica][data]") {
 
 TEST_CASE("SPEED conventions: scalar-first active quaternion, p_cam = R p + t, on the 5 real images",
           "[replica][data]") {
-#ifndef CP_TEST_HAVE_JSON
-  WARN("nlohmann/json.hpp not available: SPEED conventions not checked");
-#else
-  nlohmann::json speed;
-  if (!load_shared("speed_tango_geometry.json", speed)) return;
+  const nlohmann::json speed = load_data("speed_tango_geometry.json");
   const PinholeCamera<double> cam = speed_camera();
   const std::vector<Eigen::Vector3d> pts = tango_keypoints_m();  // the embedded figures
   REQUIRE(speed["real_images"].size() == 5);
@@ -211,7 +185,6 @@ TEST_CASE("SPEED conventions: scalar-first active quaternion, p_cam = R p + t, o
     CHECK(worst_passive > 10.0);  // the other convention is visibly wrong: the check discriminates
     CHECK(mean_reprojection_error_px(cam, pose, pts, gt) < 0.01);
   }
-#endif
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -9,7 +9,7 @@ the differentiable PnP layer (Huber objective, exact IFT gradients in x2d and in
 Then, on held-out images, it calibrates keypoint and pose regions (pose-conformal, eps = 0.1) and
 prints their coverage.
 
-    python3 examples/python/train_pose_layer.py [--data ../shared/data] [--steps 150] [--seed 1]
+    python3 examples/python/train_pose_layer.py [--data data] [--steps 150] [--seed 1]
 
 Runs in a few seconds on one core. Needs the installed package (tools/install-python.sh) and torch.
 """
@@ -68,7 +68,8 @@ def pose_errors(R, t, R_gt, t_gt):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", default=str(REPO / ".." / "shared" / "data"))
+    ap.add_argument("--data", default=str(REPO / "data"),
+                    help="folder with semantic_keypoints_3d_mm.json (default: the repository's data/)")
     ap.add_argument("--steps", type=int, default=150)
     ap.add_argument("--batch", type=int, default=64)
     ap.add_argument("--seed", type=int, default=1)
@@ -77,7 +78,10 @@ def main():
     start = time.perf_counter()
     torch.manual_seed(a.seed)
     rng = np.random.default_rng(a.seed)
-    kp = json.load(open(pathlib.Path(a.data) / "semantic_keypoints_3d_mm.json"))
+    kp_file = pathlib.Path(a.data) / "semantic_keypoints_3d_mm.json"
+    if not kp_file.is_file():
+        ap.error(f"--data: {kp_file} not found")
+    kp = json.load(open(kp_file))
     X = np.asarray(kp["lmo"]["9"], dtype=np.float64) / 1000.0   # LM-O duck (object 9), metres
     N = len(X)
     det = Detector(N, rng)

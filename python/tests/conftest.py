@@ -1,4 +1,4 @@
-"""Shared fixtures: the repository, the shared data directory and the conformal-pose CLI binary.
+"""Fixtures for every test file: the repository, its data/ folder and the conformal-pose CLI binary.
 
 The tests import the INSTALLED module (tools/install-python.sh): nothing here puts a build tree or
 python/ on sys.path. Set CONFORMAL_POSE_CLI to the CLI binary (tools/run-tests.sh does); otherwise
@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
-DATA = pathlib.Path(os.environ.get("CONFORMAL_POSE_SHARED_DATA_DIR", REPO / ".." / "shared" / "data")).resolve()
+DATA = REPO / "data"  # real figures, sources in data/README.md
 
 
 def find_cli():
@@ -42,10 +42,15 @@ def run_cli(cli_path, args, payload):
 
 @pytest.fixture(scope="session")
 def duck():
-    path = DATA / "lmo_duck_purse_instance.json"
-    if not path.exists():
-        pytest.fail(f"shared data not found at {path} (../shared/data from the repository root)")
-    return json.loads(path.read_text())
+    return json.loads(data_file("lmo_duck_purse_instance.json").read_text())
+
+
+def data_file(name):
+    """data/NAME; the calling test fails, naming the path, when it is not there (real data never skips)."""
+    path = DATA / name
+    if not path.is_file():
+        pytest.fail(f"data file not found: {path} (see data/README.md)")
+    return path
 
 
 def duck_arrays(d):

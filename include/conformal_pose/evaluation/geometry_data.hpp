@@ -1,9 +1,9 @@
 /// @file
 /// Real geometry for the evaluation and examples: LINEMOD camera, LM-O keypoints, Tango and the SPEED camera.
 ///
-/// Generated once from /work/shared/data (semantic_keypoints_3d_mm.json, speed_tango_geometry.json,
-/// lmo_duck_purse_instance.json) by printing every double with Python repr(), which round-trips exactly;
-/// tests/test_replica.cpp checks every figure against those files. Millimetres were converted to metres
+/// Generated once from the repository's data/semantic_keypoints_3d_mm.json, data/speed_tango_geometry.json
+/// and data/lmo_duck_purse_instance.json (sources in data/README.md) by printing every double with Python
+/// repr(), which round-trips exactly; tests/test_replica.cpp checks every figure against those files. Millimetres were converted to metres
 /// as x_mm / 1000.0 (one correctly rounded IEEE division, the same the test performs).
 #pragma once
 

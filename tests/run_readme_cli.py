@@ -1,0 +1,117 @@
+#!/usr/bin/env python3
+"""ctest readme_cli: the README's conformal-pose command lines run as written from a fresh clone.
+
+Every line of a ```sh block that starts with ./build/examples/conformal-pose is run, in the order of
+the README, by bash in a scratch folder laid out like the repository root: data/ is the repository's
+own, and build/examples/conformal-pose is the tool under test. Each must exit 0 with a JSON object on
+stdout, or in the file its `> FILE` redirection names (later lines read what earlier ones wrote).
+A comment line `# {...}` right below a command is the output the README promises: each key it names
+must have that value (numbers to 1e-12 relative).
+
+    run_readme_cli.py --repo DIR --cli PATH [--min-commands K]
+"""
+import argparse
+import json
+import os
+import pathlib
+import re
+import shlex
+import subprocess
+import sys
+import tempfile
+
+PREFIX = "./build/examples/conformal-pose "
+
+
+def command_lines(readme):
+    """(line number, command, promised output or None) of every tool line inside a ```sh block."""
+    out, in_sh = [], False
+    lines = readme.read_text().splitlines()
+    for number, line in enumerate(lines, 1):
+        fence = line.strip()
+        if fence.startswith("```"):
+            in_sh = not in_sh and fence in ("```sh", "```bash")
+            continue
+        if in_sh and line.startswith(PREFIX):
+            if line.rstrip().endswith("\\"):
+                sys.exit(f"{readme}:{number}: a continued command line; keep each example on one line")
+            promise = None
+            below = lines[number].strip() if number < len(lines) else ""
+            if below.startswith("# {"):
+                try:
+                    promise = json.loads(below[2:])
+                except json.JSONDecodeError as e:
+                    sys.exit(f"{readme}:{number + 1}: the promised output is not JSON ({e})")
+            out.append((number, line.split(" #", 1)[0].strip(), promise))
+    return out
+
+
+def broken_promises(promise, value):
+    """The keys of `promise` whose value differs from the output's."""
+    bad = []
+    for key, want in promise.items():
+        got = value.get(key, "<missing>")
+        if isinstance(want, float) and isinstance(got, (int, float)) and not isinstance(got, bool):
+            same = abs(got - want) <= 1e-12 * max(abs(want), 1e-300)
+        else:
+            same = got == want
+        if not same:
+            bad.append(f"{key}: README says {want!r}, the tool printed {got!r}")
+    return bad
+
+
+def stdout_target(command):
+    """The file a `> FILE` at the end of the command writes, or None for stdout."""
+    m = re.search(r"(?<![0-9&])>\s*(\S+)\s*$", command)
+    return m.group(1) if m else None
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repo", required=True, type=pathlib.Path)
+    ap.add_argument("--cli", required=True, type=pathlib.Path)
+    ap.add_argument("--min-commands", type=int, default=6,
+                    help="fail when the README holds fewer tool lines (a rewrite must not make this test vacuous)")
+    a = ap.parse_args()
+    readme = a.repo / "README.md"
+    lines = command_lines(readme)
+    if len(lines) < a.min_commands:
+        sys.exit(f"{readme}: {len(lines)} conformal-pose command lines in ```sh blocks, expected at least {a.min_commands}")
+    failures = 0
+    with tempfile.TemporaryDirectory(prefix="cp_readme_") as tmp:
+        root = pathlib.Path(tmp)
+        (root / "build" / "examples").mkdir(parents=True)
+        os.symlink(a.cli.resolve(), root / "build" / "examples" / "conformal-pose")
+        os.symlink((a.repo / "data").resolve(), root / "data")
+        for number, command, promise in lines:
+            p = subprocess.run(["bash", "-c", "set -o pipefail; " + command], cwd=root, capture_output=True, text=True,
+                               timeout=300)
+            where = f"README.md:{number}: {command}"
+            if p.returncode != 0:
+                print(f"FAIL {where}\n  exit {p.returncode}: {p.stderr.strip()}")
+                failures += 1
+                continue
+            target = stdout_target(command)
+            text = (root / target).read_text() if target else p.stdout
+            try:
+                value = json.loads(text)
+            except json.JSONDecodeError as e:
+                print(f"FAIL {where}\n  output is not JSON ({e}): {text[:200]!r}")
+                failures += 1
+                continue
+            if not isinstance(value, dict) or not value:
+                print(f"FAIL {where}\n  output is not a non-empty JSON object: {text[:200]!r}")
+                failures += 1
+                continue
+            bad = broken_promises(promise, value) if promise else []
+            if bad:
+                print(f"FAIL {where}\n  " + "\n  ".join(bad))
+                failures += 1
+                continue
+            print(f"ok   {where}  ({len(value)} keys{', in ' + shlex.quote(target) if target else ''})")
+    print(f"{len(lines) - failures} passed, {failures} failed")
+    return 1 if failures else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
