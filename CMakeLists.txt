@@ -1,5 +1,13 @@
 cmake_minimum_required(VERSION 3.16)
-project(conformal_pose VERSION 0.1.0 LANGUAGES CXX
+# The version is written once, in core/version.hpp; the package version and conformal-pose --version
+# both come from there.
+file(STRINGS ${CMAKE_CURRENT_SOURCE_DIR}/include/conformal_pose/core/version.hpp cp_version_lines
+     REGEX "^#define CONFORMAL_POSE_VERSION_(MAJOR|MINOR|PATCH) [0-9]+$")
+foreach(part MAJOR MINOR PATCH)
+  string(REGEX MATCH "CONFORMAL_POSE_VERSION_${part} ([0-9]+)" _ "${cp_version_lines}")
+  set(cp_version_${part} ${CMAKE_MATCH_1})
+endforeach()
+project(conformal_pose VERSION ${cp_version_MAJOR}.${cp_version_MINOR}.${cp_version_PATCH} LANGUAGES CXX
         DESCRIPTION "Deterministic 6D pose confidence regions with conformal coverage")
 
 set(CONFORMAL_POSE_IS_TOP_LEVEL OFF)

@@ -35,6 +35,7 @@
 namespace cp_cli {
 // evaluate generates its own data and takes seconds: not fuzzed, and not linked in.
 int run_evaluate(int, char**) { throw CliError("evaluate: not available in the fuzzer"); }
+std::string usage_evaluate() { return "evaluate (not available in the fuzzer)"; }
 }  // namespace cp_cli
 
 namespace {

@@ -7,6 +7,7 @@
 
 #include "conformal_pose/calibration/conformal_quantile.hpp"
 #include "conformal_pose/calibration/keypoint_calibrator.hpp"
+#include "conformal_pose/keypoints/heatmap.hpp"
 #include "conformal_pose/scores/nonconformity_scores.hpp"
 #include "test_util.hpp"
 
@@ -368,4 +369,48 @@ TEST_CASE("fuzz: conformal_rank refuses n >= 2^53 instead of returning a rank ab
   const std::size_t big = (std::size_t(1) << 53) - 2;  // n + 1 = 2^53 - 1, exact in double
   CHECK(conformal_rank(big, 1e-150) == big + 1);
   CHECK(conformal_rank(big, 0.5) == (big + 1) / 2 + 1);
+}
+
+TEST_CASE("heatmap moments: exact on small maps, a one-pass reference on random ones, options checked", "[keypoints][heatmap]") {
+  const double inf = std::numeric_limits<double>::infinity();
+  // Two pixels in row 2: weight 1 at column 1, 3 at column 3 (and a negative entry, clipped to 0).
+  std::vector<double> map(5 * 7, 0.0);
+  map[2 * 7 + 1] = 1.0;
+  map[2 * 7 + 3] = 3.0;
+  map[4 * 7 + 6] = -5.0;
+  const HeatmapOptions o{4.0, 1.5, 1.0 / 12.0};
+  const HeatmapMoments m = heatmap_moments(map.data(), 5, 7, o);
+  REQUIRE(m.ok);
+  CHECK(m.mean(0) == 4.0 * 2.5 + 1.5);
+  CHECK(m.mean(1) == 4.0 * 2.0 + 1.5);
+  CHECK(m.cov(0, 0) == Approx(16.0 * (0.75 + 1.0 / 12.0)).epsilon(1e-15));
+  CHECK(m.cov(1, 1) == Approx(16.0 / 12.0).epsilon(1e-15));
+  CHECK(m.cov(0, 1) == 0.0);
+  CHECK(m.cov(1, 0) == m.cov(0, 1));
+  // No positive mass: not ok (nothing else is promised).
+  std::vector<double> empty(12, -1.0);
+  CHECK_FALSE(heatmap_moments(empty.data(), 3, 4, HeatmapOptions{}).ok);
+  // A random map against the one-pass textbook moments (well conditioned here).
+  auto rng = cp_test::rng_for_test();
+  std::uniform_real_distribution<double> u(-0.2, 1.0);
+  std::vector<double> r(16 * 12);
+  for (double& x : r) x = u(rng);
+  double s = 0, su = 0, sv = 0, suu = 0, suv = 0, svv = 0;
+  for (int v = 0; v < 16; ++v)
+    for (int c = 0; c < 12; ++c) {
+      const double w = std::max(0.0, r[v * 12 + c]);
+      s += w, su += w * c, sv += w * v, suu += w * c * c, suv += w * c * v, svv += w * v * v;
+    }
+  const HeatmapMoments h = heatmap_moments(r.data(), 16, 12, HeatmapOptions{});
+  REQUIRE(h.ok);
+  CHECK(h.mean(0) == Approx(su / s).epsilon(1e-13));
+  CHECK(h.mean(1) == Approx(sv / s).epsilon(1e-13));
+  CHECK(h.cov(0, 0) == Approx(suu / s - (su / s) * (su / s) + 1.0 / 12.0).epsilon(1e-11));
+  CHECK(h.cov(0, 1) == Approx(suv / s - (su / s) * (sv / s)).epsilon(1e-11));
+  CHECK(h.cov(1, 1) == Approx(svv / s - (sv / s) * (sv / s) + 1.0 / 12.0).epsilon(1e-11));
+  // Options
+  CHECK_THROWS_WITH(check_heatmap_options({0.0, 0.0, 0.1}), Contains("stride: must be positive and finite"));
+  CHECK_THROWS_WITH(check_heatmap_options({1.0, inf, 0.1}), Contains("offset: must be finite"));
+  CHECK_THROWS_WITH(check_heatmap_options({1.0, 0.0, -0.1}), Contains("pixel_variance: must be >= 0 and finite"));
+  CHECK_NOTHROW(check_heatmap_options(HeatmapOptions{}));
 }

@@ -4,6 +4,8 @@
 
 #include "cli_util.hpp"
 #include "conformal_pose/calibration/conformal_quantile.hpp"
+#include "conformal_pose/core/version.hpp"
+#include "conformal_pose/pipeline/front_end.hpp"
 #include "conformal_pose/scores/nonconformity_scores.hpp"
 #include "test_util.hpp"
 
@@ -92,4 +94,32 @@ TEST_CASE("calibrate: bad input exits 2 with one line naming the field and no st
   require_cli_error(run_cli("calibrate", R"({"instances": [{"predictions": [{"mean": [1e999, 0], "cov": [[1,0],[0,1]]}], "keypoints_2d_gt": [[0,0]]}]})"),
                     "number overflow parsing '1e999'");
   require_cli_error(run_cli("nonsense", "{}"), "unknown command");
+}
+
+TEST_CASE("usage: --help, --version and CMD --help exit 0 on stdout, and list the library names", "[cli]") {
+  namespace cp = conformal_pose;
+  const auto help = run_cli("--help", "");
+  REQUIRE(help.exit_code == 0);
+  REQUIRE(help.err.empty());
+  for (const std::string& names :
+       {cp::enum_choices<cp::RegionRule>(), cp::enum_choices<cp::QuantileRule>(), cp::type_choices<cp::BuiltinScores>(),
+        cp::type_choices<cp::BuiltinCharts>(), cp::type_choices<cp::BuiltinLosses>(), std::string("--huber-delta DELTA"),
+        std::string("--cauchy-scale SCALE"), std::string("ours-joint-product")})
+    CHECK(help.out.find(names) != std::string::npos);
+  const auto version = run_cli("--version", "");
+  REQUIRE(version.exit_code == 0);
+  REQUIRE(version.out == std::string("conformal-pose ") + cp::kVersion + "\n");
+  for (const char* cmd : {"calibrate", "region", "calibrate-pose", "sample", "evaluate"}) {
+    INFO(cmd);
+    const auto r = run_cli(std::string(cmd) + " --help", "");
+    REQUIRE(r.exit_code == 0);
+    REQUIRE(r.err.empty());
+    REQUIRE(r.out.rfind(std::string("usage: conformal-pose ") + cmd + " ", 0) == 0);
+    CHECK(help.out.find(r.out.substr(std::string("usage: conformal-pose ").size(), 20)) != std::string::npos);
+  }
+  const auto none = run_cli("", "");
+  REQUIRE(none.exit_code == 2);
+  REQUIRE(none.out.empty());
+  REQUIRE(none.err.rfind("usage: conformal-pose", 0) == 0);
+  require_cli_error(run_cli("region --help extra", "{}"), "unknown option --help");
 }

@@ -228,7 +228,7 @@ TEST_CASE("calibrate-pose writes the file that region --region pose-conformal re
           Approx(unit["rotation_region"]["volume_deg3"].get<double>() * std::pow(cj["rotation_scale"].get<double>(), 1.5)));
   // the scale belongs to the chart it was calibrated in
   require_cli_error(run_cli("region --quantile 3 --rotation euler-zyx --region pose-conformal --pose-calibration " + file, in.dump()),
-                    "calibrated for --rotation");
+                    "rotation: calibrated for 'tangent', not 'euler-zyx'");
   // too few instances for eps: infinite scales, reported as null, and an unbounded region
   json small = cal;
   small["instances"] = json(cal["instances"].begin(), cal["instances"].begin() + 3);
@@ -294,11 +294,17 @@ TEST_CASE("calibrate-pose writes the joint scales that region --region joint and
 
   require_cli_error(run_cli("region --quantile 3 --region joint", in.dump()), "--pose-calibration");
   require_cli_error(run_cli("region --quantile 3 --rotation euler-zyx --region joint --pose-calibration " + file, in.dump()),
-                    "calibrated for --rotation");
+                    "rotation: calibrated for 'tangent', not 'euler-zyx'");
   json old = cj;
   old.erase("joint_scale");
   require_cli_error(run_cli("region --quantile 3 --region joint --pose-calibration " + write_temp("oldcal", old.dump()), in.dump()),
                     "joint_scale: missing");
+  // c was calibrated with the block weights: a file without them is refused, not read as (1, 1)
+  json no_weights = cj;
+  no_weights.erase("joint_block_weights");
+  require_cli_error(run_cli("region --quantile 3 --region joint --pose-calibration " + write_temp("noweights", no_weights.dump()),
+                            in.dump()),
+                    "joint_block_weights: missing (calibrate-pose writes it) for region rule joint");
   // too few instances: null joint scales, unbounded regions reported with null scales, never NaN
   json small = cal;
   small["instances"] = json(cal["instances"].begin(), cal["instances"].begin() + 3);
@@ -337,7 +343,17 @@ TEST_CASE("region and calibrate-pose: bad input exits 2 naming the field", "[cli
   require_cli_error(run_cli("region --quantile -1", in.dump()), "--quantile");
   require_cli_error(run_cli("region --quantile 3 --region pose-conformal", in.dump()), "--pose-calibration");
   require_cli_error(run_cli("region --quantile 3 --rotation quaternion", in.dump()), "--rotation");
-  require_cli_error(run_cli("region --quantile 3 --loss quadratic --huber-delta 2", in.dump()), "--huber-delta");
+  require_cli_error(run_cli("region --quantile 3 --loss quadratic --huber-delta 2", in.dump()),
+                    "--huber-delta: only with loss huber (the loss is quadratic)");
+  require_cli_error(run_cli("region --quantile 3 --loss huber --cauchy-scale 2", in.dump()),
+                    "--cauchy-scale: only with loss cauchy (the loss is huber)");
+  require_cli_error(run_cli("region --quantile 3 --huber-delta -1", in.dump()),
+                    "--huber-delta: huber delta must be positive and finite (got -1)");
+  require_cli_error(run_cli("region --quantile 3 --loss cauchy --cauchy-scale 0", in.dump()),
+                    "--cauchy-scale: cauchy scale must be positive and finite (got 0)");
+  require_cli_error(run_cli("region --quantile 3 --loss l1", in.dump()), "--loss: 'l1' is not one of huber|quadratic|cauchy");
+  require_cli_error(run_cli("region --quantile 3 --region joints", in.dump()),
+                    "--region: 'joints' is not one of unit|linearized|pose-conformal|joint|joint-product");
   require_cli_error(run_cli("region --quantile 3 --calibration /nonexistent.json", in.dump()), "give one");
   require_cli_error(run_cli("region --calibration /nonexistent.json", in.dump()), "cannot open");
   j = in;

@@ -526,3 +526,37 @@ TEST_CASE("is_positive_definite: the Cholesky shortcut agrees with the eigenvalu
   CHECK(is_positive_definite(Eigen::Matrix3d(Eigen::Vector3d(1.0, 1.0, 1e-13).asDiagonal())));
   CHECK_FALSE(is_positive_definite(Eigen::Matrix3d(Eigen::Matrix3d::Constant(std::numeric_limits<double>::quiet_NaN()))));
 }
+
+TEST_CASE("stored_pose_region answers membership as the region it was stored from", "[propagation]") {
+  auto rng = cp_test::rng_for_test();
+  std::normal_distribution<double> g(0.0, 1.0);
+  const auto regions = random_ellipses(rng, 6);
+  const Matrix6Xd J = Matrix6Xd::Random(6, 12) * 1e-3;
+  Pose<double> p;
+  p.R = euler_zyx_to_matrix(Eigen::Vector3d(10.0, -25.0, 60.0));
+  p.t = Eigen::Vector3d(0.1, -0.05, 0.9);
+  for (RegionRule rule : {RegionRule::Unit, RegionRule::Joint}) {
+    PoseRegionOptions o;
+    o.rule = rule;
+    o.joint_scale = {9.0, 0.8, 1.3};
+    const auto made = make_pose_region<Tangent>(p, J, regions, o);
+    REQUIRE(made.ok());
+    const auto stored = stored_pose_region<Tangent>(rule, made.pose, made.rotation, made.translation, made.joint);
+    const Eigen::Matrix3d Lr = Eigen::Matrix3d(made.covariance.topLeftCorner<3, 3>()).llt().matrixL();
+    const Eigen::Matrix3d Lt = Eigen::Matrix3d(made.covariance.bottomRightCorner<3, 3>()).llt().matrixL();
+    int inside = 0;
+    for (int i = 0; i < 400; ++i) {
+      // poses around the estimate at 0.2 to 3 times the region's size
+      const double s = 0.2 + 2.8 * (i % 20) / 19.0;
+      const Eigen::Vector3d dr = s * (Lr * Eigen::Vector3d(g(rng), g(rng), g(rng)));
+      const Eigen::Vector3d dt = s * (Lt * Eigen::Vector3d(g(rng), g(rng), g(rng)));
+      const Pose<double> q{so3_exp(Eigen::Vector3d(dr * 3.14159265358979323846 / 180.0)) * p.R, p.t + dt};
+      CHECK(stored.contains_rotation(q.R) == made.contains_rotation(q.R));
+      CHECK(stored.contains_translation(q.t) == made.contains_translation(q.t));
+      CHECK(stored.contains(q) == made.contains(q));
+      inside += made.contains(q);
+    }
+    CHECK(inside > 20);   // the test sees both answers
+    CHECK(inside < 380);
+  }
+}

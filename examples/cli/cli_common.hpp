@@ -17,6 +17,7 @@
 
 #include "conformal_pose/calibration/conformal_quantile.hpp"
 #include "conformal_pose/keypoints/keypoint_gaussian.hpp"
+#include "conformal_pose/pipeline/front_end.hpp"
 #include "conformal_pose/scores/nonconformity_scores.hpp"
 
 namespace cp_cli {
@@ -210,24 +211,17 @@ inline double epsilon_option(const Args& a) {
   return eps;
 }
 
-inline const std::vector<std::string>& score_names() {
-  static const std::vector<std::string> names{"paper-det", "scale", "mahalanobis", "euclidean"};
-  return names;
-}
+/// The --score values: the library's built-in scores (pipeline/front_end.hpp).
+inline std::vector<std::string> score_names() { return conformal_pose::type_name_list<conformal_pose::BuiltinScores>(); }
 
 /// Calls f(ScoreTag{}) with the score type named on the command line.
 template <class F>
 auto with_score(const std::string& name, F&& f) {
-  if (name == "paper-det") return f(conformal_pose::PaperDetScore{});
-  if (name == "scale") return f(conformal_pose::ScaleNormalizedScore{});
-  if (name == "mahalanobis") return f(conformal_pose::MahalanobisScore{});
-  if (name == "euclidean") return f(conformal_pose::EuclideanScore{});
-  throw CliError("--score: '" + name + "' is not one of paper-det|scale|mahalanobis|euclidean");
+  return conformal_pose::with_score(name, "--score", f);
 }
 
 inline conformal_pose::QuantileRule rule_option(const Args& a) {
-  return a.choice("rule", "exact", {"exact", "paper"}) == "exact" ? conformal_pose::QuantileRule::Exact
-                                                                    : conformal_pose::QuantileRule::Paper;
+  return conformal_pose::from_string<conformal_pose::QuantileRule>(a.get("rule", "exact"), "--rule");
 }
 
 /// All of stdin; an error when it holds only whitespace.
@@ -239,10 +233,16 @@ inline std::string read_stdin() {
 
 /// A subcommand reads stdin, writes its whole JSON answer to stdout at the end, and throws
 /// CliError (or conformal_pose::invalid_argument) on bad input. argv[0] is the subcommand.
+/// usage_X() is its synopsis, written from the library's lists of names.
 int run_calibrate(int argc, char** argv);
 int run_region(int argc, char** argv);
 int run_calibrate_pose(int argc, char** argv);
 int run_sample(int argc, char** argv);
 int run_evaluate(int argc, char** argv);
+std::string usage_calibrate();
+std::string usage_region();
+std::string usage_calibrate_pose();
+std::string usage_sample();
+std::string usage_evaluate();
 
 }  // namespace cp_cli

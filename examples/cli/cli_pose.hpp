@@ -81,10 +81,8 @@ inline double quantile_option(const Args& a, std::string& score) {
   return v;
 }
 
-/// The --rotation values: the parameterizations' own names.
-inline std::vector<std::string> rotation_names() {
-  return {conformal_pose::EulerZYX::name, conformal_pose::Tangent::name, conformal_pose::AxisAngle::name};
-}
+/// The --rotation values: the built-in charts' own names.
+inline std::vector<std::string> rotation_names() { return conformal_pose::type_name_list<conformal_pose::BuiltinCharts>(); }
 
 /// --rotation (default tangent), checked against rotation_names().
 inline std::string rotation_option(const Args& a) { return a.choice("rotation", conformal_pose::Tangent::name, rotation_names()); }
@@ -92,23 +90,44 @@ inline std::string rotation_option(const Args& a) { return a.choice("rotation", 
 /// Calls f(ParamTag{}) for a name from rotation_names().
 template <class F>
 auto with_rotation(const std::string& name, F&& f) {
-  if (name == conformal_pose::EulerZYX::name) return f(conformal_pose::EulerZYX{});
-  if (name == conformal_pose::Tangent::name) return f(conformal_pose::Tangent{});
-  if (name == conformal_pose::AxisAngle::name) return f(conformal_pose::AxisAngle{});
-  throw CliError("--rotation: '" + name + "' is not a rotation parameterization");
+  return conformal_pose::with_chart(name, "--rotation", f);
 }
 
-/// Calls f(loss) for --loss / --huber-delta.
+/// The options of the loss: --loss and one per loss parameter (--huber-delta, --cauchy-scale).
+inline std::vector<std::string> loss_options() {
+  std::vector<std::string> o{"loss"};
+  for (const std::string& k : conformal_pose::loss_parameter_keys("-")) o.push_back(k);
+  return o;
+}
+
+/// The loss options of a synopsis: "[--loss huber|quadratic|cauchy] [--huber-delta DELTA] ...".
+inline std::string loss_usage() {
+  std::string out = "[--loss " + conformal_pose::type_choices<conformal_pose::BuiltinLosses>() + "]";
+  std::apply([&](auto... tags) {
+    const auto one = [&](auto tag) {
+      using Loss = decltype(tag);
+      if constexpr (Loss::parameter != nullptr) {
+        std::string upper = Loss::parameter;
+        for (char& c : upper) c = static_cast<char>(c - 'a' + 'A');
+        out += " [--" + conformal_pose::loss_parameter_key<Loss>("-") + " " + upper + "]";
+      }
+    };
+    (one(tags), ...);
+  }, conformal_pose::BuiltinLosses{});
+  return out;
+}
+
+/// Calls f(loss) for --loss (default huber) and its parameter option; a parameter option of another
+/// loss is an error.
 template <class F>
 auto with_loss(const Args& a, F&& f) {
-  const std::string loss = a.choice("loss", "huber", {"huber", "quadratic"});
-  const double delta = a.number("huber-delta", 1.345);
-  if (!(delta > 0.0)) throw CliError("--huber-delta: must be positive, got " + a.get("huber-delta", ""));
-  if (loss == "quadratic") {
-    if (a.has("huber-delta")) throw CliError("--huber-delta: only with --loss huber");
-    return f(conformal_pose::QuadraticLoss{});
-  }
-  return f(conformal_pose::HuberLoss(delta));
+  const std::string loss = a.get("loss", conformal_pose::type_name_list<conformal_pose::BuiltinLosses>().front());
+  const auto given = [&](const std::string& key) -> std::optional<double> {
+    const std::string name = key.substr(2);  // without "--"
+    return a.has(name) ? std::optional<double>(a.number(name, 0.0)) : std::nullopt;
+  };
+  const std::optional<double> parameter = conformal_pose::loss_parameter(loss, "--", "-", given);
+  return conformal_pose::with_loss(loss, "--loss", parameter, "--", "-", [&](auto l) { return f(l); });
 }
 
 /// Keypoint regions from `predictions` and the quantile under `score`.

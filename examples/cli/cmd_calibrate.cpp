@@ -6,6 +6,11 @@
 
 namespace cp_cli {
 
+std::string usage_calibrate() {
+  return "calibrate [--epsilon E] [--score " + conformal_pose::type_choices<conformal_pose::BuiltinScores>() + "] [--rule " +
+         conformal_pose::enum_choices<conformal_pose::QuantileRule>() + "]";
+}
+
 int run_calibrate(int argc, char** argv) {
   const Args args(argc, argv, 1, {"epsilon", "score", "rule"});
   const double eps = epsilon_option(args);

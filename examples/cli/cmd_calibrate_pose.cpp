@@ -6,8 +6,15 @@
 
 namespace cp_cli {
 
+std::string usage_calibrate_pose() {
+  return "calibrate-pose [--epsilon E] [--quantile Q | --calibration FILE] [--score S] [--rotation R]\n         " +
+         loss_usage();
+}
+
 int run_calibrate_pose(int argc, char** argv) {
-  const Args args(argc, argv, 1, {"epsilon", "quantile", "calibration", "score", "rotation", "loss", "huber-delta"});
+  std::vector<std::string> allowed{"epsilon", "quantile", "calibration", "score", "rotation"};
+  for (const std::string& o : loss_options()) allowed.push_back(o);
+  const Args args(argc, argv, 1, allowed);
   const double eps = epsilon_option(args);
   const std::string rotation = rotation_option(args);
   std::string score = args.choice("score", "mahalanobis", score_names());
@@ -44,21 +51,21 @@ int run_calibrate_pose(int argc, char** argv) {
     });
   });
 
+  // Every entry from the library's one description of a pose calibration (pipeline/front_end.hpp),
+  // +inf as null; then the chart and score it holds for.
   ojson out;
-  out["epsilon"] = eps;
-  out["n"] = cal.n;
-  out["rotation_scale"] = cal.rotation.finite ? ojson(cal.scales.rotation) : ojson(nullptr);
-  out["translation_scale"] = cal.translation.finite ? ojson(cal.scales.translation) : ojson(nullptr);
-  out["finite"] = cal.finite;
-  // Joint rule (design.md 9): c, and the block weights fitted on the first half of the instances.
-  out["joint_scale"] = cal.joint.finite ? ojson(cal.joint.scale.scale) : ojson(nullptr);
-  out["joint_block_weights"] = ojson::array({cal.joint.scale.rotation_weight, cal.joint.scale.translation_weight});
   const auto or_null = [](double v) { return std::isfinite(v) ? ojson(v) : ojson(nullptr); };
-  out["joint_product_scales"] =
-      ojson::array({or_null(cal.joint_product.scales.rotation), or_null(cal.joint_product.scales.translation)});
+  for (const conformal_pose::CalibrationField& f : conformal_pose::pose_calibration_fields(cal)) {
+    switch (f.kind) {
+      case conformal_pose::FieldKind::Scale: out[f.key] = or_null(f.values[0]); break;
+      case conformal_pose::FieldKind::Pair: out[f.key] = ojson::array({or_null(f.values[0]), or_null(f.values[1])}); break;
+      case conformal_pose::FieldKind::Count: out[f.key] = static_cast<std::size_t>(f.values[0]); break;
+      case conformal_pose::FieldKind::Flag: out[f.key] = f.values[0] != 0.0; break;
+      case conformal_pose::FieldKind::Number: out[f.key] = f.values[0]; break;
+    }
+  }
   out["rotation"] = rotation;
   out["score"] = score;
-  out["failed_instances"] = cal.invalid;
   std::cout << out.dump(2) << std::endl;
   return 0;
 }

@@ -73,6 +73,13 @@ class CreatedDirectories {
 
 }  // namespace
 
+std::string usage_evaluate() {
+  std::string methods;
+  for (cp_eval::Method m : cp_eval::all_methods()) methods += (methods.empty() ? "" : ",") + std::string(cp_eval::method_name(m));
+  return "evaluate --dataset lmo|speed [--epsilon E] [--out DIR] [--seed S] [--test-per-object K] [--images M]\n"
+         "         [--methods " + methods + "]";
+}
+
 int run_evaluate(int argc, char** argv) {
   const Args args(argc, argv, 1, {"dataset", "epsilon", "out", "seed", "test-per-object", "images", "methods"});
   if (!args.has("dataset")) throw CliError("--dataset: missing (lmo|speed)");

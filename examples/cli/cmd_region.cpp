@@ -1,5 +1,9 @@
 // conformal-pose region: keypoint regions -> pose, IFT Jacobian, pose covariance and ellipsoids.
 #include <iostream>
+#include <limits>
+#include <optional>
+#include <string>
+#include <vector>
 
 #include "cli_pose.hpp"
 
@@ -24,70 +28,67 @@ ojson joint_json(const conformal_pose::Ellipsoid6& e) {
   return o;
 }
 
-/// A positive scale from the calibration file; null = +inf (calibration set too small for eps).
-double scale_from(const json& j, const std::string& what, const std::string& file) {
-  const double v = j.is_null() ? std::numeric_limits<double>::infinity() : number(j, what);
-  if (!(v > 0.0)) throw CliError("--pose-calibration " + file + ": " + what + " must be positive");
-  return v;
+/// The --region rules that read --pose-calibration, "a, b or c".
+std::string calibrated_rule_names() {
+  std::vector<std::string> names;
+  for (const auto& e : conformal_pose::enum_names(conformal_pose::RegionRule{}))
+    if (conformal_pose::is_calibrated(e.value)) names.emplace_back(e.name);
+  std::string out;
+  for (std::size_t i = 0; i < names.size(); ++i) out += (i == 0 ? "" : i + 1 == names.size() ? " or " : ", ") + names[i];
+  return out;
 }
 
-/// The scales `rule` needs from the calibrate-pose file (a file of another chart is refused).
-void pose_scales_from(const Args& a, const std::string& rotation, const std::string& rule_name,
-                      conformal_pose::PoseRegionOptions& o) {
+/// The options of rule `rule`, with the scales a calibrated rule reads from the calibrate-pose file
+/// (one of another chart is refused): the library's region_options on the file's keys.
+conformal_pose::PoseRegionOptions region_options_from(const Args& a, const std::string& rotation, conformal_pose::RegionRule rule) {
+  const std::string rule_name = conformal_pose::to_string(rule);
+  if (!conformal_pose::is_calibrated(rule)) {
+    if (a.has("pose-calibration")) throw CliError("--pose-calibration: only with --region " + calibrated_rule_names());
+    return conformal_pose::region_options(rule, {});
+  }
   if (!a.has("pose-calibration")) throw CliError("--region " + rule_name + " needs --pose-calibration FILE");
   const std::string file = a.get("pose-calibration", "");
   const json c = parse_json(read_file(file, "--pose-calibration"), "--pose-calibration " + file);
-  if (c.contains("rotation") && c["rotation"] != rotation)
-    throw CliError("--pose-calibration " + file + ": calibrated for --rotation " + c["rotation"].dump() +
-                   ", not " + rotation);
-  const auto missing = [&](const char* key) {
-    if (!c.contains(key))
-      throw CliError("--pose-calibration " + file + ": " + key + ": missing (re-run calibrate-pose for --region " +
-                     rule_name + ")");
+  if (!c.is_object()) throw CliError("--pose-calibration " + file + ": expected a JSON object");
+  const auto lookup = [&](const char* key) -> std::optional<std::vector<double>> {
+    if (!c.contains(key)) return std::nullopt;
+    const json& v = c[key];
+    const auto value = [](const json& x, const std::string& what) {
+      return x.is_null() ? std::numeric_limits<double>::infinity() : number(x, what);
+    };
+    if (!v.is_array()) return std::vector<double>{value(v, key)};
+    std::vector<double> out;
+    for (std::size_t i = 0; i < v.size(); ++i) out.push_back(value(v[i], index(key, i)));
+    return out;
   };
-  if (o.rule == conformal_pose::RegionRule::PoseConformal) {
-    o.scales.rotation = scale_from(field(c, "rotation_scale", ""), "rotation_scale", file);
-    o.scales.translation = scale_from(field(c, "translation_scale", ""), "translation_scale", file);
-  } else if (o.rule == conformal_pose::RegionRule::Joint) {
-    missing("joint_scale");
-    o.joint_scale.scale = scale_from(c["joint_scale"], "joint_scale", file);
-    if (c.contains("joint_block_weights")) {
-      const json& w = c["joint_block_weights"];
-      if (!w.is_array() || w.size() != 2) throw CliError("--pose-calibration " + file + ": joint_block_weights: expected [w_R, w_t]");
-      o.joint_scale.rotation_weight = number(w[0], "joint_block_weights[0]");
-      o.joint_scale.translation_weight = number(w[1], "joint_block_weights[1]");
-      if (!(o.joint_scale.rotation_weight > 0.0) || !(o.joint_scale.translation_weight > 0.0) ||
-          !std::isfinite(o.joint_scale.rotation_weight) || !std::isfinite(o.joint_scale.translation_weight))
-        throw CliError("--pose-calibration " + file + ": joint_block_weights must be positive and finite");
-    }
-  } else {
-    missing("joint_product_scales");
-    const json& p = c["joint_product_scales"];
-    if (!p.is_array() || p.size() != 2) throw CliError("--pose-calibration " + file + ": joint_product_scales: expected [c_R, c_t]");
-    o.joint_product_scales.rotation = scale_from(p[0], "joint_product_scales[0]", file);
-    o.joint_product_scales.translation = scale_from(p[1], "joint_product_scales[1]", file);
+  try {
+    const json& chart = c.contains("rotation") ? c["rotation"] : json("");
+    if (!chart.is_string()) throw CliError("rotation: expected a string");
+    conformal_pose::check_calibration_chart(chart.get<std::string>(), rotation);
+    return conformal_pose::region_options(rule, lookup);
+  } catch (const conformal_pose::invalid_argument& e) {
+    throw CliError("--pose-calibration " + file + ": " + e.what());
+  } catch (const CliError& e) {
+    throw CliError("--pose-calibration " + file + ": " + e.what());
   }
 }
 }  // namespace
 
-int run_region(int argc, char** argv) {
-  const Args args(argc, argv, 1,
-                  {"quantile", "calibration", "score", "rotation", "region", "loss", "huber-delta", "pose-calibration"});
-  const std::string rotation = rotation_option(args);
-  const std::string rule_name =
-      args.choice("region", "unit", {"unit", "linearized", "pose-conformal", "joint", "joint-product"});
-  std::string score = args.choice("score", "mahalanobis", score_names());
+std::string usage_region() {
+  return "region [--quantile Q | --calibration FILE] [--score S] [--rotation " +
+         conformal_pose::type_choices<conformal_pose::BuiltinCharts>() + "]\n         [--region " +
+         conformal_pose::enum_choices<conformal_pose::RegionRule>() + "] [--pose-calibration FILE]\n         " + loss_usage();
+}
 
-  conformal_pose::PoseRegionOptions region_options;
-  region_options.rule = rule_name == "unit"             ? conformal_pose::RegionRule::Unit
-                        : rule_name == "linearized"     ? conformal_pose::RegionRule::Linearized
-                        : rule_name == "pose-conformal" ? conformal_pose::RegionRule::PoseConformal
-                        : rule_name == "joint"          ? conformal_pose::RegionRule::Joint
-                                                        : conformal_pose::RegionRule::JointProduct;
-  const bool calibrated_rule = rule_name == "pose-conformal" || rule_name == "joint" || rule_name == "joint-product";
-  if (calibrated_rule) pose_scales_from(args, rotation, rule_name, region_options);
-  else if (args.has("pose-calibration"))
-    throw CliError("--pose-calibration: only with --region pose-conformal, joint or joint-product");
+int run_region(int argc, char** argv) {
+  std::vector<std::string> allowed{"quantile", "calibration", "score", "rotation", "region", "pose-calibration"};
+  for (const std::string& o : loss_options()) allowed.push_back(o);
+  const Args args(argc, argv, 1, allowed);
+  const std::string rotation = rotation_option(args);
+  const conformal_pose::RegionRule rule =
+      conformal_pose::from_string<conformal_pose::RegionRule>(args.get("region", "unit"), "--region");
+  std::string score = args.choice("score", "mahalanobis", score_names());
+  const conformal_pose::PoseRegionOptions region_options = region_options_from(args, rotation, rule);
 
   const json in = parse_json(read_stdin(), "stdin");
   const auto cam = camera(in);

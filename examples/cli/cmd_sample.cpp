@@ -19,6 +19,8 @@ namespace {
 constexpr long kMaxTrials = 10000000;  // 1e7: about 10 s; beyond that a typo is likelier than intent
 }  // namespace
 
+std::string usage_sample() { return "sample [--trials M] [--seed S]"; }
+
 int run_sample(int argc, char** argv) {
   const Args args(argc, argv, 1, {"trials", "seed"});
   const long trials = args.integer("trials", 5000);

@@ -10,21 +10,32 @@
 #include <string>
 
 #include "cli_common.hpp"
+#include "conformal_pose/core/version.hpp"
 
 namespace cp_cli {
 
-inline const char* usage() {
-  return "usage: conformal-pose <command> [options] < input.json > output.json\n"
-         "commands:\n"
-         "  calibrate [--epsilon E] [--score paper-det|scale|mahalanobis|euclidean] [--rule exact|paper]\n"
-         "  region [--quantile Q | --calibration FILE] [--score S] [--rotation euler-zyx|tangent|axis-angle]\n"
-         "         [--region unit|linearized|pose-conformal] [--pose-calibration FILE] [--loss huber|quadratic]\n"
-         "         [--huber-delta D]\n"
-         "  calibrate-pose [--epsilon E] [--quantile Q | --calibration FILE] [--score S] [--rotation R]\n"
-         "         [--loss huber|quadratic] [--huber-delta D]\n"
-         "  sample [--trials M] [--seed S]\n"
-         "  evaluate --dataset lmo|speed [--epsilon E] [--out DIR] [--seed S] [--test-per-object K] [--images M]\n"
-         "         [--methods paper-unit,ours-linearized,ours-pose-conformal,ransag-5000,monte-carlo-1000]\n";
+struct Command {
+  const char* name;
+  int (*run)(int, char**);
+  std::string (*usage)();
+};
+
+/// The subcommands, in the order --help lists them.
+inline const Command* commands() {
+  static const Command kCommands[] = {
+      {"calibrate", run_calibrate, usage_calibrate},   {"region", run_region, usage_region},
+      {"calibrate-pose", run_calibrate_pose, usage_calibrate_pose}, {"sample", run_sample, usage_sample},
+      {"evaluate", run_evaluate, usage_evaluate},      {nullptr, nullptr, nullptr},
+  };
+  return kCommands;
+}
+
+inline std::string usage() {
+  std::string out = "usage: conformal-pose <command> [options] < input.json > output.json\n"
+                    "       conformal-pose <command> --help | --help | --version\n"
+                    "commands:\n";
+  for (const Command* c = commands(); c->name; ++c) out += "  " + c->usage() + "\n";
+  return out;
 }
 
 /// Writes the one error line (newlines in the message folded into spaces).
@@ -35,24 +46,31 @@ inline void fail(const std::string& msg) {
   std::cerr << "conformal-pose: error: " << line << std::endl;
 }
 
-/// argv[1] is the subcommand. Returns the exit code; never throws.
+inline bool is_help(const char* a) { return std::strcmp(a, "--help") == 0 || std::strcmp(a, "-h") == 0; }
+
+/// argv[1] is the subcommand. Returns the exit code; never throws. --help, --version and
+/// `CMD --help` print to stdout and exit 0; no command prints the usage to stderr and exits 2.
 inline int dispatch(int argc, char** argv) {
-  struct Command {
-    const char* name;
-    int (*run)(int, char**);
-  };
-  static const Command kCommands[] = {
-      {"calibrate", run_calibrate}, {"region", run_region},     {"calibrate-pose", run_calibrate_pose},
-      {"sample", run_sample},       {"evaluate", run_evaluate},
-  };
-  if (argc < 2 || std::strcmp(argv[1], "--help") == 0 || std::strcmp(argv[1], "-h") == 0) {
+  if (argc < 2) {
     std::cerr << usage();
-    return argc < 2 ? 2 : 0;
+    return 2;
   }
-  for (const Command& c : kCommands) {
-    if (std::strcmp(argv[1], c.name) != 0) continue;
+  if (is_help(argv[1]) && argc == 2) {
+    std::cout << usage();
+    return 0;
+  }
+  if (std::strcmp(argv[1], "--version") == 0 && argc == 2) {
+    std::cout << "conformal-pose " << conformal_pose::kVersion << std::endl;
+    return 0;
+  }
+  for (const Command* c = commands(); c->name; ++c) {
+    if (std::strcmp(argv[1], c->name) != 0) continue;
     try {
-      return c.run(argc - 1, argv + 1);
+      if (argc == 3 && is_help(argv[2])) {
+        std::cout << "usage: conformal-pose " << c->usage() << " < input.json > output.json" << std::endl;
+        return 0;
+      }
+      return c->run(argc - 1, argv + 1);
     } catch (const CliError& e) {
       fail(e.what());
     } catch (const conformal_pose::invalid_argument& e) {

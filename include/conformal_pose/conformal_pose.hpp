@@ -5,9 +5,11 @@
 
 #include "conformal_pose/core/common.hpp"
 #include "conformal_pose/core/lanes.hpp"
+#include "conformal_pose/core/names.hpp"
 #include "conformal_pose/core/pose.hpp"
 #include "conformal_pose/core/scalar.hpp"
 #include "conformal_pose/core/types.hpp"
+#include "conformal_pose/core/version.hpp"
 
 // 1. geometry
 #include "conformal_pose/camera/camera_contract.hpp"
@@ -20,6 +22,7 @@
 #include "conformal_pose/rotation/tangent_chart.hpp"
 
 // 2. predictions, their calibrated regions, and the pose-scale calibration
+#include "conformal_pose/keypoints/heatmap.hpp"
 #include "conformal_pose/keypoints/keypoint_gaussian.hpp"
 #include "conformal_pose/keypoints/keypoint_region.hpp"
 #include "conformal_pose/scores/nonconformity_scores.hpp"
@@ -56,6 +59,7 @@
 #include "conformal_pose/pipeline/deterministic_region.hpp"
 #include "conformal_pose/pipeline/batch.hpp"
 #include "conformal_pose/pipeline/correspondence_batch.hpp"
+#include "conformal_pose/pipeline/front_end.hpp"
 
 // 7. evaluation metrics
 #include "conformal_pose/metrics/metrics.hpp"

@@ -10,7 +10,14 @@ import numpy as _np
 
 from ._core import (  # noqa: F401
     ACCURACY_THRESHOLD_PX,
+    LOSS_PARAMETER_DEFAULTS,
+    LOSS_PARAMETERS,
+    LOSSES,
+    QUANTILE_RULES,
     REGION_RULES,
+    ROTATIONS,
+    SCORES,
+    __version__,
     InvalidArgument,
     KeypointCalibration,
     PoseCalibration,
@@ -27,7 +34,8 @@ from ._core import (  # noqa: F401
 )
 
 __all__ = [
-    "ACCURACY_THRESHOLD_PX", "REGION_RULES", "InvalidArgument", "KeypointCalibration", "PoseCalibration",
+    "ACCURACY_THRESHOLD_PX", "LOSS_PARAMETERS", "LOSS_PARAMETER_DEFAULTS", "LOSSES", "QUANTILE_RULES", "REGION_RULES",
+    "ROTATIONS", "SCORES", "__version__", "InvalidArgument", "KeypointCalibration", "PoseCalibration",
     "PoseEstimator", "accurate", "binomial_interval", "calibrate_keypoints", "gaussians_from_heatmaps",
     "keypoint_regions", "keypoints_covered", "keypoints_in_regions", "mean_reprojection_error_px",
     "method_metrics", "pnp_batch", "pose_region_contains",

@@ -1,14 +1,15 @@
 """conformal_pose.torch: a batched, differentiable PnP layer with exact IFT gradients and calibrated regions.
 
-    R, t, info = conformal_pose.torch.pnp(x2d, x3d, K, cov=None, weights=None, loss="huber", huber_delta=1.345)
+    R, t, info = conformal_pose.torch.pnp(x2d, x3d, K, cov=None, weights=None, loss="huber", huber_delta=None)
 
 Forward: the C++ batch estimator (``conformal_pose.pnp_batch``: EPnP, Levenberg-Marquardt, exact IFT) on
 every item, on ``threads`` threads with the GIL released. Item i minimises
 
     O(y) = sum_n rho(r_n^T W_n r_n),   r_n = pi(K_i, R x3d_in + t) - x2d_in,   W_n = weights_in * cov_in^-1
 
-(cov = identity in px^2 and weights = 1 when not given; rho Huber with threshold ``huber_delta`` on the
-Mahalanobis distance, or quadratic).
+(cov = identity in px^2 and weights = 1 when not given; rho one of ``conformal_pose.LOSSES``: Huber with
+threshold ``huber_delta`` on the Mahalanobis distance, quadratic, or Cauchy with scale ``cauchy_scale``;
+a parameter left None takes the core's default, ``conformal_pose.LOSS_PARAMETER_DEFAULTS``).
 
 Backward (the implicit function theorem at the returned pose, y = (delta, t), R = Exp(delta) R_hat):
   - x2d: J^T g with J = dy/dx2d = -H_yy^-1 H_yx, the C++ core's exact Jacobian (full Hessian of the
@@ -66,7 +67,22 @@ def _skew(v):
         _torch.stack([-v[..., 1], v[..., 0], z], -1)], -2)
 
 
-def _objective_gradient(y, R_hat, t_hat, x2d, x3d, K, cov, weights, loss, delta):
+def _rho(s, loss, parameter):
+    """The core's losses (objective/losses.hpp) on the squared whitened residual s, in torch: one
+    branch per name of conformal_pose.LOSSES (a test checks that none is missing)."""
+    if loss == "huber":
+        d2 = parameter * parameter
+        # The linear branch's sqrt is taken on s clamped into it, so the unused branch stays finite.
+        return _torch.where(s <= d2, 0.5 * s, parameter * (_torch.sqrt(_torch.clamp(s, min=d2)) - 0.5 * parameter))
+    if loss == "quadratic":
+        return 0.5 * s
+    if loss == "cauchy":
+        c2 = parameter * parameter
+        return 0.5 * c2 * _torch.log1p(s / c2)
+    raise ValueError(f"loss: '{loss}' has no torch expression in conformal_pose.torch")
+
+
+def _objective_gradient(y, R_hat, t_hat, x2d, x3d, K, cov, weights, loss, parameter):
     """grad_y O at y = 0, per item [B, 6], as a differentiable function of (x2d, x3d, K, cov, weights).
 
     The same objective as the C++ core (objective/pinhole_objective.hpp): R = (I + [delta]x) R_hat to first
@@ -89,13 +105,7 @@ def _objective_gradient(y, R_hat, t_hat, x2d, x3d, K, cov, weights, loss, delta)
         s = (d * r[..., 0] ** 2 - (b + c) * r[..., 0] * r[..., 1] + a * r[..., 1] ** 2) / det
     if weights is not None:
         s = s * weights
-    if loss == "huber":
-        d2 = delta * delta
-        # The linear branch's sqrt is taken on s clamped into it, so the unused branch stays finite.
-        rho = _torch.where(s <= d2, 0.5 * s, delta * (_torch.sqrt(_torch.clamp(s, min=d2)) - 0.5 * delta))
-    else:
-        rho = 0.5 * s
-    O = rho.sum()
+    O = _rho(s, loss, parameter).sum()
     (g,) = _torch.autograd.grad(O, y, create_graph=True)
     return g
 
@@ -110,7 +120,7 @@ def _repair_region_failures(res, x2d, x3d, K, cov, weights, config):
         return
     pick = lambda a, per_item: None if a is None else (_numpy64(a)[failed] if per_item else _numpy64(a))
     again = _core.pnp_batch(pick(x2d, True), pick(x3d, x3d.dim() == 3), pick(K, K.dim() == 3), cov=pick(cov, True),
-                            weights=pick(weights, True), loss=config["loss"], huber_delta=config["huber_delta"],
+                            weights=pick(weights, True), loss=config["loss"], **config["loss_parameters"],
                             rotation=config["rotation"], threads=config["threads"])
     for key in ("R", "t_m", "J_tangent", "H_yy", "gradient_norm"):
         res[key][failed] = again[key]
@@ -130,7 +140,7 @@ class _PnPFunction(_torch.autograd.Function):
     @staticmethod
     def forward(ctx, x2d, x3d, K, cov, weights, config):
         res = _core.pnp_batch(_numpy64(x2d), _numpy64(x3d), _numpy64(K), cov=_numpy64(cov), weights=_numpy64(weights),
-                              loss=config["loss"], huber_delta=config["huber_delta"], quantile=config["quantile"],
+                              loss=config["loss"], **config["loss_parameters"], quantile=config["quantile"],
                               score=config["score"], region=config["region"],
                               pose_calibration=config["pose_calibration"], rotation=config["rotation"],
                               threads=config["threads"])
@@ -149,7 +159,7 @@ class _PnPFunction(_torch.autograd.Function):
         _torch.from_numpy(res["H_yy"])[bad] = 0.0
         H = _torch.from_numpy(res["H_yy"]).clone()
         H[bad] = _torch.eye(6, dtype=H.dtype)  # solved against a zero gradient only
-        ctx.config = {k: config[k] for k in ("loss", "huber_delta")}
+        ctx.config = {k: config[k] for k in ("loss", "parameter")}
         ctx.save_for_backward(x2d, x3d, K, cov, weights, R, t, J, H, ok)
         ctx.mark_non_differentiable(ok)
         out_dtype = x2d.dtype if x2d.is_floating_point() else _torch.float64
@@ -186,7 +196,7 @@ class _PnPFunction(_torch.autograd.Function):
             with _torch.enable_grad():
                 y = _torch.zeros(len(idx), 6, dtype=f64, requires_grad=True)
                 g = _objective_gradient(y, R[idx], t[idx], x2d.detach().to("cpu", f64)[idx], inputs[1], inputs[2],
-                                        inputs[3], inputs[4], ctx.config["loss"], ctx.config["huber_delta"])
+                                        inputs[3], inputs[4], ctx.config["loss"], ctx.config["parameter"])
                 L = -(g * v).sum()
                 diff = [inputs[i] for i in wanted]
                 out = _torch.autograd.grad(L, diff, allow_unused=True)
@@ -217,8 +227,8 @@ def _as_tensor(x, name):
         raise ValueError(f"{name}: expected a tensor or an array of numbers ({e})") from None
 
 
-def pnp(x2d, x3d, K, cov=None, weights=None, loss="huber", huber_delta=1.345, quantile=None, region="unit",
-        pose_calibration=None, score=None, rotation="tangent", threads=0):
+def pnp(x2d, x3d, K, cov=None, weights=None, loss="huber", huber_delta=None, cauchy_scale=None, quantile=None,
+        region="unit", pose_calibration=None, score=None, rotation="tangent", threads=0):
     """Differentiable batched PnP. See the module docstring.
 
     x2d[B,N,2] (px), x3d[N,3] or [B,N,3] (m), K[3,3] or [B,3,3], cov None|[B,N,2,2] (px^2),
@@ -240,7 +250,12 @@ def pnp(x2d, x3d, K, cov=None, weights=None, loss="huber", huber_delta=1.345, qu
         if cov.dim() != 4 or tuple(cov.shape[-2:]) != (2, 2):
             raise ValueError(f"cov: expected shape [B, N, 2, 2], got {tuple(cov.shape)}")
         cov = 0.5 * (cov + cov.transpose(-1, -2))
-    config = {"loss": loss, "huber_delta": float(huber_delta), "quantile": quantile, "score": score,
+    given = {"huber_delta": huber_delta, "cauchy_scale": cauchy_scale}
+    parameters = {k: None if v is None else float(v) for k, v in given.items()}
+    # The parameter the core uses (its default when None): the torch objective of backward must be the same.
+    key = _core.LOSS_PARAMETERS.get(loss)
+    parameter = None if key is None else (parameters[key] if parameters[key] is not None else _core.LOSS_PARAMETER_DEFAULTS[key])
+    config = {"loss": loss, "loss_parameters": parameters, "parameter": parameter, "quantile": quantile, "score": score,
               "region": region, "pose_calibration": pose_calibration, "rotation": rotation, "threads": int(threads)}
     R, t, ok = _PnPFunction.apply(x2d, x3d, K, cov, weights, config)
     res = config["result"]

@@ -148,8 +148,14 @@ def test_bad_input_raises_value_error_naming_the_argument(duck):
     negative[1, 1] = -K[1, 1]
     with pytest.raises(ValueError, match=r"camera_K: camera focal lengths must be positive and finite \(got -"):
         cp.PoseEstimator(negative, P)
-    with pytest.raises(ValueError, match="loss"):
-        cp.PoseEstimator(K, P, loss="cauchy")
+    with pytest.raises(ValueError, match=r"loss: 'l1' is not one of huber\|quadratic\|cauchy"):
+        cp.PoseEstimator(K, P, loss="l1")
+    with pytest.raises(ValueError, match=r"huber_delta: only with loss huber \(the loss is quadratic\)"):
+        cp.PoseEstimator(K, P, loss="quadratic", huber_delta=2.0)
+    with pytest.raises(ValueError, match="cauchy_scale: cauchy scale must be positive and finite"):
+        cp.PoseEstimator(K, P, loss="cauchy", cauchy_scale=0.0)
+    assert cp.PoseEstimator(K, P, loss="cauchy", cauchy_scale=3.0).loss_parameter == 3.0
+    assert cp.PoseEstimator(K, P).huber_delta == 1.345 and cp.PoseEstimator(K, P, loss="quadratic").huber_delta is None
     with pytest.raises(ValueError, match="rotation"):
         cp.PoseEstimator(K, P, rotation="quaternion")
     with pytest.raises(ValueError, match="huber_delta"):

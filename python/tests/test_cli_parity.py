@@ -26,9 +26,9 @@ def compare_region(res, i, out, what):
             assert_rel(res[block + "_" + vol][i], r[vol], what=f"{what} {block} volume")
 
 
-@pytest.mark.parametrize("rotation", ["tangent", "euler-zyx", "axis-angle"])
+@pytest.mark.parametrize("rotation", cp.ROTATIONS)
 @pytest.mark.parametrize("region", ["unit", "linearized"])
-@pytest.mark.parametrize("loss", ["huber", "quadratic"])
+@pytest.mark.parametrize("loss", cp.LOSSES)
 def test_duck_balls_match_cli(cli, duck, rotation, region, loss):
     K, P, centers, radii = duck_arrays(duck)
     args = ["region", "--rotation", rotation, "--region", region, "--loss", loss]
@@ -104,6 +104,15 @@ def test_pose_conformal_and_calibrate_pose_match_cli(cli, duck, tmp_path):
     assert_rel(cal.joint_scale, out["joint_scale"], what="joint_scale")
     assert_rel(np.array(cal.joint_block_weights), np.array(out["joint_block_weights"]), what="joint_block_weights")
     assert_rel(np.array(cal.joint_product_scales), np.array(out["joint_product_scales"]), what="joint_product_scales")
+    # One description of a pose calibration (pipeline/front_end.hpp): the same keys in the CLI's file,
+    # Python's attributes and as_dict(), and as_dict() reads back as the object does.
+    d = cal.as_dict()
+    assert list(d) == list(out)
+    for key, value in d.items():
+        assert getattr(cal, key) == value, key
+    same = est.estimate(means[:2], covs[:2], quantile=3.0, region="joint", pose_calibration=d)
+    ref = est.estimate(means[:2], covs[:2], quantile=3.0, region="joint", pose_calibration=cal)
+    assert np.array_equal(same["joint_shape"], ref["joint_shape"]) and np.array_equal(same["joint_scale"], ref["joint_scale"])
 
     calfile = tmp_path / "pose_cal.json"
     calfile.write_text(json.dumps(out))
@@ -151,3 +160,52 @@ def test_pose_conformal_and_calibrate_pose_match_cli(cli, duck, tmp_path):
     with pytest.raises(ValueError, match="pose_calibration"):
         cp.PoseEstimator(K, P, rotation="euler-zyx").estimate(means[:1], covs[:1], quantile=3.0,
                                                               region="pose-conformal", pose_calibration=cal)
+
+
+def test_cauchy_scale_matches_cli(cli, duck):
+    K, P, centers, radii = duck_arrays(duck)
+    out = run_cli(cli, ["region", "--loss", "cauchy", "--cauchy-scale", "3"],
+                  {"camera_K": duck["camera_K"], "keypoints_3d_m": duck["keypoints_3d_m"],
+                   "keypoint_balls": duck["keypoint_balls"]})
+    res = cp.PoseEstimator(K, P, loss="cauchy", cauchy_scale=3.0).estimate_balls(centers[None], radii[None], threads=1)
+    compare_region(res, 0, out, "cauchy 3")
+    default = cp.PoseEstimator(K, P, loss="cauchy").estimate_balls(centers[None], radii[None], threads=1)
+    assert not np.array_equal(default["t_m"], res["t_m"])  # the scale reaches the objective
+
+
+def cli_error(cli, args, payload):
+    import subprocess
+    p = subprocess.run([str(cli)] + list(args), input=json.dumps(payload), capture_output=True, text=True)
+    assert p.returncode == 2 and p.stdout == "", (p.returncode, p.stdout, p.stderr)
+    return p.stderr.strip()
+
+
+@pytest.mark.parametrize("drop, rule", [("joint_block_weights", "joint"), ("joint_scale", "joint"),
+                                        ("joint_product_scales", "joint-product"), ("rotation_scale", "pose-conformal")])
+def test_both_front_ends_refuse_an_incomplete_calibration_with_one_message(cli, duck, tmp_path, drop, rule):
+    """A calibration file missing a key its rule reads: the same library message from the CLI and Python."""
+    K, P, centers, radii = duck_arrays(duck)
+    cal = {"rotation_scale": 2.0, "translation_scale": 2.0, "joint_scale": 9.0, "joint_block_weights": [1.0, 1.0],
+           "joint_product_scales": [2.0, 2.0], "rotation": "tangent"}
+    del cal[drop]
+    f = tmp_path / "cal.json"
+    f.write_text(json.dumps(cal))
+    means = centers[None]
+    covs = np.repeat((np.eye(2) * 4.0)[None, None], len(radii), axis=1)
+    err = cli_error(cli, ["region", "--quantile", "3", "--region", rule, "--pose-calibration", str(f)],
+                    {"camera_K": duck["camera_K"], "keypoints_3d_m": duck["keypoints_3d_m"],
+                     "predictions": predictions_json(means[0], covs[0])})
+    message = f"{drop}: missing (calibrate-pose writes it) for region rule {rule}"
+    assert err == f"conformal-pose: error: --pose-calibration {f}: {message}"
+    with pytest.raises(ValueError) as e:
+        cp.PoseEstimator(K, P).estimate(means, covs, quantile=3.0, region=rule, pose_calibration=cal)
+    assert str(e.value) == f"pose_calibration: {message}"
+
+
+def test_both_front_ends_list_the_same_names(cli):
+    import subprocess
+    help_text = subprocess.run([str(cli), "--help"], capture_output=True, text=True, check=True).stdout
+    for names in (cp.REGION_RULES, cp.SCORES, cp.ROTATIONS, cp.LOSSES, cp.QUANTILE_RULES):
+        assert "|".join(names) in help_text, (names, help_text)
+    version = subprocess.run([str(cli), "--version"], capture_output=True, text=True, check=True).stdout
+    assert version == f"conformal-pose {cp.__version__}\n"

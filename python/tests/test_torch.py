@@ -41,7 +41,7 @@ def scene(B, N, seed=0, noise=2.0, outliers=1):
 
 
 @pytest.mark.parametrize("N", [4, 9, 32])
-@pytest.mark.parametrize("loss", ["huber", "quadratic"])
+@pytest.mark.parametrize("loss", cp.LOSSES)
 @pytest.mark.parametrize("per_item_K", [False, True])
 def test_gradcheck_x2d(N, loss, per_item_K):
     P, x, _, _ = scene(2, N, seed=N, outliers=0 if N == 4 else 1)
@@ -75,9 +75,25 @@ def test_gradcheck_x3d_K_cov_weights():
     assert torch.autograd.gradcheck(lambda a: cpt.pnp(xd, P, K_of(a), cov=cov.detach(), weights=w.detach())[:2], (intr,), **GC)
     assert torch.autograd.gradcheck(lambda a: cpt.pnp(xd, P, K, cov=a, weights=w.detach())[:2], (cov,), **GC)
     assert torch.autograd.gradcheck(lambda a: cpt.pnp(xd, P, K, cov=cov.detach(), weights=a)[:2], (w,), **GC)
-    # All at once, quadratic loss.
+    # All at once, with every other loss (the torch objective has one expression per loss).
     assert torch.autograd.gradcheck(
         lambda a, b, c: cpt.pnp(a, P, K, cov=b, weights=c, loss="quadratic")[:2], (x.requires_grad_(True), cov, w), **GC)
+    assert torch.autograd.gradcheck(
+        lambda a, b, c: cpt.pnp(a, P, K, cov=b, weights=c, loss="cauchy", cauchy_scale=1.5)[:2], (x, cov, w), **GC)
+
+
+def test_every_loss_has_a_torch_objective():
+    """The backward's objective knows every core loss, at the core's default parameter."""
+    s = torch.tensor([0.5, 4.0, 30.0], dtype=torch.float64)
+    for loss in cp.LOSSES:
+        key = cp.LOSS_PARAMETERS.get(loss)
+        rho = cpt._rho(s, loss, None if key is None else cp.LOSS_PARAMETER_DEFAULTS[key])
+        assert rho.shape == s.shape and torch.isfinite(rho).all(), loss
+    assert cp.LOSS_PARAMETER_DEFAULTS == {"huber_delta": 1.345, "cauchy_scale": 2.0}
+    c2 = 4.0
+    assert torch.allclose(cpt._rho(s, "cauchy", 2.0), 0.5 * c2 * torch.log(1 + s / c2))
+    with pytest.raises(ValueError, match="huber_delta: only with loss huber"):
+        cpt.pnp(torch.zeros(1, 9, 2), np.zeros((9, 3)), np.eye(3), loss="quadratic", huber_delta=2.0)
 
 
 def test_jacobian_matches_central_differences_of_the_solver():

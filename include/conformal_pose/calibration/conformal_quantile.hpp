@@ -10,6 +10,7 @@
 #pragma once
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstddef>
 #include <limits>
@@ -17,12 +18,16 @@
 #include <vector>
 
 #include "conformal_pose/core/common.hpp"
+#include "conformal_pose/core/names.hpp"
 
 namespace conformal_pose {
 
 enum class QuantileRule { Exact, Paper };
-
-inline const char* to_string(QuantileRule r) { return r == QuantileRule::Exact ? "exact" : "paper"; }
+/// The front ends' names (core/names.hpp: from_string<QuantileRule>, enum_choices<QuantileRule>).
+constexpr std::array<EnumName<QuantileRule>, 2> enum_names(QuantileRule) {
+  return {{{QuantileRule::Exact, "exact"}, {QuantileRule::Paper, "paper"}}};
+}
+inline const char* to_string(QuantileRule r) { return name_in(enum_names(r), r); }
 
 template <class Scalar_ = double>
 struct ConformalQuantile {

@@ -19,6 +19,7 @@
 #pragma once
 
 #include <cmath>
+#include <tuple>
 #include <type_traits>
 #include <utility>
 
@@ -31,6 +32,8 @@ namespace conformal_pose {
 
 /// rho(s) = s / 2: the classical weighted least squares (scaled to match Huber's quadratic zone).
 struct QuadraticLoss {
+  static constexpr const char* name = "quadratic";
+  static constexpr const char* parameter = nullptr;  ///< none (see BuiltinLosses)
   template <class T>
   T operator()(const T& s) const {
     return times_constant(s, 0.5);
@@ -47,11 +50,14 @@ struct QuadraticLoss {
 /// Huber on the whitened norm e = sqrt(s): rho = e^2/2 for e <= delta, delta (e - delta/2) beyond
 /// (paper supplementary eq. huber). C^1 in s; rho'' jumps at e = delta.
 struct HuberLoss {
+  static constexpr const char* name = "huber";
+  static constexpr const char* parameter = "delta";
   double delta = 1.345;
   HuberLoss() = default;
   explicit HuberLoss(double d) : delta(d) {
     if (!(d > 0.0) || !std::isfinite(d)) detail::throw_invalid("huber delta must be positive and finite", d);
   }
+  double parameter_value() const { return delta; }
   template <class T>
   T operator()(const T& s) const {
     using std::sqrt;
@@ -72,11 +78,14 @@ struct HuberLoss {
 
 /// Cauchy: rho = c^2/2 log(1 + s/c^2). Smooth everywhere; a user-style loss for the examples.
 struct CauchyLoss {
+  static constexpr const char* name = "cauchy";
+  static constexpr const char* parameter = "scale";
   double c = 2.0;
   CauchyLoss() = default;
   explicit CauchyLoss(double cc) : c(cc) {
     if (!(cc > 0.0) || !std::isfinite(cc)) detail::throw_invalid("cauchy scale must be positive and finite", cc);
   }
+  double parameter_value() const { return c; }
   template <class T>
   T operator()(const T& s) const {
     using std::log;
@@ -95,6 +104,13 @@ struct CauchyLoss {
     for (int l = 0; l < 4; ++l) rho(l) = (*this)(s(l));
   }
 };
+
+/// The built-in losses, the default first: the list the front ends offer (pipeline/front_end.hpp:
+/// with_loss). `name` is the loss's front-end name; `parameter`, when not null, names its one
+/// parameter (whitened units), which the loss takes as its constructor's argument and returns from
+/// parameter_value(): a front end calls it "<name>-<parameter>" (the CLI's --huber-delta) or
+/// "<name>_<parameter>" (Python's huber_delta).
+using BuiltinLosses = std::tuple<HuberLoss, QuadraticLoss, CauchyLoss>;
 
 namespace detail {
 template <class Loss, class = void>

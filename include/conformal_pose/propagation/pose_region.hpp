@@ -1,5 +1,5 @@
 /// @file
-/// Rotation and translation confidence ellipsoids from the propagated pose covariance, under three
+/// Rotation and translation confidence ellipsoids from the propagated pose covariance, under five
 /// region rules (design.md 2.8):
 ///  - Unit (the paper, eq. 14-15): {d : d^T Sigma_b^-1 d <= 1}. A first-order error ellipsoid,
 ///    NOT a coverage statement: the paper's 90% target gave 77-83% pose coverage.
@@ -25,6 +25,7 @@
 #pragma once
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstddef>
 #include <limits>
@@ -35,6 +36,7 @@
 #include <Eigen/LU>
 
 #include "conformal_pose/calibration/pose_scale_calibration.hpp"
+#include "conformal_pose/core/names.hpp"
 #include "conformal_pose/core/pose.hpp"
 #include "conformal_pose/core/types.hpp"
 #include "conformal_pose/ift/ift.hpp"
@@ -47,15 +49,18 @@
 namespace conformal_pose {
 
 enum class RegionRule { Unit, Linearized, PoseConformal, Joint, JointProduct };
-inline const char* to_string(RegionRule r) {
-  switch (r) {
-    case RegionRule::Unit: return "unit";
-    case RegionRule::Linearized: return "linearized";
-    case RegionRule::PoseConformal: return "pose-conformal";
-    case RegionRule::Joint: return "joint";
-    case RegionRule::JointProduct: return "joint-product";
-  }
-  return "unknown";
+/// The front ends' names (core/names.hpp: from_string<RegionRule>, enum_choices<RegionRule>).
+constexpr std::array<EnumName<RegionRule>, 5> enum_names(RegionRule) {
+  return {{{RegionRule::Unit, "unit"},
+           {RegionRule::Linearized, "linearized"},
+           {RegionRule::PoseConformal, "pose-conformal"},
+           {RegionRule::Joint, "joint"},
+           {RegionRule::JointProduct, "joint-product"}}};
+}
+inline const char* to_string(RegionRule r) { return name_in(enum_names(r), r); }
+/// Whether rule `r` takes scales calibrated on ground-truth poses (calibrate_pose_scales).
+constexpr bool is_calibrated(RegionRule r) {
+  return r == RegionRule::PoseConformal || r == RegionRule::Joint || r == RegionRule::JointProduct;
 }
 
 enum class PoseRegionStatus {
@@ -158,6 +163,24 @@ struct PoseRegion {
   double rotation_radius(const Eigen::Matrix3d& R) const { return std::sqrt(rotation.mahalanobis_squared(rotation_offset(R))); }
   double translation_radius(const Eigen::Vector3d& t) const { return std::sqrt(translation.mahalanobis_squared(t - pose.t)); }
 };
+
+/// A region as a front end stores it (a batch's arrays): rule `rule` about `estimate`, with the
+/// blocks' shapes and scales and, for Joint, the 6-D ellipsoid; status Success, so that the
+/// membership tests (contains, contains_rotation, contains_translation) answer as they did on the
+/// region that was returned. An unbounded block has scale +inf and holds every offset.
+template <class Param>
+PoseRegion<Param> stored_pose_region(RegionRule rule, const Pose<double>& estimate, const Ellipsoid3& rotation,
+                                     const Ellipsoid3& translation, const Ellipsoid6& joint = Ellipsoid6{}) {
+  PoseRegion<Param> r;
+  r.status = PoseRegionStatus::Success;
+  r.message.clear();
+  r.rule = rule;
+  r.pose = estimate;
+  r.rotation = rotation;
+  r.translation = translation;
+  r.joint = joint;
+  return r;
+}
 
 namespace detail {
 

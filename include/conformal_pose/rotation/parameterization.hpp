@@ -32,6 +32,7 @@
 
 #include <cmath>
 #include <limits>
+#include <tuple>
 #include <type_traits>
 #include <utility>
 
@@ -174,6 +175,9 @@ struct AxisAngle {
     return Scalar(Scalar(180) - so3_log(R_hat).norm() * Constants<Scalar>::deg_per_rad());
   }
 };
+
+/// The built-in charts, the default first: the list the front ends offer (pipeline/front_end.hpp).
+using BuiltinCharts = std::tuple<Tangent, EulerZYX, AxisAngle>;
 
 namespace detail {
 

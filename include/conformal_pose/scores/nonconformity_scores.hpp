@@ -21,6 +21,7 @@
 
 #include <cmath>
 #include <limits>
+#include <tuple>
 #include <type_traits>
 #include <utility>
 
@@ -101,6 +102,9 @@ struct EuclideanScore {
     return q;
   }
 };
+
+/// The built-in scores: the list the front ends offer (pipeline/front_end.hpp: with_score).
+using BuiltinScores = std::tuple<PaperDetScore, ScaleNormalizedScore, MahalanobisScore, EuclideanScore>;
 
 namespace detail {
 template <class S, class = void>

@@ -1,0 +1,19 @@
+// The concerns of the Python module conformal_pose._core, one file each, registered by module.cpp:
+// calibration.cpp (calibrate_keypoints, KeypointCalibration, PoseCalibration), estimator.cpp
+// (PoseEstimator), pnp_batch.cpp (raw correspondences) and metrics.cpp (heatmaps, membership, the
+// paper's metrics). arrays.hpp converts arrays, options.hpp reads names and calibrations,
+// batch_output.hpp packs a batch's results. Public library API only: nothing calls conformal_pose::detail.
+#pragma once
+
+#include <pybind11/pybind11.h>
+
+namespace cp_py {
+
+namespace py = pybind11;
+
+void bind_calibration(py::module_& m);
+void bind_estimator(py::module_& m);
+void bind_pnp_batch(py::module_& m);
+void bind_metrics(py::module_& m);
+
+}  // namespace cp_py

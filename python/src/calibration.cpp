@@ -1,0 +1,109 @@
+// calibrate_keypoints and the calibration objects' Python classes.
+#include <pybind11/numpy.h>
+#include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
+
+#include <string>
+#include <vector>
+
+#include <conformal_pose/calibration/conformal_quantile.hpp>
+#include <conformal_pose/calibration/keypoint_calibrator.hpp>
+#include <conformal_pose/scores/nonconformity_scores.hpp>
+
+#include "bindings.hpp"
+#include "calibration.hpp"
+#include "options.hpp"
+
+namespace cp_py {
+
+namespace {
+
+KeypointCalibration calibrate_keypoints(const py::handle& means, const py::handle& covs, const py::handle& gt,
+                                        double epsilon, const std::string& score, const std::string& rule) {
+  check_epsilon_arg(epsilon);
+  const cp::QuantileRule r = rule_from(rule);
+  PredictionArrays p = prediction_arrays(means, covs, -1, "");
+  if (p.B < 1) value_error("means: empty calibration set (M = 0)");
+  Array g = as_array(gt, "keypoints_gt", 3);
+  check_shape(g, "keypoints_gt", {p.B, p.N, 2}, "[M, N, 2]");
+  check_finite(g, "keypoints_gt");
+  return with_score(score, [&](auto tag) {
+    using Score = decltype(tag);
+    std::vector<double> s(static_cast<std::size_t>(p.B));
+    cp::KeypointPrediction<double> pred(static_cast<std::size_t>(p.N));
+    std::vector<Eigen::Vector2d> kp(static_cast<std::size_t>(p.N));
+    const double* x = g.data();
+    for (py::ssize_t i = 0; i < p.B; ++i) {
+      for (py::ssize_t k = 0; k < p.N; ++k) {
+        const py::ssize_t o = i * p.N + k;
+        pred[static_cast<std::size_t>(k)] = p.gaussian(i, k);
+        kp[static_cast<std::size_t>(k)] = Eigen::Vector2d(x[2 * o], x[2 * o + 1]);
+      }
+      s[static_cast<std::size_t>(i)] = cp::instance_score<Score>(pred, kp);
+    }
+    const cp::ConformalQuantile<double> q = cp::conformal_quantile(s, epsilon, r);
+    KeypointCalibration out;
+    out.epsilon = epsilon;
+    out.score = score;
+    out.rule = rule;
+    out.n = q.n;
+    out.rank = q.rank;
+    out.quantile = q.quantile;
+    out.finite = q.finite;
+    out.coverage_lower = q.coverage_lower;
+    out.coverage_upper = q.coverage_upper;
+    out.scores = py::array_t<double>(static_cast<py::ssize_t>(s.size()), s.data());
+    return out;
+  });
+}
+
+}  // namespace
+
+void bind_calibration(py::module_& m) {
+  py::class_<KeypointCalibration>(m, "KeypointCalibration")
+      .def_readonly("epsilon", &KeypointCalibration::epsilon)
+      .def_readonly("score", &KeypointCalibration::score)
+      .def_readonly("rule", &KeypointCalibration::rule)
+      .def_readonly("n", &KeypointCalibration::n)
+      .def_readonly("rank", &KeypointCalibration::rank)
+      .def_readonly("quantile", &KeypointCalibration::quantile, "the conformal quantile; inf when not finite")
+      .def_readonly("finite", &KeypointCalibration::finite)
+      .def_readonly("coverage_lower", &KeypointCalibration::coverage_lower)
+      .def_readonly("coverage_upper", &KeypointCalibration::coverage_upper)
+      .def_readonly("scores", &KeypointCalibration::scores, "the M instance scores, input order")
+      .def("__repr__", [](const KeypointCalibration& c) {
+        return "KeypointCalibration(n=" + std::to_string(c.n) + ", rank=" + std::to_string(c.rank) +
+               ", quantile=" + std::to_string(c.quantile) + ", score='" + c.score + "', epsilon=" + std::to_string(c.epsilon) + ")";
+      });
+
+  // Attributes and as_dict() from the library's one description of a pose calibration: the keys of
+  // the CLI's calibrate-pose file, so either can be passed as pose_calibration.
+  py::class_<PoseCalibration> pose_calibration(m, "PoseCalibration");
+  for (const cp::CalibrationField& f : cp::pose_calibration_fields(cp::PoseScaleCalibration{})) {
+    const std::string key = f.key;
+    pose_calibration.def_property_readonly(f.key, [key](const PoseCalibration& c) { return field_value(c.field(key)); }, f.doc);
+  }
+  pose_calibration.def_readonly("rotation", &PoseCalibration::rotation, "the rotation chart the scales hold in")
+      .def_readonly("score", &PoseCalibration::score, "the keypoint score of the quantile they were calibrated with")
+      .def("as_dict", [](const PoseCalibration& c) {
+        py::dict d;
+        for (const cp::CalibrationField& f : c.fields) d[f.key] = field_value(f);
+        d["rotation"] = c.rotation;
+        d["score"] = c.score;
+        return d;
+      }, "the entries as a dict with the keys (and values, inf for null) of conformal-pose calibrate-pose's file")
+      .def("__repr__", [](const PoseCalibration& c) {
+        return "PoseCalibration(n=" + std::to_string(static_cast<std::size_t>(c.field("n").values[0])) +
+               ", rotation_scale=" + std::to_string(c.field("rotation_scale").values[0]) +
+               ", translation_scale=" + std::to_string(c.field("translation_scale").values[0]) + ", rotation='" +
+               c.rotation + "')";
+      });
+
+
+  m.def("calibrate_keypoints", &calibrate_keypoints, py::arg("means"), py::arg("covs"), py::arg("keypoints_gt"),
+        py::arg("epsilon"), py::arg("score") = "mahalanobis", py::arg("rule") = "exact",
+        "Conformal keypoint quantile from a calibration set: means[M,N,2], covs[M,N,2,2], keypoints_gt[M,N,2].");
+
+}
+
+}  // namespace cp_py

@@ -1,0 +1,329 @@
+// Heatmaps to Gaussians, keypoint regions and membership, pose membership and the paper's metrics
+// on arrays: each a call of the library's own function per item.
+#include <pybind11/numpy.h>
+#include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
+
+#include <algorithm>
+#include <cmath>
+#include <string>
+#include <vector>
+
+#include <conformal_pose/calibration/keypoint_calibrator.hpp>
+#include <conformal_pose/keypoints/heatmap.hpp>
+#include <conformal_pose/metrics/metrics.hpp>
+#include <conformal_pose/propagation/pose_region.hpp>
+
+#include "arrays.hpp"
+#include "bindings.hpp"
+#include "options.hpp"
+
+namespace cp_py {
+
+namespace {
+
+py::tuple gaussians_from_heatmaps(const py::handle& heatmaps, double stride, double offset, double pixel_variance) {
+  Array h = as_array(heatmaps, "heatmaps", 4);
+  check_finite(h, "heatmaps");
+  const cp::HeatmapOptions options{stride, offset, pixel_variance};
+  cp::check_heatmap_options(options);
+  const py::ssize_t B = h.shape(0), N = h.shape(1), H = h.shape(2), W = h.shape(3);
+  if (H < 1 || W < 1) value_error("heatmaps: empty maps, got shape " + shape_string(h));
+  auto means = new_array({B, N, 2});
+  auto covs = new_array({B, N, 2, 2});
+  const double* src = h.data();
+  double* m = means.mutable_data();
+  double* c = covs.mutable_data();
+  py::ssize_t bad = -1;
+  {
+    py::gil_scoped_release release;
+    for (py::ssize_t k = 0; k < B * N && bad < 0; ++k) {
+      const cp::HeatmapMoments g =
+          cp::heatmap_moments(src + k * H * W, static_cast<std::size_t>(H), static_cast<std::size_t>(W), options);
+      if (!g.ok) {
+        bad = k;
+        break;
+      }
+      m[2 * k] = g.mean(0);
+      m[2 * k + 1] = g.mean(1);
+      c[4 * k] = g.cov(0, 0);
+      c[4 * k + 1] = g.cov(0, 1);
+      c[4 * k + 2] = g.cov(1, 0);
+      c[4 * k + 3] = g.cov(1, 1);
+    }
+  }
+  if (bad >= 0)
+    value_error("heatmaps[" + std::to_string(bad / N) + ", " + std::to_string(bad % N) + "]: no positive mass");
+  return py::make_tuple(means, covs);
+}
+
+/// Keypoint regions at quantile q under a score: centres [B,N,2], shapes [B,N,2,2] (inf when unbounded).
+py::dict keypoint_regions(const py::handle& means, const py::handle& covs, double q, const std::string& score) {
+  if (std::isnan(q) || !(q > 0.0)) value_error("quantile: must be positive (inf allowed)");
+  PredictionArrays p = prediction_arrays(means, covs, -1, "");
+  auto centers = new_array({p.B, p.N, 2});
+  auto shapes = new_array({p.B, p.N, 2, 2});
+  py::array_t<double> radius(std::vector<py::ssize_t>{p.B});
+  with_score(score, [&](auto tag) {
+    using Score = decltype(tag);
+    double* oc = centers.mutable_data();
+    double* os = shapes.mutable_data();
+    cp::KeypointRegions<double> regs(static_cast<std::size_t>(p.N));
+    for (py::ssize_t i = 0; i < p.B; ++i) {
+      for (py::ssize_t k = 0; k < p.N; ++k) {
+        const py::ssize_t o = i * p.N + k;
+        regs[static_cast<std::size_t>(k)] = cp::score_region<Score>(p.gaussian(i, k), q);
+        const auto& r = regs[static_cast<std::size_t>(k)];
+        oc[2 * o] = r.center()(0);
+        oc[2 * o + 1] = r.center()(1);
+        for (int e = 0; e < 4; ++e) os[4 * o + e] = r.shape()(e / 2, e % 2);
+      }
+      radius.mutable_at(i) = cp::mean_region_radius_px(regs);
+    }
+    return 0;
+  });
+  py::dict d;
+  d["center"] = centers;
+  d["shape"] = shapes;
+  d["mean_radius_px"] = radius;
+  return d;
+}
+
+/// Per keypoint and per instance: is keypoints_gt inside the ellipse {x : (x-c)^T S^-1 (x-c) <= 1}?
+py::dict keypoints_in_regions(const py::handle& centers_h, const py::handle& shapes_h, const py::handle& gt_h) {
+  Array c = as_array(centers_h, "centers", 3);
+  check_shape(c, "centers", {-1, -1, 2}, "[B, N, 2]");
+  Array s = as_array(shapes_h, "shapes", 4);
+  check_shape(s, "shapes", {c.shape(0), c.shape(1), 2, 2}, "[B, N, 2, 2]");
+  Array g = as_array(gt_h, "keypoints_gt", 3);
+  check_shape(g, "keypoints_gt", {c.shape(0), c.shape(1), 2}, "[B, N, 2]");
+  check_finite(c, "centers");
+  check_finite(s, "shapes", true);
+  check_finite(g, "keypoints_gt");
+  const py::ssize_t B = c.shape(0), N = c.shape(1);
+  py::array_t<bool> each(std::vector<py::ssize_t>{B, N}), all(std::vector<py::ssize_t>{B});
+  for (py::ssize_t i = 0; i < B; ++i) {
+    bool a = true;
+    for (py::ssize_t k = 0; k < N; ++k) {
+      const py::ssize_t o = i * N + k;
+      const double* S = s.data() + 4 * o;
+      bool inside = true;
+      if (std::isfinite(S[0]) && std::isfinite(S[1]) && std::isfinite(S[2]) && std::isfinite(S[3])) {
+        Eigen::Matrix2d M;
+        M << S[0], S[1], S[2], S[3];
+        cp::KeypointRegion<double> r;
+        try {
+          r = cp::KeypointRegion<double>::ellipse(Eigen::Vector2d(c.data()[2 * o], c.data()[2 * o + 1]), M);
+        } catch (const std::exception& e) {
+          value_error("shapes[" + std::to_string(i) + "][" + std::to_string(k) + "]: " + e.what());
+        }
+        inside = r.contains(Eigen::Vector2d(g.data()[2 * o], g.data()[2 * o + 1]));
+      }
+      each.mutable_at(i, k) = inside;
+      a = a && inside;
+    }
+    all.mutable_at(i) = a;
+  }
+  py::dict d;
+  d["each"] = each;
+  d["all"] = all;
+  return d;
+}
+
+/// Whether true poses lie in the regions of an estimate() result (chart from the result).
+py::dict pose_region_contains(const py::dict& result, const py::handle& R_gt, const py::handle& t_gt) {
+  for (const char* k : {"R", "t_m", "rotation_center", "rotation_shape", "rotation_scale", "translation_shape",
+                        "translation_scale", "ok", "rotation"})
+    if (!result.contains(k)) value_error(std::string("result: missing key '") + k + "' (pass the dict estimate() returned)");
+  const std::string rotation = result["rotation"].cast<std::string>();
+  Array R = as_array(result["R"], "result['R']", 3);
+  const py::ssize_t B = R.shape(0);
+  Array t = as_array(result["t_m"], "result['t_m']", 2);
+  Array rs = as_array(result["rotation_shape"], "result['rotation_shape']", 3);
+  Array rsc = as_array(result["rotation_scale"], "result['rotation_scale']", 1);
+  Array ts = as_array(result["translation_shape"], "result['translation_shape']", 3);
+  Array tsc = as_array(result["translation_scale"], "result['translation_scale']", 1);
+  py::array_t<bool, py::array::c_style | py::array::forcecast> ok = py::array_t<bool, py::array::c_style | py::array::forcecast>::ensure(result["ok"]);
+  Array Rg = as_array(R_gt, "R_gt", 3);
+  check_shape(Rg, "R_gt", {B, 3, 3}, "[B, 3, 3]");
+  Array tg = as_array(t_gt, "t_gt", 2);
+  check_shape(tg, "t_gt", {B, 3}, "[B, 3]");
+  check_finite(Rg, "R_gt");
+  check_finite(tg, "t_gt");
+  // The library's membership tests on the stored regions (PoseRegion::contains: for the Joint rule the
+  // 6-D ellipsoid, its blocks being the shadows).
+  const bool joint = result.contains("region") && result["region"].cast<std::string>() == "joint";
+  Array js, jsc;
+  if (joint) {
+    for (const char* k : {"joint_shape", "joint_scale"})
+      if (!result.contains(k)) value_error(std::string("result: missing key '") + k + "' (pass the dict estimate() returned)");
+    js = as_array(result["joint_shape"], "result['joint_shape']", 3);
+    check_shape(js, "result['joint_shape']", {B, 6, 6}, "[B, 6, 6]");
+    jsc = as_array(result["joint_scale"], "result['joint_scale']", 1);
+    check_shape(jsc, "result['joint_scale']", {B}, "[B]");
+  }
+  py::array_t<bool> in_r(std::vector<py::ssize_t>{B}), in_t(std::vector<py::ssize_t>{B}), in_p(std::vector<py::ssize_t>{B});
+  with_rotation(rotation, [&](auto param) {
+    using Param = decltype(param);
+    for (py::ssize_t i = 0; i < B; ++i) {
+      bool a = false, b = false, c = false;
+      if (ok.at(i)) {
+        const Eigen::Matrix3d Rh = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(R.data() + 9 * i);
+        const Eigen::Matrix3d Rt = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(Rg.data() + 9 * i);
+        if (!cp::is_rotation(Rt)) value_error("R_gt[" + std::to_string(i) + "]: not a rotation");
+        cp::Ellipsoid3 er, et;
+        er.shape = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(rs.data() + 9 * i);
+        er.scale = rsc.at(i);
+        et.shape = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(ts.data() + 9 * i);
+        et.scale = tsc.at(i);
+        cp::Ellipsoid6 e;
+        if (joint) {
+          e.shape = Eigen::Map<const Eigen::Matrix<double, 6, 6, Eigen::RowMajor>>(js.data() + 36 * i);
+          e.scale = jsc.at(i);
+        }
+        const cp::Pose<double> estimate{Rh, Eigen::Vector3d(t.data()[3 * i], t.data()[3 * i + 1], t.data()[3 * i + 2])};
+        const cp::Pose<double> truth{Rt, Eigen::Vector3d(tg.data()[3 * i], tg.data()[3 * i + 1], tg.data()[3 * i + 2])};
+        const auto region = cp::stored_pose_region<Param>(joint ? cp::RegionRule::Joint : cp::RegionRule::Unit, estimate,
+                                                          er, et, e);
+        a = region.contains_rotation(truth.R);
+        b = region.contains_translation(truth.t);
+        c = region.contains(truth);
+      }
+      in_r.mutable_at(i) = a;
+      in_t.mutable_at(i) = b;
+      in_p.mutable_at(i) = c;
+    }
+    return 0;
+  });
+  py::dict d;
+  d["rotation"] = in_r;
+  d["translation"] = in_t;
+  d["pose"] = in_p;
+  return d;
+}
+
+py::array_t<double> mean_reprojection_error_px(const py::handle& camera_K, const py::handle& pts_h, const py::handle& R_h,
+                                               const py::handle& t_h, const py::handle& gt_h) {
+  Array K = as_array(camera_K, "camera_K", 2);
+  check_shape(K, "camera_K", {3, 3}, "[3, 3]");
+  check_finite(K, "camera_K");
+  Array P = as_array(pts_h, "keypoints_3d_m", 2);
+  check_shape(P, "keypoints_3d_m", {-1, 3}, "[N, 3]");
+  check_finite(P, "keypoints_3d_m");
+  Array R = as_array(R_h, "R", 3);
+  check_shape(R, "R", {-1, 3, 3}, "[B, 3, 3]");
+  const py::ssize_t B = R.shape(0), N = P.shape(0);
+  Array t = as_array(t_h, "t", 2);
+  check_shape(t, "t", {B, 3}, "[B, 3]");
+  Array g = as_array(gt_h, "keypoints_2d_gt", 3);
+  check_shape(g, "keypoints_2d_gt", {B, N, 2}, "[B, N, 2]");
+  check_finite(g, "keypoints_2d_gt");
+  Eigen::Matrix3d Km;
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) Km(r, c) = K.at(r, c);
+  const cp::PinholeCamera<double> cam(Km);
+  std::vector<Eigen::Vector3d> pts(static_cast<std::size_t>(N));
+  for (py::ssize_t n = 0; n < N; ++n) pts[static_cast<std::size_t>(n)] = Eigen::Vector3d(P.at(n, 0), P.at(n, 1), P.at(n, 2));
+  py::array_t<double> out(std::vector<py::ssize_t>{B});
+  std::vector<Eigen::Vector2d> kp(static_cast<std::size_t>(N));
+  for (py::ssize_t i = 0; i < B; ++i) {
+    cp::Pose<double> pose;
+    pose.R = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(R.data() + 9 * i);
+    pose.t = Eigen::Map<const Eigen::Vector3d>(t.data() + 3 * i);
+    for (py::ssize_t n = 0; n < N; ++n)
+      kp[static_cast<std::size_t>(n)] = Eigen::Vector2d(g.data()[2 * (i * N + n)], g.data()[2 * (i * N + n) + 1]);
+    // A failed estimate (NaN pose) is not accurate: +inf, as a point behind the camera.
+    out.mutable_at(i) = (cp::all_finite(pose.R) && cp::all_finite(pose.t)) ? cp::mean_reprojection_error_px(cam, pose, pts, kp) : kInf;
+  }
+  return out;
+}
+
+py::dict method_metrics(const py::handle& accurate, const py::handle& kpt_covered, const py::handle& mean_radius_px,
+                        const py::handle& rot_inside, const py::handle& rot_volume, const py::handle& trans_inside,
+                        const py::handle& trans_volume, const py::object& rot_inside_tangent,
+                        const py::object& microseconds, double tau_R, double tau_t) {
+  auto vec = [](const py::handle& h, const char* name) {
+    Array a = as_array(h, name, 1);
+    const double* p = a.data();
+    for (py::ssize_t k = 0; k < a.size(); ++k)
+      if (std::isnan(p[k])) value_error(std::string(name) + ": NaN at index [" + std::to_string(k) + "]");
+    return a;
+  };
+  Array acc = vec(accurate, "accurate"), kc = vec(kpt_covered, "kpt_covered"), rad = vec(mean_radius_px, "mean_radius_px");
+  Array ri = vec(rot_inside, "rot_inside"), rv = vec(rot_volume, "rot_volume"), ti = vec(trans_inside, "trans_inside"),
+        tv = vec(trans_volume, "trans_volume");
+  const py::ssize_t n = acc.size();
+  const bool has_rit = !rot_inside_tangent.is_none(), has_us = !microseconds.is_none();
+  Array rit = has_rit ? vec(rot_inside_tangent, "rot_inside_tangent") : Array(std::vector<py::ssize_t>{n});
+  Array us = has_us ? vec(microseconds, "microseconds") : Array(std::vector<py::ssize_t>{n});
+  for (const auto& [a, name] : std::vector<std::pair<const Array*, const char*>>{
+           {&kc, "kpt_covered"}, {&rad, "mean_radius_px"}, {&ri, "rot_inside"}, {&rv, "rot_volume"},
+           {&ti, "trans_inside"}, {&tv, "trans_volume"}})
+    if (a->size() != n) value_error(std::string(name) + ": length " + std::to_string(a->size()) + ", 'accurate' has " + std::to_string(n));
+  if (has_rit && rit.size() != n) value_error("rot_inside_tangent: length differs from 'accurate'");
+  if (has_us && us.size() != n) value_error("microseconds: length differs from 'accurate'");
+  cp::VolumeThresholds tau;
+  tau.rotation_deg3 = tau_R;
+  tau.translation_m3 = tau_t;
+  cp::MethodMetrics mm(tau);
+  for (py::ssize_t i = 0; i < n; ++i) {
+    cp::InstanceRecord r;
+    r.accurate = acc.at(i) != 0.0;
+    r.kpt_covered = kc.at(i) != 0.0;
+    r.mean_radius_px = rad.at(i);
+    r.rot_inside = ri.at(i) != 0.0;
+    r.rot_volume = rv.at(i);
+    r.trans_inside = ti.at(i) != 0.0;
+    r.trans_volume = tv.at(i);
+    r.rot_inside_tangent = has_rit ? rit.at(i) != 0.0 : r.rot_inside;
+    r.microseconds = has_us ? us.at(i) : 0.0;
+    try {
+      mm.add(r);
+    } catch (const std::exception& e) {
+      value_error("instance " + std::to_string(i) + ": " + e.what());
+    }
+  }
+  const cp::MethodSummary s = mm.summary();
+  py::dict d;
+  d["acc"] = s.acc;
+  d["eta_kpt"] = s.eta_kpt;
+  d["mean_radius_px"] = s.mean_radius_px;
+  d["eta_R"] = s.eta_R;
+  d["eta_t"] = s.eta_t;
+  d["eta_R_tangent"] = s.eta_R_tangent;
+  d["V_R_1e3deg3"] = s.V_R_1e3deg3 ? py::object(py::float_(*s.V_R_1e3deg3)) : py::object(py::none());
+  d["V_t_1e-3m3"] = s.V_t_1em3m3 ? py::object(py::float_(*s.V_t_1em3m3)) : py::object(py::none());
+  d["out_R"] = s.out_R;
+  d["out_t"] = s.out_t;
+  d["instances"] = s.instances;
+  d["us_per_instance"] = s.us_per_instance;
+  return d;
+}
+
+}  // namespace
+
+void bind_metrics(py::module_& m) {
+  m.def("gaussians_from_heatmaps", &gaussians_from_heatmaps, py::arg("heatmaps"), py::arg("stride") = 1.0,
+        py::arg("offset") = 0.0, py::arg("pixel_variance") = 1.0 / 12.0,
+        "(means[B,N,2], covs[B,N,2,2]) from heatmaps[B,N,H,W]: moments of max(h, 0), pixel (u, v) at "
+        "stride * (column, row) + offset, plus pixel_variance (the quantization, 1/12) on the diagonal.");
+  m.def("keypoint_regions", &keypoint_regions, py::arg("means"), py::arg("covs"), py::arg("quantile"),
+        py::arg("score") = "mahalanobis", "Calibrated keypoint regions: dict center[B,N,2], shape[B,N,2,2], mean_radius_px[B].");
+  m.def("keypoints_in_regions", &keypoints_in_regions, py::arg("centers"), py::arg("shapes"), py::arg("keypoints_gt"),
+        "Membership of true keypoints: dict each[B,N], all[B] (eta_kpt's event).");
+  m.def("pose_region_contains", &pose_region_contains, py::arg("result"), py::arg("R_gt"), py::arg("t_gt"),
+        "Membership of true poses in the regions of an estimate() result: dict rotation[B], translation[B], pose[B].");
+  m.def("mean_reprojection_error_px", &mean_reprojection_error_px, py::arg("camera_K"), py::arg("keypoints_3d_m"),
+        py::arg("R"), py::arg("t"), py::arg("keypoints_2d_gt"), "Per instance, the Acc metric's error (inf for a failed pose).");
+  m.def("method_metrics", &method_metrics, py::arg("accurate"), py::arg("kpt_covered"), py::arg("mean_radius_px"),
+        py::arg("rot_inside"), py::arg("rot_volume"), py::arg("trans_inside"), py::arg("trans_volume"),
+        py::arg("rot_inside_tangent") = py::none(), py::arg("microseconds") = py::none(),
+        py::arg("tau_R") = cp::kTauRotationDeg3, py::arg("tau_t") = cp::kTauTranslationM3,
+        "The paper's metrics (sec. 4.2) over instances: the keys of results.json.");
+  m.def("binomial_interval", [](std::size_t k, std::size_t n, double confidence) {
+        const cp::BinomialInterval ci = cp::binomial_interval(k, n, confidence);
+        return py::make_tuple(ci.lower, ci.upper);
+      }, py::arg("successes"), py::arg("n"), py::arg("confidence") = 0.95, "Clopper-Pearson interval (lower, upper).");
+}
+
+}  // namespace cp_py
