@@ -20,6 +20,7 @@ option(CONFORMAL_POSE_BUILD_BENCHMARKS "Build the Google Benchmark programs" ${C
 option(CONFORMAL_POSE_BUILD_EXAMPLES "Build the examples and the conformal-pose tool" ${CONFORMAL_POSE_IS_TOP_LEVEL})
 option(CONFORMAL_POSE_INSTALL "Generate the install target" ${CONFORMAL_POSE_IS_TOP_LEVEL})
 option(CONFORMAL_POSE_SANITIZE "Build tests and tools with AddressSanitizer + UBSan" OFF)
+option(CONFORMAL_POSE_SANITIZE_THREAD "Build tests and tools with ThreadSanitizer" OFF)
 # The Python module (python/: pybind11 + numpy) defaults ON when this is the top-level project and
 # both are found; consumers that add_subdirectory() or find_package() this library never look for Python.
 set(CONFORMAL_POSE_PYTHON_DEPS_FOUND OFF)
@@ -70,6 +71,10 @@ if(CONFORMAL_POSE_SANITIZE)
   target_compile_options(conformal_pose_dev_flags INTERFACE
     -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer)
   target_link_options(conformal_pose_dev_flags INTERFACE -fsanitize=address,undefined)
+endif()
+if(CONFORMAL_POSE_SANITIZE_THREAD)
+  target_compile_options(conformal_pose_dev_flags INTERFACE -fsanitize=thread -fno-omit-frame-pointer)
+  target_link_options(conformal_pose_dev_flags INTERFACE -fsanitize=thread)
 endif()
 
 # Sampling baselines need qhull; they are kept out of the core include graph.

@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # The whole test suite: install what is missing, build (warnings are errors), run ctest, install the
 # Python module and run its pytest suite on the installed copy, then build and run the core's tests
-# again under AddressSanitizer + UndefinedBehaviorSanitizer, then the fuzzers. Each stage's time goes
-# to stderr.
+# again under AddressSanitizer + UndefinedBehaviorSanitizer, the batch pool under ThreadSanitizer,
+# then the fuzzers. Each stage's time goes to stderr.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 jobs=2
@@ -59,6 +59,16 @@ asan_regex="^($(IFS='|'; echo "${asan_tests[*]}")):"
 (cd build-asan && ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
    ctest --output-on-failure -j"$jobs" -R "$asan_regex")
 stage "ASan ctest"
+
+# ThreadSanitizer on the batch pool: results on 2 and 4 threads, and the Python bindings' pattern
+# (4 threads calling one estimator's batch and the correspondence batch at once, GIL released),
+# rebuilt in C++. One translation unit: the programs that run the pool.
+cmake -S . -B build-tsan -DCONFORMAL_POSE_SANITIZE_THREAD=ON -DCONFORMAL_POSE_BUILD_BENCHMARKS=OFF \
+      -DCONFORMAL_POSE_BUILD_EXAMPLES=OFF -DCONFORMAL_POSE_BUILD_PYTHON=OFF -DCONFORMAL_POSE_TEST_X86_64_V3=OFF \
+      -DCMAKE_BUILD_TYPE= -DCMAKE_CXX_FLAGS="-O1 -g1"
+cmake --build build-tsan --target test_batch_threads -j"$jobs"
+(cd build-tsan && TSAN_OPTIONS=halt_on_error=1:second_deadlock_stack=1 ctest --output-on-failure -R '^test_batch_threads:')
+stage "TSan build + ctest"
 
 # libFuzzer targets (clang-14, ASan + UBSan): the regression corpus, then 45 s of fuzzing each.
 bash tools/run-fuzz.sh 45
