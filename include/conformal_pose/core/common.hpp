@@ -94,10 +94,9 @@ using ::conformal_pose::all_finite;
 
 /// Before a loop with a small trip count fixed at compile time (the 4x4 to 6x6 kernels of
 /// core/spd_solve.hpp, pnp/epnp.hpp, ift/ift.hpp): unrolled fully, their matrices stay in
-/// registers. GCC 12 at -O3 keeps the triangular loops of a 6x6 LDL^T rolled, with L on the stack:
-/// 108 ns per dependent solve against 33 unrolled (same operations, same bits). Off under
-/// AddressSanitizer, as CONFORMAL_POSE_FLATTEN: clang 14 with -fsanitize=fuzzer,address,undefined
-/// at -O1 took over 10 minutes on fuzz/fuzz_core_pose.cpp with it (72 s without). Define
+/// registers (GCC at -O3 keeps the triangular loops of a 6x6 LDL^T rolled, with L on the stack; same
+/// operations, same bits either way). Off under AddressSanitizer, as CONFORMAL_POSE_FLATTEN: clang
+/// with -fsanitize=fuzzer,address,undefined at -O1 spends many minutes on the unrolled code. Define
 /// CONFORMAL_POSE_NO_UNROLL to opt out.
 #if defined(CONFORMAL_POSE_NO_UNROLL) || defined(CONFORMAL_POSE_DETAIL_ASAN)
 #define CONFORMAL_POSE_UNROLL

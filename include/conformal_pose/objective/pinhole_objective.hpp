@@ -316,8 +316,8 @@ struct TermResidual {
 /// which rounds its results to float before term_derivatives. The same operations in the same
 /// order as pinhole_term, so the cost is the same to the bit (to rounding where the compiler
 /// contracts products into FMAs, which it may do differently in the two; test_ift); pinhole_term
-/// keeps its own copy because GCC 12 ran the double kernel 3% slower with this function in it
-/// (and 17% slower with the derivatives passed in as a lambda).
+/// keeps its own copy because sharing this function (or passing the derivatives in as a lambda)
+/// made GCC schedule the double kernel worse (bench_kernel).
 template <class V, class LossAt>
 CONFORMAL_POSE_ALWAYS_INLINE void pinhole_residual(const V& q0, const V& q1, const V& Z, const Eigen::Vector3d& t,
                                                    const V& x0, const V& x1, const V& W00, const V& W01, const V& W11,
@@ -505,7 +505,7 @@ struct PinholeTermBlocks {
 /// The float lanes of the single-precision path: one SSE register of four floats, or with AVX one
 /// register of eight (two blocks of four terms; Eigen 3.4 has no vectorized double-to-float cast
 /// for AVX, so to_single converts with the intrinsic). Eight floats in two SSE registers ran the
-/// SSE2 float pass 7% slower (GCC 12, N = 1024), so an SSE2 build keeps four.
+/// SSE2 float pass slower (bench_kernel), so an SSE2 build keeps four.
 #ifdef EIGEN_VECTORIZE_AVX
 constexpr int kSingleLanes = 8;
 #else
@@ -544,10 +544,10 @@ struct EigenLanes {
   static D load(const double* p) { return D(Eigen::Map<const D>(p)); }
 };
 #if CONFORMAL_POSE_DISPATCH_AVX2
-/// Eight floats, as an AVX build of Eigen: four ran the AVX2 copy's float pass slower than the
-/// SSE2 one (17.0 against 16.0 ns per keypoint at N = 1024; eight: 12.2). The float sums then
-/// round in another order than the SSE2 build's four lanes: the single-precision passes agree
-/// with the SSE2 kernel's to float rounding, not to the bit (test_ift).
+/// Eight floats, as an AVX build of Eigen: with four, the AVX2 copy's float pass was no faster than
+/// the SSE2 one (bench_kernel). The float sums then round in another order than the SSE2 build's
+/// four lanes: the single-precision passes agree with the SSE2 kernel's to float rounding, not to
+/// the bit (test_ift).
 struct AvxLanes {
   using D = Lanes4d;
   using F = Lanes8f;
@@ -595,8 +595,8 @@ enum class KernelPrecision { Double, Single, SingleHessian };
 /// All terms of `blocks` at (R, t) on one camera and one loss (its evaluate4 when it has one), in
 /// the lanes of `Lanes` (EigenLanes or AvxLanes), inlined into linearize_pinhole_blocks and its
 /// AVX2 copy. Flattened itself and not always_inline: as an always_inline body of the flattened
-/// wrapper, GCC 12 left the loss's evaluate4 and a dozen Eigen assignments out of line in the SSE2
-/// kernel, which then ran the N = 256 region 27% slower.
+/// wrapper, GCC left the loss's evaluate4 and a dozen Eigen assignments out of line in the SSE2
+/// kernel, which then ran much slower (bench_region).
 /// kSingle (KernelPrecision::Single): the packets' derivatives (gradient, H_yy, gradient scale; no H_yx) in single
 /// precision, four terms per SSE register instead of two (with AVX eight instead of four, two
 /// blocks at a time: the even block waits in SingleInputs): the rotation, projection, residual,
@@ -666,7 +666,7 @@ CONFORMAL_POSE_FLATTEN inline bool linearize_blocks_in(const PinholeTermBlocks& 
           if ((i / 4 + 1) % kSingleFlushBlocks == 0 || last) single.flush_into(lanes, !kDoubleGradient);
         } else {
           // Its own loads and loss lambda, and no float sums in this instantiation: sharing them
-          // with the branch above ran the double kernel ~10% slower (GCC 12, N = 1024).
+          // with the branch above ran the double kernel slower (bench_kernel).
           A4 h[12];
           pinhole_term<kMode>(q0, q1, q2, Z, t, Lanes::load(blocks.lanes(i, F::X0)), Lanes::load(blocks.lanes(i, F::X1)),
                               Lanes::load(blocks.lanes(i, F::W00)), Lanes::load(blocks.lanes(i, F::W01)),

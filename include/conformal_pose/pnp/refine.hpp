@@ -21,14 +21,14 @@
 ///   asks for ~machine precision. Each model keeps its own damping (lambda, nu; Nielsen's rule): a
 ///   failed exact step, or a damped exact Hessian that is not positive definite (retried at once
 ///   with more damping), raises the exact model's lambda, and IRLS steps never lower it. (Exact
-///   Newton from the start saves ~0.2 steps on average from an EPnP start but lands zero-noise
-///   scenes less deep below the tolerance; not worth it.)
+///   Newton from the start saves few steps from an EPnP start but lands zero-noise scenes less
+///   deep below the tolerance.)
 /// - Objectives without (e.g. TermObjective, the autodiff adapter): Newton-LM with the exact
 ///   gradient and Hessian throughout.
 /// - Precision (RefineOptions::single_precision_steps): the first linearization, and the one after
 ///   each Gauss-Newton step taken where |g| > kSingleAbove * gradient_scale, may be made in single
-///   precision (Linearization::allow_single_precision; PinholeObjective does it from 32 terms, at
-///   about 3/4 of the double pass's time with SSE2 and 5/6 with AVX): the cost, and so every
+///   precision (Linearization::allow_single_precision; PinholeObjective does it from 32 terms, in
+///   less time than a double pass: docs of bench_kernel): the cost, and so every
 ///   accept/reject decision, stays double; the gradient and H_yy are good to ~1e-7 of the scale,
 ///   plenty for a step that only has to shrink a gradient 1e4 times larger. One whose gradient is
 ///   below kSingleUsable * scale (too close to the minimum for its rounding; or non-finite) is
@@ -36,12 +36,10 @@
 ///   back is always double. After that, every linearization whose step cannot yet reach the
 ///   gradient test (the step is taken from |g| > kMayBeLast sqrt(gradient_tolerance) scale, 1e-4 by
 ///   default) has a double gradient and a single-precision H_yy
-///   (Linearization::allow_single_precision_hessian; about 5/6 of a double pass with SSE2 and
-///   about the same with AVX): a step from an exact gradient with H_yy rounded to ~1e-7 shrinks
-///   the gradient as a double one does. Only the linearization that may be the last is all double.
-///   On the benchmark scenes at N >= 256 that is three single passes, one with a double gradient
-///   and the double last one; pose, J and regions agree with double-only refinement to ~1e-11
-///   relative (the same minimum, reached by other steps), with the same step counts.
+///   (Linearization::allow_single_precision_hessian): a step from an exact gradient with H_yy
+///   rounded to ~1e-7 shrinks the gradient as a double one does. Only the linearization that may
+///   be the last is all double, so pose, J and regions are those of double-only refinement to
+///   rounding (the same minimum, reached by other steps; test_pose_estimator).
 /// Convergence: |g|_2 <= gradient_tolerance * sum_n (|dO_n/dy|_1 + |d2O_n/dy dx_n|_1 * 1 px)
 /// (entrywise 1-norms):
 /// the remaining gradient is what a keypoint shift of ~gradient_tolerance px would cause, next to
@@ -146,11 +144,10 @@ constexpr double kSingleAbove = 3e-3;
 /// Relative gradient below which a single-precision linearization is redone in double before
 /// its step is taken: its rounding (~1e-7 of gradient_scale) would be ~1% of the gradient.
 constexpr double kSingleUsable = 1e-5;
-/// Near the minimum a Newton step squares the relative gradient |g| / gradient_scale times ~1
-/// (1.1e-5 -> 1.4e-10, 2.5e-7 -> 3.4e-12 on the benchmark scenes), so a step from above
-/// kMayBeLast * sqrt(gradient_tolerance) (1e-4 by default) lands near 1e-8, not at the test's 1e-10:
-/// the exact linearization after it is made without H_yx (12 products and stores per term, ~4 ns
-/// per keypoint of an exact double pass), which could only be overwritten, and its H_yy in single
+/// Near the minimum a Newton step squares the relative gradient |g| / gradient_scale times ~1, so a
+/// step from above kMayBeLast * sqrt(gradient_tolerance) (1e-4 by default) lands near 1e-8, not at
+/// the test's 1e-10: the exact linearization after it is made without H_yx (12 products and stores
+/// per term), which could only be overwritten, and its H_yy in single
 /// precision. A step that does pass the test from above costs one more exact pass at the end
 /// (test_refine counts them).
 constexpr double kMayBeLast = 10.0;
