@@ -100,7 +100,7 @@ void BM_Batch(benchmark::State& state) {
   const Estimator est = make_estimator(s);
   const PredictionBatch in{kB, kN, s.means.data(), s.covs.data()};
   std::vector<double> R(kB * 9), t(kB * 3), cov(kB * 36), rv(kB), tv(kB), rs(kB * 9), ts(kB * 9);
-  std::vector<BatchItemStatus> status(kB);
+  std::vector<PipelineStatus> status(kB);
   PoseBatchOutput out;
   out.R = R.data();
   out.t = t.data();

@@ -12,6 +12,7 @@
 #include "conformal_pose/pipeline/correspondence_batch.hpp"
 #include "conformal_pose/pipeline/pose_estimator.hpp"
 #include "conformal_pose/pnp/initializers.hpp"
+#include "batch_buffers.hpp"
 #include "test_util.hpp"
 
 namespace cp = conformal_pose;
@@ -51,32 +52,12 @@ Data make_data(std::size_t B, std::size_t N, std::uint64_t seed) {
   return d;
 }
 
-struct Result {
-  std::vector<double> R, t, J, rotation_scale;
-  std::vector<cp::BatchItemStatus> status;
-  cp::PoseBatchOutput out(std::size_t B, std::size_t N) {
-    R.assign(9 * B, 0.0);
-    t.assign(3 * B, 0.0);
-    J.assign(12 * N * B, 0.0);
-    rotation_scale.assign(B, 0.0);
-    status.assign(B, cp::BatchItemStatus::Error);
-    cp::PoseBatchOutput o;
-    o.R = R.data();
-    o.t = t.data();
-    o.J_tangent = J.data();
-    o.rotation_scale = rotation_scale.data();
-    o.status = status.data();
-    return o;
-  }
-  bool operator==(const Result& o) const {
-    return R == o.R && t == o.t && J == o.J && rotation_scale == o.rotation_scale && status == o.status;
-  }
-};
+using Result = cp_test::BatchBuffers;
 
 Result run_predictions(const Estimator& est, const Data& d, unsigned threads) {
   Result r;
   const cp::PredictionBatch in{d.B, d.N, d.means.data(), d.covs.data()};
-  cp::estimate_batch<cp::Tangent, cp::MahalanobisScore>(est, in, 3.0, cp::PoseRegionOptions{}, r.out(d.B, d.N),
+  cp::estimate_batch<cp::Tangent, cp::MahalanobisScore>(est, in, 3.0, cp::PoseRegionOptions{}, r.output(d.B, d.N),
                                                         cp::BatchOptions{threads});
   return r;
 }
@@ -93,7 +74,7 @@ Result run_correspondences(const Data& d, unsigned threads) {
   in.K_per_item = true;
   in.covs = d.covs.data();
   cp::estimate_correspondence_batch<cp::Tangent, cp::MahalanobisScore>(cp::HuberLoss(1.345), in, 3.0, cp::PoseRegionOptions{},
-                                                                      r.out(d.B, d.N), cp::BatchOptions{threads});
+                                                                      r.output(d.B, d.N), cp::BatchOptions{threads});
   return r;
 }
 
@@ -104,8 +85,8 @@ TEST_CASE("batches on 1, 2 and 4 threads give the same bits", "[batch][threads]"
   const Estimator est(cp::PinholeObjective<cp::HuberLoss>(d.camera, d.object, cp::HuberLoss(1.345)),
                       cp::EpnpInitializer(d.camera, d.object));
   const Result p1 = run_predictions(est, d, 1), c1 = run_correspondences(d, 1);
-  for (const auto& s : p1.status) REQUIRE(s == cp::BatchItemStatus::Success);
-  for (const auto& s : c1.status) REQUIRE(s == cp::BatchItemStatus::Success);
+  for (const auto& s : p1.status) REQUIRE(s == cp::PipelineStatus::Success);
+  for (const auto& s : c1.status) REQUIRE(s == cp::PipelineStatus::Success);
   for (unsigned threads : {2u, 4u}) {
     INFO(threads << " threads");
     CHECK(run_predictions(est, d, threads) == p1);

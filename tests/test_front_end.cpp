@@ -48,7 +48,7 @@ PoseScaleCalibration some_calibration() {
   c.finite = false;
   c.invalid = 2;
   c.joint.finite = true;
-  c.joint.scale = {11.0, 0.75, 1.5};
+  c.joint.parameters = {11.0, 0.75, 1.5};
   c.joint_product.finite = true;
   c.joint_product.scales = {4.0, 5.0};
   return c;
@@ -72,6 +72,7 @@ TEST_CASE("enum names: one table per enum, to_string and from_string invert each
   CHECK(is_calibrated(RegionRule::PoseConformal));
   CHECK(is_calibrated(RegionRule::Joint));
   CHECK(is_calibrated(RegionRule::JointProduct));
+  CHECK(calibrated_rule_names() == std::vector<std::string>{"pose-conformal", "joint", "joint-product"});
   for (const auto& e : enum_names(RegionRule{})) CHECK(calibration_keys(e.value).empty() == !is_calibrated(e.value));
 }
 
@@ -96,8 +97,18 @@ TEST_CASE("type families: the built-in scores, charts and losses by name", "[fro
 }
 
 TEST_CASE("losses: the parameter by name, defaults, misuse named by the front end's key", "[front_end]") {
-  CHECK(loss_parameter_keys("-") == std::vector<std::string>{"huber-delta", "cauchy-scale"});
-  CHECK(loss_parameter_keys("_") == std::vector<std::string>{"huber_delta", "cauchy_scale"});
+  const std::vector<LossParameterSpec> dashed = loss_parameter_specs("-"), snake = loss_parameter_specs("_");
+  REQUIRE(dashed.size() == 2);
+  REQUIRE(snake.size() == 2);
+  CHECK(std::string(dashed[0].loss) == "huber");
+  CHECK(std::string(dashed[0].parameter) == "delta");
+  CHECK(dashed[0].key == "huber-delta");
+  CHECK(snake[0].key == "huber_delta");
+  CHECK(dashed[0].default_value == 1.345);
+  CHECK(std::string(dashed[1].loss) == "cauchy");
+  CHECK(dashed[1].key == "cauchy-scale");
+  CHECK(snake[1].key == "cauchy_scale");
+  CHECK(dashed[1].default_value == 2.0);
   const auto param = [](auto loss) {
     using L = decltype(loss);
     if constexpr (L::parameter == nullptr) return -1.0;

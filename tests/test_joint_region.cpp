@@ -124,8 +124,8 @@ TEST_CASE("joint coverage by simulation: Joint, rescaled Joint and JointProduct 
       REQUIRE(b.held_out == m);
       REQUIRE(b.quantile.n == m);
       REQUIRE(c.quantile.n == m);
-      plain += in_joint(test, a.scale) ? 1 : 0;
-      rescaled += in_joint(test, b.scale) ? 1 : 0;
+      plain += in_joint(test, a.parameters) ? 1 : 0;
+      rescaled += in_joint(test, b.parameters) ? 1 : 0;
       product += in_blocks(test, c.scales) ? 1 : 0;
       per_block += in_blocks(test, blocks.scales) ? 1 : 0;
     }
@@ -162,14 +162,14 @@ TEST_CASE("joint volume price: rescaled shadows near Gaussian theory, unweighted
   REQUIRE(c.joint_product.finite);
   const double theory_joint = 10.645 / 6.251, theory_product = 7.815 / 6.251;
   // Per block scale ratio (the volume ratio is its 1.5th power).
-  CHECK(c.joint.scale.scale * c.joint.scale.rotation_weight / c.scales.rotation == Approx(theory_joint).epsilon(0.06));
-  CHECK(c.joint.scale.scale * c.joint.scale.translation_weight / c.scales.translation == Approx(theory_joint).epsilon(0.06));
+  CHECK(c.joint.parameters.scale * c.joint.parameters.rotation_weight / c.scales.rotation == Approx(theory_joint).epsilon(0.06));
+  CHECK(c.joint.parameters.scale * c.joint.parameters.translation_weight / c.scales.translation == Approx(theory_joint).epsilon(0.06));
   CHECK(c.joint_product.scales.rotation / c.scales.rotation == Approx(theory_product).epsilon(0.06));
   CHECK(c.joint_product.scales.translation / c.scales.translation == Approx(theory_product).epsilon(0.06));
-  CHECK(plain.scale.scale / c.scales.translation > 8.0 * theory_joint);
+  CHECK(plain.parameters.scale / c.scales.translation > 8.0 * theory_joint);
   // The weights recover the mis-scalings (medians over the chi2_3 median).
-  CHECK(c.joint.scale.rotation_weight == Approx(4.0).epsilon(0.1));
-  CHECK(c.joint.scale.translation_weight == Approx(0.25).epsilon(0.1));
+  CHECK(c.joint.parameters.rotation_weight == Approx(4.0).epsilon(0.1));
+  CHECK(c.joint.parameters.translation_weight == Approx(0.25).epsilon(0.1));
 }
 
 TEST_CASE("joint calibration: records carry the 6x6 shape, block-only records fall back, infinite quantiles stay infinite",
@@ -185,7 +185,7 @@ TEST_CASE("joint calibration: records carry the 6x6 shape, block-only records fa
   CHECK(blocks_only[0].pose_shape().topLeftCorner<3, 3>() == cal[0].shape_rotation);
   const cp::PoseScaleCalibration bd = cp::calibrate_pose_scales(blocks_only, 0.2);
   CHECK(bd.scales.rotation == full.scales.rotation);  // the per-block API is unchanged
-  CHECK(bd.joint.scale.scale != full.joint.scale.scale);
+  CHECK(bd.joint.parameters.scale != full.joint.parameters.scale);
   // An invalid record scores +inf and is counted.
   cal[25].valid = false;
   const cp::PoseScaleCalibration inv = cp::calibrate_pose_scales(cal, 0.2);
@@ -196,14 +196,14 @@ TEST_CASE("joint calibration: records carry the 6x6 shape, block-only records fa
   const std::vector<cp::PoseCalibrationRecord> three(cal.begin(), cal.begin() + 3);
   const cp::PoseScaleCalibration small = cp::calibrate_pose_scales(three, 0.2);
   CHECK_FALSE(small.joint.finite);
-  CHECK(std::isinf(small.joint.scale.scale));
+  CHECK(std::isinf(small.joint.parameters.scale));
   CHECK_FALSE(small.joint_product.finite);
   CHECK(std::isinf(small.joint_product.scales.rotation));
   CHECK(std::isinf(small.joint_product.scales.translation));
   // n = 1: nothing held out, weights 1.
   const cp::JointScaleCalibration one = cp::calibrate_joint_scale({cal[0]}, 0.2);
   CHECK(one.held_out == 0);
-  CHECK(one.scale.rotation_weight == 1.0);
+  CHECK(one.parameters.rotation_weight == 1.0);
   CHECK_THROWS_AS(cp::calibrate_joint_scale({}, 0.2), cp::invalid_argument);
   CHECK_THROWS_AS(cp::calibrate_joint_product_scales(cal, 1.0), cp::invalid_argument);
 }
@@ -376,7 +376,7 @@ TEST_CASE("joint regions end to end through the estimator cover about 1 - eps", 
     REQUIRE(c.joint_product.finite);
     cp::PoseRegionOptions oj, op, ob;
     oj.rule = cp::RegionRule::Joint;
-    oj.joint_scale = c.joint.scale;
+    oj.joint_scale = c.joint.parameters;
     op.rule = cp::RegionRule::JointProduct;
     op.joint_product_scales = c.joint_product.scales;
     ob.rule = cp::RegionRule::PoseConformal;

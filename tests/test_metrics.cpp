@@ -94,17 +94,7 @@ TEST_CASE("volume threshold: Out exactly above tau", "[metrics]") {
 namespace {
 InstanceRecord record(bool acc, bool kpt, double radius, bool rin, double rvol, bool tin, double tvol, bool rtan,
                       double us) {
-  InstanceRecord r;
-  r.accurate = acc;
-  r.kpt_covered = kpt;
-  r.mean_radius_px = radius;
-  r.rot_inside = rin;
-  r.rot_volume = rvol;
-  r.trans_inside = tin;
-  r.trans_volume = tvol;
-  r.rot_inside_tangent = rtan;
-  r.microseconds = us;
-  return r;
+  return InstanceRecord{acc, kpt, radius, rin, rvol, tin, tvol, rtan, std::nullopt, std::nullopt, us};
 }
 const double kInf = std::numeric_limits<double>::infinity();
 }  // namespace

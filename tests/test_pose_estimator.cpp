@@ -6,6 +6,8 @@
 #include <cmath>
 #include <limits>
 #include <random>
+#include <string>
+#include <type_traits>
 #include <vector>
 
 #include <Eigen/Core>
@@ -18,6 +20,7 @@
 #include "conformal_pose/pipeline/pose_estimator.hpp"
 #include "conformal_pose/rotation/euler_zyx.hpp"
 #include "conformal_pose/rotation/tangent_chart.hpp"
+#include "batch_buffers.hpp"
 #include "test_util.hpp"
 
 #ifdef CONFORMAL_POSE_HAVE_OPENCV
@@ -392,6 +395,15 @@ TEST_CASE("estimator: a distorted camera with a Cauchy loss, from no start pose,
   CHECK(worst < 1e-5);
 }
 
+// A batch item's status is the pipeline's; the old name stays an alias for one release (CHANGELOG.md).
+static_assert(std::is_same_v<cp::BatchItemStatus, cp::PipelineStatus>);
+
+TEST_CASE("pipeline status: every value has its name, Error (batches only) included", "[estimator][batch]") {
+  CHECK(std::string(cp::to_string(cp::PipelineStatus::Success)) == "success");
+  CHECK(std::string(cp::to_string(cp::PipelineStatus::RegionFailed)) == "region failed");
+  CHECK(std::string(cp::to_string(cp::PipelineStatus::Error)) == "error");
+}
+
 TEST_CASE("correspondence batch: per-item cameras, objects, covariances and weights give the estimator's numbers",
           "[estimator][batch]") {
   auto rng = cp_test::rng_for_test();
@@ -436,27 +448,16 @@ TEST_CASE("correspondence batch: per-item cameras, objects, covariances and weig
   options.rule = cp::RegionRule::Joint;
   options.joint_scale = {12.0, 0.8, 1.3};
 
-  auto run = [&](unsigned threads, std::vector<double>& R, std::vector<double>& J, std::vector<double>& js,
-                 std::vector<cp::BatchItemStatus>& st) {
-    R.assign(B * 9, 0.0);
-    J.assign(B * 12 * N, 0.0);
-    js.assign(B * 36, 0.0);
-    st.assign(B, cp::BatchItemStatus::Error);
-    cp::PoseBatchOutput out;
-    out.R = R.data();
-    out.J_tangent = J.data();
-    out.joint_shape = js.data();
-    out.status = st.data();
+  auto run = [&](unsigned threads, cp_test::BatchBuffers& b) {
     return cp::estimate_correspondence_batch<cp::Tangent, cp::MahalanobisScore>(cp::HuberLoss(1.345), in, q, options,
-                                                                                out, cp::BatchOptions{threads});
+                                                                                b.output(B, N), cp::BatchOptions{threads});
   };
-  std::vector<double> R1, J1, js1, R2, J2, js2;
-  std::vector<cp::BatchItemStatus> st1, st2;
-  REQUIRE(run(1, R1, J1, js1, st1).succeeded == B);
-  REQUIRE(run(2, R2, J2, js2, st2).succeeded == B);
-  CHECK(R1 == R2);  // bit-identical for any thread count
-  CHECK(J1 == J2);
-  CHECK(js1 == js2);
+  cp_test::BatchBuffers one, two;
+  REQUIRE(run(1, one).succeeded == B);
+  REQUIRE(run(2, two).succeeded == B);
+  CHECK(one.R == two.R);  // bit-identical for any thread count
+  CHECK(one.J == two.J);
+  CHECK(one.joint_shape == two.joint_shape);
 
   for (std::size_t i = 0; i < B; ++i) {
     // The reference: one estimator of item i's geometry, W_n = w_n Sigma_n^-1.
@@ -469,13 +470,13 @@ TEST_CASE("correspondence batch: per-item cameras, objects, covariances and weig
     }
     const auto& s = est.solve();
     REQUIRE(s.ok());
-    const Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>> Rb(R1.data() + 9 * i);
+    const Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>> Rb(one.R.data() + 9 * i);
     CHECK(cp_test::max_abs_diff(Rb, s.pose().R) == 0.0);
-    const Eigen::Map<const Eigen::Matrix<double, 6, Eigen::Dynamic, Eigen::RowMajor>> Jb(J1.data() + 12 * N * i, 6, 2 * N);
+    const Eigen::Map<const Eigen::Matrix<double, 6, Eigen::Dynamic, Eigen::RowMajor>> Jb(one.J.data() + 12 * N * i, 6, 2 * N);
     CHECK(cp_test::max_abs_diff(Jb, s.J_pose_keypoints()) == 0.0);
     const cp::PoseRegion<cp::Tangent> region = est.region<cp::Tangent>(regions, options);
     REQUIRE(region.ok());
-    const Eigen::Map<const Eigen::Matrix<double, 6, 6, Eigen::RowMajor>> Sb(js1.data() + 36 * i);
+    const Eigen::Map<const Eigen::Matrix<double, 6, 6, Eigen::RowMajor>> Sb(one.joint_shape.data() + 36 * i);
     CHECK(cp_test::max_abs_diff(Sb, region.joint.shape) == 0.0);
     // The weights matter: the unweighted solve is a different pose.
     cp::PoseEstimator<cp::PinholeObjective<cp::HuberLoss>, cp::EpnpInitializer> plain(
@@ -646,7 +647,7 @@ TEST_CASE("EPnP initializer on dense input: an evenly spaced subset, the same op
   // A bad weight outside the subset is still refused.
   std::vector<double> wbad = w;
   wbad[1] = -1.0;  // index 1 is not in the subset (stride 300 / 64 > 4)
-  CHECK_THROWS_WITH(init.initialize(kp.data(), wbad.data(), N, fallback, msg), Catch::Contains("weights[1]"));
+  CHECK_THROWS_WITH(init.initialize(kp.data(), wbad.data(), N, fallback, msg), Catch::Contains("row_scales[1]"));
   CHECK_THROWS_AS(cp::EpnpInitializer(cam, s.points_obj, {}, 3), cp::invalid_argument);
 }
 

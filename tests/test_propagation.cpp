@@ -121,11 +121,11 @@ double brute_force_min_det(const std::vector<Eigen::Matrix3d>& Q, std::mt19937_6
 // The per-keypoint flat ellipsoids Q_n = J_bn S_n J_bn^T of one block (0: rotation, in the chart's
 // degrees; 1: translation), from the region's public inputs: J in the tangent chart (radians),
 // the chart Jacobian A (6x6, rotation rows already in degrees) and the keypoint shapes.
-std::vector<Eigen::Matrix3d> flat_blocks(const Matrix6Xd& J_tangent, const Matrix6d& A, const KeypointRegions<double>& k,
+std::vector<Eigen::Matrix3d> flat_blocks(const Matrix6Xd& J_pose_keypoints, const Matrix6d& A, const KeypointRegions<double>& k,
                                          int block) {
   std::vector<Eigen::Matrix3d> Q;
   for (std::size_t n = 0; n < k.size(); ++n) {
-    const Eigen::Matrix<double, 6, 2> Jn = A * J_tangent.middleCols<2>(2 * static_cast<Eigen::Index>(n));
+    const Eigen::Matrix<double, 6, 2> Jn = A * J_pose_keypoints.middleCols<2>(2 * static_cast<Eigen::Index>(n));
     const Eigen::Matrix<double, 3, 2> Jb = Jn.middleRows<3>(3 * block);
     Q.push_back(Jb * k[n].shape() * Jb.transpose());
   }

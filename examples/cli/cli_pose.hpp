@@ -96,24 +96,18 @@ auto with_rotation(const std::string& name, F&& f) {
 /// The options of the loss: --loss and one per loss parameter (--huber-delta, --cauchy-scale).
 inline std::vector<std::string> loss_options() {
   std::vector<std::string> o{"loss"};
-  for (const std::string& k : conformal_pose::loss_parameter_keys("-")) o.push_back(k);
+  for (const auto& p : conformal_pose::loss_parameter_specs("-")) o.push_back(p.key);
   return o;
 }
 
 /// The loss options of a synopsis: "[--loss huber|quadratic|cauchy] [--huber-delta DELTA] ...".
 inline std::string loss_usage() {
   std::string out = "[--loss " + conformal_pose::type_choices<conformal_pose::BuiltinLosses>() + "]";
-  std::apply([&](auto... tags) {
-    const auto one = [&](auto tag) {
-      using Loss = decltype(tag);
-      if constexpr (Loss::parameter != nullptr) {
-        std::string upper = Loss::parameter;
-        for (char& c : upper) c = static_cast<char>(c - 'a' + 'A');
-        out += " [--" + conformal_pose::loss_parameter_key<Loss>("-") + " " + upper + "]";
-      }
-    };
-    (one(tags), ...);
-  }, conformal_pose::BuiltinLosses{});
+  for (const auto& p : conformal_pose::loss_parameter_specs("-")) {
+    std::string upper = p.parameter;
+    for (char& c : upper) c = static_cast<char>(c - 'a' + 'A');
+    out += " [--" + p.key + " " + upper + "]";
+  }
   return out;
 }
 

@@ -28,22 +28,12 @@ ojson joint_json(const conformal_pose::Ellipsoid6& e) {
   return o;
 }
 
-/// The --region rules that read --pose-calibration, "a, b or c".
-std::string calibrated_rule_names() {
-  std::vector<std::string> names;
-  for (const auto& e : conformal_pose::enum_names(conformal_pose::RegionRule{}))
-    if (conformal_pose::is_calibrated(e.value)) names.emplace_back(e.name);
-  std::string out;
-  for (std::size_t i = 0; i < names.size(); ++i) out += (i == 0 ? "" : i + 1 == names.size() ? " or " : ", ") + names[i];
-  return out;
-}
-
 /// The options of rule `rule`, with the scales a calibrated rule reads from the calibrate-pose file
 /// (one of another chart is refused): the library's region_options on the file's keys.
 conformal_pose::PoseRegionOptions region_options_from(const Args& a, const std::string& rotation, conformal_pose::RegionRule rule) {
   const std::string rule_name = conformal_pose::to_string(rule);
   if (!conformal_pose::is_calibrated(rule)) {
-    if (a.has("pose-calibration")) throw CliError("--pose-calibration: only with --region " + calibrated_rule_names());
+    if (a.has("pose-calibration")) throw CliError("--pose-calibration: only with --region " + conformal_pose::join_names(conformal_pose::calibrated_rule_names()));
     return conformal_pose::region_options(rule, {});
   }
   if (!a.has("pose-calibration")) throw CliError("--region " + rule_name + " needs --pose-calibration FILE");

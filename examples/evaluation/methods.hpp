@@ -308,8 +308,8 @@ inline void run_deterministic(Method m, const ev::ReplicaSplit& split, const Spl
   }
   if (m == Method::OursJoint) {
     euler_opt.rule = tangent_opt.rule = cp::RegionRule::Joint;
-    euler_opt.joint_scale = c.pose_euler->joint.scale;
-    tangent_opt.joint_scale = c.pose_tangent->joint.scale;
+    euler_opt.joint_scale = c.pose_euler->joint.parameters;
+    tangent_opt.joint_scale = c.pose_tangent->joint.parameters;
   }
   if (m == Method::OursJointProduct) {
     euler_opt.rule = tangent_opt.rule = cp::RegionRule::JointProduct;

@@ -18,10 +18,10 @@ from ._core import (  # noqa: F401
     ROTATIONS,
     SCORES,
     __version__,
+    ConformalQuantile,
     InvalidArgument,
-    KeypointCalibration,
-    PoseCalibration,
     PoseEstimator,
+    PoseScaleCalibration,
     binomial_interval,
     calibrate_keypoints,
     gaussians_from_heatmaps,
@@ -35,11 +35,23 @@ from ._core import (  # noqa: F401
 
 __all__ = [
     "ACCURACY_THRESHOLD_PX", "LOSS_PARAMETERS", "LOSS_PARAMETER_DEFAULTS", "LOSSES", "QUANTILE_RULES", "REGION_RULES",
-    "ROTATIONS", "SCORES", "__version__", "InvalidArgument", "KeypointCalibration", "PoseCalibration",
-    "PoseEstimator", "accurate", "binomial_interval", "calibrate_keypoints", "gaussians_from_heatmaps",
+    "ROTATIONS", "SCORES", "__version__", "ConformalQuantile", "InvalidArgument", "PoseEstimator",
+    "PoseScaleCalibration", "accurate", "binomial_interval", "calibrate_keypoints", "gaussians_from_heatmaps",
     "keypoint_regions", "keypoints_covered", "keypoints_in_regions", "mean_reprojection_error_px",
     "method_metrics", "pnp_batch", "pose_region_contains",
 ]
+
+# The old names of two classes, kept for one release (CHANGELOG.md); each use warns.
+_DEPRECATED = {"KeypointCalibration": "ConformalQuantile", "PoseCalibration": "PoseScaleCalibration"}
+
+
+def __getattr__(name):
+    new = _DEPRECATED.get(name)
+    if new is None:
+        raise AttributeError(f"module 'conformal_pose' has no attribute '{name}'")
+    import warnings
+    warnings.warn(f"conformal_pose.{name} is deprecated: use conformal_pose.{new}", DeprecationWarning, stacklevel=2)
+    return globals()[new]
 
 
 def accurate(mean_error_px, threshold_px=ACCURACY_THRESHOLD_PX):
@@ -56,7 +68,7 @@ def keypoints_covered(means, covs, keypoints_gt, quantile, score=None):
     """eta_kpt's event per instance: all true keypoints inside their calibrated regions.
 
     ``quantile`` is a float or the result of calibrate_keypoints (whose score is then used)."""
-    if isinstance(quantile, KeypointCalibration):
+    if isinstance(quantile, ConformalQuantile):
         if score is not None and score != quantile.score:
             raise ValueError(f"score: '{score}' does not match the calibration's score '{quantile.score}'")
         score, quantile = quantile.score, quantile.quantile

@@ -122,7 +122,7 @@ def _repair_region_failures(res, x2d, x3d, K, cov, weights, config):
     again = _core.pnp_batch(pick(x2d, True), pick(x3d, x3d.dim() == 3), pick(K, K.dim() == 3), cov=pick(cov, True),
                             weights=pick(weights, True), loss=config["loss"], **config["loss_parameters"],
                             rotation=config["rotation"], threads=config["threads"])
-    for key in ("R", "t_m", "J_tangent", "H_yy", "gradient_norm"):
+    for key in ("R", "t_m", "J_pose_keypoints", "H_yy", "gradient_norm"):
         res[key][failed] = again[key]
     res["ok"][failed] = again["ok"]
     res["status"][failed] = again["status"]
@@ -152,7 +152,7 @@ class _PnPFunction(_torch.autograd.Function):
         # (these arrays are what info returns), and nothing that could carry a NaN into backward.
         R = _torch.from_numpy(res["R"])
         t = _torch.from_numpy(res["t_m"])
-        J = _torch.from_numpy(res["J_tangent"])
+        J = _torch.from_numpy(res["J_pose_keypoints"])
         R[bad] = _torch.eye(3, dtype=R.dtype)
         t[bad] = 0.0
         J[bad] = 0.0
@@ -234,8 +234,9 @@ def pnp(x2d, x3d, K, cov=None, weights=None, loss="huber", huber_delta=None, cau
     x2d[B,N,2] (px), x3d[N,3] or [B,N,3] (m), K[3,3] or [B,3,3], cov None|[B,N,2,2] (px^2),
     weights None|[B,N] (> 0). Returns (R[B,3,3], t[B,3], info) with info = {"ok"[B] (bool tensor),
     "status" (list of str: "success" or the failing stage), "message" (list of str),
-    "gradient_norm"[B], "jacobian"[B,6,2N] (dy/dx2d, rows: tangent delta in rad then t in m; columns
-    u1,v1,u2,v2,..), "H_yy"[B,6,6] (both zero for a failed item), "regions" (dict of tensors, or None
+    "gradient_norm"[B], "J_pose_keypoints"[B,6,2N] (dy/dx2d, rows: tangent delta in rad then t in m;
+    columns u1,v1,u2,v2,..; also under its deprecated key "jacobian" for one release), "H_yy"[B,6,6]
+    (both zero for a failed item), "regions" (dict of tensors, or None
     without quantile; NaN for a failed item, whose ok is False)}.
     Differentiable in x2d, x3d, K, cov and weights.
     """
@@ -259,12 +260,14 @@ def pnp(x2d, x3d, K, cov=None, weights=None, loss="huber", huber_delta=None, cau
               "region": region, "pose_calibration": pose_calibration, "rotation": rotation, "threads": int(threads)}
     R, t, ok = _PnPFunction.apply(x2d, x3d, K, cov, weights, config)
     res = config["result"]
+    J = _torch.from_numpy(res["J_pose_keypoints"]).clone()  # not the storage backward uses
     info = {
         "ok": ok,
         "status": [str(s) for s in res["status"]],
         "message": list(res["message"]),
         "gradient_norm": _torch.from_numpy(res["gradient_norm"]),
-        "jacobian": _torch.from_numpy(res["J_tangent"]).clone(),  # not the storage backward uses
+        "J_pose_keypoints": J,
+        "jacobian": J,  # deprecated key (one release, CHANGELOG.md)
         "H_yy": _torch.from_numpy(res["H_yy"]),
         "regions": None,
     }

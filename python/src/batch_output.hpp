@@ -19,7 +19,7 @@ namespace cp_py {
 /// Which outputs a call asks for.
 struct BatchOutputs {
   bool regions = true;           ///< the chart Jacobian, Sigma_y, the blocks, Euler angles, region_status
-  bool tangent_jacobian = false; ///< J_tangent [B,6,2N] and H_yy [B,6,6]
+  bool pose_jacobian = false;    ///< J_pose_keypoints [B,6,2N] and H_yy [B,6,6]
   bool joint_region = false;     ///< the Joint rule's 6-D region
 };
 
@@ -56,12 +56,12 @@ class BatchArrays {
         {"joint_shape", &cp::PoseBatchOutput::joint_shape, {6, 6}, Joint},
         {"joint_scale", &cp::PoseBatchOutput::joint_scale, {}, Joint},
         {"joint_volume_deg3_m3", &cp::PoseBatchOutput::joint_volume_deg3_m3, {}, Joint},
-        {"J_tangent", &cp::PoseBatchOutput::J_tangent, {6, columns}, Tangent},
+        {"J_pose_keypoints", &cp::PoseBatchOutput::J_pose_keypoints, {6, columns}, Tangent},
         {"H_yy", &cp::PoseBatchOutput::H_yy, {6, 6}, Tangent},
     };
     for (const Slot& s : slots) {
       const bool wanted = s.group == Always || (s.group == Regions && want_.regions) ||
-                          (s.group == Tangent && want_.tangent_jacobian) || (s.group == Joint && want_.joint_region);
+                          (s.group == Tangent && want_.pose_jacobian) || (s.group == Joint && want_.joint_region);
       if (!wanted) continue;
       std::vector<py::ssize_t> shape{batch_};
       shape.insert(shape.end(), s.tail.begin(), s.tail.end());
@@ -88,12 +88,14 @@ class BatchArrays {
       status.append(cp::to_string(status_[k]));
       region_status.append(cp::to_string(region_status_[k]));
       message.append(message_[k]);
-      ok[i] = status_[k] == cp::BatchItemStatus::Success;
+      ok[i] = status_[k] == cp::PipelineStatus::Success;
       near[i] = near_flags_[k] != 0;
     }
     const py::module_ np = py::module_::import("numpy");
     py::dict d;
     for (const Named& a : arrays_) d[a.key] = a.array;
+    // Deprecated key (one release, CHANGELOG.md): the same array under its old name.
+    if (d.contains("J_pose_keypoints")) d["J_tangent"] = d["J_pose_keypoints"];
     if (want_.regions) {
       d["region_status"] = np.attr("array")(region_status, py::arg("dtype") = "U");
       d["near_singularity"] = near_;
@@ -113,7 +115,7 @@ class BatchArrays {
   BatchOutputs want_;
   std::vector<Named> arrays_;
   py::array_t<bool> near_, ok_;
-  std::vector<cp::BatchItemStatus> status_;
+  std::vector<cp::PipelineStatus> status_;
   std::vector<cp::PoseRegionStatus> region_status_;
   std::vector<std::string> message_;
   std::vector<unsigned char> near_flags_;

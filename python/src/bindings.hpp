@@ -1,5 +1,5 @@
 // The concerns of the Python module conformal_pose._core, one file each, registered by module.cpp:
-// calibration.cpp (calibrate_keypoints, KeypointCalibration, PoseCalibration), estimator.cpp
+// calibration.cpp (calibrate_keypoints, ConformalQuantile, PoseScaleCalibration), estimator.cpp
 // (PoseEstimator), pnp_batch.cpp (raw correspondences) and metrics.cpp (heatmaps, membership, the
 // paper's metrics). arrays.hpp converts arrays, options.hpp reads names and calibrations,
 // batch_output.hpp packs a batch's results. Public library API only: nothing calls conformal_pose::detail.

@@ -18,7 +18,7 @@ namespace cp_py {
 
 namespace {
 
-KeypointCalibration calibrate_keypoints(const py::handle& means, const py::handle& covs, const py::handle& gt,
+ConformalQuantile calibrate_keypoints(const py::handle& means, const py::handle& covs, const py::handle& gt,
                                         double epsilon, const std::string& score, const std::string& rule) {
   check_epsilon_arg(epsilon);
   const cp::QuantileRule r = rule_from(rule);
@@ -42,7 +42,7 @@ KeypointCalibration calibrate_keypoints(const py::handle& means, const py::handl
       s[static_cast<std::size_t>(i)] = cp::instance_score<Score>(pred, kp);
     }
     const cp::ConformalQuantile<double> q = cp::conformal_quantile(s, epsilon, r);
-    KeypointCalibration out;
+    ConformalQuantile out;
     out.epsilon = epsilon;
     out.score = score;
     out.rule = rule;
@@ -60,40 +60,40 @@ KeypointCalibration calibrate_keypoints(const py::handle& means, const py::handl
 }  // namespace
 
 void bind_calibration(py::module_& m) {
-  py::class_<KeypointCalibration>(m, "KeypointCalibration")
-      .def_readonly("epsilon", &KeypointCalibration::epsilon)
-      .def_readonly("score", &KeypointCalibration::score)
-      .def_readonly("rule", &KeypointCalibration::rule)
-      .def_readonly("n", &KeypointCalibration::n)
-      .def_readonly("rank", &KeypointCalibration::rank)
-      .def_readonly("quantile", &KeypointCalibration::quantile, "the conformal quantile; inf when not finite")
-      .def_readonly("finite", &KeypointCalibration::finite)
-      .def_readonly("coverage_lower", &KeypointCalibration::coverage_lower)
-      .def_readonly("coverage_upper", &KeypointCalibration::coverage_upper)
-      .def_readonly("scores", &KeypointCalibration::scores, "the M instance scores, input order")
-      .def("__repr__", [](const KeypointCalibration& c) {
-        return "KeypointCalibration(n=" + std::to_string(c.n) + ", rank=" + std::to_string(c.rank) +
+  py::class_<ConformalQuantile>(m, "ConformalQuantile")
+      .def_readonly("epsilon", &ConformalQuantile::epsilon)
+      .def_readonly("score", &ConformalQuantile::score)
+      .def_readonly("rule", &ConformalQuantile::rule)
+      .def_readonly("n", &ConformalQuantile::n)
+      .def_readonly("rank", &ConformalQuantile::rank)
+      .def_readonly("quantile", &ConformalQuantile::quantile, "the conformal quantile; inf when not finite")
+      .def_readonly("finite", &ConformalQuantile::finite)
+      .def_readonly("coverage_lower", &ConformalQuantile::coverage_lower)
+      .def_readonly("coverage_upper", &ConformalQuantile::coverage_upper)
+      .def_readonly("scores", &ConformalQuantile::scores, "the M instance scores, input order")
+      .def("__repr__", [](const ConformalQuantile& c) {
+        return "ConformalQuantile(n=" + std::to_string(c.n) + ", rank=" + std::to_string(c.rank) +
                ", quantile=" + std::to_string(c.quantile) + ", score='" + c.score + "', epsilon=" + std::to_string(c.epsilon) + ")";
       });
 
   // Attributes and as_dict() from the library's one description of a pose calibration: the keys of
   // the CLI's calibrate-pose file, so either can be passed as pose_calibration.
-  py::class_<PoseCalibration> pose_calibration(m, "PoseCalibration");
+  py::class_<PoseScaleCalibration> pose_calibration(m, "PoseScaleCalibration");
   for (const cp::CalibrationField& f : cp::pose_calibration_fields(cp::PoseScaleCalibration{})) {
     const std::string key = f.key;
-    pose_calibration.def_property_readonly(f.key, [key](const PoseCalibration& c) { return field_value(c.field(key)); }, f.doc);
+    pose_calibration.def_property_readonly(f.key, [key](const PoseScaleCalibration& c) { return field_value(c.field(key)); }, f.doc);
   }
-  pose_calibration.def_readonly("rotation", &PoseCalibration::rotation, "the rotation chart the scales hold in")
-      .def_readonly("score", &PoseCalibration::score, "the keypoint score of the quantile they were calibrated with")
-      .def("as_dict", [](const PoseCalibration& c) {
+  pose_calibration.def_readonly("rotation", &PoseScaleCalibration::rotation, "the rotation chart the scales hold in")
+      .def_readonly("score", &PoseScaleCalibration::score, "the keypoint score of the quantile they were calibrated with")
+      .def("as_dict", [](const PoseScaleCalibration& c) {
         py::dict d;
         for (const cp::CalibrationField& f : c.fields) d[f.key] = field_value(f);
         d["rotation"] = c.rotation;
         d["score"] = c.score;
         return d;
       }, "the entries as a dict with the keys (and values, inf for null) of conformal-pose calibrate-pose's file")
-      .def("__repr__", [](const PoseCalibration& c) {
-        return "PoseCalibration(n=" + std::to_string(static_cast<std::size_t>(c.field("n").values[0])) +
+      .def("__repr__", [](const PoseScaleCalibration& c) {
+        return "PoseScaleCalibration(n=" + std::to_string(static_cast<std::size_t>(c.field("n").values[0])) +
                ", rotation_scale=" + std::to_string(c.field("rotation_scale").values[0]) +
                ", translation_scale=" + std::to_string(c.field("translation_scale").values[0]) + ", rotation='" +
                c.rotation + "')";

@@ -1,5 +1,5 @@
-// The calibration objects of the bindings: KeypointCalibration (calibrate_keypoints' result) and
-// PoseCalibration (PoseEstimator.calibrate_pose's), whose entries are the library's description of a
+// The calibration objects of the bindings: ConformalQuantile (calibrate_keypoints' result) and
+// PoseScaleCalibration (PoseEstimator.calibrate_pose's), whose entries are the library's description of a
 // pose calibration (pipeline/front_end.hpp).
 #pragma once
 
@@ -19,7 +19,7 @@
 
 namespace cp_py {
 
-struct KeypointCalibration {
+struct ConformalQuantile {
   double epsilon = 0.1;
   std::string score, rule;
   std::size_t n = 0, rank = 0;
@@ -31,14 +31,14 @@ struct KeypointCalibration {
 
 /// A pose calibration: the library's entries (pipeline/front_end.hpp: pose_calibration_fields), which
 /// become its attributes and its dict, and the chart and score it holds for.
-struct PoseCalibration {
+struct PoseScaleCalibration {
   std::vector<cp::CalibrationField> fields = cp::pose_calibration_fields(cp::PoseScaleCalibration{});
   std::string rotation, score;
 
   const cp::CalibrationField& field(const std::string& key) const {
     for (const cp::CalibrationField& f : fields)
       if (key == f.key) return f;
-    throw std::logic_error("PoseCalibration: no entry " + key);
+    throw std::logic_error("PoseScaleCalibration: no entry " + key);
   }
 };
 

@@ -79,7 +79,8 @@ class PyPoseEstimator {
 
   py::dict estimate(const py::handle& means, const py::handle& covs, const py::object& quantile, const std::string& region,
                     const py::object& pose_calibration, const py::object& score_arg, unsigned threads,
-                    bool tangent_jacobian) const {
+                    bool pose_jacobian, const py::object& tangent_jacobian) const {
+    const bool jacobian = pose_jacobian_flag(pose_jacobian, tangent_jacobian);
     if (quantile.is_none()) value_error("quantile: required (a float or the result of calibrate_keypoints)");
     const KeypointQuantile kq = keypoint_quantile(quantile, score_arg);
     const std::string& score = kq.score;
@@ -88,7 +89,7 @@ class PyPoseEstimator {
     PredictionArrays p = prediction_arrays(means, covs, size(), "keypoints_3d_m");
     return with_score(score, [&](auto tag) {
       using Score = decltype(tag);
-      return run(p.B, tangent_jacobian, region, [&](const auto& est, auto param, const cp::PoseBatchOutput& out) {
+      return run(p.B, jacobian, region, [&](const auto& est, auto param, const cp::PoseBatchOutput& out) {
         using Param = decltype(param);
         const cp::PredictionBatch in = p.view();
         py::gil_scoped_release release;
@@ -98,7 +99,9 @@ class PyPoseEstimator {
   }
 
   py::dict estimate_balls(const py::handle& centers, const py::handle& radii, const std::string& region,
-                          const py::object& pose_calibration, unsigned threads, bool tangent_jacobian) const {
+                          const py::object& pose_calibration, unsigned threads, bool pose_jacobian,
+                          const py::object& tangent_jacobian) const {
+    const bool jacobian = pose_jacobian_flag(pose_jacobian, tangent_jacobian);
     const cp::PoseRegionOptions options = region_options(region, pose_calibration);
     Array c = as_array(centers, "centers", 3);
     check_shape(c, "centers", {-1, size(), 2}, "[B, N, 2]");
@@ -112,22 +115,22 @@ class PyPoseEstimator {
         value_error("radii[" + std::to_string(k / size()) + "][" + std::to_string(k % size()) + "]: must be positive, got " +
                     std::to_string(rp[k]));
     const cp::BallBatch in{static_cast<std::size_t>(c.shape(0)), static_cast<std::size_t>(size()), c.data(), r.data()};
-    return run(c.shape(0), tangent_jacobian, region, [&](const auto& est, auto param, const cp::PoseBatchOutput& out) {
+    return run(c.shape(0), jacobian, region, [&](const auto& est, auto param, const cp::PoseBatchOutput& out) {
       using Param = decltype(param);
       py::gil_scoped_release release;
       cp::estimate_batch<Param>(est, in, options, out, cp::BatchOptions{threads});
     });
   }
 
-  PoseCalibration calibrate_pose(const py::handle& means, const py::handle& covs, const py::handle& R_gt,
+  PoseScaleCalibration calibrate_pose(const py::handle& means, const py::handle& covs, const py::handle& R_gt,
                                  const py::handle& t_gt, const py::object& quantile, double epsilon,
                                  const py::object& score_arg, const std::string& rule, unsigned threads) const {
     check_epsilon_arg(epsilon);
     const cp::QuantileRule qr = rule_from(rule);
     std::string score = "mahalanobis";
     double q = 0.0;
-    if (py::isinstance<KeypointCalibration>(quantile)) {
-      const auto& c = quantile.cast<const KeypointCalibration&>();
+    if (py::isinstance<ConformalQuantile>(quantile)) {
+      const auto& c = quantile.cast<const ConformalQuantile&>();
       score = c.score;
       q = c.quantile;
     } else {
@@ -145,7 +148,7 @@ class PyPoseEstimator {
     check_shape(t, "t_gt", {p.B, 3}, "[M, 3]");
     check_finite(R, "R_gt");
     check_finite(t, "t_gt");
-    PoseCalibration out;
+    PoseScaleCalibration out;
     with_score(score, [&](auto tag) {
       using Score = decltype(tag);
       return with_estimator([&](const auto& est) {
@@ -193,8 +196,8 @@ class PyPoseEstimator {
 
   /// Allocates the outputs, calls solve(estimator, Param{}, out), and packs the dict.
   template <class Solve>
-  py::dict run(py::ssize_t B, bool tangent_jacobian, const std::string& region, Solve&& solve) const {
-    BatchArrays a(B, size(), BatchOutputs{true, tangent_jacobian, region == "joint"});
+  py::dict run(py::ssize_t B, bool pose_jacobian, const std::string& region, Solve&& solve) const {
+    BatchArrays a(B, size(), BatchOutputs{true, pose_jacobian, region == "joint"});
     with_estimator([&](const auto& est) {
       return with_rotation(rotation_, [&](auto param) {
         solve(est, param, a.output());
@@ -229,11 +232,13 @@ void bind_estimator(py::module_& m) {
            "1.345; cauchy_scale, default 2.0; whitened units) or None for the default.")
       .def("estimate", &PyPoseEstimator::estimate, py::arg("means"), py::arg("covs"), py::arg("quantile"),
            py::arg("region") = "unit", py::arg("pose_calibration") = py::none(), py::arg("score") = py::none(),
-           py::arg("threads") = 0u, py::arg("tangent_jacobian") = false,
-           "Pose, IFT Jacobian and pose regions of B instances: means[B,N,2], covs[B,N,2,2]. The GIL is released.")
+           py::arg("threads") = 0u, py::arg("pose_jacobian") = false, py::arg("tangent_jacobian") = py::none(),
+           "Pose, IFT Jacobian and pose regions of B instances: means[B,N,2], covs[B,N,2,2]. The GIL is released. "
+           "pose_jacobian adds J_pose_keypoints[B,6,2N] and H_yy[B,6,6] (tangent_jacobian: its deprecated name).")
       .def("estimate_balls", &PyPoseEstimator::estimate_balls, py::arg("centers"), py::arg("radii"),
            py::arg("region") = "unit", py::arg("pose_calibration") = py::none(), py::arg("threads") = 0u,
-           py::arg("tangent_jacobian") = false, "The same from calibrated balls: centers[B,N,2], radii[B,N].")
+           py::arg("pose_jacobian") = false, py::arg("tangent_jacobian") = py::none(),
+           "The same from calibrated balls: centers[B,N,2], radii[B,N].")
       .def("calibrate_pose", &PyPoseEstimator::calibrate_pose, py::arg("means"), py::arg("covs"), py::arg("R_gt"),
            py::arg("t_gt"), py::arg("quantile"), py::arg("epsilon"), py::arg("score") = py::none(),
            py::arg("rule") = "exact", py::arg("threads") = 0u,

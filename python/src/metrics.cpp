@@ -82,11 +82,7 @@ py::dict keypoint_regions(const py::handle& means, const py::handle& covs, doubl
     }
     return 0;
   });
-  py::dict d;
-  d["center"] = centers;
-  d["shape"] = shapes;
-  d["mean_radius_px"] = radius;
-  return d;
+  return py::dict(py::arg("center") = centers, py::arg("shape") = shapes, py::arg("mean_radius_px") = radius);
 }
 
 /// Per keypoint and per instance: is keypoints_gt inside the ellipse {x : (x-c)^T S^-1 (x-c) <= 1}?
@@ -124,10 +120,7 @@ py::dict keypoints_in_regions(const py::handle& centers_h, const py::handle& sha
     }
     all.mutable_at(i) = a;
   }
-  py::dict d;
-  d["each"] = each;
-  d["all"] = all;
-  return d;
+  return py::dict(py::arg("each") = each, py::arg("all") = all);
 }
 
 /// Whether true poses lie in the regions of an estimate() result (chart from the result).
@@ -195,11 +188,7 @@ py::dict pose_region_contains(const py::dict& result, const py::handle& R_gt, co
     }
     return 0;
   });
-  py::dict d;
-  d["rotation"] = in_r;
-  d["translation"] = in_t;
-  d["pose"] = in_p;
-  return d;
+  return py::dict(py::arg("rotation") = in_r, py::arg("translation") = in_t, py::arg("pose") = in_p);
 }
 
 py::array_t<double> mean_reprojection_error_px(const py::handle& camera_K, const py::handle& pts_h, const py::handle& R_h,

@@ -40,16 +40,10 @@ PYBIND11_MODULE(_core, m) {
   m.attr("__version__") = cp::kVersion;
   {
     py::dict parameter_of, defaults;  // loss -> its keyword argument; keyword argument -> the loss's default
-    std::apply([&](auto... tags) {
-      const auto one = [&](auto tag) {
-        using Loss = decltype(tag);
-        if constexpr (Loss::parameter != nullptr) {
-          parameter_of[Loss::name] = cp::loss_parameter_key<Loss>("_");
-          defaults[cp::loss_parameter_key<Loss>("_").c_str()] = Loss{}.parameter_value();
-        }
-      };
-      (one(tags), ...);
-    }, cp::BuiltinLosses{});
+    for (const cp::LossParameterSpec& p : cp::loss_parameter_specs("_")) {
+      parameter_of[p.loss] = p.key;
+      defaults[p.key.c_str()] = p.default_value;
+    }
     m.attr("LOSS_PARAMETERS") = parameter_of;
     m.attr("LOSS_PARAMETER_DEFAULTS") = defaults;
   }

@@ -26,6 +26,17 @@ inline double check_epsilon_arg(double eps) {
   return eps;
 }
 
+/// The `pose_jacobian` flag, or its deprecated spelling `tangent_jacobian` (one release, with a
+/// DeprecationWarning; CHANGELOG.md). Both given and different is an error.
+inline bool pose_jacobian_flag(bool pose_jacobian, const py::object& tangent_jacobian) {
+  if (tangent_jacobian.is_none()) return pose_jacobian;
+  if (PyErr_WarnEx(PyExc_DeprecationWarning, "tangent_jacobian is deprecated: use pose_jacobian", 1) != 0)
+    throw py::error_already_set();
+  const bool old = tangent_jacobian.cast<bool>();
+  if (pose_jacobian && !old) value_error("pose_jacobian and tangent_jacobian (deprecated) disagree");
+  return pose_jacobian || old;
+}
+
 // Names: the library's lists (pipeline/front_end.hpp); a bad name raises InvalidArgument (a ValueError).
 inline cp::QuantileRule rule_from(const std::string& r) { return cp::from_string<cp::QuantileRule>(r, "rule"); }
 
@@ -61,9 +72,11 @@ inline py::dict loss_parameters(const py::object& huber_delta, const py::object&
   return d;
 }
 inline void check_loss_parameter_names() {
-  if (cp::loss_parameter_keys("_") != kLossParameterNames)
+  std::vector<std::string> keys;
+  for (const cp::LossParameterSpec& p : cp::loss_parameter_specs("_")) keys.push_back(p.key);
+  if (keys != kLossParameterNames)
     throw std::logic_error("conformal_pose._core: the bindings' loss parameters are not the library's (" +
-                           cp::join_names(cp::loss_parameter_keys("_"), ", ") + "): bind the new one");
+                           cp::join_names(keys, ", ") + "): bind the new one");
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -77,8 +90,8 @@ struct KeypointQuantile {
 /// `quantile` (not None): the result of calibrate_keypoints (its score; `score_arg` must agree) or a
 /// positive float (inf allowed) with `score_arg` or the Mahalanobis score.
 inline KeypointQuantile keypoint_quantile(const py::object& quantile, const py::object& score_arg) {
-  if (py::isinstance<KeypointCalibration>(quantile)) {
-    const auto& c = quantile.cast<const KeypointCalibration&>();
+  if (py::isinstance<ConformalQuantile>(quantile)) {
+    const auto& c = quantile.cast<const ConformalQuantile&>();
     if (!score_arg.is_none() && score_arg.cast<std::string>() != c.score)
       value_error("score: '" + score_arg.cast<std::string>() + "' does not match the calibration's score '" + c.score + "'");
     return {c.score, c.quantile};
@@ -100,12 +113,8 @@ inline cp::PoseRegionOptions region_options_from(const std::string& region, cons
                                           const std::string& rotation) {
   const cp::RegionRule rule = cp::from_string<cp::RegionRule>(region, "region");
   if (!cp::is_calibrated(rule)) {
-    if (!pose_calibration.is_none()) {
-      std::string names;
-      for (const auto& e : cp::enum_names(cp::RegionRule{}))
-        if (cp::is_calibrated(e.value)) names += std::string(names.empty() ? "" : ", ") + "'" + e.name + "'";
-      value_error("pose_calibration: only with region=" + names);
-    }
+    if (!pose_calibration.is_none())
+      value_error("pose_calibration: only with region=" + cp::join_names(cp::calibrated_rule_names()));
     return cp::region_options(rule, {});
   }
   if (pose_calibration.is_none())
@@ -120,8 +129,8 @@ inline cp::PoseRegionOptions region_options_from(const std::string& region, cons
   };
   cp::CalibrationLookup lookup;
   std::string chart;
-  if (py::isinstance<PoseCalibration>(pose_calibration)) {
-    const auto& c = pose_calibration.cast<const PoseCalibration&>();
+  if (py::isinstance<PoseScaleCalibration>(pose_calibration)) {
+    const auto& c = pose_calibration.cast<const PoseScaleCalibration&>();
     chart = c.rotation;
     lookup = [&c](const char* key) -> std::optional<std::vector<double>> { return c.field(key).values; };
   } else if (py::isinstance<py::dict>(pose_calibration)) {

@@ -117,8 +117,9 @@ void bind_pnp_batch(py::module_& m) {
         py::arg("quantile") = py::none(), py::arg("score") = py::none(), py::arg("region") = "unit",
         py::arg("pose_calibration") = py::none(), py::arg("rotation") = "tangent", py::arg("threads") = 0u,
         "PnP on raw correspondences with per-item or shared geometry: x2d[B,N,2], x3d[N,3]|[B,N,3], K[3,3]|[B,3,3], "
-        "cov None|[B,N,2,2], weights None|[B,N] (W = weights * cov^-1). Always J_tangent[B,6,2N] and H_yy[B,6,6]; "
-        "the pose regions too when quantile is given. The GIL is released.");
+        "cov None|[B,N,2,2], weights None|[B,N] (W = weights * cov^-1). Always J_pose_keypoints[B,6,2N] (also "
+        "under its deprecated key J_tangent) and H_yy[B,6,6]; the pose regions too when quantile is given. The GIL "
+        "is released.");
 }
 
 }  // namespace cp_py

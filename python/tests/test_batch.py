@@ -43,9 +43,9 @@ def degenerate_batch(duck, B=24):
 def test_results_do_not_depend_on_the_thread_count(duck):
     K, P, means, covs = degenerate_batch(duck, 64)
     est = cp.PoseEstimator(K, P, rotation="euler-zyx")
-    ref = est.estimate(means, covs, quantile=3.0, region="linearized", threads=1, tangent_jacobian=True)
+    ref = est.estimate(means, covs, quantile=3.0, region="linearized", threads=1, pose_jacobian=True)
     for threads in (2, 3, 7, 0):
-        res = est.estimate(means, covs, quantile=3.0, region="linearized", threads=threads, tangent_jacobian=True)
+        res = est.estimate(means, covs, quantile=3.0, region="linearized", threads=threads, pose_jacobian=True)
         for k, v in ref.items():
             if isinstance(v, np.ndarray):
                 assert same(res[k], v), f"{k} differs at threads={threads}"
@@ -220,3 +220,28 @@ def test_gil_is_released(duck):
         time.sleep(0.001)
     th.join()
     assert len(ticks) >= 5, "the main thread did not run while the batch was solving"
+
+
+def test_old_names_are_deprecated_aliases_for_one_release(duck):
+    """CHANGELOG.md's renames: each old name still gives the new object, with a DeprecationWarning."""
+    with pytest.warns(DeprecationWarning, match="use conformal_pose.ConformalQuantile"):
+        assert cp.KeypointCalibration is cp.ConformalQuantile
+    with pytest.warns(DeprecationWarning, match="use conformal_pose.PoseScaleCalibration"):
+        assert cp.PoseCalibration is cp.PoseScaleCalibration
+    with pytest.raises(AttributeError, match="no attribute 'Calibration'"):
+        cp.Calibration  # noqa: B018
+    K, P, means, covs = scene(duck, 3)
+    est = cp.PoseEstimator(K, P)
+    new = est.estimate(means, covs, quantile=3.0, pose_jacobian=True)
+    assert new["J_tangent"] is new["J_pose_keypoints"]
+    assert new["J_pose_keypoints"].shape == (3, 6, 2 * len(P))
+    with pytest.warns(DeprecationWarning, match="tangent_jacobian is deprecated: use pose_jacobian"):
+        old = est.estimate(means, covs, quantile=3.0, tangent_jacobian=True)
+    assert same(old["J_pose_keypoints"], new["J_pose_keypoints"])
+    with pytest.raises(ValueError, match="disagree"), pytest.warns(DeprecationWarning):
+        est.estimate(means, covs, quantile=3.0, pose_jacobian=True, tangent_jacobian=False)
+    assert "J_pose_keypoints" not in est.estimate(means, covs, quantile=3.0)
+    centers, radii = means, np.full(means.shape[:2], 3.0)
+    with pytest.warns(DeprecationWarning):
+        balls = est.estimate_balls(centers, radii, tangent_jacobian=True)
+    assert "J_pose_keypoints" in balls

@@ -202,6 +202,22 @@ def test_both_front_ends_refuse_an_incomplete_calibration_with_one_message(cli, 
     assert str(e.value) == f"pose_calibration: {message}"
 
 
+def test_both_front_ends_refuse_a_calibration_for_an_uncalibrated_rule(cli, duck, tmp_path):
+    """A pose calibration given with region unit: both front ends list the library's calibrated rules."""
+    K, P, centers, radii = duck_arrays(duck)
+    f = tmp_path / "cal.json"
+    f.write_text(json.dumps({"rotation_scale": 2.0, "translation_scale": 2.0, "rotation": "tangent"}))
+    means = centers[None]
+    covs = np.repeat((np.eye(2) * 4.0)[None, None], len(radii), axis=1)
+    err = cli_error(cli, ["region", "--quantile", "3", "--region", "unit", "--pose-calibration", str(f)],
+                    {"camera_K": duck["camera_K"], "keypoints_3d_m": duck["keypoints_3d_m"],
+                     "predictions": predictions_json(means[0], covs[0])})
+    assert err == "conformal-pose: error: --pose-calibration: only with --region pose-conformal|joint|joint-product"
+    with pytest.raises(ValueError) as e:
+        cp.PoseEstimator(K, P).estimate(means, covs, quantile=3.0, region="unit", pose_calibration={})
+    assert str(e.value) == "pose_calibration: only with region=pose-conformal|joint|joint-product"
+
+
 def test_both_front_ends_list_the_same_names(cli):
     import subprocess
     help_text = subprocess.run([str(cli), "--help"], capture_output=True, text=True, check=True).stdout

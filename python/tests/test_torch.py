@@ -97,11 +97,11 @@ def test_every_loss_has_a_torch_objective():
 
 
 def test_jacobian_matches_central_differences_of_the_solver():
-    """info["jacobian"] (the core's IFT J, tangent chart) against central differences of the forward pose."""
+    """info["J_pose_keypoints"] (the core's IFT J, tangent chart) against central differences of the forward pose."""
     P, x, _, _ = scene(1, 9, seed=11)
     K = torch.tensor(K_LM)
     R0, t0, info = cpt.pnp(x, P, K)
-    J = info["jacobian"][0].numpy()
+    J = info["J_pose_keypoints"][0].numpy()
     h = 1e-5
     Jn = np.zeros_like(J)
     for k in range(18):
@@ -151,8 +151,8 @@ def test_degenerate_items_get_zero_gradients_and_statuses():
     for i in (1, 2):
         assert info["status"][i] != "success" and info["message"][i]
         assert torch.equal(R[i], torch.eye(3, dtype=R.dtype)) and torch.equal(t[i], torch.zeros(3, dtype=t.dtype))
-        assert (info["jacobian"][i] == 0).all() and (info["H_yy"][i] == 0).all()
-    assert torch.isfinite(info["H_yy"]).all() and torch.isfinite(info["jacobian"]).all()
+        assert (info["J_pose_keypoints"][i] == 0).all() and (info["H_yy"][i] == 0).all()
+    assert torch.isfinite(info["H_yy"]).all() and torch.isfinite(info["J_pose_keypoints"]).all()
     loss = (R ** 2).sum() + (t ** 2).sum()
     (g,) = torch.autograd.grad(loss, x, retain_graph=True)
     assert torch.isfinite(g).all()
@@ -216,7 +216,8 @@ def test_shared_and_per_item_geometry_and_threads_agree():
     K = torch.tensor(K_LM)
     R1, t1, i1 = cpt.pnp(x, P, K, threads=1)
     R2, t2, i2 = cpt.pnp(x, P.expand(16, 9, 3), K.expand(16, 3, 3), threads=2)
-    assert torch.equal(R1, R2) and torch.equal(t1, t2) and torch.equal(i1["jacobian"], i2["jacobian"])
+    assert torch.equal(R1, R2) and torch.equal(t1, t2) and torch.equal(i1["J_pose_keypoints"], i2["J_pose_keypoints"])
+    assert i1["jacobian"] is i1["J_pose_keypoints"]  # the deprecated key, for one release
 
 
 def test_regions_match_the_estimator(duck):
@@ -226,11 +227,11 @@ def test_regions_match_the_estimator(duck):
     means = centers[None] + rng.normal(size=(B,) + centers.shape)
     covs = np.broadcast_to(np.diag([4.0, 9.0]), (B, len(P), 2, 2)).copy()
     est = cp.PoseEstimator(K, P)
-    ref = est.estimate(means, covs, quantile=3.0, region="linearized", tangent_jacobian=True)
+    ref = est.estimate(means, covs, quantile=3.0, region="linearized", pose_jacobian=True)
     R, t, info = cpt.pnp(torch.tensor(means), torch.tensor(P), torch.tensor(K), cov=torch.tensor(covs), quantile=3.0,
                          region="linearized")
     assert_rel(R.numpy(), ref["R"], what="R")
-    assert_rel(info["jacobian"].numpy(), ref["J_tangent"], what="J")
+    assert_rel(info["J_pose_keypoints"].numpy(), ref["J_pose_keypoints"], what="J")
     for k in ("rotation_shape", "rotation_volume_deg3", "translation_shape", "translation_volume_m3", "pose_covariance"):
         assert_rel(info["regions"][k].numpy(), ref[k], what=k)
     R, t, info = cpt.pnp(torch.tensor(means), torch.tensor(P), torch.tensor(K))

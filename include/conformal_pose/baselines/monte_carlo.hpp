@@ -144,8 +144,8 @@ MonteCarloResult monte_carlo_pose(const PinholeCamera<double>& camera, const std
   std::vector<Eigen::Matrix2d> W(N), L(N);
   for (std::size_t n = 0; n < N; ++n) {
     const Eigen::Matrix2d& S = gaussians[n].cov();
-    double unused_epnp_weight = 0.0;
-    weight_from_covariance(S, W[n], unused_epnp_weight);
+    double unused_row_scale = 0.0;
+    weight_from_covariance(S, W[n], unused_row_scale);
     const double l00 = std::sqrt(S(0, 0)), l10 = S(0, 1) / l00;
     L[n] << l00, 0.0, l10, std::sqrt(S(1, 1) - l10 * l10);
   }

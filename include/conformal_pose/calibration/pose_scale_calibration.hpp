@@ -93,7 +93,7 @@ struct JointScaleCalibration {
   std::size_t n = 0;           ///< all records
   std::size_t held_out = 0;    ///< records used for the block weights only (the first ones)
   ConformalQuantile<double> quantile;  ///< on the n - held_out others
-  JointScale scale{std::numeric_limits<double>::infinity(), 1.0, 1.0};
+  JointScale parameters{std::numeric_limits<double>::infinity(), 1.0, 1.0};  ///< PoseRegionOptions::joint_scale
   bool finite = false;
   std::size_t invalid = 0;
 };
@@ -189,7 +189,7 @@ inline JointScaleCalibration calibrate_joint_scale(const std::vector<PoseCalibra
   for (std::size_t i = 0; i < c.held_out; ++i) c.invalid += records[i].valid ? 0 : 1;
   c.quantile = conformal_quantile(s, epsilon, options.rule);
   w.scale = c.quantile.finite ? c.quantile.quantile : std::numeric_limits<double>::infinity();
-  c.scale = w;
+  c.parameters = w;
   c.finite = c.quantile.finite;
   return c;
 }

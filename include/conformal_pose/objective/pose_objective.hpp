@@ -58,13 +58,13 @@ struct gauss_newton_flag<O, std::void_t<decltype(O::has_gauss_newton)>> : std::i
 template <class O>
 inline constexpr bool has_gauss_newton_v = detail::gauss_newton_flag<O>::value;
 
-/// Weight of a prediction or region with covariance / shape S: W = S^-1, and the EPnP weight
+/// Weight of a prediction or region with covariance / shape S: W = S^-1, and EPnP's row scale
 /// 1 / (equivalent std) = det(S)^(-1/4). Closed form (2x2 adjugate).
-inline void weight_from_covariance(const Eigen::Matrix2d& S, Eigen::Matrix2d& W, double& epnp_weight) {
+inline void weight_from_covariance(const Eigen::Matrix2d& S, Eigen::Matrix2d& W, double& row_scale) {
   const double det = S(0, 0) * S(1, 1) - S(0, 1) * S(1, 0);
   W << S(1, 1), -S(0, 1), -S(1, 0), S(0, 0);
   W /= det;
-  epnp_weight = 1.0 / std::sqrt(std::sqrt(det));
+  row_scale = 1.0 / std::sqrt(std::sqrt(det));
 }
 
 /// Whether objective O takes observations (keypoint and weight) through observe(n, x, W).

@@ -23,7 +23,7 @@
 ///       PinholeObjective<HuberLoss>(camera, points, HuberLoss(1.345)), EpnpInitializer(camera, points));
 ///   PredictionBatch in{B, N, means, covs};                // caller memory, row-major doubles
 ///   std::vector<double> R(B * 9), t(B * 3), J(B * 6 * 2 * N);
-///   std::vector<BatchItemStatus> status(B);
+///   std::vector<PipelineStatus> status(B);
 ///   PoseBatchOutput out;
 ///   out.R = R.data(); out.t = t.data(); out.jacobian = J.data(); out.status = status.data();
 ///   estimate_batch<Tangent, MahalanobisScore>(prototype, in, q, PoseRegionOptions{}, out, {/*threads*/ 2});
@@ -128,29 +128,8 @@ std::vector<BatchError> for_each_item(std::size_t items, const Worker& prototype
   return errors;
 }
 
-/// One item's outcome: the pipeline's stage (PipelineStatus) or Error (an exception was caught).
-enum class BatchItemStatus { Success, InitializationFailed, RefinementFailed, IftFailed, RegionFailed, Error };
-inline const char* to_string(BatchItemStatus s) {
-  switch (s) {
-    case BatchItemStatus::Success: return "success";
-    case BatchItemStatus::InitializationFailed: return "initialization failed";
-    case BatchItemStatus::RefinementFailed: return "refinement failed";
-    case BatchItemStatus::IftFailed: return "IFT failed";
-    case BatchItemStatus::RegionFailed: return "region failed";
-    case BatchItemStatus::Error: return "error";
-  }
-  return "unknown";
-}
-inline BatchItemStatus to_batch_status(PipelineStatus s) {
-  switch (s) {
-    case PipelineStatus::Success: return BatchItemStatus::Success;
-    case PipelineStatus::InitializationFailed: return BatchItemStatus::InitializationFailed;
-    case PipelineStatus::RefinementFailed: return BatchItemStatus::RefinementFailed;
-    case PipelineStatus::IftFailed: return BatchItemStatus::IftFailed;
-    case PipelineStatus::RegionFailed: return BatchItemStatus::RegionFailed;
-  }
-  return BatchItemStatus::Error;
-}
+/// Deprecated (one release): a batch item's status is a PipelineStatus, Error included.
+using BatchItemStatus = PipelineStatus;
 
 /// B instances of N Gaussian keypoint predictions in caller memory, row-major (C order) doubles.
 struct PredictionBatch {
@@ -177,7 +156,7 @@ struct PoseBatchOutput {
   double* euler_zyx_deg = nullptr;         ///< [B][3] (yaw, pitch, roll), as the CLI's pose
   double* gradient_norm = nullptr;         ///< [B] |dO/dy| at the returned pose
   double* jacobian = nullptr;              ///< [B][6][2N] dy/dx in chart Param (deg) then t (m); columns u1,v1,..
-  double* J_tangent = nullptr;             ///< [B][6][2N] the IFT Jacobian: tangent delta (rad) then t (m)
+  double* J_pose_keypoints = nullptr;      ///< [B][6][2N] the IFT Jacobian: tangent delta (rad) then t (m)
   double* H_yy = nullptr;                  ///< [B][6][6] the objective's Hessian at the pose (tangent chart)
   double* pose_covariance = nullptr;       ///< [B][6][6] Sigma_y in (Param deg, m)
   double* rotation_center = nullptr;       ///< [B][3]
@@ -194,7 +173,7 @@ struct PoseBatchOutput {
   double* joint_scale = nullptr;           ///< [B] c (+inf: unbounded)
   double* joint_volume_deg3_m3 = nullptr;  ///< [B]
   unsigned char* near_singularity = nullptr;  ///< [B] the rotation region nears its chart's singularity
-  BatchItemStatus* status = nullptr;       ///< [B]
+  PipelineStatus* status = nullptr;       ///< [B]
   PoseRegionStatus* region_status = nullptr;  ///< [B]
   std::string* message = nullptr;          ///< [B] empty on success, else the failing stage's reason
 };
@@ -245,7 +224,7 @@ inline void fill_item_nan(const PoseBatchOutput& o, std::size_t i, std::size_t N
   fill_nan(o.euler_zyx_deg ? o.euler_zyx_deg + 3 * i : nullptr, 3);
   fill_nan(o.gradient_norm ? o.gradient_norm + i : nullptr, 1);
   fill_nan(o.jacobian ? o.jacobian + J * i : nullptr, J);
-  fill_nan(o.J_tangent ? o.J_tangent + J * i : nullptr, J);
+  fill_nan(o.J_pose_keypoints ? o.J_pose_keypoints + J * i : nullptr, J);
   fill_nan(o.H_yy ? o.H_yy + 36 * i : nullptr, 36);
   fill_nan(o.pose_covariance ? o.pose_covariance + 36 * i : nullptr, 36);
   fill_nan(o.rotation_center ? o.rotation_center + 3 * i : nullptr, 3);
@@ -266,11 +245,11 @@ inline void fill_item_nan(const PoseBatchOutput& o, std::size_t i, std::size_t N
 /// Writes item i: the solution's pose and J, and the region (formed or not).
 template <class Param>
 void write_item(const PoseBatchOutput& o, std::size_t i, std::size_t N, const PoseSolution& s,
-                const PoseRegion<Param>& region, BatchItemStatus status, const std::string& message) {
+                const PoseRegion<Param>& region, PipelineStatus status, const std::string& message) {
   if (o.status) o.status[i] = status;
   if (o.region_status) o.region_status[i] = region.status;
   if (o.message) o.message[i] = message;
-  if (status != BatchItemStatus::Success) {
+  if (status != PipelineStatus::Success) {
     fill_item_nan(o, i, N);
     return;
   }
@@ -292,8 +271,8 @@ void write_item(const PoseBatchOutput& o, std::size_t i, std::size_t N, const Po
     Eigen::Map<Eigen::Matrix<double, 6, Eigen::Dynamic, Eigen::RowMajor>> J(o.jacobian + 12 * N * i, 6, cols);
     tangent_J(J, J_pose_param_tangent<Param>(p.R));
   }
-  if (o.J_tangent) {
-    Eigen::Map<Eigen::Matrix<double, 6, Eigen::Dynamic, Eigen::RowMajor>> J(o.J_tangent + 12 * N * i, 6, cols);
+  if (o.J_pose_keypoints) {
+    Eigen::Map<Eigen::Matrix<double, 6, Eigen::Dynamic, Eigen::RowMajor>> J(o.J_pose_keypoints + 12 * N * i, 6, cols);
     tangent_J(J, Matrix6d::Identity());
   }
   if (o.H_yy) write_matrix<6, 6>(o.H_yy + 36 * i, s.H_yy());
@@ -387,7 +366,7 @@ BatchSummary run_pose_batch(std::size_t B, std::size_t N, const Worker& prototyp
     throw_invalid(first->second);
   }
   for (const BatchError& e : errors) {
-    if (out.status) out.status[e.index] = BatchItemStatus::Error;
+    if (out.status) out.status[e.index] = PipelineStatus::Error;
     if (out.region_status) out.region_status[e.index] = PoseRegionStatus::NotRun;
     if (out.message) out.message[e.index] = e.message;
     fill_item_nan(out, e.index, N);
@@ -412,15 +391,15 @@ bool finish_item(const PoseBatchOutput& out, std::size_t i, std::size_t N, const
                  const KeypointRegions<double>& regions, const PoseRegionOptions& region_options) {
   if (!s.ok()) {
     PoseRegion<Param> none;
-    write_item<Param>(out, i, N, s, none, to_batch_status(s.status), s.message);
+    write_item<Param>(out, i, N, s, none, s.status, s.message);
     return false;
   }
   const PoseRegion<Param> region = make_pose_region<Param>(s.pose(), s.ift, regions, region_options);
   if (!region.formed()) {
-    write_item<Param>(out, i, N, s, region, BatchItemStatus::RegionFailed, "region: " + region.message);
+    write_item<Param>(out, i, N, s, region, PipelineStatus::RegionFailed, "region: " + region.message);
     return false;
   }
-  write_item<Param>(out, i, N, s, region, BatchItemStatus::Success, std::string());
+  write_item<Param>(out, i, N, s, region, PipelineStatus::Success, std::string());
   return true;
 }
 

@@ -23,7 +23,7 @@
 ///   in.x2d = x2d;                            // [B][N][2]
 ///   in.x3d = x3d; in.x3d_per_item = false;   // [N][3] shared
 ///   in.K = K; in.K_per_item = true;          // [B][3][3]
-///   PoseBatchOutput out; out.R = R; out.t = t; out.J_tangent = J; out.status = status;
+///   PoseBatchOutput out; out.R = R; out.t = t; out.J_pose_keypoints = J; out.status = status;
 ///   estimate_correspondence_batch<Tangent, MahalanobisScore>(HuberLoss(1.345), in, kInf, {}, out);
 /// \endcode
 #pragma once

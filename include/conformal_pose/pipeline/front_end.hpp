@@ -107,11 +107,25 @@ std::optional<double> loss_parameter(std::string_view name, const std::string& p
   return out;
 }
 
-/// Every built-in loss's parameter key with `sep` (for a front end's option list), in BuiltinLosses order.
-inline std::vector<std::string> loss_parameter_keys(const char* sep) {
-  std::vector<std::string> out;
+/// A built-in loss's parameter as the front ends offer it.
+struct LossParameterSpec {
+  const char* loss;       ///< Loss::name
+  const char* parameter;  ///< Loss::parameter, e.g. "delta"
+  std::string key;        ///< "<loss><sep><parameter>", e.g. "huber-delta" (sep "-") or "huber_delta" (sep "_")
+  double default_value;   ///< the loss's default parameter
+};
+
+/// Every built-in loss that takes a parameter, in BuiltinLosses order: the one list the front ends'
+/// options, usage texts and Python's LOSS_PARAMETERS are written from.
+inline std::vector<LossParameterSpec> loss_parameter_specs(const char* sep) {
+  std::vector<LossParameterSpec> out;
   std::apply([&](auto... tags) {
-    ((loss_parameter_key<decltype(tags)>(sep).empty() ? void() : out.push_back(loss_parameter_key<decltype(tags)>(sep))), ...);
+    const auto one = [&](auto tag) {
+      using Loss = decltype(tag);
+      if constexpr (Loss::parameter != nullptr)
+        out.push_back({Loss::name, Loss::parameter, loss_parameter_key<Loss>(sep), Loss{}.parameter_value()});
+    };
+    (one(tags), ...);
   }, BuiltinLosses{});
   return out;
 }
@@ -148,9 +162,9 @@ inline std::vector<CalibrationField> pose_calibration_fields(const PoseScaleCali
       {"translation_scale", FieldKind::Scale, {scale(cal.translation.finite, cal.scales.translation)},
        "PoseConformal's c_t (multiplies the translation block's Sigma; unitless)"},
       {"finite", FieldKind::Flag, {cal.finite ? 1.0 : 0.0}, "both PoseConformal scales are finite"},
-      {"joint_scale", FieldKind::Scale, {scale(cal.joint.finite, cal.joint.scale.scale)},
+      {"joint_scale", FieldKind::Scale, {scale(cal.joint.finite, cal.joint.parameters.scale)},
        "Joint's c (the 6-D ellipsoid's squared radius; unitless)"},
-      {"joint_block_weights", FieldKind::Pair, {cal.joint.scale.rotation_weight, cal.joint.scale.translation_weight},
+      {"joint_block_weights", FieldKind::Pair, {cal.joint.parameters.rotation_weight, cal.joint.parameters.translation_weight},
        "Joint's block weights [w_R, w_t], fitted with c (positive and finite)"},
       {"joint_finite", FieldKind::Flag, {cal.joint.finite ? 1.0 : 0.0}, "the Joint scale is finite"},
       {"joint_product_scales", FieldKind::Pair,
@@ -162,6 +176,14 @@ inline std::vector<CalibrationField> pose_calibration_fields(const PoseScaleCali
       {"failed_instances", FieldKind::Count, {double(cal.invalid)},
        "calibration instances on which the pipeline failed (scored +inf)"},
   };
+}
+
+/// The names of the region rules that read a pose calibration (is_calibrated), in table order.
+inline std::vector<std::string> calibrated_rule_names() {
+  std::vector<std::string> out;
+  for (const auto& e : enum_names(RegionRule{}))
+    if (is_calibrated(e.value)) out.emplace_back(e.name);
+  return out;
 }
 
 /// A pose calibration holds in the chart it was calibrated in only: invalid_argument unless

@@ -52,6 +52,9 @@ enum class PipelineStatus {
   RefinementFailed,      ///< LM did not reach a stationary point (see refine.status)
   IftFailed,             ///< the IFT refused (see ift.status): not stationary or ill-conditioned
   RegionFailed,          ///< the region is singular or degenerate (see region.status); Unbounded is Success
+  /// Batches only (estimate() throws instead): an exception was caught while the item was solved,
+  /// and its message is the item's message.
+  Error,
 };
 inline const char* to_string(PipelineStatus s) {
   switch (s) {
@@ -60,6 +63,7 @@ inline const char* to_string(PipelineStatus s) {
     case PipelineStatus::RefinementFailed: return "refinement failed";
     case PipelineStatus::IftFailed: return "IFT failed";
     case PipelineStatus::RegionFailed: return "region failed";
+    case PipelineStatus::Error: return "error";
   }
   return "unknown";
 }
@@ -119,7 +123,7 @@ class PoseEstimator {
       : objective_(std::move(objective)), initializer_(std::move(initializer)), options_(options) {
     const std::size_t n = objective_.size();
     keypoints_.assign(n, Eigen::Vector2d::Zero());
-    weights_.assign(n, 1.0);
+    row_scales_.assign(n, 1.0);
     workspace_.with_H_yx = true;
     solution_.ift.J_pose_keypoints.resize(6, options_.ift.jacobian ? static_cast<Eigen::Index>(2 * n) : 0);
     solution_.ift.H_yx.resize(6, static_cast<Eigen::Index>(2 * n));
@@ -163,7 +167,7 @@ class PoseEstimator {
                             ": position not finite, or covariance not symmetric positive definite; det",
                             det);
     Eigen::Matrix2d W;
-    weight_from_covariance(S, W, weights_.at(n));
+    weight_from_covariance(S, W, row_scales_.at(n));
     keypoints_[n] = x;
     objective_.observe(n, x, W);
   }
@@ -212,7 +216,7 @@ class PoseEstimator {
       s.init_status = PnpStatus::Success;
       s.init_message = "given";
     } else {
-      s.init_status = initializer_.initialize(keypoints_.data(), weights_.data(), keypoints_.size(), s.initial_pose,
+      s.init_status = initializer_.initialize(keypoints_.data(), row_scales_.data(), keypoints_.size(), s.initial_pose,
                                               s.init_message);
       if (s.init_status != PnpStatus::Success) {
         s.initial_pose = Pose<double>{};
@@ -255,7 +259,7 @@ class PoseEstimator {
   Initializer initializer_;
   Options options_;
   std::vector<Eigen::Vector2d> keypoints_;
-  std::vector<double> weights_;
+  std::vector<double> row_scales_;
   RefineWorkspace workspace_;
   Solution solution_;
 };

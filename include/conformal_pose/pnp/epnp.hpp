@@ -1,6 +1,7 @@
 /// @file
 /// EPnP (Lepetit, Moreno-Noguer & Fua, IJCV 2009): a closed-form pose from N >= 4 points, planar
-/// case included, with optional per-correspondence weights. Fixed-size, no heap allocation.
+/// case included, with optional per-correspondence row scales s_i (both equations of correspondence i
+/// times s_i: a weight s_i^2 on its squared residual). Fixed-size, no heap allocation.
 ///
 /// Object points are written in barycentric coordinates of C control points (4, or 3 when the
 /// points are coplanar), p_i = sum_j a_ij c_j, sum_j a_ij = 1 (paper eq. 1-2), with c_1 the
@@ -75,7 +76,7 @@ template <class Scalar>
 struct EpnpResult {
   PnpStatus status = PnpStatus::DegenerateGeometry;
   Pose<Scalar> pose;
-  /// sqrt(sum w_i^2 |pi(R p_i + t) - x_i|^2 / sum w_i^2) (plain RMS without weights), pixels.
+  /// sqrt(sum w_i^2 |pi(R p_i + t) - x_i|^2 / sum w_i^2) (plain RMS without row scales; w_i = row_scales[i]), pixels.
   Scalar reprojection_rms_px = std::numeric_limits<Scalar>::quiet_NaN();
   /// Three control points were used (coplanar object points).
   bool planar = false;
@@ -89,7 +90,7 @@ struct EpnpResult {
 
 namespace detail {
 
-/// Keeps a parameter out of template deduction (so `nullptr` weights deduce nothing).
+/// Keeps a parameter out of template deduction (so a `nullptr` row_scales deduces nothing).
 template <class T>
 struct non_deduced {
   using type = T;
@@ -321,11 +322,11 @@ Scalar signed_sqrt_abs(Scalar v, Scalar sign_of) {
   return sign_of >= Scalar(0) ? r : -r;
 }
 
-/// EPnP with C control points on validated input (n >= 4, finite, weights >= 0).
+/// EPnP with C control points on validated input (n >= 4, finite, row_scales >= 0).
 /// axes: principal directions (columns, largest variance first), lambdas: their scatter.
 template <class Scalar, int C>
 EpnpResult<Scalar> epnp_with_control_points(const PinholeCamera<Scalar>& cam, const Eigen::Matrix<Scalar, 3, 1>* points,
-                                            const Eigen::Matrix<Scalar, 2, 1>* pixels, std::size_t n, const Scalar* weights,
+                                            const Eigen::Matrix<Scalar, 2, 1>* pixels, std::size_t n, const Scalar* row_scales,
                                             const Eigen::Matrix<Scalar, 3, 1>& centroid,
                                             const Eigen::Matrix<Scalar, 3, 3>& scatter,
                                             const Eigen::Matrix<Scalar, 3, 3>& axes,
@@ -362,7 +363,7 @@ EpnpResult<Scalar> epnp_with_control_points(const PinholeCamera<Scalar>& cam, co
   for (int k = 0; k < A; ++k)
     for (int c = 0; c < 3; ++c) ta[k][c] = to_alpha(k, c);
   for (std::size_t i = 0; i < n; ++i) {
-    const Scalar w2 = weights ? weights[i] * weights[i] : Scalar(1);
+    const Scalar w2 = row_scales ? row_scales[i] * row_scales[i] : Scalar(1);
     if (w2 == Scalar(0)) continue;
     const Scalar dx = points[i](0) - centroid(0), dy = points[i](1) - centroid(1), dz = points[i](2) - centroid(2);
     Scalar a[C];
@@ -492,7 +493,7 @@ EpnpResult<Scalar> epnp_with_control_points(const PinholeCamera<Scalar>& cam, co
   }
 
   Scalar w2_sum = Scalar(0);
-  for (std::size_t i = 0; i < n; ++i) w2_sum += weights ? weights[i] * weights[i] : Scalar(1);
+  for (std::size_t i = 0; i < n; ++i) w2_sum += row_scales ? row_scales[i] * row_scales[i] : Scalar(1);
 
   auto control_points_of = [&](const VecC& beta) {
     Eigen::Matrix<Scalar, 3, C> ctrl = Eigen::Matrix<Scalar, 3, C>::Zero();
@@ -524,7 +525,7 @@ EpnpResult<Scalar> epnp_with_control_points(const PinholeCamera<Scalar>& cam, co
     for (std::size_t i = 0; i < n; ++i) {
       const Vec3 pc = pose.R * points[i] + pose.t;
       if (!(pc(2) > Scalar(0))) in_front = false;
-      const Scalar w2 = weights ? weights[i] * weights[i] : Scalar(1);
+      const Scalar w2 = row_scales ? row_scales[i] * row_scales[i] : Scalar(1);
       err += w2 * (cam(pc) - pixels[i]).squaredNorm();
     }
     if (!(err == err)) return;  // NaN
@@ -597,7 +598,7 @@ EpnpResult<Scalar> epnp_with_control_points(const PinholeCamera<Scalar>& cam, co
     std::array<std::size_t, 4> idx{};
     std::size_t m = 0;
     for (std::size_t i = 0; i < n && m < 4; ++i)
-      if (!weights || weights[i] > Scalar(0)) idx[m++] = i;
+      if (!row_scales || row_scales[i] > Scalar(0)) idx[m++] = i;
     int drop = 0;
     Scalar best_area = Scalar(-1);
     for (int d = 0; d < 4; ++d) {
@@ -627,7 +628,7 @@ EpnpResult<Scalar> epnp_with_control_points(const PinholeCamera<Scalar>& cam, co
   }
   res.reprojection_rms_px = sqrt(best_err / w2_sum);
   if (!std::isfinite(static_cast<double>(res.reprojection_rms_px))) {
-    // Found by fuzz_core_pose: reprojection errors (or the weights) so large that their weighted
+    // Found by fuzz_core_pose: reprojection errors (or the row scales) so large that their weighted
     // sum of squares overflows. The pose cannot be judged, so it is no success.
     res.status = PnpStatus::NonFiniteInput;
     res.message = "EPnP reprojection error is not finite (pixel or weight magnitudes overflow)";
@@ -684,16 +685,16 @@ EpnpObjectFrame<Scalar> epnp_object_frame(const Eigen::Matrix<Scalar, 3, 1>* poi
   return f;
 }
 
-/// The weights' check of epnp() (each finite and >= 0, else invalid_argument naming it) and the
-/// number of positive ones (n without weights).
+/// The row scales' check of epnp() (each finite and >= 0, else invalid_argument naming it) and the
+/// number of positive ones (n without row scales).
 template <class Scalar>
-std::size_t epnp_check_weights(const Scalar* weights, std::size_t n) {
-  if (!weights) return n;
+std::size_t epnp_check_row_scales(const Scalar* row_scales, std::size_t n) {
+  if (!row_scales) return n;
   std::size_t positive = 0;
   for (std::size_t i = 0; i < n; ++i) {
-    if (!(weights[i] >= Scalar(0)) || !std::isfinite(static_cast<double>(weights[i])))
-      detail::throw_invalid("epnp: weights[" + std::to_string(i) + "] must be finite and >= 0", weights[i]);
-    positive += weights[i] > Scalar(0) ? 1 : 0;
+    if (!(row_scales[i] >= Scalar(0)) || !std::isfinite(static_cast<double>(row_scales[i])))
+      detail::throw_invalid("epnp: row_scales[" + std::to_string(i) + "] must be finite and >= 0", row_scales[i]);
+    positive += row_scales[i] > Scalar(0) ? 1 : 0;
   }
   return positive;
 }
@@ -703,10 +704,10 @@ std::size_t epnp_check_weights(const Scalar* weights, std::size_t n) {
 /// positive weight.
 template <class Scalar>
 bool epnp_check_input(const Eigen::Matrix<Scalar, 3, 1>* points, const Eigen::Matrix<Scalar, 2, 1>* pixels,
-                      std::size_t n, const Scalar* weights, const EpnpOptions<Scalar>& options, EpnpResult<Scalar>& res,
+                      std::size_t n, const Scalar* row_scales, const EpnpOptions<Scalar>& options, EpnpResult<Scalar>& res,
                       std::size_t& positive) {
   if (n > 0 && (points == nullptr || pixels == nullptr)) detail::throw_invalid("epnp: points / pixels must not be null");
-  positive = epnp_check_weights(weights, n);
+  positive = epnp_check_row_scales(row_scales, n);
   if (!(options.planar_tolerance >= Scalar(0)) || !(options.degenerate_tolerance >= Scalar(0)) ||
       options.gauss_newton_iterations < 0)
     detail::throw_invalid("epnp: options must be non-negative");
@@ -722,7 +723,7 @@ bool epnp_check_input(const Eigen::Matrix<Scalar, 3, 1>* points, const Eigen::Ma
       return false;
     }
   }
-  if (weights && positive < 4) {
+  if (row_scales && positive < 4) {
     res.status = PnpStatus::TooFewPoints;
     res.message = "EPnP needs at least 4 correspondences with positive weight";
     return false;
@@ -735,7 +736,7 @@ bool epnp_check_input(const Eigen::Matrix<Scalar, 3, 1>* points, const Eigen::Ma
 template <class Scalar>
 EpnpResult<Scalar> epnp_in_frame(const PinholeCamera<Scalar>& cam, const EpnpObjectFrame<Scalar>& frame,
                                  const Eigen::Matrix<Scalar, 3, 1>* points, const Eigen::Matrix<Scalar, 2, 1>* pixels,
-                                 std::size_t n, const Scalar* weights, std::size_t positive,
+                                 std::size_t n, const Scalar* row_scales, std::size_t positive,
                                  const EpnpOptions<Scalar>& options) {
   using std::sqrt;
   if (frame.n != n) detail::throw_invalid("epnp: the object frame was computed from a different number of points", frame.n);
@@ -748,35 +749,35 @@ EpnpResult<Scalar> epnp_in_frame(const PinholeCamera<Scalar>& cam, const EpnpObj
     return res;
   }
   if (s3 < options.planar_tolerance * s1)
-    return epnp_with_control_points<Scalar, 3>(cam, points, pixels, n, weights, frame.centroid, frame.scatter,
+    return epnp_with_control_points<Scalar, 3>(cam, points, pixels, n, row_scales, frame.centroid, frame.scatter,
                                                frame.axes, lam, positive, options);
-  return epnp_with_control_points<Scalar, 4>(cam, points, pixels, n, weights, frame.centroid, frame.scatter, frame.axes,
+  return epnp_with_control_points<Scalar, 4>(cam, points, pixels, n, row_scales, frame.centroid, frame.scatter, frame.axes,
                                              lam, positive, options);
 }
 
 }  // namespace detail
 
-/// EPnP on raw arrays: n correspondences points[i] <-> pixels[i], optional weights[i] >= 0 that
-/// scale both equations of correspondence i (so w_i^2 weights its squared residual).
-/// Misuse (null arrays with n > 0, negative or non-finite weights) throws invalid_argument;
+/// EPnP on raw arrays: n correspondences points[i] <-> pixels[i], optional row_scales[i] >= 0 that
+/// scale both equations of correspondence i (so s_i^2 is the weight of its squared residual).
+/// Misuse (null arrays with n > 0, negative or non-finite row scales) throws invalid_argument;
 /// too few points, non-finite input, degenerate geometry and points behind the camera are
 /// reported in the result's status.
 template <class Scalar>
 EpnpResult<Scalar> epnp(const PinholeCamera<Scalar>& cam, const Eigen::Matrix<Scalar, 3, 1>* points,
                         const Eigen::Matrix<Scalar, 2, 1>* pixels, std::size_t n,
-                        const typename detail::non_deduced<Scalar>::type* weights = nullptr,
+                        const typename detail::non_deduced<Scalar>::type* row_scales = nullptr,
                         const EpnpOptions<typename detail::non_deduced<Scalar>::type>& options = {}) {
   EpnpResult<Scalar> res;
   std::size_t positive = 0;
-  if (!detail::epnp_check_input(points, pixels, n, weights, options, res, positive)) return res;
-  return detail::epnp_in_frame(cam, detail::epnp_object_frame(points, n), points, pixels, n, weights, positive, options);
+  if (!detail::epnp_check_input(points, pixels, n, row_scales, options, res, positive)) return res;
+  return detail::epnp_in_frame(cam, detail::epnp_object_frame(points, n), points, pixels, n, row_scales, positive, options);
 }
 
-/// EPnP on vectors (sizes must match; `weights`, if given, has one entry per point).
+/// EPnP on vectors (sizes must match; `row_scales`, if given, has one entry per point).
 template <class Scalar, class Camera = PinholeCamera<Scalar>>
 EpnpResult<Scalar> epnp(const PinholeCamera<Scalar>& cam, const std::vector<Eigen::Matrix<Scalar, 3, 1>>& points,
                         const std::vector<Eigen::Matrix<Scalar, 2, 1>>& pixels,
-                        const std::vector<typename detail::non_deduced<Scalar>::type>* weights = nullptr,
+                        const std::vector<typename detail::non_deduced<Scalar>::type>* row_scales = nullptr,
                         const EpnpOptions<typename detail::non_deduced<Scalar>::type>& options = {}) {
   // EPnP's equations are linear in the camera frame only through K; other models first undistort.
   static_assert(std::is_same<Camera, PinholeCamera<Scalar>>::value,
@@ -784,9 +785,9 @@ EpnpResult<Scalar> epnp(const PinholeCamera<Scalar>& cam, const std::vector<Eige
   if (points.size() != pixels.size())
     detail::throw_invalid("epnp: points and pixels differ in size (" + std::to_string(points.size()) + " vs " +
                           std::to_string(pixels.size()) + ")");
-  if (weights && weights->size() != points.size())
-    detail::throw_invalid("epnp: weights size differs from points size", weights->size());
-  return epnp(cam, points.data(), pixels.data(), points.size(), weights ? weights->data() : nullptr, options);
+  if (row_scales && row_scales->size() != points.size())
+    detail::throw_invalid("epnp: row_scales size differs from points size", row_scales->size());
+  return epnp(cam, points.data(), pixels.data(), points.size(), row_scales ? row_scales->data() : nullptr, options);
 }
 
 }  // namespace conformal_pose

@@ -4,10 +4,10 @@
 /// Contract:
 /// \code
 ///   struct MyInitializer {
-///     // keypoints[n] (pixels) and weights[n] >= 0 (1 / equivalent std, px^-1) of the n
+///     // keypoints[n] (pixels) and row_scales[n] >= 0 (1 / equivalent std, px^-1) of the n
 ///     // correspondences; writes the start pose and returns Success, or a failure status with
 ///     // `message` (static text) saying why. May keep workspace (not const).
-///     PnpStatus initialize(const Eigen::Vector2d* keypoints, const double* weights, std::size_t n,
+///     PnpStatus initialize(const Eigen::Vector2d* keypoints, const double* row_scales, std::size_t n,
 ///                          Pose<double>& pose, const char*& message);
 ///   };
 /// \endcode
@@ -41,8 +41,8 @@ namespace conformal_pose {
 constexpr std::size_t kEpnpInitializerMaxPoints = 64;
 
 /// EPnP as the estimator's initializer. With more than `max_points` correspondences it solves on the
-/// evenly spaced subset i = floor(j N / max_points), j < max_points (with their weights), and on all of
-/// them if that subset holds less than half its share of the positive weights or fails (degenerate).
+/// evenly spaced subset i = floor(j N / max_points), j < max_points (with their row scales), and on all of
+/// them if that subset holds less than half its share of the positive row scales or fails (degenerate).
 /// No allocation per call.
 class EpnpInitializer {
  public:
@@ -55,28 +55,28 @@ class EpnpInitializer {
     if (points_.size() > max_points_) {
       sub_points_.resize(max_points_);
       sub_keypoints_.resize(max_points_);
-      sub_weights_.resize(max_points_);
+      sub_row_scales_.resize(max_points_);
       for (std::size_t j = 0; j < max_points_; ++j) sub_points_[j] = points_[subset_index(j)];
       sub_frame_ = detail::epnp_object_frame(sub_points_.data(), max_points_);
     }
     frame_ = detail::epnp_object_frame(points_.data(), points_.size());
   }
-  PnpStatus initialize(const Eigen::Vector2d* keypoints, const double* weights, std::size_t n, Pose<double>& pose,
+  PnpStatus initialize(const Eigen::Vector2d* keypoints, const double* row_scales, std::size_t n, Pose<double>& pose,
                        const char*& message) {
     if (n != points_.size()) detail::throw_invalid("EpnpInitializer: keypoint count differs from the object's points", n);
     if (n > max_points_) {
-      // Every weight is checked as epnp() would (the subset must not hide a bad one), and the subset
-      // is used only if it keeps at least half its share of the positive weights.
-      const std::size_t positive = detail::epnp_check_weights(weights, n);
+      // Every row scale is checked as epnp() would (the subset must not hide a bad one), and the subset
+      // is used only if it keeps at least half its share of the positive row scales.
+      const std::size_t positive = detail::epnp_check_row_scales(row_scales, n);
       std::size_t sub_positive = 0;
       for (std::size_t j = 0; j < max_points_; ++j) {
         sub_keypoints_[j] = keypoints[subset_index(j)];
-        sub_weights_[j] = weights ? weights[subset_index(j)] : 1.0;
-        sub_positive += sub_weights_[j] > 0.0 ? 1 : 0;
+        sub_row_scales_[j] = row_scales ? row_scales[subset_index(j)] : 1.0;
+        sub_positive += sub_row_scales_[j] > 0.0 ? 1 : 0;
       }
       if (2 * sub_positive * n >= positive * max_points_) {
         const EpnpResult<double> e =
-            run(sub_frame_, sub_points_.data(), sub_keypoints_.data(), max_points_, sub_weights_.data());
+            run(sub_frame_, sub_points_.data(), sub_keypoints_.data(), max_points_, sub_row_scales_.data());
         if (e.ok()) {
           message = e.message;
           pose = e.pose;
@@ -84,7 +84,7 @@ class EpnpInitializer {
         }
       }
     }
-    const EpnpResult<double> e = run(frame_, points_.data(), keypoints, n, weights);
+    const EpnpResult<double> e = run(frame_, points_.data(), keypoints, n, row_scales);
     message = e.message;
     if (e.ok()) pose = e.pose;
     return e.status;
@@ -97,11 +97,11 @@ class EpnpInitializer {
   std::size_t subset_index(std::size_t j) const { return j * points_.size() / max_points_; }
   /// epnp() with the object's frame computed once (the same result to the bit).
   EpnpResult<double> run(const detail::EpnpObjectFrame<double>& frame, const Eigen::Vector3d* points,
-                         const Eigen::Vector2d* keypoints, std::size_t n, const double* weights) const {
+                         const Eigen::Vector2d* keypoints, std::size_t n, const double* row_scales) const {
     EpnpResult<double> res;
     std::size_t positive = 0;
-    if (!detail::epnp_check_input(points, keypoints, n, weights, options_, res, positive)) return res;
-    return detail::epnp_in_frame(camera_, frame, points, keypoints, n, weights, positive, options_);
+    if (!detail::epnp_check_input(points, keypoints, n, row_scales, options_, res, positive)) return res;
+    return detail::epnp_in_frame(camera_, frame, points, keypoints, n, row_scales, positive, options_);
   }
 
   PinholeCamera<double> camera_;
@@ -110,7 +110,7 @@ class EpnpInitializer {
   std::size_t max_points_;
   std::vector<Eigen::Vector3d> sub_points_;
   std::vector<Eigen::Vector2d> sub_keypoints_;
-  std::vector<double> sub_weights_;
+  std::vector<double> sub_row_scales_;
   detail::EpnpObjectFrame<double> frame_, sub_frame_;  ///< of points_ and of sub_points_
 };
 
@@ -119,7 +119,7 @@ class UndistortedEpnpInitializer {
   UndistortedEpnpInitializer(const RadialTangentialCamera<double>& camera, const std::vector<Eigen::Vector3d>& object_points,
                              const EpnpOptions<double>& options = {})
       : camera_(camera), epnp_(camera.pinhole(), object_points, options), pixels_(object_points.size()) {}
-  PnpStatus initialize(const Eigen::Vector2d* keypoints, const double* weights, std::size_t n, Pose<double>& pose,
+  PnpStatus initialize(const Eigen::Vector2d* keypoints, const double* row_scales, std::size_t n, Pose<double>& pose,
                        const char*& message) {
     if (n != pixels_.size())
       detail::throw_invalid("UndistortedEpnpInitializer: keypoint count differs from the object's points", n);
@@ -135,7 +135,7 @@ class UndistortedEpnpInitializer {
       }
       pixels_[i] = camera_.pinhole()(Eigen::Vector3d(m(0), m(1), 1.0));
     }
-    return epnp_.initialize(pixels_.data(), weights, n, pose, message);
+    return epnp_.initialize(pixels_.data(), row_scales, n, pose, message);
   }
   const RadialTangentialCamera<double>& camera() const { return camera_; }
 
@@ -188,4 +188,4 @@ struct is_initializer<I, std::void_t<decltype(std::declval<I&>().initialize(
 #define CONFORMAL_POSE_CHECK_INITIALIZER(I)                                                                  \
   static_assert(::conformal_pose::is_initializer<I>::value,                                                  \
                 "initializer is missing `PnpStatus initialize(const Eigen::Vector2d* keypoints, const double* " \
-                "weights, std::size_t n, Pose<double>& pose, const char*& message)` (see pnp/initializers.hpp)")
+                "row_scales, std::size_t n, Pose<double>& pose, const char*& message)` (see pnp/initializers.hpp)")

@@ -33,10 +33,10 @@ Matrix6d J_pose_param_tangent(const Eigen::Matrix3d& R_hat) {
   return A;
 }
 
-/// J_param = A J_tangent (6 x 2N): the IFT Jacobian with rotation rows in Param degrees.
+/// J_param = A J_pose_keypoints (6 x 2N): the IFT Jacobian with rotation rows in Param degrees.
 template <class Param>
-Matrix6Xd to_parameterization(const Matrix6Xd& J_tangent, const Eigen::Matrix3d& R_hat) {
-  return J_pose_param_tangent<Param>(R_hat) * J_tangent;
+Matrix6Xd to_parameterization(const Matrix6Xd& J_pose_keypoints, const Eigen::Matrix3d& R_hat) {
+  return J_pose_param_tangent<Param>(R_hat) * J_pose_keypoints;
 }
 
 /// Sigma_y = sum_n J_n S_n J_n^T with S_n the keypoint regions' shapes (throws on a size mismatch

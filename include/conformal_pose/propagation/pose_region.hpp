@@ -348,14 +348,14 @@ PoseRegion<Param> pose_region(const Pose<double>& pose_hat, const Covariance& ta
 
 /// The pose region from the IFT Jacobian in the tangent chart (rows delta [rad], t [m]).
 template <class Param>
-PoseRegion<Param> make_pose_region(const Pose<double>& pose_hat, const Matrix6Xd& J_tangent,
+PoseRegion<Param> make_pose_region(const Pose<double>& pose_hat, const Matrix6Xd& J_pose_keypoints,
                                    const KeypointRegions<double>& regions, const PoseRegionOptions& options = {}) {
-  if (J_tangent.cols() != 2 * static_cast<Eigen::Index>(regions.size()))
-    detail::throw_invalid("Jacobian columns do not match 2 x keypoint regions", J_tangent.cols());
-  if (!detail::all_finite(J_tangent)) detail::throw_invalid("IFT Jacobian is not finite");
+  if (J_pose_keypoints.cols() != 2 * static_cast<Eigen::Index>(regions.size()))
+    detail::throw_invalid("Jacobian columns do not match 2 x keypoint regions", J_pose_keypoints.cols());
+  if (!detail::all_finite(J_pose_keypoints)) detail::throw_invalid("IFT Jacobian is not finite");
   return detail::pose_region<Param>(
-      pose_hat, [&] { return propagate_covariance(J_tangent, regions); },
-      [&](std::size_t n) { return Eigen::Matrix<double, 6, 2>(J_tangent.middleCols<2>(2 * static_cast<Eigen::Index>(n))); },
+      pose_hat, [&] { return propagate_covariance(J_pose_keypoints, regions); },
+      [&](std::size_t n) { return Eigen::Matrix<double, 6, 2>(J_pose_keypoints.middleCols<2>(2 * static_cast<Eigen::Index>(n))); },
       regions, options);
 }
 
