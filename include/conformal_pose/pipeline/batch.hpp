@@ -173,7 +173,7 @@ struct PoseBatchOutput {
   double* joint_scale = nullptr;           ///< [B] c (+inf: unbounded)
   double* joint_volume_deg3_m3 = nullptr;  ///< [B]
   unsigned char* near_singularity = nullptr;  ///< [B] the rotation region nears its chart's singularity
-  PipelineStatus* status = nullptr;       ///< [B]
+  PipelineStatus* status = nullptr;        ///< [B]
   PoseRegionStatus* region_status = nullptr;  ///< [B]
   std::string* message = nullptr;          ///< [B] empty on success, else the failing stage's reason
 };
