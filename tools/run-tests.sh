@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
-# The whole test suite: install what is missing, build (warnings are errors), run ctest, install the
-# Python module and run its pytest suite on the installed copy, then build and run the core's tests
-# again under AddressSanitizer + UndefinedBehaviorSanitizer, the batch pool under ThreadSanitizer,
-# then the fuzzers. Each stage's time goes to stderr.
+# The whole test suite: install what is missing, build (warnings are errors), run ctest, pip-install
+# the Python package into a venv and run its pytest suite on the installed copy, build its wheel,
+# then build and run the core's tests again under AddressSanitizer + UndefinedBehaviorSanitizer, the
+# batch pool under ThreadSanitizer, then the fuzzers. Each stage's time goes to stderr.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 jobs=2
@@ -19,23 +19,36 @@ trap summary EXIT
 bash tools/install-deps.sh
 stage "install-deps"
 
-# The Python module is built once, by tools/install-python.sh below (a plain configure builds it
-# too when pybind11 and numpy are found; here that would compile it twice).
+# The Python module is built once, by pip below (a plain configure builds it too when pybind11 and
+# numpy are found; here that would compile it twice).
 cmake -S . -B build -DCMAKE_BUILD_TYPE=Release -DCONFORMAL_POSE_BUILD_PYTHON=OFF
 cmake --build build -j"$jobs"
 stage "Release build"
 (cd build && ctest --output-on-failure -j"$jobs")
 stage "Release ctest"
 
-# Python: install the module the README way, then pytest on the INSTALLED copy (run from python/tests
-# with Debian's python3; neither the source tree nor a build tree is on sys.path, and
-# CONFORMAL_POSE_EXPECT_INSTALLED makes a test check where conformal_pose was imported from). The CLI
-# of the build above is the reference the parity tests compare with. Any non-zero pytest exit fails,
-# including 5 (no tests collected).
-bash tools/install-python.sh
+# Python: install the package the README way, with pip into a fresh virtual environment (offline:
+# --no-build-isolation --no-index; numpy, pytest and torch come from Debian through
+# --system-site-packages), then pytest on the INSTALLED copy (run from python/tests; neither the
+# source tree nor a build tree is on sys.path, and CONFORMAL_POSE_EXPECT_INSTALLED makes a test check
+# where conformal_pose was imported from). The CLI of the build above is the reference the parity
+# tests compare with. Any non-zero pytest exit fails, including 5 (no tests collected). The wheel
+# (python3 -m build) reuses pip's CMake build, and must install into another fresh venv and import.
+venv=build/venv
+rm -rf "$venv" build/venv-wheel build/dist
+/usr/bin/python3 -m venv --system-site-packages "$venv"
+quiet() {  # runs "$@" with its output in log $1, which is shown (its tail) only on failure
+  local log=$1; shift
+  "$@" > "$log" 2>&1 || { rc=$?; echo "run-tests: '$*' failed (exit $rc); the last lines of $log:" >&2; tail -n 40 "$log" >&2; exit "$rc"; }
+}
+quiet build/pip-install.log "$venv/bin/pip" install --no-build-isolation --no-index .
+quiet build/wheel.log /usr/bin/python3 -m build --wheel --no-isolation --outdir build/dist .
+/usr/bin/python3 -m venv --system-site-packages build/venv-wheel
+quiet build/wheel-install.log build/venv-wheel/bin/pip install --no-index build/dist/conformal_pose-*.whl
+(cd / && "$OLDPWD/build/venv-wheel/bin/python" -c "import conformal_pose.torch")
 (cd python/tests && CONFORMAL_POSE_CLI="$PWD/../../build/examples/conformal-pose" CONFORMAL_POSE_EXPECT_INSTALLED=1 \
-   /usr/bin/python3 -m pytest -q -p no:cacheprovider .) || { rc=$?; echo "run-tests: pytest failed (exit $rc; 5 = no tests collected)" >&2; exit "$rc"; }
-stage "Python install + pytest"
+   CONFORMAL_POSE_EXPECT_PREFIX="$PWD/../../$venv" "$PWD/../../$venv/bin/python" -m pytest -q -p no:cacheprovider .) || { rc=$?; echo "run-tests: pytest failed (exit $rc; 5 = no tests collected)" >&2; exit "$rc"; }
+stage "Python pip install + wheel + pytest"
 
 # Sanitized: -O1 without NDEBUG so internal assertions are on too; -g1 (line tables: symbolized
 # stack traces with file:line, 27 % less compile time than -g). On the programs of the estimator,

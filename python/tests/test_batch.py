@@ -16,6 +16,9 @@ def test_the_installed_copy_is_tested():
     if os.environ.get("CONFORMAL_POSE_EXPECT_INSTALLED") == "1":
         assert "dist-packages" in where or "site-packages" in where, where
         assert not where.startswith(REPO_PYTHON), where
+    prefix = os.environ.get("CONFORMAL_POSE_EXPECT_PREFIX")
+    if prefix:  # the test command's venv: not a copy installed elsewhere
+        assert where.startswith(os.path.realpath(prefix) + os.sep), (where, prefix)
 
 
 def scene(duck, B, seed=3, sigma=1.0):
