@@ -27,7 +27,9 @@ target_compile_options(conformal_pose_python PRIVATE -O3)
 find_package(Threads REQUIRED)
 target_link_libraries(conformal_pose_python PRIVATE Threads::Threads)
 
-file(GLOB _cp_py_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/conformal_pose/*.py)
+# The package's Python files and its types (PEP 561: *.pyi, py.typed).
+file(GLOB _cp_py_sources CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/conformal_pose/*.py
+     ${CMAKE_CURRENT_SOURCE_DIR}/conformal_pose/*.pyi ${CMAKE_CURRENT_SOURCE_DIR}/conformal_pose/py.typed)
 foreach(f ${_cp_py_sources})
   get_filename_component(n ${f} NAME)
   configure_file(${f} ${_cp_pkg}/${n} COPYONLY)

@@ -39,12 +39,31 @@ calibrate-pose dict); ``info["regions"]`` then holds the rotation and translatio
 region="joint" the 6-D region) as float64 tensors, keys as in design.md 8. Regions are not
 differentiated. Rotation regions are in the chart ``rotation`` (default "tangent", degrees).
 """
+from typing import Any, Dict, List, Optional, Tuple, TypedDict, Union, cast
+
 import numpy as _np
 import torch as _torch
+from numpy.typing import ArrayLike
 
 from . import _core
+from ._types import PoseResult
 
-__all__ = ["pnp", "region_contains"]
+__all__ = ["pnp", "region_contains", "PnpInfo"]
+
+
+class PnpInfo(TypedDict):
+    """pnp's third result (tensors float64 unless said; B items, N keypoints)."""
+    ok: _torch.Tensor                # [B] bool
+    status: List[str]                # "success" or the failing stage
+    message: List[str]
+    gradient_norm: _torch.Tensor     # [B]
+    J_pose_keypoints: _torch.Tensor  # [B,6,2N]: tangent delta (rad) then t (m); columns u1,v1,u2,..
+    jacobian: _torch.Tensor          # deprecated key of J_pose_keypoints (one release)
+    H_yy: _torch.Tensor              # [B,6,6]
+    regions: Optional[Dict[str, Any]]  # None without quantile; else tensors under the estimate()'s region keys
+
+
+_TensorLike = Union[_torch.Tensor, ArrayLike]
 
 _REGION_KEYS = ("pose_covariance", "rotation_center", "rotation_shape", "rotation_scale", "rotation_volume_deg3",
                 "translation_center", "translation_shape", "translation_scale", "translation_volume_m3",
@@ -216,7 +235,7 @@ class _PnPFunction(_torch.autograd.Function):
         return tuple(grads)
 
 
-def _as_tensor(x, name):
+def _as_tensor(x: Optional[_TensorLike], name: str) -> Optional[_torch.Tensor]:
     if x is None:
         return None
     if isinstance(x, _torch.Tensor):
@@ -227,8 +246,19 @@ def _as_tensor(x, name):
         raise ValueError(f"{name}: expected a tensor or an array of numbers ({e})") from None
 
 
-def pnp(x2d, x3d, K, cov=None, weights=None, loss="huber", huber_delta=None, cauchy_scale=None, quantile=None,
-        region="unit", pose_calibration=None, score=None, rotation="tangent", threads=0):
+def _required_tensor(x: _TensorLike, name: str) -> _torch.Tensor:
+    t = _as_tensor(x, name)
+    if t is None:
+        raise ValueError(f"{name}: expected a tensor, got None")
+    return t
+
+
+def pnp(x2d: _TensorLike, x3d: _TensorLike, K: _TensorLike, cov: Optional[_TensorLike] = None,
+        weights: Optional[_TensorLike] = None, loss: str = "huber", huber_delta: Optional[float] = None,
+        cauchy_scale: Optional[float] = None, quantile: Union[float, _core.ConformalQuantile, None] = None,
+        region: str = "unit", pose_calibration: Union[_core.PoseScaleCalibration, Dict[str, Any], None] = None,
+        score: Optional[str] = None, rotation: str = "tangent",
+        threads: int = 0) -> Tuple[_torch.Tensor, _torch.Tensor, PnpInfo]:
     """Differentiable batched PnP. See the module docstring.
 
     x2d[B,N,2] (px), x3d[N,3] or [B,N,3] (m), K[3,3] or [B,3,3], cov None|[B,N,2,2] (px^2),
@@ -240,28 +270,34 @@ def pnp(x2d, x3d, K, cov=None, weights=None, loss="huber", huber_delta=None, cau
     without quantile; NaN for a failed item, whose ok is False)}.
     Differentiable in x2d, x3d, K, cov and weights.
     """
-    x2d = _as_tensor(x2d, "x2d")
-    x3d = _as_tensor(x3d, "x3d")
-    K = _as_tensor(K, "K")
-    cov = _as_tensor(cov, "cov")
-    weights = _as_tensor(weights, "weights")
-    if x2d.dim() != 3 or x2d.shape[-1] != 2:
-        raise ValueError(f"x2d: expected shape [B, N, 2], got {tuple(x2d.shape)}")
-    if cov is not None:
-        if cov.dim() != 4 or tuple(cov.shape[-2:]) != (2, 2):
-            raise ValueError(f"cov: expected shape [B, N, 2, 2], got {tuple(cov.shape)}")
-        cov = 0.5 * (cov + cov.transpose(-1, -2))
+    x2d_t = _required_tensor(x2d, "x2d")
+    x3d_t = _required_tensor(x3d, "x3d")
+    K_t = _required_tensor(K, "K")
+    cov_t = _as_tensor(cov, "cov")
+    weights_t = _as_tensor(weights, "weights")
+    if x2d_t.dim() != 3 or x2d_t.shape[-1] != 2:
+        raise ValueError(f"x2d: expected shape [B, N, 2], got {tuple(x2d_t.shape)}")
+    if cov_t is not None:
+        if cov_t.dim() != 4 or tuple(cov_t.shape[-2:]) != (2, 2):
+            raise ValueError(f"cov: expected shape [B, N, 2, 2], got {tuple(cov_t.shape)}")
+        cov_t = 0.5 * (cov_t + cov_t.transpose(-1, -2))
     given = {"huber_delta": huber_delta, "cauchy_scale": cauchy_scale}
-    parameters = {k: None if v is None else float(v) for k, v in given.items()}
+    parameters: Dict[str, Optional[float]] = {k: None if v is None else float(v) for k, v in given.items()}
     # The parameter the core uses (its default when None): the torch objective of backward must be the same.
     key = _core.LOSS_PARAMETERS.get(loss)
     parameter = None if key is None else (parameters[key] if parameters[key] is not None else _core.LOSS_PARAMETER_DEFAULTS[key])
-    config = {"loss": loss, "loss_parameters": parameters, "parameter": parameter, "quantile": quantile, "score": score,
+    config: Dict[str, Any] = {"loss": loss, "loss_parameters": parameters, "parameter": parameter, "quantile": quantile, "score": score,
               "region": region, "pose_calibration": pose_calibration, "rotation": rotation, "threads": int(threads)}
-    R, t, ok = _PnPFunction.apply(x2d, x3d, K, cov, weights, config)
-    res = config["result"]
+    R, t, ok = _PnPFunction.apply(x2d_t, x3d_t, K_t, cov_t, weights_t, config)
+    res: Dict[str, Any] = config["result"]
     J = _torch.from_numpy(res["J_pose_keypoints"]).clone()  # not the storage backward uses
-    info = {
+    regions: Optional[Dict[str, Any]] = None
+    if quantile is not None:
+        regions = {k: _torch.from_numpy(res[k]) for k in _REGION_KEYS if k in res}
+        regions["region_status"] = [str(s) for s in res["region_status"]]
+        regions["rotation"] = rotation
+        regions["region"] = region
+    info: PnpInfo = {
         "ok": ok,
         "status": [str(s) for s in res["status"]],
         "message": list(res["message"]),
@@ -269,27 +305,23 @@ def pnp(x2d, x3d, K, cov=None, weights=None, loss="huber", huber_delta=None, cau
         "J_pose_keypoints": J,
         "jacobian": J,  # deprecated key (one release, CHANGELOG.md)
         "H_yy": _torch.from_numpy(res["H_yy"]),
-        "regions": None,
+        "regions": regions,
     }
-    if quantile is not None:
-        info["regions"] = {k: _torch.from_numpy(res[k]) for k in _REGION_KEYS if k in res}
-        info["regions"]["region_status"] = [str(s) for s in res["region_status"]]
-        info["regions"]["rotation"] = rotation
-        info["regions"]["region"] = region
     return R, t, info
 
 
-def region_contains(R, t, info, R_gt, t_gt):
+def region_contains(R: _torch.Tensor, t: _torch.Tensor, info: PnpInfo, R_gt: _TensorLike,
+                    t_gt: _TensorLike) -> Dict[str, _torch.Tensor]:
     """Whether true poses lie in the regions of a pnp(..., quantile=...) call: dict of bool tensors
     rotation[B], translation[B], pose[B] (pose: the 6-D region for region="joint", both blocks otherwise;
     False for a failed item)."""
     regions = info.get("regions")
     if regions is None:
         raise ValueError("info: no regions (call pnp with quantile=...)")
-    result = {k: (v.numpy() if isinstance(v, _torch.Tensor) else v) for k, v in regions.items()}
+    result: Dict[str, Any] = {k: (v.numpy() if isinstance(v, _torch.Tensor) else v) for k, v in regions.items()}
     result["R"] = _numpy64(R)
     result["t_m"] = _numpy64(t)
     result["ok"] = info["ok"].cpu().numpy()
-    out = _core.pose_region_contains(result, _np.asarray(_numpy64(_as_tensor(R_gt, "R_gt"))),
-                                     _np.asarray(_numpy64(_as_tensor(t_gt, "t_gt"))))
+    out = _core.pose_region_contains(cast(PoseResult, result), _np.asarray(_numpy64(_required_tensor(R_gt, "R_gt"))),
+                                     _np.asarray(_numpy64(_required_tensor(t_gt, "t_gt"))))
     return {k: _torch.from_numpy(v) for k, v in out.items()}

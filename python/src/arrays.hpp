@@ -39,13 +39,14 @@ inline std::string shape_string(const py::array& a) {
 }
 
 /// `obj` as a C-contiguous float64 array of `ndim` dimensions (a copy unless it already is one).
-/// Refuses non-numeric dtypes (complex, bool, object, strings): those would be misread, not converted.
-inline Array as_array(const py::handle& obj, const char* name, int ndim) {
+/// Refuses non-numeric dtypes (complex, object, strings, and bool unless `flags`: an array of events
+/// such as method_metrics' `accurate`): those would be misread, not converted.
+inline Array as_array(const py::handle& obj, const char* name, int ndim, bool flags = false) {
   if (obj.is_none()) value_error(std::string(name) + ": expected an array, got None");
   py::array raw = py::array::ensure(obj);
   if (!raw) value_error(std::string(name) + ": expected a numeric array");
   const char kind = raw.dtype().kind();
-  if (kind != 'f' && kind != 'i' && kind != 'u')
+  if (kind != 'f' && kind != 'i' && kind != 'u' && !(flags && kind == 'b'))
     value_error(std::string(name) + ": expected a real floating-point or integer array, got dtype " +
                 std::string(py::str(raw.dtype())));
   if (raw.ndim() != ndim)

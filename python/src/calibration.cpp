@@ -13,12 +13,13 @@
 #include "bindings.hpp"
 #include "calibration.hpp"
 #include "options.hpp"
+#include "typing.hpp"
 
 namespace cp_py {
 
 namespace {
 
-ConformalQuantile calibrate_keypoints(const py::handle& means, const py::handle& covs, const py::handle& gt,
+ConformalQuantile calibrate_keypoints(const ArrayLike& means, const ArrayLike& covs, const ArrayLike& gt,
                                         double epsilon, const std::string& score, const std::string& rule) {
   check_epsilon_arg(epsilon);
   const cp::QuantileRule r = rule_from(rule);
@@ -60,16 +61,19 @@ ConformalQuantile calibrate_keypoints(const py::handle& means, const py::handle&
 }  // namespace
 
 void bind_calibration(py::module_& m) {
-  py::class_<ConformalQuantile>(m, "ConformalQuantile")
-      .def_readonly("epsilon", &ConformalQuantile::epsilon)
-      .def_readonly("score", &ConformalQuantile::score)
-      .def_readonly("rule", &ConformalQuantile::rule)
-      .def_readonly("n", &ConformalQuantile::n)
-      .def_readonly("rank", &ConformalQuantile::rank)
+  py::class_<ConformalQuantile>(m, "ConformalQuantile",
+                                 "calibrate_keypoints' result: the conformal quantile of M instance scores, with "
+                                 "its rank and the coverage band it gives. Made by the library only.")
+      .def_readonly("epsilon", &ConformalQuantile::epsilon, "the error rate eps in (0, 1)")
+      .def_readonly("score", &ConformalQuantile::score, "the nonconformity score, one of SCORES")
+      .def_readonly("rule", &ConformalQuantile::rule, "the rank rule, one of QUANTILE_RULES")
+      .def_readonly("n", &ConformalQuantile::n, "calibration instances M")
+      .def_readonly("rank", &ConformalQuantile::rank, "1-based ascending rank of the chosen score; n + 1 when infinite")
       .def_readonly("quantile", &ConformalQuantile::quantile, "the conformal quantile; inf when not finite")
-      .def_readonly("finite", &ConformalQuantile::finite)
-      .def_readonly("coverage_lower", &ConformalQuantile::coverage_lower)
-      .def_readonly("coverage_upper", &ConformalQuantile::coverage_upper)
+      .def_readonly("finite", &ConformalQuantile::finite, "whether the quantile is finite (rank <= n)")
+      .def_readonly("coverage_lower", &ConformalQuantile::coverage_lower, "P(covered) >= this (1 - eps)")
+      .def_readonly("coverage_upper", &ConformalQuantile::coverage_upper,
+                    "P(covered) < this for continuous scores (exact rule: 1 - eps + 1/(n+1))")
       .def_readonly("scores", &ConformalQuantile::scores, "the M instance scores, input order")
       .def("__repr__", [](const ConformalQuantile& c) {
         return "ConformalQuantile(n=" + std::to_string(c.n) + ", rank=" + std::to_string(c.rank) +
@@ -78,7 +82,11 @@ void bind_calibration(py::module_& m) {
 
   // Attributes and as_dict() from the library's one description of a pose calibration: the keys of
   // the CLI's calibrate-pose file, so either can be passed as pose_calibration.
-  py::class_<PoseScaleCalibration> pose_calibration(m, "PoseScaleCalibration");
+  py::class_<PoseScaleCalibration> pose_calibration(
+      m, "PoseScaleCalibration",
+      "PoseEstimator.calibrate_pose's result: the scales of the calibrated region rules, with the chart and score "
+      "they hold for. Pass it (or as_dict(), or the CLI's calibrate-pose file) as pose_calibration. Made by the "
+      "library only.");
   for (const cp::CalibrationField& f : cp::pose_calibration_fields(cp::PoseScaleCalibration{})) {
     const std::string key = f.key;
     pose_calibration.def_property_readonly(f.key, [key](const PoseScaleCalibration& c) { return field_value(c.field(key)); }, f.doc);
@@ -90,7 +98,7 @@ void bind_calibration(py::module_& m) {
         for (const cp::CalibrationField& f : c.fields) d[f.key] = field_value(f);
         d["rotation"] = c.rotation;
         d["score"] = c.score;
-        return d;
+        return PoseCalibrationDict(std::move(d));
       }, "the entries as a dict with the keys (and values, inf for null) of conformal-pose calibrate-pose's file")
       .def("__repr__", [](const PoseScaleCalibration& c) {
         return "PoseScaleCalibration(n=" + std::to_string(static_cast<std::size_t>(c.field("n").values[0])) +

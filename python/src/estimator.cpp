@@ -21,6 +21,7 @@
 #include "bindings.hpp"
 #include "calibration.hpp"
 #include "options.hpp"
+#include "typing.hpp"
 
 namespace cp_py {
 
@@ -77,9 +78,9 @@ class PyPoseEstimator {
 
   py::ssize_t size() const { return static_cast<py::ssize_t>(points_.size()); }
 
-  py::dict estimate(const py::handle& means, const py::handle& covs, const py::object& quantile, const std::string& region,
-                    const py::object& pose_calibration, const py::object& score_arg, unsigned threads,
-                    bool pose_jacobian, const py::object& tangent_jacobian) const {
+  PoseResult estimate(const ArrayLike& means, const ArrayLike& covs, const QuantileArg& quantile, const std::string& region,
+                      const PoseCalibrationArg& pose_calibration, const OptionalStr& score_arg, unsigned threads,
+                      bool pose_jacobian, const OptionalBool& tangent_jacobian) const {
     const bool jacobian = pose_jacobian_flag(pose_jacobian, tangent_jacobian);
     if (quantile.is_none()) value_error("quantile: required (a float or the result of calibrate_keypoints)");
     const KeypointQuantile kq = keypoint_quantile(quantile, score_arg);
@@ -98,9 +99,9 @@ class PyPoseEstimator {
     });
   }
 
-  py::dict estimate_balls(const py::handle& centers, const py::handle& radii, const std::string& region,
-                          const py::object& pose_calibration, unsigned threads, bool pose_jacobian,
-                          const py::object& tangent_jacobian) const {
+  PoseResult estimate_balls(const ArrayLike& centers, const ArrayLike& radii, const std::string& region,
+                            const PoseCalibrationArg& pose_calibration, unsigned threads, bool pose_jacobian,
+                            const OptionalBool& tangent_jacobian) const {
     const bool jacobian = pose_jacobian_flag(pose_jacobian, tangent_jacobian);
     const cp::PoseRegionOptions options = region_options(region, pose_calibration);
     Array c = as_array(centers, "centers", 3);
@@ -122,9 +123,9 @@ class PyPoseEstimator {
     });
   }
 
-  PoseScaleCalibration calibrate_pose(const py::handle& means, const py::handle& covs, const py::handle& R_gt,
-                                 const py::handle& t_gt, const py::object& quantile, double epsilon,
-                                 const py::object& score_arg, const std::string& rule, unsigned threads) const {
+  PoseScaleCalibration calibrate_pose(const ArrayLike& means, const ArrayLike& covs, const ArrayLike& R_gt,
+                                      const ArrayLike& t_gt, const QuantileArg& quantile, double epsilon,
+                                      const OptionalStr& score_arg, const std::string& rule, unsigned threads) const {
     check_epsilon_arg(epsilon);
     const cp::QuantileRule qr = rule_from(rule);
     std::string score = "mahalanobis";
@@ -175,7 +176,7 @@ class PyPoseEstimator {
   const std::string& rotation() const { return rotation_; }
   const std::string& loss() const { return loss_; }
   /// The loss's parameter (Huber's delta, Cauchy's scale), None for a loss without one.
-  py::object loss_parameter() const { return parameter_ ? py::object(py::float_(*parameter_)) : py::object(py::none()); }
+  OptionalFloat loss_parameter() const { return parameter_ ? py::object(py::float_(*parameter_)) : py::object(py::none()); }
   py::array_t<double> camera_K() const {
     py::array_t<double> a({3, 3});
     for (int r = 0; r < 3; ++r)
@@ -196,7 +197,7 @@ class PyPoseEstimator {
 
   /// Allocates the outputs, calls solve(estimator, Param{}, out), and packs the dict.
   template <class Solve>
-  py::dict run(py::ssize_t B, bool pose_jacobian, const std::string& region, Solve&& solve) const {
+  PoseResult run(py::ssize_t B, bool pose_jacobian, const std::string& region, Solve&& solve) const {
     BatchArrays a(B, size(), BatchOutputs{true, pose_jacobian, region == "joint"});
     with_estimator([&](const auto& est) {
       return with_rotation(rotation_, [&](auto param) {
@@ -207,7 +208,7 @@ class PyPoseEstimator {
     py::dict d = a.pack();
     d["rotation"] = rotation_;
     d["region"] = region;
-    return d;
+    return PoseResult(std::move(d));
   }
 
   Eigen::Matrix3d K_;
@@ -221,9 +222,11 @@ class PyPoseEstimator {
 }  // namespace
 
 void bind_estimator(py::module_& m) {
-  py::class_<PyPoseEstimator>(m, "PoseEstimator")
-      .def(py::init([](const py::handle& K, const py::handle& P, const std::string& loss, const py::object& huber_delta,
-                       const py::object& cauchy_scale, const std::string& rotation) {
+  py::class_<PyPoseEstimator>(m, "PoseEstimator",
+                              "The pipeline for one object and camera: camera_K[3,3] (px), keypoints_3d_m[N,3] "
+                              "(m, N >= 4). estimate() solves B images at once on `threads` threads.")
+      .def(py::init([](const ArrayLike& K, const ArrayLike& P, const std::string& loss, const OptionalFloat& huber_delta,
+                       const OptionalFloat& cauchy_scale, const std::string& rotation) {
              return std::make_unique<PyPoseEstimator>(K, P, loss, loss_parameters(huber_delta, cauchy_scale), rotation);
            }),
            py::arg("camera_K"), py::arg("keypoints_3d_m"), py::arg("loss") = "huber", py::arg("huber_delta") = py::none(),
@@ -243,15 +246,15 @@ void bind_estimator(py::module_& m) {
            py::arg("t_gt"), py::arg("quantile"), py::arg("epsilon"), py::arg("score") = py::none(),
            py::arg("rule") = "exact", py::arg("threads") = 0u,
            "PoseConformal scales c_R, c_t from M instances with true poses R_gt[M,3,3], t_gt[M,3].")
-      .def_property_readonly("rotation", &PyPoseEstimator::rotation)
-      .def_property_readonly("loss", &PyPoseEstimator::loss)
+      .def_property_readonly("rotation", &PyPoseEstimator::rotation, "the rotation chart, one of ROTATIONS")
+      .def_property_readonly("loss", &PyPoseEstimator::loss, "the loss, one of LOSSES")
       .def_property_readonly("loss_parameter", &PyPoseEstimator::loss_parameter, "the loss's parameter; None for quadratic")
-      .def_property_readonly("huber_delta", [](const PyPoseEstimator& e) {
-        return e.loss() == cp::HuberLoss::name ? e.loss_parameter() : py::object(py::none());
+      .def_property_readonly("huber_delta", [](const PyPoseEstimator& e) -> OptionalFloat {
+        return e.loss() == cp::HuberLoss::name ? e.loss_parameter() : OptionalFloat(py::none());
       }, "Huber's delta when the loss is huber, else None")
-      .def_property_readonly("camera_K", &PyPoseEstimator::camera_K)
-      .def_property_readonly("keypoints_3d_m", &PyPoseEstimator::keypoints_3d_m)
-      .def("__len__", &PyPoseEstimator::size);
+      .def_property_readonly("camera_K", &PyPoseEstimator::camera_K, "[3,3], px")
+      .def_property_readonly("keypoints_3d_m", &PyPoseEstimator::keypoints_3d_m, "[N,3], metres")
+      .def("__len__", &PyPoseEstimator::size, "N, the object's keypoints");
 
 }
 

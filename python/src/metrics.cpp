@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cmath>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <conformal_pose/calibration/keypoint_calibrator.hpp>
@@ -17,12 +18,13 @@
 #include "arrays.hpp"
 #include "bindings.hpp"
 #include "options.hpp"
+#include "typing.hpp"
 
 namespace cp_py {
 
 namespace {
 
-py::tuple gaussians_from_heatmaps(const py::handle& heatmaps, double stride, double offset, double pixel_variance) {
+std::pair<py::array_t<double>, py::array_t<double>> gaussians_from_heatmaps(const ArrayLike& heatmaps, double stride, double offset, double pixel_variance) {
   Array h = as_array(heatmaps, "heatmaps", 4);
   check_finite(h, "heatmaps");
   const cp::HeatmapOptions options{stride, offset, pixel_variance};
@@ -54,11 +56,11 @@ py::tuple gaussians_from_heatmaps(const py::handle& heatmaps, double stride, dou
   }
   if (bad >= 0)
     value_error("heatmaps[" + std::to_string(bad / N) + ", " + std::to_string(bad % N) + "]: no positive mass");
-  return py::make_tuple(means, covs);
+  return {means, covs};
 }
 
 /// Keypoint regions at quantile q under a score: centres [B,N,2], shapes [B,N,2,2] (inf when unbounded).
-py::dict keypoint_regions(const py::handle& means, const py::handle& covs, double q, const std::string& score) {
+KeypointRegionsResult keypoint_regions(const ArrayLike& means, const ArrayLike& covs, double q, const std::string& score) {
   if (std::isnan(q) || !(q > 0.0)) value_error("quantile: must be positive (inf allowed)");
   PredictionArrays p = prediction_arrays(means, covs, -1, "");
   auto centers = new_array({p.B, p.N, 2});
@@ -82,11 +84,11 @@ py::dict keypoint_regions(const py::handle& means, const py::handle& covs, doubl
     }
     return 0;
   });
-  return py::dict(py::arg("center") = centers, py::arg("shape") = shapes, py::arg("mean_radius_px") = radius);
+  return KeypointRegionsResult(py::dict(py::arg("center") = centers, py::arg("shape") = shapes, py::arg("mean_radius_px") = radius));
 }
 
 /// Per keypoint and per instance: is keypoints_gt inside the ellipse {x : (x-c)^T S^-1 (x-c) <= 1}?
-py::dict keypoints_in_regions(const py::handle& centers_h, const py::handle& shapes_h, const py::handle& gt_h) {
+KeypointsInRegionsResult keypoints_in_regions(const ArrayLike& centers_h, const ArrayLike& shapes_h, const ArrayLike& gt_h) {
   Array c = as_array(centers_h, "centers", 3);
   check_shape(c, "centers", {-1, -1, 2}, "[B, N, 2]");
   Array s = as_array(shapes_h, "shapes", 4);
@@ -120,11 +122,11 @@ py::dict keypoints_in_regions(const py::handle& centers_h, const py::handle& sha
     }
     all.mutable_at(i) = a;
   }
-  return py::dict(py::arg("each") = each, py::arg("all") = all);
+  return KeypointsInRegionsResult(py::dict(py::arg("each") = each, py::arg("all") = all));
 }
 
 /// Whether true poses lie in the regions of an estimate() result (chart from the result).
-py::dict pose_region_contains(const py::dict& result, const py::handle& R_gt, const py::handle& t_gt) {
+PoseContainsResult pose_region_contains(const PoseResult& result, const ArrayLike& R_gt, const ArrayLike& t_gt) {
   for (const char* k : {"R", "t_m", "rotation_center", "rotation_shape", "rotation_scale", "translation_shape",
                         "translation_scale", "ok", "rotation"})
     if (!result.contains(k)) value_error(std::string("result: missing key '") + k + "' (pass the dict estimate() returned)");
@@ -188,11 +190,11 @@ py::dict pose_region_contains(const py::dict& result, const py::handle& R_gt, co
     }
     return 0;
   });
-  return py::dict(py::arg("rotation") = in_r, py::arg("translation") = in_t, py::arg("pose") = in_p);
+  return PoseContainsResult(py::dict(py::arg("rotation") = in_r, py::arg("translation") = in_t, py::arg("pose") = in_p));
 }
 
-py::array_t<double> mean_reprojection_error_px(const py::handle& camera_K, const py::handle& pts_h, const py::handle& R_h,
-                                               const py::handle& t_h, const py::handle& gt_h) {
+py::array_t<double> mean_reprojection_error_px(const ArrayLike& camera_K, const ArrayLike& pts_h, const ArrayLike& R_h,
+                                               const ArrayLike& t_h, const ArrayLike& gt_h) {
   Array K = as_array(camera_K, "camera_K", 2);
   check_shape(K, "camera_K", {3, 3}, "[3, 3]");
   check_finite(K, "camera_K");
@@ -227,23 +229,25 @@ py::array_t<double> mean_reprojection_error_px(const py::handle& camera_K, const
   return out;
 }
 
-py::dict method_metrics(const py::handle& accurate, const py::handle& kpt_covered, const py::handle& mean_radius_px,
-                        const py::handle& rot_inside, const py::handle& rot_volume, const py::handle& trans_inside,
-                        const py::handle& trans_volume, const py::object& rot_inside_tangent,
-                        const py::object& microseconds, double tau_R, double tau_t) {
-  auto vec = [](const py::handle& h, const char* name) {
-    Array a = as_array(h, name, 1);
+MethodMetricsResult method_metrics(const ArrayLike& accurate, const ArrayLike& kpt_covered, const ArrayLike& mean_radius_px,
+                                   const ArrayLike& rot_inside, const ArrayLike& rot_volume, const ArrayLike& trans_inside,
+                                   const ArrayLike& trans_volume, const OptionalArrayLike& rot_inside_tangent,
+                                   const OptionalArrayLike& microseconds, double tau_R, double tau_t) {
+  // flags: events (bool arrays allowed, as accurate() and the membership tests return them)
+  auto vec = [](const py::handle& h, const char* name, bool flags = false) {
+    Array a = as_array(h, name, 1, flags);
     const double* p = a.data();
     for (py::ssize_t k = 0; k < a.size(); ++k)
       if (std::isnan(p[k])) value_error(std::string(name) + ": NaN at index [" + std::to_string(k) + "]");
     return a;
   };
-  Array acc = vec(accurate, "accurate"), kc = vec(kpt_covered, "kpt_covered"), rad = vec(mean_radius_px, "mean_radius_px");
-  Array ri = vec(rot_inside, "rot_inside"), rv = vec(rot_volume, "rot_volume"), ti = vec(trans_inside, "trans_inside"),
-        tv = vec(trans_volume, "trans_volume");
+  Array acc = vec(accurate, "accurate", true), kc = vec(kpt_covered, "kpt_covered", true),
+        rad = vec(mean_radius_px, "mean_radius_px");
+  Array ri = vec(rot_inside, "rot_inside", true), rv = vec(rot_volume, "rot_volume"),
+        ti = vec(trans_inside, "trans_inside", true), tv = vec(trans_volume, "trans_volume");
   const py::ssize_t n = acc.size();
   const bool has_rit = !rot_inside_tangent.is_none(), has_us = !microseconds.is_none();
-  Array rit = has_rit ? vec(rot_inside_tangent, "rot_inside_tangent") : Array(std::vector<py::ssize_t>{n});
+  Array rit = has_rit ? vec(rot_inside_tangent, "rot_inside_tangent", true) : Array(std::vector<py::ssize_t>{n});
   Array us = has_us ? vec(microseconds, "microseconds") : Array(std::vector<py::ssize_t>{n});
   for (const auto& [a, name] : std::vector<std::pair<const Array*, const char*>>{
            {&kc, "kpt_covered"}, {&rad, "mean_radius_px"}, {&ri, "rot_inside"}, {&rv, "rot_volume"},
@@ -286,7 +290,7 @@ py::dict method_metrics(const py::handle& accurate, const py::handle& kpt_covere
   d["out_t"] = s.out_t;
   d["instances"] = s.instances;
   d["us_per_instance"] = s.us_per_instance;
-  return d;
+  return MethodMetricsResult(std::move(d));
 }
 
 }  // namespace
@@ -311,7 +315,7 @@ void bind_metrics(py::module_& m) {
         "The paper's metrics (sec. 4.2) over instances: the keys of results.json.");
   m.def("binomial_interval", [](std::size_t k, std::size_t n, double confidence) {
         const cp::BinomialInterval ci = cp::binomial_interval(k, n, confidence);
-        return py::make_tuple(ci.lower, ci.upper);
+        return std::pair<double, double>(ci.lower, ci.upper);
       }, py::arg("successes"), py::arg("n"), py::arg("confidence") = 0.95, "Clopper-Pearson interval (lower, upper).");
 }
 

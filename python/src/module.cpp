@@ -23,7 +23,8 @@ namespace cp = conformal_pose;
 PYBIND11_MODULE(_core, m) {
   m.doc() = "conformal_pose: deterministic 6D pose confidence regions with conformal coverage (C++ core)";
   // Misuse reported by the C++ core (conformal_pose::invalid_argument) arrives as ValueError.
-  py::register_exception<cp::invalid_argument>(m, "InvalidArgument", PyExc_ValueError);
+  py::register_exception<cp::invalid_argument>(m, "InvalidArgument", PyExc_ValueError)
+      .attr("__doc__") = "Misuse (a bad name, shape or value) reported by the C++ core; a ValueError.";
   cp_py::check_loss_parameter_names();
   cp_py::bind_calibration(m);
   cp_py::bind_estimator(m);

@@ -13,6 +13,7 @@
 #include "batch_output.hpp"
 #include "bindings.hpp"
 #include "options.hpp"
+#include "typing.hpp"
 
 namespace cp_py {
 
@@ -38,7 +39,7 @@ std::pair<Array, bool> shared_or_per_item(const py::handle& obj, const char* nam
   return {a, per_item};
 }
 
-py::dict pnp_batch(const py::handle& x2d_h, const py::handle& x3d_h, const py::handle& K_h, const py::object& cov_h,
+PoseResult pnp_batch(const py::handle& x2d_h, const py::handle& x3d_h, const py::handle& K_h, const py::object& cov_h,
                    const py::object& weights_h, const std::string& loss, const py::dict& loss_parameters, const py::object& quantile,
                    const py::object& score_arg, const std::string& region, const py::object& pose_calibration,
                    const std::string& rotation, unsigned threads) {
@@ -97,16 +98,16 @@ py::dict pnp_batch(const py::handle& x2d_h, const py::handle& x3d_h, const py::h
   py::dict d = a.pack();
   d["rotation"] = rotation;
   d["region"] = with_regions ? py::object(py::str(region)) : py::object(py::none());
-  return d;
+  return PoseResult(std::move(d));
 }
 
 }  // namespace
 
 void bind_pnp_batch(py::module_& m) {
-  m.def("pnp_batch", [](const py::handle& x2d, const py::handle& x3d, const py::handle& K, const py::object& cov,
-                        const py::object& weights, const std::string& loss, const py::object& huber_delta,
-                        const py::object& cauchy_scale, const py::object& quantile, const py::object& score,
-                        const std::string& region, const py::object& pose_calibration, const std::string& rotation,
+  m.def("pnp_batch", [](const ArrayLike& x2d, const ArrayLike& x3d, const ArrayLike& K, const OptionalArrayLike& cov,
+                        const OptionalArrayLike& weights, const std::string& loss, const OptionalFloat& huber_delta,
+                        const OptionalFloat& cauchy_scale, const OptionalQuantileArg& quantile, const OptionalStr& score,
+                        const std::string& region, const PoseCalibrationArg& pose_calibration, const std::string& rotation,
                         unsigned threads) {
           return pnp_batch(x2d, x3d, K, cov, weights, loss, loss_parameters(huber_delta, cauchy_scale), quantile, score,
                            region, pose_calibration, rotation, threads);

@@ -120,6 +120,14 @@ def test_metrics_on_arrays():
     with pytest.raises(ValueError, match="rot_volume"):
         cp.method_metrics([1], [1], [1.0], [1], [float("nan")], [1], [1.0])
     assert (cp.accurate([4.9, 5.0, math.inf]) == [True, False, False]).all()
+    # the events may be bool arrays, as accurate() and the membership tests return them; volumes may not
+    flags = np.array([True, True, False, True])
+    same = cp.method_metrics(accurate=flags, kpt_covered=[1, 0, 1, 1], mean_radius_px=[2.0, 4.0, 6.0, 8.0],
+                             rot_inside=np.array([1, 1, 1, 0], dtype=bool), rot_volume=[1e3, 2e3, 1e9, 3e3],
+                             trans_inside=[1, 1, 0, 1], trans_volume=[1e-3, 3e-3, 1e-3, math.inf])
+    assert same == m
+    with pytest.raises(ValueError, match="rot_volume: expected a real floating-point or integer array, got dtype bool"):
+        cp.method_metrics([1], [1], [1.0], [1], np.array([True]), [1], [1.0])
     lo, hi = cp.binomial_interval(90, 100)
     assert lo < 0.9 < hi
 

@@ -1,0 +1,71 @@
+"""The typed API (PEP 561): the stubs match the installed module (mypy's stubtest), a typed user script
+of the whole public API passes mypy --strict and runs, a wrong call is refused, and help() shows
+what each argument takes."""
+import pathlib
+import pydoc
+import subprocess
+import sys
+
+import pytest
+
+import conformal_pose as cp
+
+HERE = pathlib.Path(__file__).resolve().parent
+
+
+@pytest.fixture(scope="module")
+def mypy_cache(tmp_path_factory):
+    return str(tmp_path_factory.mktemp("mypy_cache"))
+
+
+def run(args, cwd):
+    return subprocess.run([sys.executable] + args, capture_output=True, text=True, cwd=cwd)
+
+
+def test_stubs_match_the_module(tmp_path):
+    p = run(["-m", "mypy.stubtest", "conformal_pose", "--allowlist", str(HERE / "stubtest_allowlist.txt")], tmp_path)
+    assert p.returncode == 0, p.stdout + p.stderr
+
+
+def test_a_typed_user_script_passes_mypy_strict_and_runs(tmp_path, mypy_cache):
+    p = run(["-m", "mypy", "--strict", "--cache-dir", mypy_cache, str(HERE / "typed_usage.py")], tmp_path)
+    assert p.returncode == 0, p.stdout + p.stderr
+    p = run([str(HERE / "typed_usage.py")], tmp_path)
+    assert p.returncode == 0, p.stdout + p.stderr
+
+
+def test_mypy_refuses_a_wrong_call(tmp_path, mypy_cache):
+    script = tmp_path / "wrong.py"
+    script.write_text(
+        "import numpy as np\n"
+        "import conformal_pose as cp\n"
+        "est = cp.PoseEstimator(np.eye(3), np.zeros((4, 3)))\n"
+        "res = est.estimate(np.zeros((1, 4, 2)), np.zeros((1, 4, 2, 2)), quantile='3')\n"
+        "volume: str = res['rotation_volume_deg3']\n"
+        "cp.Calibration\n")
+    p = run(["-m", "mypy", "--strict", "--cache-dir", mypy_cache, str(script)], tmp_path)
+    assert p.returncode == 1, p.stdout + p.stderr
+    out = p.stdout
+    assert 'Argument "quantile" to "estimate" of "PoseEstimator" has incompatible type "str"' in out, out
+    assert "Incompatible types in assignment" in out and 'Module has no attribute "Calibration"' in out, out
+
+
+def test_help_shows_types_and_shapes():
+    text = pydoc.render_doc(cp.PoseEstimator.estimate, renderer=pydoc.plaintext)
+    assert "means: numpy.typing.ArrayLike" in text and "means[B,N,2]" in text, text
+    assert "-> conformal_pose.PoseResult" in text, text
+    text = pydoc.render_doc(cp.pnp_batch, renderer=pydoc.plaintext)
+    assert "cov: Optional[numpy.typing.ArrayLike] = None" in text and "x2d[B,N,2]" in text, text
+
+
+def test_every_public_name_has_a_docstring():
+    import conformal_pose.torch as cpt
+    for module in (cp, cpt):
+        for name in module.__all__:
+            obj = getattr(module, name)
+            if callable(obj):
+                assert (obj.__doc__ or "").strip(), f"{module.__name__}.{name}"
+            if isinstance(obj, type):
+                for attr, member in vars(obj).items():
+                    if not attr.startswith("_") and (callable(member) or isinstance(member, property)):
+                        assert (member.__doc__ or "").strip(), f"{module.__name__}.{name}.{attr}"
