@@ -21,12 +21,15 @@ def version():
     text = (ROOT / "include" / "conformal_pose" / "core" / "version.hpp").read_text()
     parts = [re.search(rf"#define CONFORMAL_POSE_VERSION_{p} (\d+)", text) for p in ("MAJOR", "MINOR", "PATCH")]
     if not all(parts):
-        raise RuntimeError("include/conformal_pose/core/version.hpp: CONFORMAL_POSE_VERSION_MAJOR/MINOR/PATCH not found")
+        raise RuntimeError("include/conformal_pose/core/version.hpp: a CONFORMAL_POSE_VERSION_* line is missing")
     return ".".join(m.group(1) for m in parts)
 
 
 class CMakeBuild(build_ext):
     def build_extension(self, ext):
+        if shutil.which("cmake") is None:
+            raise RuntimeError("cmake not found: the module is built with CMake (Debian: apt-get install cmake, "
+                               "or sudo bash tools/install-deps.sh)")
         build = pathlib.Path(self.build_temp).resolve() / "cmake"
         build.mkdir(parents=True, exist_ok=True)
         configure = ["cmake", "-S", str(ROOT), "-B", str(build), "-DCMAKE_BUILD_TYPE=Release",
@@ -49,7 +52,7 @@ setup(
     version=version(),
     ext_modules=[Extension("conformal_pose._core", sources=[])],
     cmdclass={"build_ext": CMakeBuild},
-    # Out of the CMake build directory build/ that the README's commands use.
+    # Under build/ (which git ignores), next to the README's CMake build, never in the source folders.
     options={"build": {"build_base": "build/setuptools"}, "egg_info": {"egg_base": "build/setuptools"}},
     zip_safe=False,
 )

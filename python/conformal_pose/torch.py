@@ -266,8 +266,8 @@ def pnp(x2d: _TensorLike, x3d: _TensorLike, K: _TensorLike, cov: Optional[_Tenso
     "status" (list of str: "success" or the failing stage), "message" (list of str),
     "gradient_norm"[B], "J_pose_keypoints"[B,6,2N] (dy/dx2d, rows: tangent delta in rad then t in m;
     columns u1,v1,u2,v2,..; also under its deprecated key "jacobian" for one release), "H_yy"[B,6,6]
-    (both zero for a failed item), "regions" (dict of tensors, or None
-    without quantile; NaN for a failed item, whose ok is False)}.
+    (both zero for a failed item), "regions" (dict of tensors, or None without quantile; NaN for a
+    failed item, whose ok is False)}.
     Differentiable in x2d, x3d, K, cov and weights.
     """
     x2d_t = _required_tensor(x2d, "x2d")
@@ -286,8 +286,9 @@ def pnp(x2d: _TensorLike, x3d: _TensorLike, K: _TensorLike, cov: Optional[_Tenso
     # The parameter the core uses (its default when None): the torch objective of backward must be the same.
     key = _core.LOSS_PARAMETERS.get(loss)
     parameter = None if key is None else (parameters[key] if parameters[key] is not None else _core.LOSS_PARAMETER_DEFAULTS[key])
-    config: Dict[str, Any] = {"loss": loss, "loss_parameters": parameters, "parameter": parameter, "quantile": quantile, "score": score,
-              "region": region, "pose_calibration": pose_calibration, "rotation": rotation, "threads": int(threads)}
+    config: Dict[str, Any] = {"loss": loss, "loss_parameters": parameters, "parameter": parameter, "quantile": quantile,
+                              "score": score, "region": region, "pose_calibration": pose_calibration,
+                              "rotation": rotation, "threads": int(threads)}
     R, t, ok = _PnPFunction.apply(x2d_t, x3d_t, K_t, cov_t, weights_t, config)
     res: Dict[str, Any] = config["result"]
     J = _torch.from_numpy(res["J_pose_keypoints"]).clone()  # not the storage backward uses
