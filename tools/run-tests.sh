@@ -45,7 +45,8 @@ quiet build/pip-install.log "$venv/bin/pip" install --no-build-isolation --no-in
 quiet build/wheel.log /usr/bin/python3 -m build --wheel --no-isolation --outdir build/dist .
 /usr/bin/python3 -m venv --system-site-packages build/venv-wheel
 quiet build/wheel-install.log build/venv-wheel/bin/pip install --no-index build/dist/conformal_pose-*.whl
-(cd / && "$OLDPWD/build/venv-wheel/bin/python" -c "import conformal_pose.torch")
+(cd / && "$OLDPWD/build/venv-wheel/bin/python" -c \
+   "import sys, conformal_pose.torch as t; assert t.__file__.startswith(sys.prefix + '/'), t.__file__")
 (cd python/tests && CONFORMAL_POSE_CLI="$PWD/../../build/examples/conformal-pose" CONFORMAL_POSE_EXPECT_INSTALLED=1 \
    CONFORMAL_POSE_EXPECT_PREFIX="$PWD/../../$venv" "$PWD/../../$venv/bin/python" -m pytest -q -p no:cacheprovider .) || { rc=$?; echo "run-tests: pytest failed (exit $rc; 5 = no tests collected)" >&2; exit "$rc"; }
 stage "Python pip install + wheel + pytest"
