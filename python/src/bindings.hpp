@@ -2,7 +2,8 @@
 // calibration.cpp (calibrate_keypoints, ConformalQuantile, PoseScaleCalibration), estimator.cpp
 // (PoseEstimator), pnp_batch.cpp (raw correspondences) and metrics.cpp (heatmaps, membership, the
 // paper's metrics). arrays.hpp converts arrays, options.hpp reads names and calibrations,
-// batch_output.hpp packs a batch's results. Public library API only: nothing calls conformal_pose::detail.
+// batch_output.hpp packs a batch's results, typing.hpp names the Python types of arguments and results
+// (conformal_pose/_core.pyi). Public library API only: nothing calls conformal_pose::detail.
 #pragma once
 
 #include <pybind11/pybind11.h>
