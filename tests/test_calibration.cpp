@@ -168,6 +168,16 @@ TEST_CASE("scores: hand values and region == {score <= q}", "[scores]") {
   check_score(ScaleNormalizedScore{});
   check_score(MahalanobisScore{});
   check_score(EuclideanScore{});
+  // Only q = +inf is the whole plane; NaN, -inf, 0 and negative quantiles are refused.
+  const KeypointGaussian<double> g = random_gaussian(rng);
+  const double inf = std::numeric_limits<double>::infinity();
+  CHECK_FALSE(score_region<MahalanobisScore>(g, inf).bounded());
+  CHECK_FALSE(score_region<EuclideanScore>(g, inf).bounded());
+  for (const double bad : {std::numeric_limits<double>::quiet_NaN(), -inf, 0.0, -1.0}) {
+    INFO(bad);
+    CHECK_THROWS_AS(score_region<MahalanobisScore>(g, bad), conformal_pose::invalid_argument);
+    CHECK_THROWS_AS(score_region<PaperDetScore>(g, bad), conformal_pose::invalid_argument);
+  }
 }
 
 namespace {

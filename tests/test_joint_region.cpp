@@ -1,4 +1,4 @@
-// Joint 6-DoF pose regions (design.md 9): the Joint and JointProduct calibrations
+// Joint 6-DoF pose regions (docs/design.md 9): the Joint and JointProduct calibrations
 // (calibration/pose_scale_calibration.hpp), the 6-D ellipsoid (propagation/joint_region.hpp) and the
 // rules in make_pose_region (propagation/pose_region.hpp).
 //
@@ -192,6 +192,14 @@ TEST_CASE("joint calibration: records carry the 6x6 shape, block-only records fa
   CHECK(inv.joint.invalid == 1);
   CHECK(inv.joint_product.invalid == 1);
   CHECK(inv.joint.finite);
+  // A block shape that is not positive definite scores +inf (not covered), never a finite negative
+  // score: with every rotation shape negative definite no finite rotation scale exists.
+  auto indefinite = cal;
+  for (auto& r : indefinite) r.shape_rotation = -r.shape_rotation;
+  const cp::PoseScaleCalibration neg = cp::calibrate_pose_scales(indefinite, 0.2);
+  CHECK_FALSE(neg.rotation.finite);
+  CHECK(std::isinf(neg.scales.rotation));
+  CHECK(neg.scales.translation == inv.scales.translation);
   // Too few records for eps: +inf, finite == false, never a NaN.
   const std::vector<cp::PoseCalibrationRecord> three(cal.begin(), cal.begin() + 3);
   const cp::PoseScaleCalibration small = cp::calibrate_pose_scales(three, 0.2);

@@ -241,11 +241,11 @@ inline PoseScaleCalibration calibrate_pose_scales(const std::vector<PoseCalibrat
       st.push_back(inf);
       continue;
     }
-    const Eigen::LDLT<Eigen::Matrix3d> lR(r.shape_rotation), lt(r.shape_translation);
-    const double a = r.error_rotation.dot(lR.solve(r.error_rotation));
-    const double b = r.error_translation.dot(lt.solve(r.error_translation));
-    sR.push_back(std::isfinite(a) ? a : inf);
-    st.push_back(std::isfinite(b) ? b : inf);
+    // A shape that is not positive definite scores +inf (not covered), as in the joint rules: an
+    // LDLT of it would give a finite, meaningless or negative score.
+    const Eigen::Vector2d s = detail::block_scores(r);
+    sR.push_back(s(0));
+    st.push_back(s(1));
   }
   c.epsilon = epsilon;
   c.n = records.size();

@@ -148,9 +148,10 @@ struct is_nonconformity_score
 template <class Score, class Scalar>
 KeypointRegion<Scalar> score_region(const KeypointGaussian<Scalar>& p, Scalar q) {
   CONFORMAL_POSE_CHECK_SCORE(Score);
-  // One quantile check for every score: +inf is the whole plane, anything else must be positive.
-  if (!std::isfinite(static_cast<double>(q))) return KeypointRegion<Scalar>::unbounded(p.mean(), Score::shape);
+  // One quantile check for every score: +inf is the whole plane, anything else must be positive
+  // (NaN and -inf included: neither may read as "covers everything").
   if (!(q > Scalar(0))) detail::throw_invalid("quantile must be positive for a region", q);
+  if (!std::isfinite(static_cast<double>(q))) return KeypointRegion<Scalar>::unbounded(p.mean(), Score::shape);
   if constexpr (detail::has_region<Score>::value) {
     return Score::region(p, q);
   } else {
