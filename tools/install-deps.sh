@@ -9,7 +9,8 @@ packages=(g++ make cmake libeigen3-dev catch2 libbenchmark-dev libqhull-dev libo
           pybind11-dev python3-pybind11 python3-numpy python3-pytest python3-dev  # the Python module (python/)
           python3-torch  # conformal_pose.torch and its tests
           python3-pip python3-venv python3-setuptools python3-wheel python3-build  # pip install . and the wheel (pyproject.toml)
-          python3-mypy)  # the typed API: mypy --strict and stubtest
+          python3-mypy  # the typed API: mypy --strict and stubtest
+          doxygen)  # the C++ API reference (docs/Doxyfile)
 missing=()
 for p in "${packages[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -1,6 +1,10 @@
 /// @file
-/// Umbrella header: the whole deterministic pipeline, in layer order (design.md 7). Baselines (qhull) and the
+/// Umbrella header: the whole deterministic pipeline, in layer order (docs/design.md 7). Baselines (qhull) and the
 /// evaluation replicas are not included; include them from baselines/ and evaluation/.
+/// Including only the headers a program uses compiles faster.
+///
+/// Read next: `pipeline/deterministic_region.hpp` (the method end to end in one class) and
+/// `pipeline/pose_estimator.hpp` (the estimator it composes, for any objective and initializer).
 #pragma once
 
 #include "conformal_pose/core/common.hpp"

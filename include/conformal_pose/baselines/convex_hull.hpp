@@ -1,7 +1,7 @@
 /// @file
 /// Volume and membership of the convex hull of 3D points through qhull's reentrant C API (baselines only).
 ///
-/// Why qhull (design.md 2.9): the sampling baseline's region is the convex hull of its samples,
+/// Why qhull (docs/design.md 2.9): the sampling baseline's region is the convex hull of its samples,
 /// and a home-made hull would be the weakest link of the comparison. Each call owns its qhT, so
 /// concurrent calls on different threads are safe (thread-compatible); all qhull memory is released
 /// before returning, on success and on failure alike (qh_freeqhull + qh_memfreeshort).

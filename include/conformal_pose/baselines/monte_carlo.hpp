@@ -1,9 +1,10 @@
 /// @file
-/// Monte-Carlo propagation, the sampling peer of the IFT (design.md 2.9): draw keypoints, re-solve the PnP, sample covariance.
+/// Monte-Carlo propagation, the sampling peer of the IFT (docs/design.md 2.9): draw keypoints, re-solve the PnP,
+/// sample covariance.
 ///
 /// Draw m: x_n^(m) = mu_n + L_n z, z ~ N(0, I2), Sigma_n = L_n L_n^T, for every keypoint n; re-solve
 /// the SAME objective the deterministic method minimises, O(y; x) = sum_n rho(r_n^T W_n r_n) with
-/// W_n = Sigma_n^-1 (pnp/objective.hpp), by refine_pose started at the nominal estimate y_hat (the
+/// W_n = Sigma_n^-1 (objective/pinhole_objective.hpp), by refine_pose started at the nominal estimate y_hat (the
 /// deterministic pose). Each successful re-solve gives a pose (R_m, t_m). Reported:
 ///  - tangent chart, as the IFT's Tangent region: c_m = (Log(R_m R_hat^T) [deg], t_m [m]);
 ///  - Euler ZYX, as the IFT's EulerZYX region: c_m = (e_hat + wrap(euler(R_m) - e_hat) [deg], t_m),
@@ -24,7 +25,7 @@
 ///
 /// Balls as Gaussians (the overload taking KeypointRegions): N(centre, S_n), i.e. a ball of radius
 /// r is read as an isotropic Gaussian of standard deviation r per axis (Sigma = r^2 I). This is the
-/// Sigma_x the deterministic method propagates for balls (design.md 4, `region` on keypoint_balls),
+/// Sigma_x the deterministic method propagates for balls (docs/design.md 4, `region` on keypoint_balls),
 /// so the two are comparable; it is a choice, not a property of the conformal ball.
 ///
 /// Randomness: std::mt19937_64 seeded by MonteCarloOptions::seed, std::normal_distribution (the

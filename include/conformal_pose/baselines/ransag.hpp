@@ -1,6 +1,6 @@
 /// @file
 /// RANSAG, the sampling baseline of Yang & Pavone (CVPR 2023, PURSE code): random P3P samples inside
-/// the keypoint regions, averaged; and the region of its samples as convex hulls (design.md 2.9).
+/// the keypoint regions, averaged; and the region of its samples as convex hulls (docs/design.md 2.9).
 ///
 /// Per trial (their algorithm): pick 3 distinct keypoints uniformly; in each of their regions draw
 /// a point, direction uniform on the circle, radius u r with u uniform in [0, 1] (their choice,

@@ -1,11 +1,11 @@
 /// @file
-/// The PoseConformal scales (design.md 2.8): on a calibration set with ground-truth poses,
+/// The PoseConformal scales (docs/design.md 2.8): on a calibration set with ground-truth poses,
 /// s_i = d_i^T Shape_i^-1 d_i per block (rotation, translation), with d_i the true pose error and
 /// Shape_i the propagated covariance block, and c_b = the exact conformal quantile of the s_i.
 /// Coverage >= 1 - eps per block, finite-sample, whatever the nonlinearity of the estimator. The
 /// records come from pose regions (propagation/pose_region.hpp: make_pose_calibration_record).
 ///
-/// The joint rules (design.md 9) use the same records, with the full 6x6 shape and the 6-D error:
+/// The joint rules (docs/design.md 9) use the same records, with the full 6x6 shape and the 6-D error:
 ///  - Joint: s_i = d_i^T Sigma'_i^-1 d_i, d_i = (rotation error, t_gt - t_hat) in (chart deg, m),
 ///    Sigma'_i = D Sigma_i D, D = diag(sqrt(w_R) I3, sqrt(w_t) I3); c = exact conformal quantile of s.
 ///    P(d in {d^T Sigma'^-1 d <= c}) >= 1 - eps for the whole pose, finite-sample.
@@ -22,6 +22,9 @@
 ///    c = exact conformal quantile of u on the rest; block scales c m_R, c m_t. A test pose has u <= c
 ///    iff both blocks hold it, so P(both) >= 1 - eps, finite-sample.
 /// With fewer than 2 records nothing is held out and w_b = m_b = 1 (a constant: still valid).
+///
+/// Read next: `conformal_pose/pipeline/pose_calibration.hpp` (the loop that makes the records from
+/// an estimator) and `conformal_pose/propagation/pose_region.hpp` (the regions these scales size).
 #pragma once
 
 #include <cmath>
@@ -40,16 +43,17 @@
 namespace conformal_pose {
 
 /// Per-block scales c_R, c_t for the PoseConformal rule (from calibrate_pose_scales).
+/// Default 1: the Unit rule's shapes unscaled; +inf: that block's region is the whole space.
 struct PoseScales {
-  double rotation = 1.0;
-  double translation = 1.0;
+  double rotation = 1.0;     ///< c_R: multiplies the rotation shape (deg^2), unitless
+  double translation = 1.0;  ///< c_t: multiplies the translation shape (m^2), unitless
 };
 
 /// One calibration instance for the PoseConformal rule: the Unit-rule shapes and the true errors.
 struct PoseCalibrationRecord {
   bool valid = false;  ///< false if the pipeline failed on this instance: it scores +inf (conservative)
-  Eigen::Matrix3d shape_rotation = Eigen::Matrix3d::Identity();
-  Eigen::Matrix3d shape_translation = Eigen::Matrix3d::Identity();
+  Eigen::Matrix3d shape_rotation = Eigen::Matrix3d::Identity();     ///< Unit-rule rotation shape, deg^2, SPD
+  Eigen::Matrix3d shape_translation = Eigen::Matrix3d::Identity();  ///< Unit-rule translation shape, m^2, SPD
   Eigen::Vector3d error_rotation = Eigen::Vector3d::Zero();     ///< Param::error(R_gt, R_hat), degrees
   Eigen::Vector3d error_translation = Eigen::Vector3d::Zero();  ///< t_gt - t_hat, metres
   /// The full propagated covariance Sigma_y in (chart deg, m), rotation-translation correlation
@@ -57,6 +61,8 @@ struct PoseCalibrationRecord {
   /// only): pose_shape() then falls back to blockdiag(shape_rotation, shape_translation).
   Matrix6d shape_pose = Matrix6d::Zero();
 
+  /// The 6x6 shape the joint rules use, (chart deg, m).
+  /// @return shape_pose if it is nonzero, else blockdiag(shape_rotation, shape_translation).
   Matrix6d pose_shape() const {
     if (!shape_pose.isZero(0.0)) return shape_pose;
     Matrix6d S = Matrix6d::Zero();
@@ -65,6 +71,7 @@ struct PoseCalibrationRecord {
     return S;
   }
   /// The 6-D true error (rotation chart error, then t_gt - t_hat).
+  /// @return (error_rotation [deg], error_translation [m]).
   Vector6d error() const {
     Vector6d d;
     d << error_rotation, error_translation;
@@ -76,45 +83,59 @@ struct PoseCalibrationRecord {
 /// D = diag(sqrt(rotation_weight) I3, sqrt(translation_weight) I3). Its projections onto the blocks
 /// are the block shapes Sigma_bb at scales scale * weight_b. scale = +inf: the region is all of R^6.
 struct JointScale {
-  double scale = 1.0;
-  double rotation_weight = 1.0;
-  double translation_weight = 1.0;
+  double scale = 1.0;               ///< c: bound on the weighted 6-D Mahalanobis form; +inf = all of R^6
+  double rotation_weight = 1.0;     ///< w_R, unitless (1: no rescaling of the rotation block)
+  double translation_weight = 1.0;  ///< w_t, unitless (1: no rescaling of the translation block)
 };
 
+/// Options of calibrate_joint_scale().
 struct JointCalibrationOptions {
   /// Joint only: rescale the blocks by weights fitted on a held-out part first (the kept default,
   /// see the file comment). JointProduct always holds out (its normalisation needs it).
   bool prescale_blocks = true;
-  QuantileRule rule = QuantileRule::Exact;
+  QuantileRule rule = QuantileRule::Exact;  ///< rank rule of the quantile
 };
 
+/// Result of calibrate_joint_scale(): the Joint rule's region parameters and how they were found.
 struct JointScaleCalibration {
-  double epsilon = 0.1;
+  double epsilon = 0.1;        ///< error rate eps: whole-pose coverage >= 1 - eps
   std::size_t n = 0;           ///< all records
   std::size_t held_out = 0;    ///< records used for the block weights only (the first ones)
   ConformalQuantile<double> quantile;  ///< on the n - held_out others
   JointScale parameters{std::numeric_limits<double>::infinity(), 1.0, 1.0};  ///< PoseRegionOptions::joint_scale
-  bool finite = false;
-  std::size_t invalid = 0;
+  bool finite = false;         ///< the quantile is finite (parameters.scale < +inf)
+  std::size_t invalid = 0;     ///< records with valid == false, held-out ones included (scored +inf)
 };
 
+/// Result of calibrate_joint_product_scales(): the JointProduct rule's block scales.
 struct JointProductCalibration {
-  double epsilon = 0.1;
-  std::size_t n = 0;
-  std::size_t held_out = 0;
-  double normalization_rotation = 1.0, normalization_translation = 1.0;  ///< m_R, m_t
+  double epsilon = 0.1;      ///< error rate eps: P(both blocks covered) >= 1 - eps
+  std::size_t n = 0;         ///< all records
+  std::size_t held_out = 0;  ///< leading records used for m_R, m_t only (floor(n/2); 0 below n = 2)
+  /// @var normalization_rotation
+  /// m_R: median rotation-block score s_R of the held-out records over the chi^2_3 median
+  /// (2.366), unitless; 1 when nothing is held out or the median is not finite and positive.
+  /// @var normalization_translation
+  /// m_t: the same for the translation block's s_t.
+  double normalization_rotation = 1.0, normalization_translation = 1.0;
   ConformalQuantile<double> quantile;  ///< of max(s_R / m_R, s_t / m_t) on the n - held_out others
   PoseScales scales{std::numeric_limits<double>::infinity(), std::numeric_limits<double>::infinity()};  ///< c m_R, c m_t
-  bool finite = false;
-  std::size_t invalid = 0;
+  bool finite = false;       ///< the quantile and both block scales are finite
+  std::size_t invalid = 0;   ///< records with valid == false, held-out ones included (scored +inf)
 };
 
+/// Result of calibrate_pose_scales(): the PoseConformal per-block scales, plus the joint rules'
+/// calibrations from the same records.
 struct PoseScaleCalibration {
-  double epsilon = 0.1;
-  std::size_t n = 0;
+  double epsilon = 0.1;  ///< error rate eps: per-block coverage >= 1 - eps
+  std::size_t n = 0;     ///< number of records
+  /// @var rotation
+  /// Quantile of the rotation-block scores s_R,i = d_R,i^T Shape_R,i^-1 d_R,i (unitless); c_R.
+  /// @var translation
+  /// Quantile of the translation-block scores s_t,i = d_t,i^T Shape_t,i^-1 d_t,i (unitless); c_t.
   ConformalQuantile<double> rotation, translation;
-  PoseScales scales;  ///< +inf where not finite
-  bool finite = false;
+  PoseScales scales;  ///< c_R, c_t (for PoseRegionOptions::scales); +inf where not finite
+  bool finite = false;  ///< both block quantiles are finite
   std::size_t invalid = 0;  ///< calibration instances on which the pipeline failed (scored +inf)
   JointScaleCalibration joint;            ///< the Joint rule, from the same records
   JointProductCalibration joint_product;  ///< the JointProduct rule, from the same records
@@ -160,6 +181,13 @@ inline double block_normalization(const std::vector<PoseCalibrationRecord>& reco
 }  // namespace detail
 
 /// The Joint rule's scale (see the file comment). Throws on an empty set or eps outside (0, 1).
+/// @param records calibration records, in an order independent of the data (the first floor(n/2)
+///   are held out for the weights when options.prescale_blocks); invalid ones score +inf.
+/// @param epsilon error rate in (0, 1).
+/// @param options block prescaling on/off and the quantile's rank rule.
+/// @return scale, weights and quantile; finite == false when the kept records are too few for
+///   1 - eps or the selected score is +inf.
+/// @throws conformal_pose::invalid_argument for an empty `records` or eps outside (0, 1).
 inline JointScaleCalibration calibrate_joint_scale(const std::vector<PoseCalibrationRecord>& records, double epsilon,
                                                    const JointCalibrationOptions& options = {}) {
   check_epsilon(epsilon);
@@ -195,6 +223,11 @@ inline JointScaleCalibration calibrate_joint_scale(const std::vector<PoseCalibra
 }
 
 /// The JointProduct rule's block scales (see the file comment). Throws on an empty set or eps outside (0, 1).
+/// @param records calibration records (the first floor(n/2) fit m_R, m_t); invalid ones score +inf.
+/// @param epsilon error rate in (0, 1).
+/// @param rule rank rule of the quantile.
+/// @return block scales c m_R, c m_t (+inf where not finite) and the quantile behind them.
+/// @throws conformal_pose::invalid_argument for an empty `records` or eps outside (0, 1).
 inline JointProductCalibration calibrate_joint_product_scales(const std::vector<PoseCalibrationRecord>& records,
                                                               double epsilon, QuantileRule rule = QuantileRule::Exact) {
   check_epsilon(epsilon);
@@ -222,9 +255,15 @@ inline JointProductCalibration calibrate_joint_product_scales(const std::vector<
   return c;
 }
 
-/// c_b = exact conformal quantile of s_i = d_i^T Shape_i^-1 d_i, per block. Since the keypoint
+/// c_b = conformal quantile (rule `rule`) of s_i = d_i^T Shape_i^-1 d_i, per block. Since the keypoint
 /// quantile q scales every Shape_i by the same factor, c_b Shape is independent of q: one split
-/// serves both calibrations without breaking exchangeability.
+/// serves both calibrations without breaking exchangeability. Also runs calibrate_joint_scale()
+/// (prescaled, same rule) and calibrate_joint_product_scales() on the same records.
+/// @param records calibration records, one per instance; invalid ones (and non-finite scores) score +inf.
+/// @param epsilon error rate in (0, 1).
+/// @param rule rank rule of every quantile.
+/// @return per-block quantiles and scales, plus the joint rules' results.
+/// @throws conformal_pose::invalid_argument for an empty `records` or eps outside (0, 1).
 inline PoseScaleCalibration calibrate_pose_scales(const std::vector<PoseCalibrationRecord>& records, double epsilon,
                                                   QuantileRule rule = QuantileRule::Exact) {
   check_epsilon(epsilon);

@@ -11,6 +11,10 @@
 /// With skew = 0 this is cv::projectPoints with distCoeffs = (k1, k2, p1, p2, k3). The polynomial
 /// is only a valid camera inside the radius where it is monotonic; points far outside the
 /// calibrated field of view fold back, which this functor does not detect.
+///
+/// Read next: `conformal_pose/objective/reprojection_term.hpp` (plug it into a cost term; there is
+/// no closed-form fast objective for it), `conformal_pose/pnp/initializers.hpp`
+/// (UndistortedEpnpInitializer, which uses undistort()).
 #pragma once
 
 #include <cmath>
@@ -23,26 +27,42 @@
 
 namespace conformal_pose {
 
+/// Pinhole intrinsics plus (k1, k2, p1, p2, k3) radial-tangential distortion; the model is in the
+/// file description. Immutable after construction; constructors throw
+/// conformal_pose::invalid_argument on invalid K or a non-finite coefficient.
+/// @tparam Scalar_ storage type of intrinsics and coefficients (double by default).
 template <class Scalar_ = double>
 class RadialTangentialCamera {
  public:
-  using Scalar = Scalar_;
-  using Matrix3 = Eigen::Matrix<Scalar, 3, 3>;
+  using Scalar = Scalar_;  ///< Scalar type of intrinsics and coefficients.
+  using Matrix3 = Eigen::Matrix<Scalar, 3, 3>;  ///< 3x3 matrix type, used for K.
   /// (k1, k2, p1, p2, k3), OpenCV's order.
   using Coefficients = Eigen::Matrix<Scalar, 5, 1>;
 
   /// Identity K, no distortion.
   RadialTangentialCamera() = default;
+  /// From an already validated pinhole part and the distortion coefficients.
+  /// @param pinhole intrinsics K (px).
+  /// @param k1_k2_p1_p2_k3 distortion coefficients in OpenCV's order (unitless); each must be
+  ///        finite, else conformal_pose::invalid_argument naming the coefficient.
   RadialTangentialCamera(const PinholeCamera<Scalar>& pinhole, const Coefficients& k1_k2_p1_p2_k3)
       : pinhole_(pinhole), d_(k1_k2_p1_p2_k3) {
     validate();
   }
   /// K must be upper triangular with K(2,2) = 1 (validated by PinholeCamera).
+  /// @param K intrinsic matrix (px), checked as in PinholeCamera(const Matrix3&).
+  /// @param k1_k2_p1_p2_k3 distortion coefficients in OpenCV's order (unitless); each must be finite.
+  /// @throws conformal_pose::invalid_argument if K or a coefficient is invalid.
   RadialTangentialCamera(const Matrix3& K, const Coefficients& k1_k2_p1_p2_k3)
       : pinhole_(K), d_(k1_k2_p1_p2_k3) {
     validate();
   }
 
+  /// Projects a camera-frame point to distorted pixels (the camera contract).
+  /// @tparam T double or an Eigen::AutoDiffScalar (possibly nested).
+  /// @param p point in the camera frame; Z must be > 0 (not checked, see in_front()).
+  /// @return pixel (u, v) (px). Outside the monotonic zone of the polynomial the result is the
+  ///         folded-back value, not an error.
   template <class T>
   Eigen::Matrix<T, 2, 1> operator()(const Eigen::Matrix<T, 3, 1>& p) const {
     // Constants by times_constant and 1.0 / z (see core/scalar.hpp): cheap under nested autodiff.
@@ -58,6 +78,8 @@ class RadialTangentialCamera {
   }
 
   /// d pi / d p_cam at p (2x3), closed form: d(u,v)/d(x',y') * d(x',y')/d(x,y) * d(x,y)/dp.
+  /// @param p camera-frame point; Z must be > 0 (not checked).
+  /// @return 2x3 Jacobian d(u, v)/d(X, Y, Z) (px per unit of p).
   Eigen::Matrix<Scalar, 2, 3> jacobian(const Eigen::Matrix<Scalar, 3, 1>& p) const {
     const Scalar k1 = d_(0), k2 = d_(1), p1 = d_(2), p2 = d_(3), k3 = d_(4);
     const Scalar iz = Scalar(1) / p(2);
@@ -82,6 +104,11 @@ class RadialTangentialCamera {
   /// leaves the last iterate) if it does not converge to 1e-12 relative within `max_iterations` or
   /// leaves the monotonic zone (det of the distortion Jacobian <= 0): that pixel has no unique
   /// undistortion. Same map as cv::undistortPoints, solved to convergence (tests/test_camera.cpp).
+  /// @param pixel distorted pixel (u, v) (px).
+  /// @param normalized output: undistorted (x, y) (unitless); always written. On false it holds
+  ///        the last iterate: the distorted start point if no step was taken, possibly non-finite.
+  /// @param max_iterations Newton step limit (default 20); <= 0 returns false at the start point.
+  /// @return true on convergence; false otherwise (see above). Never throws.
   bool undistort(const Eigen::Matrix<Scalar, 2, 1>& pixel, Eigen::Matrix<Scalar, 2, 1>& normalized,
                  int max_iterations = 20) const {
     using std::abs;
@@ -112,18 +139,29 @@ class RadialTangentialCamera {
     return false;
   }
 
+  /// Cheirality test to run before projecting.
+  /// @param p camera-frame point.
+  /// @return true iff Z > 0 (false for NaN depth).
   template <class T>
   static bool in_front(const Eigen::Matrix<T, 3, 1>& p) {
     return p(2) > T(0);
   }
 
+  /// @return the undistorted pinhole part (K only).
   const PinholeCamera<Scalar>& pinhole() const { return pinhole_; }
+  /// @return K = [fx s cx; 0 fy cy; 0 0 1] (px).
   Matrix3 K() const { return pinhole_.K(); }
+  /// @return (k1, k2, p1, p2, k3), OpenCV's order.
   const Coefficients& coefficients() const { return d_; }
+  /// @return first radial coefficient (multiplies r^2).
   Scalar k1() const { return d_(0); }
+  /// @return second radial coefficient (multiplies r^4).
   Scalar k2() const { return d_(1); }
+  /// @return first tangential coefficient.
   Scalar p1() const { return d_(2); }
+  /// @return second tangential coefficient.
   Scalar p2() const { return d_(3); }
+  /// @return third radial coefficient (multiplies r^6).
   Scalar k3() const { return d_(4); }
 
  private:

@@ -1,5 +1,13 @@
 /// @file
 /// Errors, assertions and numerical tolerances shared by every header.
+///
+/// Misuse of the API is reported as conformal_pose::invalid_argument (a std::invalid_argument);
+/// a violated internal invariant (CONFORMAL_POSE_ASSERT, debug builds only) as std::logic_error.
+/// Numerical failures (degenerate geometry, no convergence, a singular chart) are not exceptions
+/// but status values (PnpStatus, IftStatus, PoseRegionStatus, PipelineStatus).
+///
+/// Read next: `core/pose.hpp` (the pose convention every header uses) and `core/types.hpp` (the
+/// 6-D pose chart's Eigen types).
 #pragma once
 
 #include <cmath>
@@ -46,6 +54,9 @@ template <class T>
 
 /// True when every entry of m is finite (no NaN, no inf). Public: applications validate their own
 /// data with it, the library its inputs.
+/// @tparam Derived any Eigen dense expression; entries are compared as double.
+/// @param m matrix or vector of any shape (0 entries: true).
+/// @return false as soon as one entry is NaN or +-inf, true otherwise.
 template <class Derived>
 bool all_finite(const Eigen::MatrixBase<Derived>& m) {
   for (Eigen::Index j = 0; j < m.cols(); ++j)
@@ -121,20 +132,40 @@ using ::conformal_pose::all_finite;
 template <class Scalar>
 struct Constants {
   /// Below this an angle is treated as zero and series expansions are used.
+  /// @return 1e-8 rad.
   static Scalar small_angle() { return Scalar(1e-8); }
   /// Relative tolerance for symmetry / positive-definiteness checks of user matrices.
+  /// @return 1e-9 (relative to the matrix's scale).
   static Scalar spd_tolerance() { return Scalar(1e-9); }
+  /// The circle constant, for degree / radian conversions and angle wrapping.
+  /// @return pi to the precision of Scalar.
   static Scalar pi() { return Scalar(3.14159265358979323846264338327950288); }
+  /// Radians -> degrees factor (regions and chart errors are in degrees).
+  /// @return 180 / pi, degrees per radian (multiply an angle in rad to get deg).
   static Scalar deg_per_rad() { return Scalar(180) / pi(); }
+  /// Degrees -> radians factor.
+  /// @return pi / 180, radians per degree (multiply an angle in deg to get rad).
   static Scalar rad_per_deg() { return pi() / Scalar(180); }
 };
 
+/// Tolerances for code instantiated with Scalar = float: looser than the double ones, since float
+/// resolves only ~1.2e-7 relative.
 template <>
 struct Constants<float> {
+  /// Below this an angle is treated as zero and series expansions are used.
+  /// @return 1e-4 rad.
   static float small_angle() { return 1e-4f; }
+  /// Relative tolerance for symmetry / positive-definiteness checks in float.
+  /// @return 1e-5.
   static float spd_tolerance() { return 1e-5f; }
+  /// The circle constant in float.
+  /// @return pi rounded to float.
   static float pi() { return 3.14159265358979f; }
+  /// Radians -> degrees factor.
+  /// @return 180 / pi, degrees per radian.
   static float deg_per_rad() { return 180.0f / pi(); }
+  /// Degrees -> radians factor.
+  /// @return pi / 180, radians per degree.
   static float rad_per_deg() { return pi() / 180.0f; }
 };
 

@@ -20,6 +20,9 @@
 /// every translation unit of a program with the same instruction-set flags: inline functions built
 /// with -mavx2 in one and without in another are two definitions of one function, and the linker
 /// keeps either.
+///
+/// Read next: `objective/pinhole_objective.hpp` (the kernel these choose between) and
+/// `core/common.hpp` (CONFORMAL_POSE_FLATTEN, CONFORMAL_POSE_ALWAYS_INLINE).
 #pragma once
 
 #include <atomic>
@@ -30,6 +33,9 @@
 
 #include "conformal_pose/core/common.hpp"
 
+/// 1 when this translation unit carries the AVX2 copy of the per-keypoint kernel (GCC >= 9 on
+/// x86-64, optimising, no AddressSanitizer, no -mavx2 already, CONFORMAL_POSE_NO_DISPATCH not
+/// defined), 0 otherwise. Set by the library; do not define it yourself.
 #if !defined(CONFORMAL_POSE_NO_DISPATCH) && defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && \
     defined(__OPTIMIZE__) && !defined(CONFORMAL_POSE_DETAIL_ASAN) && !defined(__AVX2__) && __GNUC__ >= 9
 #define CONFORMAL_POSE_DISPATCH_AVX2 1
@@ -44,6 +50,9 @@ namespace conformal_pose {
 /// carries for CPUs that have it.
 enum class KernelIsa { Baseline, Avx2 };
 
+/// Name of an instruction-set choice, for logs and benchmarks.
+/// @param isa the kernel choice.
+/// @return "avx2" for KernelIsa::Avx2, "baseline" for anything else (static storage).
 inline const char* to_string(KernelIsa isa) { return isa == KernelIsa::Avx2 ? "avx2" : "baseline"; }
 
 namespace detail {
@@ -66,6 +75,7 @@ inline bool cpu_has_avx2() {
 
 /// The kernel PinholeObjective::linearize runs now: Avx2 when this build carries the AVX2 copy,
 /// the CPU has AVX2 and limit_kernel_isa has not ruled it out; Baseline otherwise.
+/// @return the kernel the next linearization will use (thread-safe; the CPU is probed once).
 inline KernelIsa kernel_isa() {
   return detail::cpu_has_avx2() && detail::kernel_isa_limit().load(std::memory_order_relaxed) >= static_cast<int>(KernelIsa::Avx2)
              ? KernelIsa::Avx2
@@ -76,6 +86,10 @@ inline KernelIsa kernel_isa() {
 /// own kernel on any CPU, for measuring one against the other in one run (bench_region,
 /// bench_kernel), testing both on one machine, or reproducing an SSE2 machine's numbers to the bit.
 /// Returns the previous cap. Throws invalid_argument for a value that is not a KernelIsa.
+/// @param cap KernelIsa::Baseline to force the build's own kernel, KernelIsa::Avx2 (the default
+///   cap) to allow the AVX2 copy where the build and CPU have it; any other value throws
+///   invalid_argument and leaves the cap unchanged.
+/// @return the cap in force before this call.
 inline KernelIsa limit_kernel_isa(KernelIsa cap) {
   if (cap != KernelIsa::Baseline && cap != KernelIsa::Avx2)
     detail::throw_invalid("kernel ISA cap must be KernelIsa::Baseline or KernelIsa::Avx2", static_cast<int>(cap));

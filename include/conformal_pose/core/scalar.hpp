@@ -6,6 +6,8 @@
 /// the IFT (ift/ift.hpp: 6 outer x 8 inner derivatives) that is 7 products of 8-vectors with
 /// their own product rule, about 360 flops, where scaling every stored number by c costs 63.
 /// times_constant(x, c) is that scaling, for any depth of nesting; it equals x * c exactly.
+///
+/// Read next: `ift/ift.hpp` (the nested autodiff this is for) and `objective/losses.hpp` (a user of it).
 #pragma once
 
 #include <Eigen/Core>
@@ -27,6 +29,10 @@ struct base_scalar<Eigen::AutoDiffScalar<DerType>> {
 }  // namespace detail
 
 /// x * c for a plain constant c: double, float, or any scalar type constructible from double.
+/// @tparam T the scalar type (the autodiff overload below is chosen for Eigen::AutoDiffScalar).
+/// @param x the value to scale.
+/// @param c the constant, converted to T.
+/// @return x * T(c).
 template <class T>
 T times_constant(const T& x, double c) {
   return x * T(c);
@@ -34,6 +40,12 @@ T times_constant(const T& x, double c) {
 
 /// x * c for an autodiff x (also an unevaluated autodiff expression): value and every derivative
 /// scaled by c, recursively.
+/// @tparam DerType the derivative type of the autodiff scalar (may be an expression or a nested
+///   autodiff vector).
+/// @param x the autodiff number to scale.
+/// @param c the constant.
+/// @return an evaluated AutoDiffScalar with value x.value() * c and derivatives x.derivatives() * c;
+///   bit-identical to x * c.
 template <class DerType>
 Eigen::AutoDiffScalar<typename Eigen::internal::remove_all<DerType>::type::PlainObject> times_constant(
     const Eigen::AutoDiffScalar<DerType>& x, double c) {

@@ -1,7 +1,11 @@
 /// @file
 /// A small symmetric positive definite solve in plain fixed loops, for the 4x4 to 6x6 systems of
 /// EPnP (pnp/epnp.hpp) and the LM refiner (pnp/refine.hpp): at these sizes Eigen's LLT and its
-/// solve are calls with loop overhead that cost more than the arithmetic.
+/// solve are calls with loop overhead that cost more than the arithmetic. Internal (namespace
+/// detail): no public API.
+///
+/// Read next: `pnp/refine.hpp` (the LM step that solves with it) and `core/common.hpp`
+/// (CONFORMAL_POSE_UNROLL).
 #pragma once
 
 #include <Eigen/Core>

@@ -1,7 +1,7 @@
 /// @file
 /// Seeded replicas of the paper's LM-O and SPEED evaluations: real geometry, simulated keypoint detector.
 ///
-/// Real LM-O / SPEED images and a trained network are not available here (design.md 3), so each image
+/// Real LM-O / SPEED images and a trained network are not available here (docs/design.md 3), so each image
 /// is a random pose of the real object in the real camera, and the detector's Gaussians are drawn from
 /// the model in DetectorModel, whose every parameter is a named field so that the evaluation can print
 /// it. The same seed gives the same data on every platform: only std::mt19937_64's raw output (fixed
@@ -114,7 +114,7 @@ class PortableRandom {
 // ---------------------------------------------------------------------------------------------
 // The simulated detector.
 
-/// The detector model. Per image and keypoint n (design.md 3):
+/// The detector model. Per image and keypoint n (docs/design.md 3):
 ///   predicted covariance  Sigma_n = U(theta) diag(a sigma^2, sigma^2 / a) U(theta)^T, so det(Sigma_n)^(1/4) = sigma,
 ///                         sigma ~ lognormal(median, sigma_log_spread), a ~ U[1, max_aspect], theta ~ U[0, pi);
 ///   actual error          e_n = m_n L_n z, z ~ N(0, I), L_n L_n^T = Sigma_n, i.e. e_n ~ N(0, m_n^2 Sigma_n),

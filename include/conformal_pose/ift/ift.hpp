@@ -1,5 +1,5 @@
 /// @file
-/// Implicit-function-theorem Jacobian of the PnP solution w.r.t. the keypoints (design.md 2.7),
+/// Implicit-function-theorem Jacobian of the PnP solution w.r.t. the keypoints (docs/design.md 2.7),
 /// from one linearization of any PoseObjective (objective/pose_objective.hpp).
 ///
 /// Derivation. The solver returns y* = argmin_y O(y; x), y = (delta, t) in the tangent chart
@@ -24,6 +24,9 @@
 ///   if (fit.ok() && ws.last.exact()) ift_from_linearization(ws.last, ift);  // no second pass
 ///   else ift_jacobian(objective, fit.pose, ift);                           // linearizes itself
 /// \endcode
+///
+/// Read next: `propagation/pose_region.hpp` (the pose region built from this J and the keypoint
+/// regions), `ift/ift_dynamic.hpp` (the same IFT for a whole custom objective via autodiff).
 #pragma once
 
 #include <algorithm>
@@ -49,12 +52,15 @@
 
 namespace conformal_pose {
 
+/// Refusal thresholds of the IFT and whether to form J (defaults suit refine_pose's output).
 struct IftOptions {
   /// Refuse (NotStationary) when |dO/dy|_2 > max_gradient_norm * IftResult::gradient_scale:
   /// the pose is off the stationary point by more than a ~1e-6 px keypoint shift would move it.
   /// Relative, like RefineOptions::gradient_tolerance (1e-10), so that any N and weights pass
   /// after refine_pose. Set relative_gradient_test = false for an absolute test.
   double max_gradient_norm = 1e-6;
+  /// true: scale max_gradient_norm by IftResult::gradient_scale; false: compare |dO/dy|_2 with
+  /// max_gradient_norm directly (units of dO/dy).
   bool relative_gradient_test = true;
   /// Refuse (IllConditioned) above this condition number of the equilibrated H_yy (see IftResult).
   double max_condition_number = 1e12;
@@ -67,8 +73,11 @@ struct IftOptions {
   bool jacobian = true;
 };
 
+/// Outcome of an IFT call (IftResult::status). Only Success carries J (when IftOptions::jacobian;
+/// otherwise IftResult::form_jacobian() makes it), H_yx and H_inv; every other
+/// value is a refusal saying why the theorem does not apply.
 enum class IftStatus {
-  Success,
+  Success,         ///< H_inv, H_yx (and J, if IftOptions::jacobian) hold the IFT solution
   NotStationary,   ///< gradient at the given pose is not ~0: the theorem does not apply
   IllConditioned,  ///< H_yy singular, indefinite or with condition number above the option
   NonFinite,       ///< NaN/inf in the pose, keypoints, derivatives or the solution
@@ -76,6 +85,9 @@ enum class IftStatus {
   NotRun,             ///< the stage did not run (an earlier stage failed)
 };
 
+/// Lower-case human-readable name of a status, for logs and error messages.
+/// @param s the status.
+/// @return a static string such as "not stationary"; "unknown" for a value outside the enum.
 inline const char* to_string(IftStatus s) {
   switch (s) {
     case IftStatus::Success: return "success";
@@ -88,8 +100,10 @@ inline const char* to_string(IftStatus s) {
   return "unknown";
 }
 
+/// Output of the IFT: J = dy*/dx with the Hessian blocks and diagnostics it came from. Reuse one
+/// IftResult across calls to keep its storage (no allocation at a fixed N).
 struct IftResult {
-  IftStatus status = IftStatus::NotRun;
+  IftStatus status = IftStatus::NotRun;  ///< Success, or the refusal reason (see `message`)
   std::string message;  ///< empty on success
   /// dy*/dx, 6 x 2N. Rows: delta (rad) then t (m); columns u1, v1, u2, v2, ... Filled with NaN
   /// unless status == Success. With IftOptions::jacobian = false the IFT leaves it with 0 columns
@@ -116,9 +130,11 @@ struct IftResult {
   /// as good a scale), the scale of the stationarity test; for the dynamic path, which has no
   /// terms, |dO/dy|_1 + |H_yx|_1.
   double gradient_scale = 0.0;
+  /// @return true when status == IftStatus::Success.
   bool ok() const { return status == IftStatus::Success; }
   /// Forms J = -H_inv H_yx into J_pose_keypoints if it is not formed yet (after a solve with
   /// IftOptions::jacobian = false); returns it. Throws invalid_argument unless ok().
+  /// @return J_pose_keypoints, 6 x 2N (rows delta [rad], t [m]; per-px columns u1, v1, ...).
   const Eigen::Matrix<double, 6, Eigen::Dynamic>& form_jacobian() {
     if (!ok()) detail::throw_invalid("IftResult::form_jacobian: the IFT did not succeed (" + std::string(to_string(status)) + ")");
     if (!jacobian_formed) {
@@ -132,6 +148,8 @@ struct IftResult {
   }
   /// Back to "not run": J and H_yx NaN (storage kept), H_yy and H_inv zero, condition number and
   /// gradient norm inf.
+  /// @param s status to set (default NotRun).
+  /// @param why message to set (default "not run").
   void reset(IftStatus s = IftStatus::NotRun, std::string why = "not run") {
     reset_keeping_arrays(s, std::move(why));
     invalidate_arrays();
@@ -143,6 +161,8 @@ struct IftResult {
   }
   /// reset() without the two O(N) fills, for a caller that fills them itself on every path that
   /// does not end in Success (PoseEstimator::solve_into: a solve overwrites them anyway).
+  /// @param s status to set (default NotRun).
+  /// @param why message to set (default "not run").
   void reset_keeping_arrays(IftStatus s = IftStatus::NotRun, std::string why = "not run") {
     status = s;
     message = std::move(why);
@@ -361,6 +381,10 @@ inline void ift_refuse_non_finite_input(IftResult& out, std::size_t n, const Ift
 /// is MOVED into out.H_yx (swapped with its old storage, no allocation): lin.H_yx holds out's old
 /// H_yx storage afterwards (any size, any values). J is formed into out.J_pose_keypoints (its
 /// storage reused) unless options.jacobian is false.
+/// @param lin linearization at the pose; its H_yx is swapped out (see above).
+/// @param out result, overwritten; out.status: Success, NotStationary, IllConditioned, NonFinite or
+///   PointBehindCamera, with out.message saying why.
+/// @param options refusal thresholds, and whether to form J.
 inline void ift_from_linearization(Linearization& lin, IftResult& out, const IftOptions& options = {}) {
   if (lin.kind == HessianKind::RobustGaussNewton)
     detail::throw_invalid("ift_from_linearization: the robust Gauss-Newton model is not a Hessian of the objective");
@@ -382,6 +406,13 @@ inline void ift_from_linearization(Linearization& lin, IftResult& out, const Ift
 
 /// The IFT on any PoseObjective at `pose_hat`: one linearization of the requested kind (Exact, or
 /// GaussNewton where the objective has it), then the solve. Reuses out's J storage.
+/// @tparam Objective a PoseObjective (is_pose_objective), observed at the keypoints x.
+/// @param objective the objective O(y; x) the pose minimises (the SAME one, or the refusals fire).
+/// @param pose_hat the pose y*, normally refine_pose's result; non-finite gives NonFinite.
+/// @param out result, overwritten; out.status: Success, NotStationary, IllConditioned, NonFinite or
+///   PointBehindCamera, with out.message saying why.
+/// @param options refusal thresholds, and whether to form J.
+/// @param kind Exact or GaussNewton H_yy; RobustGaussNewton throws invalid_argument.
 template <class Objective, class = std::enable_if_t<is_pose_objective<Objective>::value>>
 void ift_jacobian(const Objective& objective, const Pose<double>& pose_hat, IftResult& out, const IftOptions& options = {},
                   HessianKind kind = HessianKind::Exact) {
@@ -400,6 +431,14 @@ void ift_jacobian(const Objective& objective, const Pose<double>& pose_hat, IftR
 
 /// Closed-form IFT for the built-in pinhole terms on arrays (terms[n] pairs with keypoints[n]),
 /// Exact or GaussNewton H_yy. Refusals as above, plus PointBehindCamera.
+/// @param terms n pinhole reprojection terms (object point, weight, camera, loss).
+/// @param keypoints n observed keypoints, px; any non-finite one gives NonFinite.
+/// @param n number of correspondences (J is 6 x 2n).
+/// @param pose_hat the pose minimising these terms at these keypoints; non-finite gives NonFinite.
+/// @param out result, overwritten; out.status: Success, NotStationary, IllConditioned, NonFinite or
+///   PointBehindCamera, with out.message saying why.
+/// @param options refusal thresholds, and whether to form J.
+/// @param kind Exact or GaussNewton H_yy; RobustGaussNewton throws invalid_argument.
 template <class Loss>
 void ift_jacobian_fast(const PinholeReprojectionTerm<Loss>* terms, const Eigen::Vector2d* keypoints, std::size_t n,
                        const Pose<double>& pose_hat, IftResult& out, const IftOptions& options = {},
@@ -411,6 +450,14 @@ void ift_jacobian_fast(const PinholeReprojectionTerm<Loss>* terms, const Eigen::
   ift_jacobian(PinholeTermsView<Loss>{terms, keypoints, n}, pose_hat, out, options, kind);
 }
 
+/// Closed-form pinhole IFT on vectors, writing into `out`; sizes must match (else invalid_argument).
+/// @param terms pinhole reprojection terms, one per keypoint.
+/// @param keypoints observed keypoints, px, same size as `terms`.
+/// @param pose_hat the pose minimising these terms at these keypoints.
+/// @param out result, overwritten; out.status: Success, NotStationary, IllConditioned, NonFinite or
+///   PointBehindCamera, with out.message saying why.
+/// @param options refusal thresholds, and whether to form J.
+/// @param kind Exact or GaussNewton H_yy; RobustGaussNewton throws invalid_argument.
 template <class Loss>
 void ift_jacobian_fast(const std::vector<PinholeReprojectionTerm<Loss>>& terms, const std::vector<Eigen::Vector2d>& keypoints,
                        const Pose<double>& pose_hat, IftResult& out, const IftOptions& options = {},
@@ -420,6 +467,14 @@ void ift_jacobian_fast(const std::vector<PinholeReprojectionTerm<Loss>>& terms, 
   ift_jacobian_fast(terms.data(), keypoints.data(), terms.size(), pose_hat, out, options, kind);
 }
 
+/// Closed-form pinhole IFT on vectors, returning a fresh result (allocates; in a loop prefer the
+/// overload with `out`). Sizes must match (else invalid_argument).
+/// @param terms pinhole reprojection terms, one per keypoint.
+/// @param keypoints observed keypoints, px, same size as `terms`.
+/// @param pose_hat the pose minimising these terms at these keypoints.
+/// @param options refusal thresholds, and whether to form J.
+/// @param kind Exact or GaussNewton H_yy; RobustGaussNewton throws invalid_argument.
+/// @return the result; status Success, NotStationary, IllConditioned, NonFinite or PointBehindCamera.
 template <class Loss>
 IftResult ift_jacobian_fast(const std::vector<PinholeReprojectionTerm<Loss>>& terms,
                             const std::vector<Eigen::Vector2d>& keypoints, const Pose<double>& pose_hat,
@@ -431,6 +486,13 @@ IftResult ift_jacobian_fast(const std::vector<PinholeReprojectionTerm<Loss>>& te
 
 /// Generic IFT for any objective-term type (objective/reprojection_term.hpp) through the autodiff
 /// adapter; writes into `out`, reusing its J storage (no allocation in a hot loop).
+/// @tparam Term an objective-term type (checked by CONFORMAL_POSE_CHECK_OBJECTIVE_TERM).
+/// @param terms n terms.
+/// @param keypoints n observed keypoints, px; any non-finite one gives NonFinite.
+/// @param n number of correspondences (J is 6 x 2n).
+/// @param pose_hat the pose minimising these terms at these keypoints; non-finite gives NonFinite.
+/// @param out result, overwritten; status Success, NotStationary, IllConditioned or NonFinite.
+/// @param options refusal thresholds, and whether to form J.
 template <class Term>
 void ift_jacobian(const Term* terms, const Eigen::Vector2d* keypoints, std::size_t n, const Pose<double>& pose_hat,
                   IftResult& out, const IftOptions& options = {}) {
@@ -443,6 +505,11 @@ void ift_jacobian(const Term* terms, const Eigen::Vector2d* keypoints, std::size
 }
 
 /// Vector form (terms, keypoints, pose); throws invalid_argument when the sizes differ.
+/// @param terms terms, one per keypoint.
+/// @param keypoints observed keypoints, px, same size as `terms`.
+/// @param pose_hat the pose minimising these terms at these keypoints.
+/// @param out result, overwritten; status Success, NotStationary, IllConditioned or NonFinite.
+/// @param options refusal thresholds, and whether to form J.
 template <class Term>
 void ift_jacobian(const std::vector<Term>& terms, const std::vector<Eigen::Vector2d>& keypoints,
                   const Pose<double>& pose_hat, IftResult& out, const IftOptions& options = {}) {
@@ -451,6 +518,13 @@ void ift_jacobian(const std::vector<Term>& terms, const std::vector<Eigen::Vecto
   ift_jacobian(terms.data(), keypoints.data(), terms.size(), pose_hat, out, options);
 }
 
+/// Vector form returning a fresh result (allocates; in a loop prefer the overload with `out`).
+/// Throws invalid_argument when the sizes differ.
+/// @param terms terms, one per keypoint.
+/// @param keypoints observed keypoints, px, same size as `terms`.
+/// @param pose_hat the pose minimising these terms at these keypoints.
+/// @param options refusal thresholds, and whether to form J.
+/// @return the result; status Success, NotStationary, IllConditioned or NonFinite.
 template <class Term>
 IftResult ift_jacobian(const std::vector<Term>& terms, const std::vector<Eigen::Vector2d>& keypoints,
                        const Pose<double>& pose_hat, const IftOptions& options = {}) {

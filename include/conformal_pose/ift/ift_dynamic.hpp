@@ -3,6 +3,9 @@
 /// autodiff over all 6 + 2N variables, O(N^2) per call and allocating, about two orders of
 /// magnitude slower than the per-term paths (bench_ift). Same result layout and refusals as
 /// ift/ift.hpp.
+///
+/// Read next: `ift/ift.hpp` (IftResult, IftOptions and the refusal rules shared with this path),
+/// `objective/autodiff_jet.hpp` (the chart seeding of the rotation used here).
 #pragma once
 
 #include <cstddef>
@@ -50,6 +53,8 @@ using IftDynOuter = Eigen::AutoDiffScalar<Eigen::Matrix<IftDynInner, 6, 1>>;
 
 }  // namespace conformal_pose
 
+/// static_assert that Objective fulfils the whole-objective contract for scalar T, naming the
+/// required operator() if not.
 #define CONFORMAL_POSE_CHECK_WHOLE_OBJECTIVE(Objective, T)                                              \
   static_assert(::conformal_pose::is_whole_objective<Objective, T>::value,                              \
                 "whole objective is missing `template <class T> T operator()(const Eigen::Matrix<T,3,3>& R, " \
@@ -59,6 +64,15 @@ using IftDynOuter = Eigen::AutoDiffScalar<Eigen::Matrix<IftDynInner, 6, 1>>;
 namespace conformal_pose {
 
 /// Dynamic-size fallback for a whole objective (contract above). Same result layout and refusals.
+/// @tparam Objective a whole objective (is_whole_objective for double and the nested autodiff
+///   scalar; checked at compile time).
+/// @param objective O(R, t, x_all), the objective the pose minimises.
+/// @param keypoints N observed keypoints, px (x_all = (u1, v1, u2, v2, ...)); any non-finite one
+///   gives NonFinite.
+/// @param pose_hat the pose minimising `objective` at `keypoints`; non-finite gives NonFinite.
+/// @param out result, overwritten; status Success, NotStationary, IllConditioned or NonFinite,
+///   with out.message saying why.
+/// @param options refusal thresholds, and whether to form J.
 template <class Objective>
 void ift_jacobian_dynamic(const Objective& objective, const std::vector<Eigen::Vector2d>& keypoints,
                           const Pose<double>& pose_hat, IftResult& out,
@@ -109,6 +123,12 @@ void ift_jacobian_dynamic(const Objective& objective, const std::vector<Eigen::V
   detail::ift_finish(out, gradient, scale, options);
 }
 
+/// Dynamic-size fallback returning a fresh result.
+/// @param objective O(R, t, x_all), the objective the pose minimises.
+/// @param keypoints N observed keypoints, px.
+/// @param pose_hat the pose minimising `objective` at `keypoints`.
+/// @param options refusal thresholds, and whether to form J.
+/// @return the result; status Success, NotStationary, IllConditioned or NonFinite.
 template <class Objective>
 IftResult ift_jacobian_dynamic(const Objective& objective, const std::vector<Eigen::Vector2d>& keypoints,
                                const Pose<double>& pose_hat, const IftOptions& options = {}) {

@@ -5,8 +5,10 @@
 /// stride * (u, v) + offset (px). The mean is the weighted mean position; the covariance the
 /// weighted covariance of the positions plus stride^2 * pixel_variance on the diagonal (the
 /// quantization of a pixel: 1/12 for a uniform position inside it). Two passes, mean then centred
-/// moments: one-pass moments cancel catastrophically for a peaked map. Read next:
-/// keypoints/keypoint_gaussian.hpp.
+/// moments: one-pass moments cancel catastrophically for a peaked map.
+///
+/// Read next: `conformal_pose/keypoints/keypoint_gaussian.hpp` (the KeypointGaussian the moments
+/// become) and `conformal_pose/scores/nonconformity_scores.hpp` (how that Gaussian is scored).
 #pragma once
 
 #include <algorithm>
@@ -28,12 +30,14 @@ struct HeatmapOptions {
 
 /// The moments of one heatmap; ok is false when the map has no positive mass (mean and cov unset).
 struct HeatmapMoments {
-  bool ok = false;
+  bool ok = false;  ///< the map had positive mass; false: mean and cov are the zero defaults
   Eigen::Vector2d mean = Eigen::Vector2d::Zero();  ///< px
   Eigen::Matrix2d cov = Eigen::Matrix2d::Zero();   ///< px^2
 };
 
-/// Throws invalid_argument naming the option unless stride > 0, offset and pixel_variance >= 0 are finite.
+/// Validates heatmap options.
+/// @param o options: stride positive and finite, offset finite, pixel_variance >= 0 and finite.
+/// @throws conformal_pose::invalid_argument naming the first option that fails.
 inline void check_heatmap_options(const HeatmapOptions& o) {
   if (!(o.stride > 0.0) || !std::isfinite(o.stride)) detail::throw_invalid("stride: must be positive and finite", o.stride);
   if (!std::isfinite(o.offset)) detail::throw_invalid("offset: must be finite", o.offset);
@@ -43,6 +47,12 @@ inline void check_heatmap_options(const HeatmapOptions& o) {
 
 /// The moments of the row-major map[height * width] (entry (v, u) at map[v * width + u]); the
 /// entries must be finite (the caller checks: this loop is the hot one).
+/// @param map pointer to height * width weights, row-major; negative entries count as 0.
+/// @param height number of rows (v).
+/// @param width number of columns (u).
+/// @param o pixel-to-image mapping and quantization variance; not checked here (check_heatmap_options()).
+/// @return mean (px) and covariance (px^2) in image coordinates; ok == false when the sum of
+///   max(h, 0) is not positive (an empty, all-zero or all-negative map).
 inline HeatmapMoments heatmap_moments(const double* map, std::size_t height, std::size_t width, const HeatmapOptions& o) {
   HeatmapMoments out;
   double s = 0.0, su = 0.0, sv = 0.0;

@@ -1,5 +1,9 @@
 /// @file
 /// A keypoint predictor's output for one keypoint: a 2D Gaussian (mean, covariance) in pixels.
+///
+/// Read next: `conformal_pose/keypoints/keypoint_region.hpp` (the calibrated region built around a
+/// Gaussian) and `conformal_pose/scores/nonconformity_scores.hpp` (how a true keypoint is scored
+/// against it).
 #pragma once
 
 #include <cmath>
@@ -71,28 +75,41 @@ Scalar hypot2(const Scalar& a, const Scalar& b) {
 }  // namespace detail
 
 /// N(mean, cov) for one keypoint. Invariant (checked at construction): mean finite, cov SPD.
+/// @tparam Scalar_ floating-point type (double or float).
 template <class Scalar_>
 class KeypointGaussian {
  public:
-  using Scalar = Scalar_;
-  using Vector2 = Eigen::Matrix<Scalar, 2, 1>;
-  using Matrix2 = Eigen::Matrix<Scalar, 2, 2>;
+  using Scalar = Scalar_;                       ///< scalar type
+  using Vector2 = Eigen::Matrix<Scalar, 2, 1>;  ///< image point (u, v), px
+  using Matrix2 = Eigen::Matrix<Scalar, 2, 2>;  ///< 2x2 covariance, px^2
 
+  /// N((0, 0), I): a placeholder that meets the invariant.
   KeypointGaussian() : mean_(Vector2::Zero()), cov_(Matrix2::Identity()) {}
+  /// @param mean predicted keypoint, px; finite.
+  /// @param cov covariance, px^2: finite, symmetric to a relative tolerance, positive definite, and
+  ///   with a determinant in the normal floating-point range. Stored with cov(1,0) := cov(0,1).
+  /// @throws conformal_pose::invalid_argument when `mean` or `cov` violates the above.
   KeypointGaussian(const Vector2& mean, const Matrix2& cov) : mean_(mean), cov_(cov) {
     if (!detail::all_finite(mean)) detail::throw_invalid("keypoint mean is not finite");
     detail::check_spd2(cov, "keypoint covariance");
     cov_(1, 0) = cov_(0, 1);  // exact symmetry downstream
   }
   /// Isotropic Gaussian with standard deviation `sigma` (pixels).
+  /// @param mean predicted keypoint, px; finite.
+  /// @param sigma standard deviation per axis, px; positive and finite (cov = sigma^2 I).
+  /// @return N(mean, sigma^2 I).
+  /// @throws conformal_pose::invalid_argument for a bad sigma, a non-finite mean or sigma^2 out of range.
   static KeypointGaussian isotropic(const Vector2& mean, Scalar sigma) {
     if (!(sigma > Scalar(0)) || !std::isfinite(static_cast<double>(sigma)))
       detail::throw_invalid("keypoint sigma must be positive and finite", sigma);
     return KeypointGaussian(mean, Matrix2::Identity() * sigma * sigma);
   }
 
+  /// @return the mean, px.
   const Vector2& mean() const { return mean_; }
+  /// @return the covariance Sigma, px^2 (exactly symmetric, SPD).
   const Matrix2& cov() const { return cov_; }
+  /// @return det(Sigma), px^4; > 0.
   Scalar det() const { return cov_(0, 0) * cov_(1, 1) - cov_(0, 1) * cov_(1, 0); }
 
  private:

@@ -1,6 +1,10 @@
 /// @file
 /// A calibrated keypoint region: the ellipse {x : (x - c)^T S^-1 (x - c) <= 1} (a ball when S = r^2 I),
 /// or the whole plane when the conformal quantile is infinite.
+///
+/// Read next: `conformal_pose/scores/nonconformity_scores.hpp` (which region each score's quantile
+/// calibrates) and `conformal_pose/propagation/pose_region.hpp` (how the keypoint regions become a
+/// pose region).
 #pragma once
 
 #include <cmath>
@@ -14,18 +18,28 @@
 
 namespace conformal_pose {
 
+/// The family of a keypoint region, fixed by the score: Ball (shape r^2 I) or Ellipse (any SPD shape).
 enum class RegionShape { Ball, Ellipse };
 
+/// A calibrated keypoint region: ellipse (x - c)^T S^-1 (x - c) <= 1 in pixels, or the whole plane.
+/// Invariant: when bounded, center finite and S SPD within the floating-point range.
+/// @tparam Scalar_ floating-point type (double or float).
 template <class Scalar_>
 class KeypointRegion {
  public:
-  using Scalar = Scalar_;
-  using Vector2 = Eigen::Matrix<Scalar, 2, 1>;
-  using Matrix2 = Eigen::Matrix<Scalar, 2, 2>;
+  using Scalar = Scalar_;                       ///< scalar type
+  using Vector2 = Eigen::Matrix<Scalar, 2, 1>;  ///< image point (u, v), px
+  using Matrix2 = Eigen::Matrix<Scalar, 2, 2>;  ///< shape matrix S, px^2
 
+  /// The unit ball (radius 1 px) at (0, 0), bounded.
   KeypointRegion() = default;
 
-  /// Ball of radius `r` pixels around `center`.
+  /// Ball of radius `radius` pixels around `center`.
+  /// @param center ball centre, px; finite.
+  /// @param radius radius, px; positive and finite, with radius^2 and radius^4 representable
+  ///   (about [1e-77, 1e77] px for double).
+  /// @return the ball, kind() == Ball, shape radius^2 I.
+  /// @throws conformal_pose::invalid_argument for a non-finite centre or a radius outside the above.
   static KeypointRegion ball(const Vector2& center, Scalar radius) {
     if (!detail::all_finite(center)) detail::throw_invalid("keypoint region center is not finite");
     if (!(radius > Scalar(0)) || !std::isfinite(static_cast<double>(radius)))
@@ -41,6 +55,11 @@ class KeypointRegion {
     return k;
   }
   /// Ellipse with SPD shape matrix S (pixels^2).
+  /// @param center ellipse centre, px; finite.
+  /// @param shape S, px^2: finite, symmetric to a relative tolerance, positive definite, in range;
+  ///   stored with S(1,0) := S(0,1).
+  /// @return the ellipse, kind() == Ellipse.
+  /// @throws conformal_pose::invalid_argument when `center` or `shape` violates the above.
   static KeypointRegion ellipse(const Vector2& center, const Matrix2& shape) {
     if (!detail::all_finite(center)) detail::throw_invalid("keypoint region center is not finite");
     detail::check_spd2(shape, "keypoint region shape");
@@ -53,6 +72,10 @@ class KeypointRegion {
     return k;
   }
   /// The whole image plane: what an infinite conformal quantile means.
+  /// @param center reference point (the prediction's mean), px; not checked, used if the region is
+  ///   later capped (cap_radius()).
+  /// @param kind the shape family the score would have given.
+  /// @return an unbounded region: contains() is true everywhere, radii are +inf.
   static KeypointRegion unbounded(const Vector2& center, RegionShape kind) {
     KeypointRegion k;
     k.center_ = center;
@@ -62,20 +85,32 @@ class KeypointRegion {
     return k;
   }
 
+  /// @return the centre c, px.
   const Vector2& center() const { return center_; }
   /// S; infinite entries when !bounded().
+  /// @return the shape matrix, px^2.
   const Matrix2& shape() const { return shape_; }
+  /// @return the shape family (Ball or Ellipse), kept for unbounded regions too.
   RegionShape kind() const { return kind_; }
+  /// @return false for the whole plane (infinite quantile), true otherwise.
   bool bounded() const { return bounded_; }
 
   /// (x - c)^T S^-1 (x - c); 0 for an unbounded region.
+  /// @param x image point, px.
+  /// @return the squared Mahalanobis distance, unitless (computed by Cholesky whitening: no
+  ///   overflow of S^-1); NaN for a NaN x in a bounded region.
   Scalar mahalanobis_squared(const Vector2& x) const {
     if (!bounded_) return Scalar(0);
     return detail::whiten2(shape_, Vector2(x - center_)).squaredNorm();
   }
+  /// Membership test, boundary included.
+  /// @param x image point, px.
+  /// @return mahalanobis_squared(x) <= 1: always true for an unbounded region; false for a NaN x
+  ///   in a bounded one.
   bool contains(const Vector2& x) const { return mahalanobis_squared(x) <= Scalar(1); }
 
   /// Radius of the disc of equal area, det(S)^(1/4) (the ball's radius for a ball).
+  /// @return the radius, px; +inf when unbounded.
   Scalar equivalent_radius() const {
     if (!bounded_) return std::numeric_limits<Scalar>::infinity();
     using std::sqrt;
@@ -86,6 +121,7 @@ class KeypointRegion {
     return sqrt(l00 * sqrt(r > Scalar(0) ? r : Scalar(0)));
   }
   /// Largest semi-axis sqrt(lambda_max(S)).
+  /// @return the semi-axis, px; +inf when unbounded.
   Scalar max_radius() const {
     if (!bounded_) return std::numeric_limits<Scalar>::infinity();
     using std::sqrt;
@@ -95,6 +131,11 @@ class KeypointRegion {
     return sqrt(m + detail::hypot2(h, shape_(0, 1)));
   }
   /// Shrinks the region (keeping its shape) so that max_radius() <= cap. The paper caps at the image diagonal.
+  /// A region already within the cap is unchanged; an unbounded one becomes the ball of radius cap
+  /// around center() (kind() unchanged).
+  /// @param cap largest allowed semi-axis, px; positive and finite, cap^2 representable.
+  /// @throws conformal_pose::invalid_argument for a bad cap, or when the capped shape would leave
+  ///   the floating-point range (a very elongated ellipse); the region is unchanged then.
   void cap_radius(Scalar cap) {
     if (!(cap > Scalar(0)) || !std::isfinite(static_cast<double>(cap)))
       detail::throw_invalid("radius cap must be positive and finite", cap);
@@ -121,10 +162,16 @@ class KeypointRegion {
   bool bounded_ = true;
 };
 
+/// The regions of all keypoints of one image, in keypoint order.
 template <class Scalar>
 using KeypointRegions = std::vector<KeypointRegion<Scalar>>;
 
 /// True when every keypoint lies in its region (the event the conformal guarantee is about).
+/// @tparam Points indexable container of 2-vectors with size().
+/// @param regions one region per keypoint.
+/// @param keypoints points to test, px; same count and order.
+/// @return true when regions[n].contains(keypoints[n]) for every n (true for an empty pair).
+/// @throws conformal_pose::invalid_argument when the counts differ.
 template <class Scalar, class Points>
 bool all_contained(const KeypointRegions<Scalar>& regions, const Points& keypoints) {
   if (static_cast<std::size_t>(keypoints.size()) != regions.size())

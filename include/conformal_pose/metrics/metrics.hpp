@@ -1,11 +1,16 @@
 /// @file
 /// The evaluation metrics of the paper (sec. 4.2): Acc, eta_kpt, region radius, eta_R / eta_t with the
-/// volume threshold tau, V_R / V_t, eta_pose (design.md 9: rotation AND translation covered), plus Clopper-Pearson binomial intervals to judge coverage figures.
+/// volume threshold tau, V_R / V_t, eta_pose (docs/design.md 9: rotation AND translation covered), plus Clopper-
+/// Pearson binomial intervals to judge coverage figures.
 ///
 /// Every function is pure. Pose-region membership and volumes are computed elsewhere (propagation/,
 /// baselines/); the metrics receive them as booleans and numbers, so that each method is scored by the
-/// same rule. Rotation differences for membership (Euler angles wrapped into (-180, 180], design.md
+/// same rule. Rotation differences for membership (Euler angles wrapped into (-180, 180], docs/design.md
 /// 2.5) come from rotation/euler_zyx.hpp, not from here.
+///
+/// Read next: `conformal_pose/propagation/pose_region.hpp` (the pose regions whose membership and
+/// volumes an InstanceRecord carries) and `conformal_pose/keypoints/keypoint_region.hpp` (the
+/// keypoint regions the keypoint metrics read).
 #pragma once
 
 #include <cmath>
@@ -34,6 +39,14 @@ inline constexpr double kAccuracyThresholdPx = 5.0;
 /// A keypoint behind the camera under `pose` makes the error +infinity (the estimate is unusable, and
 /// `accurate` then says false) rather than a meaningless finite number.
 /// Throws invalid_argument on empty or mismatched inputs or a non-finite pose.
+/// @tparam Points3 indexable container of Eigen 3-vectors with size() (std::vector, ...).
+/// @tparam Points2 indexable container of Eigen 2-vectors with size().
+/// @param camera camera model (camera/camera_contract.hpp): camera(p_cam) gives pixels.
+/// @param pose estimated object-to-camera pose (R, t in m): p_cam = R z + t.
+/// @param keypoints_3d model keypoints z_n in the object frame, m; N >= 1.
+/// @param keypoints_2d_gt ground-truth image keypoints x_gt,n, px; same N and order.
+/// @return mean reprojection error in px; +inf if some keypoint has camera depth <= 0.
+/// @throws conformal_pose::invalid_argument for N = 0, a size mismatch or a non-finite R or t.
 template <class Camera, class Scalar, class Points3, class Points2>
 Scalar mean_reprojection_error_px(const Camera& camera, const Pose<Scalar>& pose, const Points3& keypoints_3d,
                                   const Points2& keypoints_2d_gt) {
@@ -56,6 +69,10 @@ Scalar mean_reprojection_error_px(const Camera& camera, const Pose<Scalar>& pose
 
 /// Acc's per-instance test: error strictly below the threshold ("below 5 px", as PVNet's
 /// `proj_mean_diff < threshold`). An error exactly at the threshold is not accurate.
+/// @param mean_error_px mean reprojection error (mean_reprojection_error_px()), px; >= 0, +inf allowed.
+/// @param threshold_px Acc threshold, px; positive and finite (default kAccuracyThresholdPx = 5).
+/// @return mean_error_px < threshold_px.
+/// @throws conformal_pose::invalid_argument for a NaN or negative error or a bad threshold.
 inline bool accurate(double mean_error_px, double threshold_px = kAccuracyThresholdPx) {
   if (std::isnan(mean_error_px) || mean_error_px < 0.0)
     detail::throw_invalid("mean_error_px must be >= 0 (infinity allowed)", mean_error_px);
@@ -68,6 +85,10 @@ inline bool accurate(double mean_error_px, double threshold_px = kAccuracyThresh
 // Keypoint regions (paper eq. kpt_cover and "2D keypoint confidence region radius").
 
 /// eta_kpt's per-instance event: every ground-truth keypoint inside its region.
+/// @param regions calibrated regions, one per keypoint.
+/// @param keypoints_gt ground-truth keypoints, px; same count and order (indexable, size()).
+/// @return true when every keypoint lies in its region (all_contained()).
+/// @throws conformal_pose::invalid_argument when the counts differ.
 template <class Scalar, class Points>
 bool keypoints_covered(const KeypointRegions<Scalar>& regions, const Points& keypoints_gt) {
   return all_contained(regions, keypoints_gt);
@@ -76,6 +97,9 @@ bool keypoints_covered(const KeypointRegions<Scalar>& regions, const Points& key
 /// Mean over keypoints of the region radius, pixels. A ball contributes its radius (the paper's
 /// sqrt(det Sigma) q); an ellipse its equal-area radius det(S)^(1/4), so that Mahalanobis ellipses and
 /// balls are compared by area. +infinity when some region is unbounded (infinite conformal quantile).
+/// @param regions one region per keypoint; not empty.
+/// @return mean equivalent radius, px (+inf as above).
+/// @throws conformal_pose::invalid_argument for an empty `regions`.
 template <class Scalar>
 Scalar mean_region_radius_px(const KeypointRegions<Scalar>& regions) {
   if (regions.empty()) detail::throw_invalid("regions is empty");
@@ -87,17 +111,23 @@ Scalar mean_region_radius_px(const KeypointRegions<Scalar>& regions) {
 // ---------------------------------------------------------------------------------------------
 // Pose regions: the volume threshold (paper sec. 4.2, "6D pose confidence region volume").
 
-/// tau_R = 90^3 deg^3 and tau_t = 1 m^3 (paper sec. 4.2).
+/// tau_R = 90^3 deg^3, the default rotation volume threshold (paper sec. 4.2).
 inline constexpr double kTauRotationDeg3 = 90.0 * 90.0 * 90.0;
+/// tau_t = 1 m^3, the default translation volume threshold (paper sec. 4.2).
 inline constexpr double kTauTranslationM3 = 1.0;
 
+/// The volume thresholds tau above which a pose region counts as Out (uninformative).
 struct VolumeThresholds {
-  double rotation_deg3 = kTauRotationDeg3;
-  double translation_m3 = kTauTranslationM3;
+  double rotation_deg3 = kTauRotationDeg3;    ///< tau_R, deg^3; positive, finite
+  double translation_m3 = kTauTranslationM3;  ///< tau_t, m^3; positive, finite
 };
 
 /// "Out": the region's volume exceeds tau. Exactly tau is in bounds. +infinity (a region that is the
 /// whole space, or a failed one) is Out. Throws on NaN or a negative volume.
+/// @param volume region volume (deg^3 or m^3, as tau); >= 0, +inf allowed.
+/// @param tau threshold in the same unit; positive and finite.
+/// @return volume > tau.
+/// @throws conformal_pose::invalid_argument for a NaN or negative volume or a bad tau.
 inline bool volume_out(double volume, double tau) {
   if (std::isnan(volume) || volume < 0.0)
     detail::throw_invalid("region volume must be >= 0 (infinity allowed)", volume);
@@ -108,6 +138,11 @@ inline bool volume_out(double volume, double tau) {
 
 /// The paper's coverage rule: the truth is inside the region AND the region is not Out
 /// ("when calculating pose coverage, it is regarded as a failure to cover the true pose").
+/// @param truth_inside the true rotation (or translation) lies in the region.
+/// @param volume region volume (deg^3 or m^3); >= 0, +inf allowed.
+/// @param tau threshold in the same unit; positive and finite.
+/// @return truth_inside && !volume_out(volume, tau).
+/// @throws conformal_pose::invalid_argument as volume_out().
 inline bool pose_region_covers(bool truth_inside, double volume, double tau) {
   return !volume_out(volume, tau) && truth_inside;
 }
@@ -134,28 +169,31 @@ struct InstanceRecord {
   double microseconds = 0.0;  ///< time the method spent on this instance
 };
 
-/// The figures of design.md 3 / results.json for one method. Shares in [0, 1].
+/// The figures of docs/design.md 3 / results.json for one method. Shares in [0, 1].
 /// JSON keys: the member names, except V_t_1em3m3 which is "V_t_1e-3m3".
 struct MethodSummary {
-  double acc = 0.0;
-  double eta_kpt = 0.0;
-  double mean_radius_px = 0.0;
-  double eta_R = 0.0;
-  double eta_t = 0.0;
+  double acc = 0.0;             ///< Acc: share of instances with InstanceRecord::accurate
+  double eta_kpt = 0.0;         ///< share with every keypoint inside its region
+  double mean_radius_px = 0.0;  ///< mean over instances of InstanceRecord::mean_radius_px, px; +inf if one is
+  double eta_R = 0.0;           ///< share with the true rotation inside (Euler ZYX) and the rotation region not Out
+  double eta_t = 0.0;           ///< share with the true translation inside and the translation region not Out
+  /// eta_R in the tangent chart: rot_inside_tangent and not Out (by rot_volume_tangent if given).
   double eta_R_tangent = 0.0;
   /// Share with the whole pose covered (rotation in the tangent chart) and neither block Out.
   double eta_pose = 0.0;
   std::optional<double> V_R_1e3deg3;  ///< mean in-tau rotation volume / 1e3; absent when every region is Out
   std::optional<double> V_t_1em3m3;   ///< mean in-tau translation volume / 1e-3; absent when every region is Out
-  std::size_t out_R = 0;
-  std::size_t out_t = 0;
-  std::size_t instances = 0;
-  double us_per_instance = 0.0;
+  std::size_t out_R = 0;          ///< instances whose rotation region is Out (volume > tau_R)
+  std::size_t out_t = 0;          ///< instances whose translation region is Out (volume > tau_t)
+  std::size_t instances = 0;      ///< test instances summarised
+  double us_per_instance = 0.0;   ///< mean time per instance, microseconds
 };
 
 /// Accumulates InstanceRecords and produces a MethodSummary (paper sec. 4.2 definitions).
 class MethodMetrics {
  public:
+  /// @param tau volume thresholds for the Out rule (default: the paper's 90^3 deg^3, 1 m^3).
+  /// @throws conformal_pose::invalid_argument unless both thresholds are positive and finite.
   explicit MethodMetrics(VolumeThresholds tau = VolumeThresholds{}) : tau_(tau) {
     if (!(tau.rotation_deg3 > 0.0) || !std::isfinite(tau.rotation_deg3))
       detail::throw_invalid("tau.rotation_deg3 must be positive and finite", tau.rotation_deg3);
@@ -163,7 +201,10 @@ class MethodMetrics {
       detail::throw_invalid("tau.translation_m3 must be positive and finite", tau.translation_m3);
   }
 
+  /// Records one test instance.
   /// Throws invalid_argument (naming the field) on a NaN or negative number; nothing is recorded then.
+  /// @param r the instance; mean_radius_px and volumes >= 0 (+inf allowed), microseconds finite >= 0.
+  /// @throws conformal_pose::invalid_argument as above.
   void add(const InstanceRecord& r) {
     if (std::isnan(r.mean_radius_px) || r.mean_radius_px < 0.0)
       detail::throw_invalid("InstanceRecord.mean_radius_px must be >= 0", r.mean_radius_px);
@@ -199,6 +240,8 @@ class MethodMetrics {
   }
 
   /// Pools another accumulator's instances into this one (same thresholds required).
+  /// @param o accumulator with the same VolumeThresholds.
+  /// @throws conformal_pose::invalid_argument when the thresholds differ (nothing is merged then).
   void merge(const MethodMetrics& o) {
     if (o.tau_.rotation_deg3 != tau_.rotation_deg3 || o.tau_.translation_m3 != tau_.translation_m3)
       detail::throw_invalid("merge: accumulators use different volume thresholds");
@@ -219,10 +262,15 @@ class MethodMetrics {
     microseconds_sum_ += o.microseconds_sum_;
   }
 
+  /// @return number of instances added (merged ones included).
   std::size_t instances() const { return instances_; }
+  /// @return the volume thresholds given at construction.
   const VolumeThresholds& thresholds() const { return tau_; }
 
+  /// The figures over every instance added so far.
   /// Throws invalid_argument when no instance was added (every share would be 0/0).
+  /// @return shares, mean radius, mean in-tau volumes, Out counts and mean time.
+  /// @throws conformal_pose::invalid_argument when instances() == 0.
   MethodSummary summary() const {
     if (instances_ == 0) detail::throw_invalid("MethodMetrics::summary: no instance recorded");
     const double n = static_cast<double>(instances_);
@@ -260,6 +308,9 @@ class MethodMetrics {
 /// volumes (a volume over the objects where it is present; absent when absent for all), the sums of
 /// the Out counts and instances, and the instance-weighted time per instance.
 /// Pooling instances instead is MethodMetrics::merge.
+/// @param per_object one summary per object; none with instances == 0.
+/// @return the mean row.
+/// @throws conformal_pose::invalid_argument for an empty list or a summary with no instances.
 inline MethodSummary mean_over_objects(const std::vector<MethodSummary>& per_object) {
   if (per_object.empty()) detail::throw_invalid("mean_over_objects: no summary given");
   MethodSummary m;
@@ -340,6 +391,11 @@ inline double incomplete_beta_continued_fraction(double a, double b, double x) {
 }  // namespace detail
 
 /// Regularized incomplete beta I_x(a, b) = B(x; a, b) / B(a, b), a, b > 0, x in [0, 1].
+/// @param a first shape parameter; positive and finite.
+/// @param b second shape parameter; positive and finite.
+/// @param x argument in [0, 1].
+/// @return I_x(a, b) in [0, 1] (exactly 0 at x = 0, 1 at x = 1).
+/// @throws conformal_pose::invalid_argument for a or b not positive and finite, or x outside [0, 1].
 inline double regularized_incomplete_beta(double a, double b, double x) {
   if (!(a > 0.0) || !std::isfinite(a)) detail::throw_invalid("incomplete beta: a must be positive", a);
   if (!(b > 0.0) || !std::isfinite(b)) detail::throw_invalid("incomplete beta: b must be positive", b);
@@ -355,15 +411,23 @@ inline double regularized_incomplete_beta(double a, double b, double x) {
 }
 
 /// P(X <= k) for X ~ Binomial(n, p) = I_{1-p}(n - k, k + 1).
+/// @param k number of successes.
+/// @param n number of trials.
+/// @param p success probability in [0, 1].
+/// @return P(X <= k); 1 when k >= n.
+/// @throws conformal_pose::invalid_argument for p outside [0, 1] (checked first, also when k >= n).
 inline double binomial_cdf(std::size_t k, std::size_t n, double p) {
   if (!(p >= 0.0 && p <= 1.0)) detail::throw_invalid("binomial_cdf: p must be in [0, 1]", p);
   if (k >= n) return 1.0;
   return regularized_incomplete_beta(static_cast<double>(n - k), static_cast<double>(k) + 1.0, 1.0 - p);
 }
 
+/// A closed confidence interval [lower, upper] for a success probability (binomial_interval()).
 struct BinomialInterval {
-  double lower = 0.0;
-  double upper = 1.0;
+  double lower = 0.0;  ///< lower end, in [0, 1]
+  double upper = 1.0;  ///< upper end, in [lower, 1]
+  /// @param p probability to test, e.g. the target coverage 1 - eps.
+  /// @return lower <= p <= upper.
   bool contains(double p) const { return lower <= p && p <= upper; }
 };
 
@@ -372,6 +436,11 @@ struct BinomialInterval {
 /// alpha = 1 - confidence, with lower = 0 at k = 0 and upper = 1 at k = n. Chosen over Wilson because
 /// its coverage is never below `confidence`, so a test that uses it fails only when it should.
 /// The beta quantiles are found by bisection on I_x (monotone in x) to double precision.
+/// @param successes observed successes k, <= n (e.g. instances covered).
+/// @param n number of trials, > 0.
+/// @param confidence two-sided confidence level in (0, 1), default 0.95.
+/// @return [lower, upper].
+/// @throws conformal_pose::invalid_argument for n = 0, successes > n or confidence outside (0, 1).
 inline BinomialInterval binomial_interval(std::size_t successes, std::size_t n, double confidence = 0.95) {
   if (n == 0) detail::throw_invalid("binomial_interval: n must be positive");
   if (successes > n) detail::throw_invalid("binomial_interval: successes must be <= n", successes);

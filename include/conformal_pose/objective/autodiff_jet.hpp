@@ -1,7 +1,10 @@
 /// @file
 /// Nested autodiff at the tangent chart's origin: the scalar types and the closed-form
 /// second-order jet of the rotation, shared by the term adapter (objective/term_objective.hpp) and
-/// the whole-objective IFT (ift/ift_dynamic.hpp).
+/// the whole-objective IFT (ift/ift_dynamic.hpp). Internal (namespace detail): no public API.
+///
+/// Read next: `conformal_pose/objective/term_objective.hpp` (the term adapter that seeds these jets),
+/// `conformal_pose/rotation/tangent_chart.hpp` (the chart the jet is taken in).
 #pragma once
 
 #include <Eigen/Core>
@@ -19,7 +22,8 @@ using JetOuter = Eigen::AutoDiffScalar<Eigen::Matrix<JetInner, 6, 1>>;
 
 /// The second-order jet of R(delta) = (I + [delta]x + 1/2 [delta]x^2) R_hat at delta = 0, as a
 /// nested autodiff matrix (outer: 6 chart variables, delta first; inner: `inner_size` variables,
-/// delta first), written in closed form instead of evaluated through tangent_rotation_polynomial (rotation/tangent_chart.hpp):
+/// delta first), written in closed form instead of evaluated through tangent_rotation_polynomial
+/// (rotation/tangent_chart.hpp):
 ///   R = R_hat,  dR/ddelta_a = [e_a]x R_hat,
 ///   d2R/ddelta_a ddelta_b = (1/2 (e_a e_b^T + e_b e_a^T) - [a == b] I) R_hat   ([d]x^2 = d d^T - |d|^2 I).
 /// Identical numbers (test_ift compares them with the evaluated polynomial); it saves the 45

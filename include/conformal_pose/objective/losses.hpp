@@ -1,5 +1,5 @@
 /// @file
-/// Robust losses rho(s) on the squared whitened residual s = r^T W r >= 0 (design.md 2.6).
+/// Robust losses rho(s) on the squared whitened residual s = r^T W r >= 0 (docs/design.md 2.6).
 ///
 /// Loss contract (what the objectives call):
 /// \code
@@ -16,6 +16,9 @@
 /// mispredicted branch per term: the built-in losses have it), the scalar functions lane by lane
 /// otherwise. check_loss (testing/numeric_diff.hpp) compares d1 and d2 with central differences of
 /// rho, and evaluate4 with the scalar functions bit for bit.
+///
+/// Read next: `conformal_pose/objective/reprojection_term.hpp` (where rho is applied),
+/// `conformal_pose/pipeline/front_end.hpp` (how front ends pick a loss by name).
 #pragma once
 
 #include <cmath>
@@ -32,14 +35,26 @@ namespace conformal_pose {
 
 /// rho(s) = s / 2: the classical weighted least squares (scaled to match Huber's quadratic zone).
 struct QuadraticLoss {
-  static constexpr const char* name = "quadratic";
+  static constexpr const char* name = "quadratic";  ///< front-end name (see BuiltinLosses)
   static constexpr const char* parameter = nullptr;  ///< none (see BuiltinLosses)
+  /// rho(s) = s / 2.
+  /// @param s squared whitened residual r^T W r (>= 0).
+  /// @return s / 2.
   template <class T>
   T operator()(const T& s) const {
     return times_constant(s, 0.5);
   }
+  /// rho'(s), independent of s.
+  /// @return 0.5.
   double d1(double) const { return 0.5; }
+  /// rho''(s), independent of s.
+  /// @return 0.
   double d2(double) const { return 0.0; }
+  /// rho, rho' and rho'' of four s at once (same values as the scalar functions).
+  /// @param s four squared whitened residuals (>= 0).
+  /// @param rho output: s / 2.
+  /// @param d1 output: 0.5 in every lane.
+  /// @param d2 output: 0 in every lane.
   CONFORMAL_POSE_ALWAYS_INLINE void evaluate4(const Eigen::Array4d& s, Eigen::Array4d& rho, Eigen::Array4d& d1, Eigen::Array4d& d2) const {
     rho = s * 0.5;
     d1.setConstant(0.5);
@@ -50,23 +65,42 @@ struct QuadraticLoss {
 /// Huber on the whitened norm e = sqrt(s): rho = e^2/2 for e <= delta, delta (e - delta/2) beyond
 /// (paper supplementary eq. huber). C^1 in s; rho'' jumps at e = delta.
 struct HuberLoss {
-  static constexpr const char* name = "huber";
-  static constexpr const char* parameter = "delta";
+  static constexpr const char* name = "huber";  ///< front-end name (see BuiltinLosses)
+  static constexpr const char* parameter = "delta";  ///< front-end name of the threshold (`--huber-delta`, `huber_delta`)
+  /// Threshold on the whitened norm e = sqrt(r^T W r) (whitened units, i.e. in standard
+  /// deviations), > 0; the default 1.345 gives 95% efficiency under Gaussian noise.
   double delta = 1.345;
+  /// delta = 1.345.
   HuberLoss() = default;
+  /// @param d threshold delta (whitened units); must be > 0 and finite.
+  /// @throws conformal_pose::invalid_argument otherwise.
   explicit HuberLoss(double d) : delta(d) {
     if (!(d > 0.0) || !std::isfinite(d)) detail::throw_invalid("huber delta must be positive and finite", d);
   }
+  /// @return delta, the value the front ends show for `parameter`.
   double parameter_value() const { return delta; }
+  /// rho(s): s / 2 for s <= delta^2, delta (sqrt(s) - delta / 2) beyond.
+  /// @param s squared whitened residual r^T W r (>= 0).
+  /// @return rho(s) (whitened, unitless).
   template <class T>
   T operator()(const T& s) const {
     using std::sqrt;
     if (s <= T(delta * delta)) return times_constant(s, 0.5);
     return times_constant(sqrt(s) - T(delta / 2), delta);
   }
+  /// rho'(s).
+  /// @param s squared whitened residual (>= 0).
+  /// @return 0.5 for s <= delta^2, delta / (2 sqrt(s)) beyond.
   double d1(double s) const { return s <= delta * delta ? 0.5 : delta / (2.0 * std::sqrt(s)); }
+  /// rho''(s) (discontinuous at s = delta^2).
+  /// @param s squared whitened residual (>= 0).
+  /// @return 0 for s <= delta^2, -delta / (4 s^(3/2)) beyond.
   double d2(double s) const { return s <= delta * delta ? 0.0 : -delta / (4.0 * s * std::sqrt(s)); }
   /// The three above on four s, one square root each and the same operations (so the same bits).
+  /// @param s four squared whitened residuals (>= 0).
+  /// @param rho output: rho(s) per lane.
+  /// @param d1 output: rho'(s) per lane.
+  /// @param d2 output: rho''(s) per lane.
   CONFORMAL_POSE_ALWAYS_INLINE void evaluate4(const Eigen::Array4d& s, Eigen::Array4d& rho, Eigen::Array4d& d1, Eigen::Array4d& d2) const {
     const auto inner = s <= delta * delta;
     const Eigen::Array4d e = s.sqrt();
@@ -78,25 +112,43 @@ struct HuberLoss {
 
 /// Cauchy: rho = c^2/2 log(1 + s/c^2). Smooth everywhere; a user-style loss for the examples.
 struct CauchyLoss {
-  static constexpr const char* name = "cauchy";
-  static constexpr const char* parameter = "scale";
+  static constexpr const char* name = "cauchy";  ///< front-end name (see BuiltinLosses)
+  static constexpr const char* parameter = "scale";  ///< front-end name of c (`--cauchy-scale`, `cauchy_scale`)
+  /// Scale c on the whitened norm (whitened units), > 0: rho ~ s / 2 for s << c^2.
   double c = 2.0;
+  /// c = 2.
   CauchyLoss() = default;
+  /// @param cc scale c (whitened units); must be > 0 and finite.
+  /// @throws conformal_pose::invalid_argument otherwise.
   explicit CauchyLoss(double cc) : c(cc) {
     if (!(cc > 0.0) || !std::isfinite(cc)) detail::throw_invalid("cauchy scale must be positive and finite", cc);
   }
+  /// @return c, the value the front ends show for `parameter`.
   double parameter_value() const { return c; }
+  /// rho(s) = c^2/2 log(1 + s/c^2).
+  /// @param s squared whitened residual r^T W r (>= 0).
+  /// @return rho(s) (whitened, unitless).
   template <class T>
   T operator()(const T& s) const {
     using std::log;
     return times_constant(log(T(1) + times_constant(s, 1.0 / (c * c))), c * c / 2);
   }
+  /// rho'(s).
+  /// @param s squared whitened residual (>= 0).
+  /// @return 1 / (2 (1 + s/c^2)).
   double d1(double s) const { return 0.5 / (1.0 + s / (c * c)); }
+  /// rho''(s) (< 0 everywhere).
+  /// @param s squared whitened residual (>= 0).
+  /// @return -1 / (2 c^2 (1 + s/c^2)^2).
   double d2(double s) const {
     const double a = 1.0 + s / (c * c);
     return -0.5 / (c * c * a * a);
   }
   /// The three above on four s: rho by std::log lane by lane (a packet log rounds differently).
+  /// @param s four squared whitened residuals (>= 0).
+  /// @param rho output: rho(s) per lane.
+  /// @param d1 output: rho'(s) per lane.
+  /// @param d2 output: rho''(s) per lane.
   CONFORMAL_POSE_ALWAYS_INLINE void evaluate4(const Eigen::Array4d& s, Eigen::Array4d& rho, Eigen::Array4d& d1, Eigen::Array4d& d2) const {
     const Eigen::Array4d a = 1.0 + s / (c * c);
     d1 = 0.5 / a;
@@ -125,9 +177,11 @@ struct has_evaluate4<Loss, std::void_t<decltype(std::declval<const Loss&>().eval
 template <class Loss>
 inline constexpr bool has_evaluate4_v = detail::has_evaluate4<Loss>::value;
 
-/// Detector for the loss contract.
+/// Detector for the loss contract: true iff `const Loss&` has operator()(double), d1(double) and
+/// d2(double), with d1 convertible to double (evaluate4 is optional: has_evaluate4_v).
 template <class Loss, class = void>
 struct is_loss : std::false_type {};
+/// Specialisation picked when the three calls are well-formed.
 template <class Loss>
 struct is_loss<Loss, std::void_t<decltype(std::declval<const Loss&>()(1.0)), decltype(std::declval<const Loss&>().d1(1.0)),
                                  decltype(std::declval<const Loss&>().d2(1.0))>>
@@ -135,6 +189,8 @@ struct is_loss<Loss, std::void_t<decltype(std::declval<const Loss&>()(1.0)), dec
 
 }  // namespace conformal_pose
 
+/// Compile-time check that `Loss` meets the loss contract (is_loss); expands to a static_assert
+/// whose message names the required members.
 #define CONFORMAL_POSE_CHECK_LOSS(Loss)                                                                  \
   static_assert(::conformal_pose::is_loss<Loss>::value,                                                  \
                 "loss is missing `template <class T> T operator()(const T& s) const`, `double d1(double) " \

@@ -2,7 +2,7 @@
 /// The built-in objective in closed form: PinholeReprojectionTerm (objective/reprojection_term.hpp)
 /// on a pinhole camera, every HessianKind, no autodiff, fixed-size accumulation, no allocation.
 ///
-/// Per term (design.md 2.7), with r = pi(R z + t) - x, J = dr/dy (2x6, rotation/tangent_chart.hpp),
+/// Per term (docs/design.md 2.7), with r = pi(R z + t) - x, J = dr/dy (2x6, rotation/tangent_chart.hpp),
 /// W symmetric, s = r^T W r, w = W r, g = J^T w, rho' = rho'(s), rho'' = rho''(s):
 ///   dO_n/dy      = 2 rho' g
 ///   d2O_n/dy2    = 2 rho' (J^T W J + sum_k w_k d2r_k/dy2) + 4 rho'' g g^T
@@ -30,6 +30,9 @@
 ///   Linearization lin;
 ///   objective.linearize(pose, HessianKind::Exact, lin);
 /// \endcode
+///
+/// Read next: `conformal_pose/objective/linearization.hpp` (what linearize() fills, and the
+/// single-precision flags), `conformal_pose/pnp/refine.hpp` (the refiner that steps on it).
 #pragma once
 
 #include <cmath>
@@ -724,14 +727,26 @@ __attribute__((target("avx2"), flatten)) bool linearize_pinhole_blocks_avx2(cons
 
 /// Non-owning view of built-in pinhole terms and their keypoints (terms[n] pairs with keypoints[n]):
 /// a PoseObjective over arrays the caller owns.
+/// Each term keeps its own camera and loss (gathered lane by lane). Always double precision: the
+/// allow_single_precision flags of the Linearization are ignored. The arrays must outlive the view
+/// and hold at least n elements.
+/// @tparam Loss the loss of the built-in term (objective/losses.hpp contract).
 template <class Loss>
 struct PinholeTermsView {
-  const PinholeReprojectionTerm<Loss>* terms = nullptr;
-  const Eigen::Vector2d* keypoints = nullptr;
-  std::size_t n = 0;
-  static constexpr bool has_gauss_newton = true;
+  const PinholeReprojectionTerm<Loss>* terms = nullptr;  ///< n terms, not owned
+  const Eigen::Vector2d* keypoints = nullptr;  ///< n keypoints (px), not owned; keypoints[i] pairs with terms[i]
+  std::size_t n = 0;  ///< number of correspondences N
+  static constexpr bool has_gauss_newton = true;  ///< every HessianKind is made as requested
 
+  /// @return number of correspondences N.
   std::size_t size() const { return n; }
+  /// Linearizes sum_n term_n at the chart origin around `pose`, in closed form.
+  /// @param pose the linearization point (object-to-camera).
+  /// @param kind the H_yy model to make (stored in out.kind).
+  /// @param out filled in place; H_yx too when out.with_H_yx.
+  /// @return out.ok(). False with out.status = PointBehindCamera (out.bad_index: the lowest index
+  ///         with depth Z <= 0 or NaN, out.bad_depth: that Z) or NonFinite; also false, out not
+  ///         prepared, for an out-of-range `kind`.
   bool linearize(const Pose<double>& pose, HessianKind kind, Linearization& out) const {
     switch (kind) {
       case HessianKind::Exact: return detail::linearize_pinhole_terms<HessianKind::Exact>(terms, keypoints, n, pose, out);
@@ -747,11 +762,19 @@ struct PinholeTermsView {
 /// The built-in objective, owning its terms and keypoints: O = sum_n rho(r_n^T W_n r_n) on a pinhole
 /// camera. Construct once per object; observe() the keypoints and weights of each image.
 template <class Loss = HuberLoss>
+/// @tparam Loss the loss shared by all terms (objective/losses.hpp contract); one with
+///         evaluate4 runs branch-free.
 class PinholeObjective {
  public:
-  using Term = PinholeReprojectionTerm<Loss>;
-  static constexpr bool has_gauss_newton = true;
+  using Term = PinholeReprojectionTerm<Loss>;  ///< the per-correspondence term it evaluates in closed form
+  static constexpr bool has_gauss_newton = true;  ///< every HessianKind is made as requested
 
+  /// One term per object point, all on `camera` with `loss`; keypoints start at (0, 0) and weights
+  /// at the identity until observe() sets them.
+  /// @param camera pinhole intrinsics (px), shared by all terms.
+  /// @param object_points object points z_n in the object frame (m), N entries (N = 0 allowed).
+  /// @param loss the robust loss, shared by all terms (default-constructed parameters by default).
+  /// @throws conformal_pose::invalid_argument if an object point is not finite.
   PinholeObjective(const PinholeCamera<double>& camera, const std::vector<Eigen::Vector3d>& object_points,
                    const Loss& loss = Loss{})
       : camera_(camera), loss_(loss), terms_(object_points.size()), keypoints_(object_points.size(), Eigen::Vector2d::Zero()) {
@@ -766,8 +789,13 @@ class PinholeObjective {
     }
   }
 
+  /// @return number of correspondences N.
   std::size_t size() const { return terms_.size(); }
   /// Keypoint n (pixels) and its weight W = Sigma_n^-1 (symmetric positive definite, 1/px^2).
+  /// @param n correspondence index; std::out_of_range if n >= size() (nothing is changed then).
+  /// @param x observed keypoint (px).
+  /// @param W weight Sigma_n^-1 (1/px^2); symmetry and definiteness are not checked (the kernel
+  ///        uses (W01 + W10) / 2).
   void observe(std::size_t n, const Eigen::Vector2d& x, const Eigen::Matrix2d& W) {
     keypoints_.at(n) = x;
     terms_[n].W = W;
@@ -779,6 +807,12 @@ class PinholeObjective {
   /// in single precision instead, without H_yx (out.single_precision says which was made, and
   /// with_H_yx is cleared; see Linearization); with only out.allow_single_precision_hessian, the
   /// same but with the gradient in double (out.single_precision_hessian).
+  /// @param pose the linearization point (object-to-camera).
+  /// @param kind the H_yy model to make (stored in out.kind).
+  /// @param out filled in place; H_yx too when out.with_H_yx (and double precision is used).
+  /// @return out.ok(). False with out.status = PointBehindCamera (out.bad_index: the lowest index
+  ///         with depth Z <= 0 or NaN, out.bad_depth: that Z) or NonFinite; also false, out not
+  ///         prepared, for an out-of-range `kind`.
   bool linearize(const Pose<double>& pose, HessianKind kind, Linearization& out) const {
     using P = detail::KernelPrecision;
     if ((out.allow_single_precision || out.allow_single_precision_hessian) && size() >= kSinglePrecisionMinTerms) {
@@ -793,9 +827,14 @@ class PinholeObjective {
   /// eight floats one where eight doubles take two (README, "Dense correspondences").
   static constexpr std::size_t kSinglePrecisionMinTerms = 32;
 
+  /// @return a non-owning view of the terms and keypoints (always double precision), valid while
+  ///         this object lives.
   PinholeTermsView<Loss> view() const { return {terms_.data(), keypoints_.data(), terms_.size()}; }
+  /// @return the camera shared by all terms.
   const PinholeCamera<double>& camera() const { return camera_; }
+  /// @return the terms (object point, current weight, camera, loss), in correspondence order.
   const std::vector<Term>& terms() const { return terms_; }
+  /// @return the current keypoints (px), in correspondence order.
   const std::vector<Eigen::Vector2d>& keypoints() const { return keypoints_; }
 
  private:

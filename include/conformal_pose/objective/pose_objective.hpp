@@ -21,6 +21,9 @@
 /// Two implementations ship: PinholeObjective (objective/pinhole_objective.hpp: the built-in
 /// pinhole reprojection term in closed form, every HessianKind) and TermObjective
 /// (objective/term_objective.hpp: any per-correspondence term, by nested autodiff, exact only).
+///
+/// Read next: `conformal_pose/objective/linearization.hpp` (what linearize() must fill),
+/// `conformal_pose/objective/pinhole_objective.hpp` (the built-in implementation).
 #pragma once
 
 #include <cmath>
@@ -35,8 +38,13 @@
 
 namespace conformal_pose {
 
+/// Detector for the PoseObjective contract: true iff `const O&` has `size()` and
+/// `linearize(const Pose<double>&, HessianKind, Linearization&)` returning something convertible
+/// to bool. The optional members are detected separately (has_gauss_newton_v,
+/// is_observable_objective).
 template <class O, class = void>
 struct is_pose_objective : std::false_type {};
+/// Specialisation picked when both calls are well-formed: checks linearize()'s return type.
 template <class O>
 struct is_pose_objective<O, std::void_t<decltype(std::declval<const O&>().size()),
                                         decltype(std::declval<const O&>().linearize(
@@ -60,6 +68,12 @@ inline constexpr bool has_gauss_newton_v = detail::gauss_newton_flag<O>::value;
 
 /// Weight of a prediction or region with covariance / shape S: W = S^-1, and EPnP's row scale
 /// 1 / (equivalent std) = det(S)^(-1/4). Closed form (2x2 adjugate).
+/// Nothing is checked: S must be SPD. Otherwise the outputs mean nothing: row_scale is NaN for
+/// det < 0, W and row_scale are inf or NaN for det == 0, and a non-SPD S with det > 0 (such as -I)
+/// gives finite values.
+/// @param S covariance or region shape (px^2), 2x2 SPD.
+/// @param W output: S^-1 (1/px^2).
+/// @param row_scale output: det(S)^(-1/4) (1/px).
 inline void weight_from_covariance(const Eigen::Matrix2d& S, Eigen::Matrix2d& W, double& row_scale) {
   const double det = S(0, 0) * S(1, 1) - S(0, 1) * S(1, 0);
   W << S(1, 1), -S(0, 1), -S(1, 0), S(0, 0);
@@ -70,6 +84,7 @@ inline void weight_from_covariance(const Eigen::Matrix2d& S, Eigen::Matrix2d& W,
 /// Whether objective O takes observations (keypoint and weight) through observe(n, x, W).
 template <class O, class = void>
 struct is_observable_objective : std::false_type {};
+/// Specialisation picked when `O&` has observe(std::size_t, const Vector2d&, const Matrix2d&).
 template <class O>
 struct is_observable_objective<O, std::void_t<decltype(std::declval<O&>().observe(
                                       std::size_t(0), std::declval<const Eigen::Vector2d&>(),
@@ -77,6 +92,8 @@ struct is_observable_objective<O, std::void_t<decltype(std::declval<O&>().observ
 
 }  // namespace conformal_pose
 
+/// Compile-time check that `O` meets the PoseObjective contract (is_pose_objective); expands to a
+/// static_assert whose message names the required members.
 #define CONFORMAL_POSE_CHECK_POSE_OBJECTIVE(O)                                                             \
   static_assert(::conformal_pose::is_pose_objective<O>::value,                                             \
                 "pose objective is missing `std::size_t size() const` or `bool linearize(const "           \

@@ -1,5 +1,5 @@
 /// @file
-/// Batch estimation: B independent instances on a std::thread pool (design.md 7), one status per
+/// Batch estimation: B independent instances on a std::thread pool (docs/design.md 7), one status per
 /// item, results bit-identical for any thread count.
 ///
 /// Why the results cannot depend on the thread count: every item is a pure function of its own input
@@ -29,6 +29,9 @@
 ///   estimate_batch<Tangent, MahalanobisScore>(prototype, in, q, PoseRegionOptions{}, out, {/*threads*/ 2});
 /// \endcode
 /// for_each_item() is the pool itself, for any other per-item work over a copied worker.
+///
+/// Read next: `pipeline/correspondence_batch.hpp` (raw 2D-3D correspondences, per-item geometry)
+/// and `pipeline/pose_estimator.hpp` (what each item runs).
 #pragma once
 
 #include <algorithm>
@@ -61,6 +64,7 @@
 
 namespace conformal_pose {
 
+/// How a batch is spread over threads. Results do not depend on either field.
 struct BatchOptions {
   /// Worker threads; 0 = std::thread::hardware_concurrency(). Never more than the items; 1 runs on
   /// the calling thread with no thread started.
@@ -70,6 +74,9 @@ struct BatchOptions {
 };
 
 /// The threads a batch of `items` runs on for a request (0 = all cores).
+/// @param requested BatchOptions::threads: 0 for std::thread::hardware_concurrency() (1 if unknown).
+/// @param items the batch size B.
+/// @return min(requested or the core count, items), and at least 1 (also for items = 0).
 inline unsigned batch_threads(unsigned requested, std::size_t items) {
   unsigned t = requested;
   if (t == 0) t = std::max(1u, std::thread::hardware_concurrency());
@@ -79,13 +86,22 @@ inline unsigned batch_threads(unsigned requested, std::size_t items) {
 
 /// An exception caught for one item.
 struct BatchError {
-  std::size_t index = 0;
-  std::string message;
+  std::size_t index = 0;  ///< item i, in [0, items)
+  std::string message;    ///< the exception's what(), or "unknown exception" for a non-std one
 };
 
 /// Calls fn(worker, i) for every i in [0, items), on batch_threads(options.threads, items) threads,
 /// each with its own copy of `prototype` (the calling thread is one of them). An exception from
 /// fn(worker, i) is caught and returned for item i (sorted by index); the other items still run.
+/// Items are claimed in chunks of options.chunk from a shared counter, so which worker runs item i
+/// varies between runs: fn must not let a worker's state from earlier items change item i's result.
+/// @tparam Worker copy-constructible per-thread state (e.g. an estimator).
+/// @tparam Fn callable as fn(Worker&, std::size_t); its return value is ignored.
+/// @param items number of items; 0 returns at once without copying the prototype.
+/// @param prototype copied once per thread, on the calling thread, before any thread starts.
+/// @param fn the per-item work; called concurrently from several threads on different workers.
+/// @param options thread count and chunk size (chunk 0 counts as 1).
+/// @return the caught exceptions, one per failed item, sorted by index (empty when none threw).
 template <class Worker, class Fn>
 std::vector<BatchError> for_each_item(std::size_t items, const Worker& prototype, Fn&& fn, const BatchOptions& options = {}) {
   std::vector<BatchError> errors;
@@ -133,16 +149,16 @@ using BatchItemStatus = PipelineStatus;
 
 /// B instances of N Gaussian keypoint predictions in caller memory, row-major (C order) doubles.
 struct PredictionBatch {
-  std::size_t batch = 0;
-  std::size_t keypoints = 0;
+  std::size_t batch = 0;      ///< B, the number of instances
+  std::size_t keypoints = 0;  ///< N per instance; must equal the estimator's size()
   const double* means = nullptr;  ///< [B][N][2] pixels
   const double* covs = nullptr;   ///< [B][N][2][2] pixels^2, symmetric positive definite
 };
 
 /// B instances of N ready-made keypoint balls (already calibrated; W_n = I / r_n^2, Sigma_x = r_n^2 I).
 struct BallBatch {
-  std::size_t batch = 0;
-  std::size_t keypoints = 0;
+  std::size_t batch = 0;      ///< B, the number of instances
+  std::size_t keypoints = 0;  ///< N per instance; must equal the estimator's size()
   const double* centers = nullptr;  ///< [B][N][2] pixels
   const double* radii = nullptr;    ///< [B][N] pixels, > 0
 };
@@ -159,29 +175,30 @@ struct PoseBatchOutput {
   double* J_pose_keypoints = nullptr;      ///< [B][6][2N] the IFT Jacobian: tangent delta (rad) then t (m)
   double* H_yy = nullptr;                  ///< [B][6][6] the objective's Hessian at the pose (tangent chart)
   double* pose_covariance = nullptr;       ///< [B][6][6] Sigma_y in (Param deg, m)
-  double* rotation_center = nullptr;       ///< [B][3]
-  double* rotation_shape = nullptr;        ///< [B][3][3]
-  double* rotation_scale = nullptr;        ///< [B]
-  double* rotation_volume_deg3 = nullptr;  ///< [B]
-  double* translation_center = nullptr;    ///< [B][3]
-  double* translation_shape = nullptr;     ///< [B][3][3]
-  double* translation_scale = nullptr;     ///< [B]
-  double* translation_volume_m3 = nullptr; ///< [B]
-  /// The Joint rule's 6-D region (design.md 9); NaN for the other rules, whose region is the two blocks.
+  double* rotation_center = nullptr;       ///< [B][3] Param::center(R_hat), deg
+  double* rotation_shape = nullptr;        ///< [B][3][3] rotation block shape, deg^2
+  double* rotation_scale = nullptr;        ///< [B] the block's scale c (region = shape x c; +inf: unbounded)
+  double* rotation_volume_deg3 = nullptr;  ///< [B] volume of the rotation ellipsoid, deg^3
+  double* translation_center = nullptr;    ///< [B][3] t_hat, m
+  double* translation_shape = nullptr;     ///< [B][3][3] translation block shape, m^2
+  double* translation_scale = nullptr;     ///< [B] the block's scale c (+inf: unbounded)
+  double* translation_volume_m3 = nullptr; ///< [B] volume of the translation ellipsoid, m^3
+  /// The Joint rule's 6-D region (docs/design.md 9); NaN for the other rules, whose region is the two blocks.
   double* joint_center = nullptr;          ///< [B][6] rotation chart centre (deg), then t (m)
   double* joint_shape = nullptr;           ///< [B][6][6] D Sigma_y D, the block weights applied
   double* joint_scale = nullptr;           ///< [B] c (+inf: unbounded)
-  double* joint_volume_deg3_m3 = nullptr;  ///< [B]
+  double* joint_volume_deg3_m3 = nullptr;  ///< [B] volume of the 6-D ellipsoid, deg^3 m^3
   unsigned char* near_singularity = nullptr;  ///< [B] the rotation region nears its chart's singularity
   PipelineStatus* status = nullptr;        ///< [B]
   PoseRegionStatus* region_status = nullptr;  ///< [B]
   std::string* message = nullptr;          ///< [B] empty on success, else the failing stage's reason
 };
 
+/// What a batch call did, for logs: per-item outcomes are in PoseBatchOutput::status.
 struct BatchSummary {
-  std::size_t items = 0;
-  std::size_t succeeded = 0;
-  unsigned threads = 1;
+  std::size_t items = 0;      ///< B
+  std::size_t succeeded = 0;  ///< items with status Success (an Unbounded region counts)
+  unsigned threads = 1;       ///< threads used (batch_threads of the request)
 };
 
 namespace detail {
@@ -409,6 +426,17 @@ bool finish_item(const PoseBatchOutput& out, std::size_t i, std::size_t N, const
 /// under Score (KeypointCalibrator<Score>::regions; q = +inf gives unbounded regions), then the pose
 /// region in chart Param under `region_options`. The numbers of DeterministicPoseRegion<Param, Loss>
 /// (and of `conformal-pose region`) for every item.
+/// @tparam Param rotation chart of the regions and of PoseBatchOutput::jacobian.
+/// @tparam Score nonconformity score the quantile q belongs to (e.g. MahalanobisScore).
+/// @param prototype the configured estimator, copied once per thread (never modified).
+/// @param in B x N predictions; N must equal prototype.size() and the arrays be non-null if B > 0.
+/// @param q calibrated keypoint quantile under Score, > 0 (+inf allowed; NaN throws).
+/// @param region_options region rule and scales, checked once (check_pose_region_options).
+/// @param out the arrays to fill (null members are skipped), each sized for B items.
+/// @param options thread count and chunk size.
+/// @return items, successes and threads used.
+/// @throws invalid_argument for misuse or bad input (see the file comment), naming the lowest bad
+///   item; numerical failures are per-item statuses instead.
 template <class Param, class Score, class Objective, class Initializer>
 BatchSummary estimate_batch(const PoseEstimator<Objective, Initializer>& prototype, const PredictionBatch& in, double q,
                             const PoseRegionOptions& region_options, const PoseBatchOutput& out,
@@ -430,6 +458,14 @@ BatchSummary estimate_batch(const PoseEstimator<Objective, Initializer>& prototy
 }
 
 /// B ball instances (the baseline's data): keypoints = centres, W_n = I / r_n^2, Sigma_x = r_n^2 I.
+/// @tparam Param rotation chart of the regions and of PoseBatchOutput::jacobian.
+/// @param prototype the configured estimator, copied once per thread.
+/// @param in B x N balls; N must equal prototype.size(), radii > 0 and finite.
+/// @param region_options region rule and scales, checked once.
+/// @param out the arrays to fill (null members are skipped), each sized for B items.
+/// @param options thread count and chunk size.
+/// @return items, successes and threads used.
+/// @throws invalid_argument for misuse or bad input, naming the lowest bad item.
 template <class Param, class Objective, class Initializer>
 BatchSummary estimate_batch(const PoseEstimator<Objective, Initializer>& prototype, const BallBatch& in,
                             const PoseRegionOptions& region_options, const PoseBatchOutput& out,
@@ -451,6 +487,15 @@ BatchSummary estimate_batch(const PoseEstimator<Objective, Initializer>& prototy
 /// on the pool): the estimate from predictions i, its Unit-rule region in chart Param from the
 /// keypoint regions at quantile q under Score, and the true pose (R_gt [M][3][3], t_gt [M][3]).
 /// A failed item gives an invalid record (+inf score). Throws invalid_argument on bad input.
+/// @tparam Param rotation chart of the records.
+/// @tparam Score nonconformity score the quantile q belongs to.
+/// @param prototype the configured estimator, copied once per thread.
+/// @param in M x N predictions of the calibration set.
+/// @param q keypoint quantile under Score, > 0 (+inf allowed).
+/// @param R_gt [M][3][3] true rotations, row-major; each must be a rotation.
+/// @param t_gt [M][3] true translations (m); finite.
+/// @param options thread count and chunk size.
+/// @return M records in item order, for calibrate_pose_scales(records, epsilon, rule).
 template <class Param, class Score, class Objective, class Initializer>
 std::vector<PoseCalibrationRecord> pose_calibration_records_batch(const PoseEstimator<Objective, Initializer>& prototype,
                                                                   const PredictionBatch& in, double q, const double* R_gt,

@@ -26,6 +26,9 @@
 ///   PoseBatchOutput out; out.R = R; out.t = t; out.J_pose_keypoints = J; out.status = status;
 ///   estimate_correspondence_batch<Tangent, MahalanobisScore>(HuberLoss(1.345), in, kInf, {}, out);
 /// \endcode
+///
+/// Read next: `pipeline/batch.hpp` (PoseBatchOutput, BatchOptions, the thread pool) and
+/// `objective/pinhole_objective.hpp` (the objective each item solves).
 #pragma once
 
 #include <cmath>
@@ -51,13 +54,13 @@ namespace conformal_pose {
 
 /// B items of N correspondences in caller memory, row-major doubles.
 struct CorrespondenceBatch {
-  std::size_t batch = 0;
-  std::size_t keypoints = 0;
+  std::size_t batch = 0;            ///< B, the number of items
+  std::size_t keypoints = 0;        ///< N per item, >= 4 (EPnP)
   const double* x2d = nullptr;      ///< [B][N][2] pixels
   const double* x3d = nullptr;      ///< [N][3] (shared) or [B][N][3] metres
-  bool x3d_per_item = false;
+  bool x3d_per_item = false;        ///< true: x3d is [B][N][3], one object per item; false: [N][3] for all
   const double* K = nullptr;        ///< [3][3] (shared) or [B][3][3]
-  bool K_per_item = false;
+  bool K_per_item = false;          ///< true: K is [B][3][3], one camera per item; false: [3][3] for all
   const double* covs = nullptr;     ///< [B][N][2][2] px^2, SPD; null = identity
   const double* weights = nullptr;  ///< [B][N] > 0; null = 1
 };
@@ -108,6 +111,21 @@ inline void load_points(const double* x3d, std::size_t i, std::size_t N, bool pe
 
 /// The pipeline on every item of `in` (see the file comment), its pose region in chart Param under
 /// `region_options` from the keypoint regions at quantile q under Score, into `out`.
+/// With shared geometry (neither x3d_per_item nor K_per_item) the estimator is built once; else
+/// each item builds its own.
+/// @tparam Param rotation chart of the regions and of PoseBatchOutput::jacobian.
+/// @tparam Score nonconformity score the quantile q belongs to (e.g. MahalanobisScore).
+/// @tparam Loss robust loss of the objective (e.g. HuberLoss).
+/// @param loss the loss, with its parameter, copied into every item's objective.
+/// @param in the B items; N >= 4, and x2d, x3d, K non-null when B > 0.
+/// @param q keypoint quantile under Score, > 0 (+inf: unbounded regions, pose and J only).
+/// @param region_options region rule and scales, checked once.
+/// @param out the arrays to fill (null members are skipped), each sized for B items.
+/// @param options thread count and chunk size.
+/// @param estimator_options refinement, IFT and Hessian settings of every item.
+/// @return items, successes and threads used.
+/// @throws invalid_argument for misuse or bad input (see the file comment), naming the lowest bad
+///   item; numerical failures are per-item statuses instead.
 template <class Param, class Score, class Loss>
 BatchSummary estimate_correspondence_batch(const Loss& loss, const CorrespondenceBatch& in, double q,
                                            const PoseRegionOptions& region_options, const PoseBatchOutput& out,

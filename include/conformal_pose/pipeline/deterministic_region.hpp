@@ -1,11 +1,14 @@
 /// @file
-/// The deterministic method end to end on a pinhole camera (design.md 1): calibrated keypoint
+/// The deterministic method end to end on a pinhole camera (docs/design.md 1): calibrated keypoint
 /// regions -> weighted EPnP -> robust LM -> IFT Jacobian -> pose covariance -> rotation /
 /// translation ellipsoids in one chart. A thin composition of PoseEstimator<PinholeObjective<Loss>,
 /// EpnpInitializer> (pipeline/pose_estimator.hpp) with the region as its last stage; for another
 /// camera, objective or initializer, or several charts and rules from one solve, use PoseEstimator.
 /// Every call resets every stage (a stage that did not run reports NotRun); repeated calls with
 /// the same N do not allocate (default Unit rule).
+///
+/// Read next: `pipeline/pose_estimator.hpp` (the estimator inside, and PoseSolution) and
+/// `propagation/pose_region.hpp` (PoseRegion, the rules and their options).
 #pragma once
 
 #include <limits>
@@ -27,22 +30,36 @@
 
 namespace conformal_pose {
 
+/// The deterministic pose region on a pinhole camera: weighted EPnP, robust LM, IFT, then the
+/// region in chart Param, one call per image (see the file comment). Not thread-safe; one per
+/// thread, or estimate_batch.
+/// @tparam Param rotation chart of the region: Tangent (default), EulerZYX or AxisAngle.
+/// @tparam Loss robust loss rho of the whitened residuals: HuberLoss (default), QuadraticLoss,
+///   CauchyLoss or your own.
 template <class Param = Tangent, class Loss = HuberLoss>
 class DeterministicPoseRegion {
  public:
+  /// The estimator this class composes (reachable through estimator()).
   using Estimator = PoseEstimator<PinholeObjective<Loss>, EpnpInitializer>;
+  /// Every stage's configuration, fixed at construction except `region` (set_region_options).
   struct Options {
-    Loss loss{};
-    RefineOptions refine{};
-    IftOptions ift{};
-    HessianKind hessian = HessianKind::Exact;
-    PoseRegionOptions region{};
+    Loss loss{};                               ///< the loss and its parameter (default-constructed)
+    RefineOptions refine{};                    ///< LM refinement
+    IftOptions ift{};                          ///< IFT acceptance tests; jacobian = false skips J
+    HessianKind hessian = HessianKind::Exact;  ///< H_yy of the IFT: Exact or GaussNewton
+    PoseRegionOptions region{};                ///< rule (default Unit) and calibrated scales
   };
   /// Every stage of one call (PoseSolution) plus the region; region.status is NotRun unless the IFT succeeded.
   struct Result : PoseSolution {
+    /// The pose region in chart Param. When the IFT succeeded but the region was not formed
+    /// (Singular, Degenerate), the result's status is PipelineStatus::RegionFailed.
     PoseRegion<Param> region;
   };
 
+  /// Builds the objective and the EPnP initializer for one object on one camera.
+  /// @param camera the pinhole intrinsics (px).
+  /// @param object_points the N 3D model points in the object frame (m), in keypoint order.
+  /// @param options stage configuration; misused region options throw invalid_argument here.
   DeterministicPoseRegion(const PinholeCamera<double>& camera, const std::vector<Eigen::Vector3d>& object_points,
                           Options options = {})
       : options_(std::move(options)),
@@ -55,6 +72,12 @@ class DeterministicPoseRegion {
   }
 
   /// Keypoints = prediction means, W_n = Sigma_n^-1 (whitened Huber), Sigma_x = region shapes.
+  /// @param predictions N keypoint predictions (means px, covariances px^2) for the weights.
+  /// @param regions N calibrated keypoint regions (px^2) propagated into the pose region.
+  /// @param initial start pose for LM instead of EPnP (nullptr: EPnP); R must be a rotation and t
+  ///   finite, else invalid_argument.
+  /// @return this object's result, overwritten by the next call; a failed stage is its status.
+  /// @throws invalid_argument when the counts are not N, or for an invalid initial pose.
   const Result& estimate(const KeypointPrediction<double>& predictions, const KeypointRegions<double>& regions,
                          const Pose<double>* initial = nullptr) {
     check_regions(regions.size());
@@ -62,20 +85,37 @@ class DeterministicPoseRegion {
     return run(regions, initial);
   }
 
-  /// Ready-made regions (e.g. the baseline's balls): keypoints = centres, W_n = S_n^-1.
+  /// Ready-made regions, such as the baseline's balls: keypoints = centres, W_n = S_n^-1.
+  /// @param regions N bounded keypoint regions (px^2): both the observations and Sigma_x.
+  /// @param initial start pose instead of EPnP (nullptr: EPnP); checked as above.
+  /// @return this object's result, overwritten by the next call.
+  /// @throws invalid_argument when the count is not N, a region is unbounded, or the initial pose
+  ///   is invalid.
   const Result& estimate(const KeypointRegions<double>& regions, const Pose<double>* initial = nullptr) {
     estimator_.observe(regions);
     return run(regions, initial);
   }
 
+  /// The configuration of every stage.
+  /// @return the options in use (region as last set).
   const Options& options() const { return options_; }
   /// Throws invalid_argument for misused options (check_pose_region_options), keeping the old ones.
+  /// @param o rule and calibrated scales for the following calls (e.g. a PoseConformal rule with
+  ///   region_options() of a calibration).
   void set_region_options(const PoseRegionOptions& o) {
     check_pose_region_options(o);
     options_.region = o;
   }
+  /// The camera of the objective.
+  /// @return the camera given at construction.
   const PinholeCamera<double>& camera() const { return estimator_.objective().camera(); }
+  /// The object model.
+  /// @return the N object points given at construction (m).
   const std::vector<Eigen::Vector3d>& object_points() const { return estimator_.initializer().object_points(); }
+  /// The composed PoseEstimator (objective, initializer, stage options).
+  /// @return the estimator inside. estimate() solves into this object's Result, not into the
+  ///   estimator's solution(): for another chart or rule from the same solve use
+  ///   make_pose_region<Param2>(result, regions, options).
   Estimator& estimator() { return estimator_; }
 
  private:

@@ -10,7 +10,10 @@
 ///   region rules, key by key; region_options() reads a rule's scales back through a lookup of
 ///   those keys. The CLI writes and reads them as JSON, Python as a dict and as attributes, so the
 ///   two agree on every key, default and error.
-/// JSON-free: a front end parses its own format. Read next: pipeline/deterministic_region.hpp.
+/// JSON-free: a front end parses its own format.
+///
+/// Read next: `pipeline/deterministic_region.hpp` (what the chosen types configure) and
+/// `core/names.hpp` (the name tables these build on).
 #pragma once
 
 #include <cmath>
@@ -35,12 +38,23 @@
 namespace conformal_pose {
 
 /// Calls f(Score{}) for the built-in score named `name`; `what` names the front end's key in the error.
+/// @param name a BuiltinScores name (see type_choices<BuiltinScores>()).
+/// @param what the front end's option or key, used only in the error message.
+/// @param f callable taking any built-in score tag by value; every instantiation must return the
+///   same type.
+/// @return f(Score{}).
+/// @throws invalid_argument for an unknown name, listing the choices.
 template <class F>
 auto with_score(std::string_view name, std::string_view what, F&& f) {
   return with_named_type<BuiltinScores>(name, what, f);
 }
 
 /// Calls f(Chart{}) for the built-in rotation chart named `name`.
+/// @param name a BuiltinCharts name (see type_choices<BuiltinCharts>()).
+/// @param what the front end's option or key, used only in the error message.
+/// @param f callable taking Tangent{}, EulerZYX{} or AxisAngle{}; one return type for all.
+/// @return f(Chart{}).
+/// @throws invalid_argument for an unknown name, listing the choices.
 template <class F>
 auto with_chart(std::string_view name, std::string_view what, F&& f) {
   return with_named_type<BuiltinCharts>(name, what, f);
@@ -48,6 +62,9 @@ auto with_chart(std::string_view name, std::string_view what, F&& f) {
 
 /// The front-end name of a loss's parameter, "<loss>-<parameter>" (sep "-") or "<loss>_<parameter>"
 /// (sep "_"); empty for a loss without one.
+/// @tparam Loss a loss type with `name` and `parameter` (nullptr when it takes none).
+/// @param sep separator between the loss's and the parameter's names.
+/// @return e.g. "huber-delta"; empty when Loss::parameter is nullptr.
 template <class Loss>
 std::string loss_parameter_key(const char* sep) {
   if constexpr (Loss::parameter == nullptr) {
@@ -62,6 +79,15 @@ std::string loss_parameter_key(const char* sep) {
 /// from `parameter` (std::nullopt: the loss's default). Errors are invalid_argument naming the key:
 /// a parameter for a loss that has none names `what`; one outside the loss's domain names the
 /// parameter's key "<prefix><loss><sep><parameter>" (see loss_parameter).
+/// @param name a BuiltinLosses name.
+/// @param what the front end's key for the loss, used in errors.
+/// @param parameter the loss's parameter (e.g. Huber's delta), or std::nullopt for its default.
+/// @param prefix put before the parameter's key in errors (e.g. "--").
+/// @param sep separator inside the parameter's key ("-" or "_").
+/// @param f callable taking any built-in loss by value; one return type for all.
+/// @return f(loss).
+/// @throws invalid_argument for an unknown name, a parameter for a loss without one, or a value
+///   the loss's constructor rejects.
 template <class F>
 auto with_loss(std::string_view name, std::string_view what, std::optional<double> parameter, const std::string& prefix,
                const char* sep, F&& f) {
@@ -88,6 +114,13 @@ auto with_loss(std::string_view name, std::string_view what, std::optional<doubl
 /// (`given(key)`: nullopt when not given): the chosen loss's own, or nullopt. A value given for
 /// another loss's parameter is an invalid_argument naming that key ("KEY: only with loss LOSS").
 /// Keys are "<prefix><loss><sep><parameter>", e.g. "--huber-delta" or "huber_delta".
+/// @tparam Given callable as given(const std::string& key) -> std::optional<double>.
+/// @param name the chosen loss's name (not checked here: with_loss does).
+/// @param prefix prepended to every key (e.g. "--" for the CLI, "" for Python).
+/// @param sep separator inside the keys ("-" or "_").
+/// @param given the front end's lookup of a parameter key.
+/// @return the value given for the chosen loss's parameter, or std::nullopt.
+/// @throws invalid_argument when a value is given for another loss's parameter.
 template <class Given>
 std::optional<double> loss_parameter(std::string_view name, const std::string& prefix, const char* sep, const Given& given) {
   std::optional<double> out;
@@ -110,13 +143,15 @@ std::optional<double> loss_parameter(std::string_view name, const std::string& p
 /// A built-in loss's parameter as the front ends offer it.
 struct LossParameterSpec {
   const char* loss;       ///< Loss::name
-  const char* parameter;  ///< Loss::parameter, e.g. "delta"
-  std::string key;        ///< "<loss><sep><parameter>", e.g. "huber-delta" (sep "-") or "huber_delta" (sep "_")
+  const char* parameter;  ///< Loss::parameter ("delta" for Huber)
+  std::string key;        ///< "<loss><sep><parameter>": "huber-delta" (sep "-") or "huber_delta" (sep "_")
   double default_value;   ///< the loss's default parameter
 };
 
 /// Every built-in loss that takes a parameter, in BuiltinLosses order: the one list the front ends'
 /// options, usage texts and Python's LOSS_PARAMETERS are written from.
+/// @param sep separator inside the keys ("-" or "_").
+/// @return one spec per parameterised loss, e.g. {"huber", "delta", "huber-delta", 1.345}.
 inline std::vector<LossParameterSpec> loss_parameter_specs(const char* sep) {
   std::vector<LossParameterSpec> out;
   std::apply([&](auto... tags) {
@@ -142,7 +177,7 @@ enum class FieldKind {
 /// One entry of a pose calibration as the front ends write and read it.
 struct CalibrationField {
   const char* key;           ///< the CLI's JSON key, Python's dict key and attribute name
-  FieldKind kind;
+  FieldKind kind;             ///< how `values` are written and checked
   std::vector<double> values;  ///< one value (two for Pair); a Flag is 0 or 1
   const char* doc;           ///< what it is, with its unit
 };
@@ -151,6 +186,8 @@ struct CalibrationField {
 /// The region rules read rotation_scale and translation_scale (PoseConformal), joint_scale and
 /// joint_block_weights (Joint: c was calibrated with those weights, so neither goes without the
 /// other) and joint_product_scales (JointProduct).
+/// @param cal a calibration from calibrate_pose_scales.
+/// @return the entries, in the CLI's order; scales that are not finite are +inf.
 inline std::vector<CalibrationField> pose_calibration_fields(const PoseScaleCalibration& cal) {
   const double inf = std::numeric_limits<double>::infinity();
   const auto scale = [inf](bool finite, double v) { return finite && std::isfinite(v) ? v : inf; };
@@ -179,6 +216,7 @@ inline std::vector<CalibrationField> pose_calibration_fields(const PoseScaleCali
 }
 
 /// The names of the region rules that read a pose calibration (is_calibrated), in table order.
+/// @return {"pose-conformal", "joint", "joint-product"}.
 inline std::vector<std::string> calibrated_rule_names() {
   std::vector<std::string> out;
   for (const auto& e : enum_names(RegionRule{}))
@@ -188,6 +226,9 @@ inline std::vector<std::string> calibrated_rule_names() {
 
 /// A pose calibration holds in the chart it was calibrated in only: invalid_argument unless
 /// `calibrated_for` (its "rotation" entry; empty when it has none) is empty or `chart`.
+/// @param calibrated_for the chart name stored with the calibration, or empty.
+/// @param chart the chart name the regions are asked in.
+/// @throws invalid_argument when both are given and differ.
 inline void check_calibration_chart(std::string_view calibrated_for, std::string_view chart) {
   if (!calibrated_for.empty() && calibrated_for != chart)
     throw invalid_argument("rotation: calibrated for '" + std::string(calibrated_for) + "', not '" + std::string(chart) +
@@ -195,6 +236,8 @@ inline void check_calibration_chart(std::string_view calibrated_for, std::string
 }
 
 /// The keys a region rule reads from a pose calibration (empty for Unit and Linearized).
+/// @param rule the region rule.
+/// @return keys of pose_calibration_fields(), static strings.
 inline std::vector<const char*> calibration_keys(RegionRule rule) {
   switch (rule) {
     case RegionRule::PoseConformal: return {"rotation_scale", "translation_scale"};
@@ -214,6 +257,10 @@ using CalibrationLookup = std::function<std::optional<std::vector<double>>(const
 /// Errors are invalid_argument naming the key: "KEY: missing (calibrate-pose writes it) ...",
 /// "KEY: expected two numbers", "KEY: must be positive (+inf allowed), got X" (a scale) or "KEY: must
 /// be positive and finite, got X" (the Joint block weights).
+/// @param rule the region rule; Unit and Linearized read nothing.
+/// @param lookup the front end's access to the stored calibration.
+/// @return options with `rule` and its scales set, checked by check_pose_region_options.
+/// @throws invalid_argument for a missing key or a bad value, naming the key.
 inline PoseRegionOptions region_options(RegionRule rule, const CalibrationLookup& lookup) {
   PoseRegionOptions o;
   o.rule = rule;

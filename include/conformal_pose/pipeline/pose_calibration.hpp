@@ -1,8 +1,11 @@
 /// @file
-/// The PoseConformal calibration loop over an estimator (design.md 2.8): for every calibration
+/// The PoseConformal calibration loop over an estimator (docs/design.md 2.8): for every calibration
 /// instance, the estimate from its predictions, the Unit-rule region in chart Param (the shapes), and
 /// the true pose error; then the exact conformal quantile per block (calibration/pose_scale_calibration.hpp).
 /// A failed instance scores +inf: conservative, and it keeps the ranks exchangeable.
+///
+/// Read next: `calibration/pose_scale_calibration.hpp` (the records and the quantiles) and
+/// `pipeline/batch.hpp` (pose_calibration_records_batch: the same loop on a thread pool).
 #pragma once
 
 #include <cstddef>
@@ -20,6 +23,12 @@ namespace conformal_pose {
 
 /// The record of one solved calibration instance in chart Param (invalid unless the solution and
 /// its region succeeded).
+/// @tparam Param rotation chart the record's shapes and errors are in (Tangent, EulerZYX, AxisAngle).
+/// @param solution the estimator's solution for the instance.
+/// @param regions the instance's N keypoint regions (px^2), the shapes' source.
+/// @param pose_gt the instance's true pose.
+/// @return the Unit-rule shapes and the true errors (rotation in chart degrees, translation in m);
+///   a record with valid = false when the solve failed or its Unit-rule region is not Success.
 template <class Param>
 PoseCalibrationRecord pose_calibration_record(const PoseSolution& solution, const KeypointRegions<double>& regions,
                                               const Pose<double>& pose_gt) {
@@ -28,6 +37,14 @@ PoseCalibrationRecord pose_calibration_record(const PoseSolution& solution, cons
 }
 
 /// One estimate per instance (predictions[i] with keypoint regions regions[i] and truth poses_gt[i]).
+/// @tparam Param rotation chart of the records.
+/// @tparam Estimator a PoseEstimator (anything with estimate(predictions) returning a PoseSolution).
+/// @param estimator the estimator, reused for every instance (its solution is overwritten).
+/// @param predictions M instances of N keypoint predictions each.
+/// @param regions M instances of N calibrated keypoint regions.
+/// @param poses_gt M true poses.
+/// @return M records, in instance order; failed instances give invalid records (+inf scores).
+/// @throws invalid_argument when the three sizes differ, or for bad input to the estimator.
 template <class Param, class Estimator>
 std::vector<PoseCalibrationRecord> pose_calibration_records(Estimator& estimator,
                                                             const std::vector<KeypointPrediction<double>>& predictions,
@@ -47,6 +64,18 @@ std::vector<PoseCalibrationRecord> pose_calibration_records(Estimator& estimator
 }
 
 /// c_R, c_t for chart Param from a calibration set (see pose_calibration_records).
+/// @tparam Param rotation chart the scales hold in (a calibration is only valid in its chart).
+/// @tparam Estimator a PoseEstimator.
+/// @param estimator the estimator, reused for every instance.
+/// @param predictions M instances of N keypoint predictions.
+/// @param regions M instances of N keypoint regions.
+/// @param poses_gt M true poses.
+/// @param epsilon error rate in (0, 1), else invalid_argument (checked before any solve).
+/// @param rule rank rule of every quantile.
+/// @return per-block scales c_R, c_t plus the Joint and JointProduct results (see
+///   calibrate_pose_scales(records, epsilon, rule)).
+/// @throws invalid_argument for eps outside (0, 1), an empty set, sizes that differ, or bad input
+///   to the estimator.
 template <class Param, class Estimator>
 PoseScaleCalibration calibrate_pose_scales(Estimator& estimator, const std::vector<KeypointPrediction<double>>& predictions,
                                            const std::vector<KeypointRegions<double>>& regions,

@@ -1,6 +1,6 @@
 /// @file
 /// The estimator: initializer -> LM refinement -> IFT, over any PoseObjective and any initializer
-/// policy (design.md 7), then pose regions for any chart and rule from the same solution.
+/// policy (docs/design.md 7), then pose regions for any chart and rule from the same solution.
 ///
 /// One linearization feeds both the solver and the derivative: the refiner's last linearization
 /// at the returned pose (exact Hessian and H_yx) is what the IFT solves with, so the region costs
@@ -20,6 +20,9 @@
 /// \endcode
 /// Pitfalls: the solution is a reference into the estimator, overwritten by the next call (copy it
 /// to keep it); an estimator is not thread-safe (use one per thread, or estimate_batch).
+///
+/// Read next: `pipeline/deterministic_region.hpp` (the pinhole composition with the region as last
+/// stage) and `propagation/pose_region.hpp` (what region() returns).
 #pragma once
 
 #include <cmath>
@@ -46,8 +49,10 @@
 
 namespace conformal_pose {
 
+/// Outcome of one estimate: the first stage that failed, in pipeline order. Each stage's own
+/// status and message are in PoseSolution (init_status, refine.status, ift.status) or the region.
 enum class PipelineStatus {
-  Success,
+  Success,               ///< every stage ran and succeeded (an Unbounded region included)
   InitializationFailed,  ///< the initializer failed (see init_status); no initial pose was given
   RefinementFailed,      ///< LM did not reach a stationary point (see refine.status)
   IftFailed,             ///< the IFT refused (see ift.status): not stationary or ill-conditioned
@@ -56,6 +61,9 @@ enum class PipelineStatus {
   /// and its message is the item's message.
   Error,
 };
+/// Human-readable name of a pipeline status, for logs and error messages.
+/// @param s the status.
+/// @return a static string such as "refinement failed"; "unknown" for a value outside the enum.
 inline const char* to_string(PipelineStatus s) {
   switch (s) {
     case PipelineStatus::Success: return "success";
@@ -68,29 +76,37 @@ inline const char* to_string(PipelineStatus s) {
   return "unknown";
 }
 
+/// Configuration of PoseEstimator's stages after initialization (the initializer carries its own).
 struct EstimatorOptions {
-  RefineOptions refine{};
-  IftOptions ift{};
+  RefineOptions refine{};  ///< LM refinement: iterations, tolerances, single-precision passes
+  IftOptions ift{};        ///< IFT acceptance tests, and whether J is formed (IftOptions::jacobian)
   /// H_yy of the IFT: Exact (default) or GaussNewton (objectives that have it).
   HessianKind hessian = HessianKind::Exact;
 };
 
 /// One call's outcome, every stage. Reset at the start of every call.
 struct PoseSolution {
-  PipelineStatus status = PipelineStatus::InitializationFailed;
-  std::string message = "not run";
-  PnpStatus init_status = PnpStatus::NotRun;
+  PipelineStatus status = PipelineStatus::InitializationFailed;  ///< first failed stage, or Success
+  std::string message = "not run";  ///< empty on Success, else "<stage>: <reason>"; "not run" before any call
+  PnpStatus init_status = PnpStatus::NotRun;  ///< the initializer's status; Success for a given pose
   const char* init_message = "not run";  ///< static text from the initializer
   Pose<double> initial_pose;             ///< where the refiner started (identity if it did not)
   RefineResult<double> refine;           ///< status NotRun when initialization failed
   IftResult ift;                         ///< J_pose_keypoints, H_yy; status NotRun when refinement failed
 
+  /// Whether the pose, J and H_yy of this solution may be used.
+  /// @return true when every stage succeeded (status == PipelineStatus::Success).
   bool ok() const { return status == PipelineStatus::Success; }
   /// The refined pose of THIS call: converged only when refine.ok(); identity when it did not run.
+  /// @return refine.pose (a reference into this solution).
   const Pose<double>& pose() const { return refine.pose; }
   /// dy*/dx (6 x 2N, rows tangent delta [rad] then t [m]); NaN unless ift.ok(). With
   /// IftOptions::jacobian = false it has 0 columns (a copy's ift.form_jacobian() makes it).
+  /// @return ift.J_pose_keypoints; columns u_1, v_1, u_2, v_2, ... (per px).
   const Matrix6Xd& J_pose_keypoints() const { return ift.J_pose_keypoints; }
+  /// d2O/dy2 at the returned pose in the tangent chart (delta [rad], t [m]); zero when the IFT did
+  /// not run (reset).
+  /// @return ift.H_yy (symmetric 6 x 6).
   const Matrix6d& H_yy() const { return ift.H_yy; }
 
   /// Back to "nothing ran" (keeps the storage of J and H_yx, filled with NaN).
@@ -110,15 +126,28 @@ struct PoseSolution {
   }
 };
 
+/// Initializer -> LM refinement -> IFT over a PoseObjective, holding the observations, the LM
+/// workspace and the last solution (see the file comment). Not thread-safe; copyable when Objective
+/// and Initializer are (estimate_batch copies one per thread).
+/// @tparam Objective a PoseObjective (CONFORMAL_POSE_CHECK_POSE_OBJECTIVE), e.g.
+///   PinholeObjective<HuberLoss>; observe() needs one with observe(n, x, W).
+/// @tparam Initializer an initializer policy (CONFORMAL_POSE_CHECK_INITIALIZER), e.g.
+///   EpnpInitializer or GivenPoseInitializer.
 template <class Objective, class Initializer>
 class PoseEstimator {
   CONFORMAL_POSE_CHECK_POSE_OBJECTIVE(Objective);
   CONFORMAL_POSE_CHECK_INITIALIZER(Initializer);
 
  public:
-  using Options = EstimatorOptions;
-  using Solution = PoseSolution;
+  using Options = EstimatorOptions;  ///< the stages' configuration
+  using Solution = PoseSolution;     ///< what every call fills
 
+  /// Takes the objective (which fixes N, the number of correspondences) and the initializer, and
+  /// sizes the solution for N; after the first call (which sizes the LM's workspace), calls with N
+  /// keypoints do not allocate.
+  /// @param objective the objective, moved in; its size() is N.
+  /// @param initializer the initializer, moved in (for the same N correspondences).
+  /// @param options refinement, IFT and Hessian settings; changeable later through options().
   PoseEstimator(Objective objective, Initializer initializer, Options options = {})
       : objective_(std::move(objective)), initializer_(std::move(initializer)), options_(options) {
     const std::size_t n = objective_.size();
@@ -130,23 +159,39 @@ class PoseEstimator {
     solution_.reset();
   }
 
+  /// Number of correspondences, fixed by the objective.
+  /// @return N, the number of correspondences every observation must have.
   std::size_t size() const { return objective_.size(); }
 
   /// Keypoints = prediction means, W_n = Sigma_n^-1.
+  /// @param predictions N Gaussian keypoint predictions (means px, covariances px^2), in the
+  ///   objective's order; a different count throws invalid_argument.
+  /// @param initial start pose for the refiner instead of the initializer (nullptr: initialize);
+  ///   R must be a rotation and t finite, else invalid_argument.
+  /// @return this estimator's solution, overwritten by the next call; failures are its status.
   const Solution& estimate(const KeypointPrediction<double>& predictions, const Pose<double>* initial = nullptr) {
     observe(predictions);
     return solve(initial);
   }
-  /// Ready-made regions (e.g. the baseline's balls): keypoints = centres, W_n = S_n^-1.
+  /// Ready-made regions, such as the baseline's balls: keypoints = centres, W_n = S_n^-1.
+  /// @param regions N bounded keypoint regions (centres px, shapes px^2); a different count or an
+  ///   unbounded region throws invalid_argument.
+  /// @param initial start pose instead of the initializer (nullptr: initialize); checked as above.
+  /// @return this estimator's solution, overwritten by the next call.
   const Solution& estimate(const KeypointRegions<double>& regions, const Pose<double>* initial = nullptr) {
     observe(regions);
     return solve(initial);
   }
 
+  /// Sets all N observations from predictions (keypoint = mean, W_n = Sigma_n^-1) without solving.
+  /// @param predictions N predictions; a different count throws invalid_argument.
   void observe(const KeypointPrediction<double>& predictions) {
     check_count(predictions.size(), "predictions");
     for (std::size_t n = 0; n < predictions.size(); ++n) observe(n, predictions[n].mean(), predictions[n].cov());
   }
+  /// Sets all N observations from regions (keypoint = centre, W_n = S_n^-1) without solving.
+  /// @param regions N keypoint regions; a different count or an unbounded region (no finite shape,
+  ///   so no weight) throws invalid_argument.
   void observe(const KeypointRegions<double>& regions) {
     check_count(regions.size(), "keypoint regions");
     for (std::size_t n = 0; n < regions.size(); ++n) {
@@ -156,6 +201,11 @@ class PoseEstimator {
     }
   }
   /// Keypoint n with covariance (or region shape) S, symmetric positive definite.
+  /// Only for an Objective with observe(n, x, W) (a static_assert otherwise).
+  /// @param n correspondence index in [0, N); out of range throws std::out_of_range.
+  /// @param x keypoint position [px]; must be finite.
+  /// @param S 2 x 2 covariance or shape [px^2]; must be symmetric (to 1e-9 relative) and positive
+  ///   definite, else invalid_argument (the observation is then left unchanged).
   void observe(std::size_t n, const Eigen::Vector2d& x, const Eigen::Matrix2d& S) {
     static_assert(is_observable_objective<Objective>::value,
                   "the objective has no observe(n, x, W): set its keypoints yourself and call solve()");
@@ -173,6 +223,9 @@ class PoseEstimator {
   }
 
   /// The pipeline on the current observations into the estimator's own solution.
+  /// @param initial start pose instead of the initializer (nullptr: initialize); R must be a
+  ///   rotation and t finite, else invalid_argument.
+  /// @return this estimator's solution (also solution()), overwritten by the next call.
   const Solution& solve(const Pose<double>* initial = nullptr) {
     solve_into(solution_, initial);
     return solution_;
@@ -181,6 +234,9 @@ class PoseEstimator {
   /// The pipeline into caller-owned storage (reset first; allocation-free once its J and H_yx have
   /// 2N columns). J and H_yx are written by a successful IFT and filled with NaN on every other
   /// outcome (not filled first and then overwritten: two O(N) passes saved).
+  /// @param s the solution to fill; every field is overwritten. A numerical failure is its status;
+  ///   an exception (bad initial pose) propagates with s reset and its arrays NaN.
+  /// @param initial start pose instead of the initializer (nullptr: initialize).
   void solve_into(Solution& s, const Pose<double>* initial = nullptr) {
     s.reset_keeping_arrays();
     try {
@@ -194,16 +250,33 @@ class PoseEstimator {
 
   /// The pose region of the last solution in chart Param under `options` (rule, scales). A failed
   /// solution gives a region with status NotRun.
+  /// @tparam Param rotation chart of the region: Tangent, EulerZYX or AxisAngle.
+  /// @param regions the N calibrated keypoint regions Sigma_x is propagated from (px^2).
+  /// @param options region rule and its calibrated scales; misused options throw invalid_argument
+  ///   (check_pose_region_options) whether or not the solve succeeded.
+  /// @return the region, by value (independent of later calls).
   template <class Param>
   PoseRegion<Param> region(const KeypointRegions<double>& regions, const PoseRegionOptions& options = {}) const {
     return make_pose_region<Param>(solution_, regions, options);
   }
 
+  /// The estimator's own solution, as estimate() and solve() return it.
+  /// @return the last call's solution (message "not run" before the first call).
   const Solution& solution() const { return solution_; }
+  /// Writable access to the objective.
+  /// @return the objective, e.g. to set keypoints of an objective without observe() before solve().
   Objective& objective() { return objective_; }
+  /// Read access to the objective.
+  /// @return the objective (e.g. a PinholeObjective's camera and object points).
   const Objective& objective() const { return objective_; }
+  /// Writable access to the initializer.
+  /// @return the initializer, e.g. GivenPoseInitializer::set_pose() between calls.
   Initializer& initializer() { return initializer_; }
+  /// Read access to the stage options.
+  /// @return the stage options in use.
   const Options& options() const { return options_; }
+  /// Writable stage options; changes apply from the next call.
+  /// @return the stage options, writable.
   Options& options() { return options_; }
 
  private:
@@ -268,6 +341,11 @@ class PoseEstimator {
 /// every stage before it did, in this call), otherwise a region with status NotRun whose message
 /// names the failed stage. Throws invalid_argument for misused options either way
 /// (check_pose_region_options).
+/// @tparam Param rotation chart of the region: Tangent, EulerZYX or AxisAngle.
+/// @param solution a solution of PoseEstimator (or a copy of one).
+/// @param regions the N calibrated keypoint regions (px^2), in the objective's order.
+/// @param options region rule and scales.
+/// @return the region; status NotRun with infinite scales when the solution's IFT failed.
 template <class Param>
 PoseRegion<Param> make_pose_region(const PoseSolution& solution, const KeypointRegions<double>& regions,
                                    const PoseRegionOptions& options = {}) {

@@ -28,6 +28,9 @@
 /// that fall into an already-found minimum stop early, and with exactly four non-coplanar points
 /// (where the distances alone must fix the pose and Gauss-Newton crawls) the P3P of three of them
 /// joins the candidates.
+///
+/// Read next: `pnp/initializers.hpp` (EpnpInitializer, the per-object wrapper the estimator uses),
+/// `pnp/refine.hpp` (the Levenberg-Marquardt refinement that follows EPnP).
 #pragma once
 
 #include <algorithm>
@@ -54,6 +57,10 @@
 
 namespace conformal_pose {
 
+/// Tolerances and iteration limits of epnp(). The defaults suit float and double.
+/// planar_tolerance, degenerate_tolerance and gauss_newton_iterations must be >= 0 (epnp() throws
+/// invalid_argument otherwise); gauss_newton_step_tolerance is not checked.
+/// @tparam Scalar float or double, as the points.
 template <class Scalar>
 struct EpnpOptions {
   /// Coplanar when sigma_3 < planar_tolerance * sigma_1 (singular values of the centred cloud).
@@ -72,10 +79,13 @@ struct EpnpOptions {
   Scalar gauss_newton_step_tolerance = std::min(std::cbrt(std::numeric_limits<Scalar>::epsilon()), Scalar(1e-5));
 };
 
+/// Output of epnp(): the pose with diagnostics. Only `pose` of an ok() result is meaningful;
+/// with PointBehindCamera it holds the best candidate found, which puts a point at depth <= 0.
+/// @tparam Scalar float or double, as the points.
 template <class Scalar>
 struct EpnpResult {
-  PnpStatus status = PnpStatus::DegenerateGeometry;
-  Pose<Scalar> pose;
+  PnpStatus status = PnpStatus::DegenerateGeometry;  ///< Success, or why there is no pose.
+  Pose<Scalar> pose;  ///< object-to-camera pose, p_cam = R p + t (t in the object points' unit).
   /// sqrt(sum w_i^2 |pi(R p_i + t) - x_i|^2 / sum w_i^2) (plain RMS without row scales; w_i = row_scales[i]), pixels.
   Scalar reprojection_rms_px = std::numeric_limits<Scalar>::quiet_NaN();
   /// Three control points were used (coplanar object points).
@@ -85,6 +95,7 @@ struct EpnpResult {
   int null_space_dimension = 0;
   /// Static text describing a failure ("" on success); never allocates.
   const char* message = "";
+  /// @return true when status == PnpStatus::Success.
   bool ok() const { return status == PnpStatus::Success; }
 };
 
@@ -762,6 +773,17 @@ EpnpResult<Scalar> epnp_in_frame(const PinholeCamera<Scalar>& cam, const EpnpObj
 /// Misuse (null arrays with n > 0, negative or non-finite row scales) throws invalid_argument;
 /// too few points, non-finite input, degenerate geometry and points behind the camera are
 /// reported in the result's status.
+/// @tparam Scalar float or double (deduced from the camera and the points).
+/// @param cam pinhole intrinsics (distorted cameras: undistort the pixels first).
+/// @param points n object points in the object frame (length unit of the pose's t, e.g. m);
+///   may be null only when n == 0.
+/// @param pixels n image points, px; may be null only when n == 0.
+/// @param n number of correspondences; fewer than 4 gives TooFewPoints.
+/// @param row_scales null (all 1) or n finite scales >= 0; fewer than 4 positive gives TooFewPoints.
+/// @param options tolerances; a negative planar or degenerate tolerance or iteration count throws
+///   invalid_argument.
+/// @return the pose and status (Success, TooFewPoints, NonFiniteInput, DegenerateGeometry or
+///   PointBehindCamera) with a static failure message.
 template <class Scalar>
 EpnpResult<Scalar> epnp(const PinholeCamera<Scalar>& cam, const Eigen::Matrix<Scalar, 3, 1>* points,
                         const Eigen::Matrix<Scalar, 2, 1>* pixels, std::size_t n,
@@ -774,6 +796,14 @@ EpnpResult<Scalar> epnp(const PinholeCamera<Scalar>& cam, const Eigen::Matrix<Sc
 }
 
 /// EPnP on vectors (sizes must match; `row_scales`, if given, has one entry per point).
+/// @tparam Camera must be PinholeCamera<Scalar> (static_assert): EPnP is linear only through K.
+/// @param cam pinhole intrinsics.
+/// @param points object points in the object frame (length unit of the pose's t, e.g. m).
+/// @param pixels image points, px, same size as `points` (else invalid_argument).
+/// @param row_scales null (all 1) or one finite scale >= 0 per point (else invalid_argument).
+/// @param options tolerances; a negative planar or degenerate tolerance or iteration count throws
+///   invalid_argument.
+/// @return as the array overload.
 template <class Scalar, class Camera = PinholeCamera<Scalar>>
 EpnpResult<Scalar> epnp(const PinholeCamera<Scalar>& cam, const std::vector<Eigen::Matrix<Scalar, 3, 1>>& points,
                         const std::vector<Eigen::Matrix<Scalar, 2, 1>>& pixels,

@@ -15,6 +15,9 @@
 /// - UndistortedEpnpInitializer: a radial-tangential camera; keypoints are undistorted (Newton on
 ///   the distortion map, camera/radial_tangential.hpp) into the pinhole image, then EPnP.
 /// - GivenPoseInitializer: a pose you set (tracking, a detector's own pose, a test).
+///
+/// Read next: `pipeline/pose_estimator.hpp` (the estimator that calls initialize() and then
+/// refines), `pnp/epnp.hpp` (the solver behind the EPnP initializers).
 #pragma once
 
 #include <cstddef>
@@ -46,6 +49,12 @@ constexpr std::size_t kEpnpInitializerMaxPoints = 64;
 /// No allocation per call.
 class EpnpInitializer {
  public:
+  /// Stores the object and precomputes its EPnP frame (and that of the subset, if one is used).
+  /// @param camera pinhole intrinsics of the images to come.
+  /// @param object_points model points in the object frame (length unit of the pose's t, e.g. m);
+  ///   a non-finite point throws invalid_argument.
+  /// @param options EPnP tolerances, passed to every solve.
+  /// @param max_points subset size for dense input, >= 4 (else invalid_argument).
   EpnpInitializer(const PinholeCamera<double>& camera, std::vector<Eigen::Vector3d> object_points,
                   const EpnpOptions<double>& options = {}, std::size_t max_points = kEpnpInitializerMaxPoints)
       : camera_(camera), points_(std::move(object_points)), options_(options), max_points_(max_points) {
@@ -61,6 +70,14 @@ class EpnpInitializer {
     }
     frame_ = detail::epnp_object_frame(points_.data(), points_.size());
   }
+  /// Weighted EPnP start pose for one image.
+  /// @param keypoints n detected keypoints, px, in the order of the object points.
+  /// @param row_scales null (all 1) or n finite scales >= 0, px^-1 (a bad one throws
+  ///   invalid_argument, as in epnp()).
+  /// @param n number of keypoints; must equal object_points().size() (else invalid_argument).
+  /// @param pose output; written only on Success.
+  /// @param message output; static text saying why on failure, "" on success.
+  /// @return the EpnpResult status of the solve that was used (subset, or all points).
   PnpStatus initialize(const Eigen::Vector2d* keypoints, const double* row_scales, std::size_t n, Pose<double>& pose,
                        const char*& message) {
     if (n != points_.size()) detail::throw_invalid("EpnpInitializer: keypoint count differs from the object's points", n);
@@ -89,8 +106,11 @@ class EpnpInitializer {
     if (e.ok()) pose = e.pose;
     return e.status;
   }
+  /// @return the pinhole intrinsics given at construction.
   const PinholeCamera<double>& camera() const { return camera_; }
+  /// @return all object points (not the subset), object frame.
   const std::vector<Eigen::Vector3d>& object_points() const { return points_; }
+  /// @return the subset size used when there are more correspondences than this.
   std::size_t max_points() const { return max_points_; }
 
  private:
@@ -114,11 +134,25 @@ class EpnpInitializer {
   detail::EpnpObjectFrame<double> frame_, sub_frame_;  ///< of points_ and of sub_points_
 };
 
+/// EPnP for a radial-tangential camera: each keypoint is undistorted into the camera's pinhole
+/// image, then EpnpInitializer runs on those pixels (EPnP itself needs a pinhole model).
 class UndistortedEpnpInitializer {
  public:
+  /// Builds the inner EpnpInitializer on camera.pinhole().
+  /// @param camera distorted camera of the images to come.
+  /// @param object_points model points in the object frame (e.g. m); non-finite throws invalid_argument.
+  /// @param options EPnP tolerances, passed to every solve.
   UndistortedEpnpInitializer(const RadialTangentialCamera<double>& camera, const std::vector<Eigen::Vector3d>& object_points,
                              const EpnpOptions<double>& options = {})
       : camera_(camera), epnp_(camera.pinhole(), object_points, options), pixels_(object_points.size()) {}
+  /// Undistorted, weighted EPnP start pose for one image.
+  /// @param keypoints n detected (distorted) keypoints, px, in the order of the object points.
+  /// @param row_scales null (all 1) or n finite scales >= 0, px^-1.
+  /// @param n number of keypoints; must equal the number of object points (else invalid_argument).
+  /// @param pose output; written only on Success.
+  /// @param message output; static text saying why on failure, "" on success.
+  /// @return Success; NonFiniteInput for a non-finite keypoint; DegenerateGeometry when a keypoint
+  ///   cannot be undistorted; otherwise the EPnP status.
   PnpStatus initialize(const Eigen::Vector2d* keypoints, const double* row_scales, std::size_t n, Pose<double>& pose,
                        const char*& message) {
     if (n != pixels_.size())
@@ -137,6 +171,7 @@ class UndistortedEpnpInitializer {
     }
     return epnp_.initialize(pixels_.data(), row_scales, n, pose, message);
   }
+  /// @return the distorted camera given at construction.
   const RadialTangentialCamera<double>& camera() const { return camera_; }
 
  private:
@@ -145,11 +180,17 @@ class UndistortedEpnpInitializer {
   std::vector<Eigen::Vector2d> pixels_;  ///< workspace: the undistorted keypoints in the pinhole image
 };
 
+/// Returns a pose set by the caller, ignoring the keypoints: tracking (last frame's pose), a
+/// detector's own pose estimate, or a test. Until a pose is set, initialize() reports NotRun.
 class GivenPoseInitializer {
  public:
+  /// No pose yet: initialize() returns NotRun until set_pose() is called.
   GivenPoseInitializer() = default;
+  /// Starts with `pose` set (same checks as set_pose()).
+  /// @param pose start pose; R must be a rotation (is_rotation) and t finite, else invalid_argument.
   explicit GivenPoseInitializer(const Pose<double>& pose) { set_pose(pose); }
   /// Throws invalid_argument unless pose.R is a rotation and t is finite.
+  /// @param pose the start pose for every following initialize() call.
   void set_pose(const Pose<double>& pose) {
     if (!is_rotation(pose.R) || !all_finite(pose.t))
       detail::throw_invalid("GivenPoseInitializer: pose.R is not a rotation or t is not finite; max |R^T R - I|",
@@ -157,6 +198,10 @@ class GivenPoseInitializer {
     pose_ = pose;
     has_pose_ = true;
   }
+  /// Copies the stored pose; the keypoints, row scales and count are ignored.
+  /// @param pose output; written only on Success.
+  /// @param message output; "" on success, static text when no pose was set.
+  /// @return Success, or NotRun when no pose was set.
   PnpStatus initialize(const Eigen::Vector2d*, const double*, std::size_t, Pose<double>& pose, const char*& message) {
     if (!has_pose_) {
       message = "GivenPoseInitializer: no pose was set";
@@ -172,6 +217,7 @@ class GivenPoseInitializer {
   bool has_pose_ = false;
 };
 
+/// True when I has the initializer member of this file's contract (exact return type PnpStatus).
 template <class I, class = void>
 struct is_initializer : std::false_type {};
 template <class I>
@@ -185,6 +231,7 @@ struct is_initializer<I, std::void_t<decltype(std::declval<I&>().initialize(
 
 }  // namespace conformal_pose
 
+/// static_assert that I fulfils the initializer contract, naming the required signature if not.
 #define CONFORMAL_POSE_CHECK_INITIALIZER(I)                                                                  \
   static_assert(::conformal_pose::is_initializer<I>::value,                                                  \
                 "initializer is missing `PnpStatus initialize(const Eigen::Vector2d* keypoints, const double* " \

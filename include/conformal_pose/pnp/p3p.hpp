@@ -13,6 +13,10 @@
 /// sum_ij L^T M_ij L = sum_ij a_ij. Newton on the three quadrics polishes L (paper sec. 3.5),
 /// and the rotation maps the triad [x1-x2, x1-x3, (x1-x2)x(x1-x3)] onto its camera twin (sec. 3.6).
 /// Everything is fixed-size and allocation-free; it is the inner loop of the sampling baselines.
+///
+/// Read next: `pnp/epnp.hpp` (the n-point solver, which also tries P3P given exactly four
+/// non-coplanar points),
+/// `baselines/ransag.hpp` (the sampling baseline built on solve_p3p).
 #pragma once
 
 #include <array>
@@ -151,6 +155,12 @@ void p3p_refine(Eigen::Matrix<Scalar, 3, 1>& L, const Scalar c[3], const Scalar 
 /// (unit rays in the camera frame; they are normalised here) at positive depths. Returns the
 /// number of solutions (0..4) written to the front of `solutions`. Degenerate input (non-finite
 /// values, zero rays, coincident or collinear points) returns 0. No heap allocation.
+/// @tparam Scalar float or double.
+/// @param bearings three rays in the camera frame, any non-zero length.
+/// @param points three object points in the object frame (length unit of the result's t, e.g. m).
+/// @param solutions output; entries [0, count) hold the solutions; entries from count on may be
+///   overwritten by rejected candidates (their contents are unspecified).
+/// @return number of solutions, 0..4 (0 on degenerate input).
 template <class Scalar>
 int solve_p3p(const std::array<Eigen::Matrix<Scalar, 3, 1>, 3>& bearings,
               const std::array<Eigen::Matrix<Scalar, 3, 1>, 3>& points, std::array<Pose<Scalar>, 4>& solutions) {
@@ -327,6 +337,12 @@ int solve_p3p(const std::array<Eigen::Matrix<Scalar, 3, 1>, 3>& bearings,
 }
 
 /// Convenience: pixels through a pinhole camera to unit rays, then solve_p3p.
+/// @param cam pinhole intrinsics used to unproject the pixels.
+/// @param pixels three image points, px.
+/// @param points three object points in the object frame (length unit of the result's t, e.g. m).
+/// @param solutions output; entries [0, count) hold the solutions; entries from count on may be
+///   overwritten by rejected candidates (their contents are unspecified).
+/// @return number of solutions, 0..4 (0 on degenerate input).
 template <class Scalar>
 int solve_p3p(const PinholeCamera<Scalar>& cam, const std::array<Eigen::Matrix<Scalar, 2, 1>, 3>& pixels,
               const std::array<Eigen::Matrix<Scalar, 3, 1>, 3>& points, std::array<Pose<Scalar>, 4>& solutions) {

@@ -1,5 +1,5 @@
 /// @file
-/// Levenberg-Marquardt refinement of a pose on the PnP objective O(y; x) = sum_n O_n (design.md 2.6).
+/// Levenberg-Marquardt refinement of a pose on the PnP objective O(y; x) = sum_n O_n (docs/design.md 2.6).
 ///
 /// Runs on any PoseObjective (objective/pose_objective.hpp): it sees only linearizations, so the
 /// built-in pinhole term (closed form), a user's term (autodiff adapter) or a whole custom objective
@@ -48,6 +48,9 @@
 /// the cost change of a step drops below the cost's rounding (~1e-15 relative): a step is then
 /// also accepted if it lowers |g| while raising the cost by at most 1e-12 relative. A step below
 /// step_tolerance (1 + |t|) ends the iteration; Success only if the gradient test holds.
+///
+/// Read next: `ift/ift.hpp` (the pose Jacobian from the linearization this hands back),
+/// `objective/pose_objective.hpp` (the PoseObjective contract the refiner runs on).
 #pragma once
 
 #include <algorithm>
@@ -74,6 +77,7 @@
 
 namespace conformal_pose {
 
+/// Stopping rules and damping of the Levenberg-Marquardt refinement (see the file comment).
 struct RefineOptions {
   int max_iterations = 50;  ///< LM steps tried (accepted or not)
   /// Relative gradient test, see the file header.
@@ -92,9 +96,12 @@ struct RefineOptions {
 /// Fewest correspondences the refiner accepts: 2N >= 6 residuals for 6 unknowns.
 constexpr std::size_t kRefineMinPoints = 3;
 
+/// Output of refine_pose(): the refined pose, its cost and gradient, and the status. On failure
+/// `pose` is the last accepted one, so it may still serve as a (poor) estimate.
+/// @tparam Scalar double (the refiner's precision).
 template <class Scalar>
 struct RefineResult {
-  PnpStatus status = PnpStatus::NotRun;
+  PnpStatus status = PnpStatus::NotRun;  ///< Success only when the gradient test held.
   Pose<Scalar> pose;       ///< last accepted pose (the initial one if none was; identity if not run)
   int iterations = 0;      ///< LM steps tried
   Scalar cost = Scalar(0);           ///< O at `pose`
@@ -108,6 +115,7 @@ struct RefineResult {
     cost = gradient_norm = std::numeric_limits<Scalar>::quiet_NaN();
     message = "not run";
   }
+  /// @return true when status == PnpStatus::Success.
   bool ok() const { return status == PnpStatus::Success; }
 };
 
@@ -120,8 +128,9 @@ struct RefineResult {
 /// before a call asks for it for that call. Kept across
 /// calls, a workspace makes repeated refinements allocation-free.
 struct RefineWorkspace {
-  Linearization last, scratch;
-  bool with_H_yx = false;
+  /// Linearization at the returned pose (valid after a refine_pose call).
+  Linearization last, scratch;  ///< scratch: the LM's trial linearization, unspecified between calls.
+  bool with_H_yx = false;  ///< true: `last` holds H_yx whenever exact (set this when the IFT follows)
 };
 
 namespace detail {
@@ -417,6 +426,16 @@ bool pinhole_terms_finite(const PinholeReprojectionTerm<Loss>* terms, std::size_
 
 /// LM refinement of `initial` on any PoseObjective; `workspace.last` ends as the linearization at the
 /// returned pose. Throws invalid_argument if initial.R is not a rotation.
+/// @tparam Objective a PoseObjective (is_pose_objective), observed (keypoints set) beforehand.
+/// @param objective the objective O(y; x) at the current keypoints; fewer than kRefineMinPoints
+///   terms give TooFewPoints.
+/// @param initial start pose; non-finite gives NonFiniteInput, a non-rotation R throws (checked
+///   once n >= kRefineMinPoints).
+/// @param options stopping rules and damping.
+/// @param workspace linearization storage, reusable across calls (allocation-free then); on
+///   return `workspace.last` is the linearization at the returned pose.
+/// @return the refined pose with status Success, NoConvergence (the message says why), TooFewPoints, NonFiniteInput, or
+///   PointBehindCamera (at the initial pose).
 template <class Objective, class = std::enable_if_t<is_pose_objective<Objective>::value>>
 RefineResult<double> refine_pose(const Objective& objective, const Pose<double>& initial, const RefineOptions& options,
                                  RefineWorkspace& workspace) {
@@ -427,6 +446,14 @@ RefineResult<double> refine_pose(const Objective& objective, const Pose<double>&
   return detail::levenberg_marquardt(objective, initial, options, workspace.last, workspace.scratch);
 }
 
+/// LM refinement on any PoseObjective with a temporary workspace (allocates; keep a
+/// RefineWorkspace and use the overload above in a loop).
+/// @param objective the objective at the current keypoints (>= kRefineMinPoints terms).
+/// @param initial start pose; non-finite gives NonFiniteInput, a non-rotation R throws
+///   invalid_argument (checked once n >= kRefineMinPoints).
+/// @param options stopping rules and damping.
+/// @return the refined pose with status Success, NoConvergence (the message says why), TooFewPoints, NonFiniteInput, or
+///   PointBehindCamera (at the initial pose).
 template <class Objective, class = std::enable_if_t<is_pose_objective<Objective>::value>>
 RefineResult<double> refine_pose(const Objective& objective, const Pose<double>& initial, const RefineOptions& options = {}) {
   RefineWorkspace workspace;
@@ -434,6 +461,15 @@ RefineResult<double> refine_pose(const Objective& objective, const Pose<double>&
 }
 
 /// The built-in pinhole terms on arrays (`terms[i]` pairs with `keypoints[i]`), closed form.
+/// @param terms n pinhole reprojection terms (object point, weight, camera, loss); a non-finite
+///   point or weight gives NonFiniteInput.
+/// @param keypoints n observed keypoints, px; non-finite gives NonFiniteInput.
+/// @param n number of correspondences; fewer than kRefineMinPoints gives TooFewPoints.
+/// @param initial start pose; non-finite gives NonFiniteInput, a non-rotation R throws
+///   invalid_argument (checked once n >= kRefineMinPoints).
+/// @param options stopping rules and damping.
+/// @return the refined pose with status Success, NoConvergence (the message says why), TooFewPoints, NonFiniteInput, or
+///   PointBehindCamera (at the initial pose).
 template <class Loss>
 RefineResult<double> refine_pose(const PinholeReprojectionTerm<Loss>* terms, const Eigen::Vector2d* keypoints,
                                  std::size_t n, const Pose<double>& initial, const RefineOptions& options = {}) {
@@ -444,6 +480,13 @@ RefineResult<double> refine_pose(const PinholeReprojectionTerm<Loss>* terms, con
   return refine_pose(PinholeTermsView<Loss>{terms, keypoints, n}, initial, options);
 }
 
+/// The built-in pinhole terms on vectors; sizes must match (else invalid_argument).
+/// @param terms pinhole reprojection terms, one per keypoint.
+/// @param keypoints observed keypoints, px, same size as `terms`.
+/// @param initial start pose; non-finite gives NonFiniteInput, a non-rotation R throws
+///   invalid_argument (checked once n >= kRefineMinPoints).
+/// @param options stopping rules and damping.
+/// @return as the array overload.
 template <class Loss>
 RefineResult<double> refine_pose(const std::vector<PinholeReprojectionTerm<Loss>>& terms,
                                  const std::vector<Eigen::Vector2d>& keypoints, const Pose<double>& initial,
@@ -456,6 +499,14 @@ RefineResult<double> refine_pose(const std::vector<PinholeReprojectionTerm<Loss>
 /// Any objective-term type (objective/reprojection_term.hpp) through the autodiff adapter
 /// (TermObjectiveView): Newton-LM with the exact Hessian. No depth check (the term knows its
 /// camera, the refiner does not).
+/// @tparam Term an objective-term type (checked by CONFORMAL_POSE_CHECK_OBJECTIVE_TERM).
+/// @param terms n terms.
+/// @param keypoints n observed keypoints, px; non-finite gives NonFiniteInput.
+/// @param n number of correspondences; fewer than kRefineMinPoints gives TooFewPoints.
+/// @param initial start pose; non-finite gives NonFiniteInput, a non-rotation R throws
+///   invalid_argument (checked once n >= kRefineMinPoints).
+/// @param options stopping rules and damping.
+/// @return the refined pose with status Success, NoConvergence, TooFewPoints or NonFiniteInput.
 template <class Term>
 RefineResult<double> refine_pose_generic(const Term* terms, const Eigen::Vector2d* keypoints, std::size_t n,
                                          const Pose<double>& initial, const RefineOptions& options = {}) {
@@ -465,6 +516,13 @@ RefineResult<double> refine_pose_generic(const Term* terms, const Eigen::Vector2
   return refine_pose(TermObjectiveView<Term>{terms, keypoints, n}, initial, options);
 }
 
+/// Any objective-term type on vectors; sizes must match (else invalid_argument).
+/// @param terms terms, one per keypoint.
+/// @param keypoints observed keypoints, px, same size as `terms`.
+/// @param initial start pose; non-finite gives NonFiniteInput, a non-rotation R throws
+///   invalid_argument (checked once n >= kRefineMinPoints).
+/// @param options stopping rules and damping.
+/// @return as the array overload.
 template <class Term>
 RefineResult<double> refine_pose_generic(const std::vector<Term>& terms, const std::vector<Eigen::Vector2d>& keypoints,
                                          const Pose<double>& initial, const RefineOptions& options = {}) {

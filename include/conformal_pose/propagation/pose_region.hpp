@@ -1,6 +1,6 @@
 /// @file
 /// Rotation and translation confidence ellipsoids from the propagated pose covariance, under five
-/// region rules (design.md 2.8):
+/// region rules (docs/design.md 2.8):
 ///  - Unit (the paper, eq. 14-15): {d : d^T Sigma_b^-1 d <= 1}. A first-order error ellipsoid,
 ///    NOT a coverage statement: the paper's 90% target gave 77-83% pose coverage.
 ///  - Linearized: the image of the keypoint regions under the linear map J is the Minkowski sum of
@@ -11,7 +11,7 @@
 ///  - PoseConformal: Sigma_b scaled by c_b, the exact conformal quantile of s_i = d_i^T Sigma_b,i^-1 d_i
 ///    over a calibration set with true pose errors d_i: coverage >= 1 - eps per block, finite-sample,
 ///    whatever the nonlinearity (see calibrate_pose_scales).
-///  - Joint (design.md 9): the 6-D ellipsoid {d : d^T (D Sigma D)^-1 d <= c} of the full Sigma (the
+///  - Joint (docs/design.md 9): the 6-D ellipsoid {d : d^T (D Sigma D)^-1 d <= c} of the full Sigma (the
 ///    rotation-translation correlation kept), D = diag(sqrt(w_R) I3, sqrt(w_t) I3), with c and w_b from
 ///    calibrate_joint_scale: P(whole pose in it) >= 1 - eps, finite-sample. `joint` holds it;
 ///    `rotation` / `translation` hold its shadows (block shape Sigma_bb at scale c w_b), so every
@@ -22,6 +22,10 @@
 /// Param::error), which is consistent as long as the scales were calibrated in the same chart (the
 /// guarantee needs only exchangeability, not a particular chart); the CLI refuses a calibration file
 /// of another chart. Tangent is recommended (no singularity, no wrap of the Euler error).
+///
+/// Read next: `calibration/pose_scale_calibration.hpp` (how the PoseConformal / Joint scales are
+/// calibrated from make_pose_calibration_record), `pipeline/pose_estimator.hpp` (the pipeline that
+/// calls make_pose_region after refinement and the IFT).
 #pragma once
 
 #include <algorithm>
@@ -48,8 +52,13 @@
 
 namespace conformal_pose {
 
+/// How the pose region is sized from the propagated covariance (see the file comment for each).
+/// Unit and Linearized need no calibration; PoseConformal, Joint and JointProduct take scales
+/// calibrated on ground-truth poses (is_calibrated).
 enum class RegionRule { Unit, Linearized, PoseConformal, Joint, JointProduct };
 /// The front ends' names (core/names.hpp: from_string<RegionRule>, enum_choices<RegionRule>).
+/// The unnamed RegionRule parameter is a tag selecting this overload.
+/// @return the five (rule, name) pairs, e.g. (PoseConformal, "pose-conformal").
 constexpr std::array<EnumName<RegionRule>, 5> enum_names(RegionRule) {
   return {{{RegionRule::Unit, "unit"},
            {RegionRule::Linearized, "linearized"},
@@ -57,19 +66,29 @@ constexpr std::array<EnumName<RegionRule>, 5> enum_names(RegionRule) {
            {RegionRule::Joint, "joint"},
            {RegionRule::JointProduct, "joint-product"}}};
 }
+/// Front-end name of a rule.
+/// @param r the rule.
+/// @return its name in enum_names, e.g. "joint-product"; "unknown" for a value outside the enum.
 inline const char* to_string(RegionRule r) { return name_in(enum_names(r), r); }
 /// Whether rule `r` takes scales calibrated on ground-truth poses (calibrate_pose_scales).
+/// @param r the rule.
+/// @return true for PoseConformal, Joint and JointProduct.
 constexpr bool is_calibrated(RegionRule r) {
   return r == RegionRule::PoseConformal || r == RegionRule::Joint || r == RegionRule::JointProduct;
 }
 
+/// Outcome of make_pose_region (PoseRegion::status). Success: a bounded region; Unbounded: a region
+/// that holds every pose; the others: no region.
 enum class PoseRegionStatus {
-  Success,
+  Success,     ///< a bounded region was made
   Unbounded,   ///< a keypoint region or pose scale is infinite, or the volume overflows: all of R^3
   NotRun,      ///< no region was made (the estimate it would be about failed)
   Singular,    ///< the rotation chart is singular at the estimate (Euler pitch = +-90)
   Degenerate,  ///< a propagated block is not positive definite (J rank-deficient)
 };
+/// Lower-case human-readable name of a status, for logs and error messages.
+/// @param s the status.
+/// @return a static string such as "singular rotation chart"; "unknown" for a value outside the enum.
 inline const char* to_string(PoseRegionStatus s) {
   switch (s) {
     case PoseRegionStatus::Success: return "success";
@@ -81,8 +100,10 @@ inline const char* to_string(PoseRegionStatus s) {
   return "unknown";
 }
 
+/// Rule and calibrated scales for make_pose_region, with the singularity thresholds. Only the
+/// scales of the chosen rule are read (and checked by check_pose_region_options).
 struct PoseRegionOptions {
-  RegionRule rule = RegionRule::Unit;
+  RegionRule rule = RegionRule::Unit;  ///< sizing rule; default Unit (the paper's, uncalibrated)
   PoseScales scales{};               ///< used by PoseConformal only
   JointScale joint_scale{};          ///< used by Joint only (calibrate_joint_scale)
   PoseScales joint_product_scales{}; ///< used by JointProduct only (calibrate_joint_product_scales)
@@ -99,6 +120,7 @@ struct PoseRegionOptions {
 /// (+inf allowed: an unbounded region), and for Joint block weights positive and finite. Misuse
 /// whatever the data: make_pose_region checks it first, before any early return, and the batch
 /// pipelines once per batch.
+/// @param o the options to check; only the scales of o.rule are looked at.
 inline void check_pose_region_options(const PoseRegionOptions& o) {
   const auto pair = [](const char* what, double rotation, double translation) {
     return std::string(what) + "; got rotation " + detail::to_string(rotation) + ", translation " +
@@ -121,12 +143,18 @@ inline void check_pose_region_options(const PoseRegionOptions& o) {
                                o.joint_product_scales.translation));
 }
 
+/// A pose confidence region about an estimate: a rotation ellipsoid in Param coordinates (deg), a
+/// translation ellipsoid (m) and, for the Joint rule, the 6-D ellipsoid; with membership tests.
+/// Made by make_pose_region (or stored_pose_region); default-constructed it is NotRun.
+/// @tparam Param the rotation parameterization (rotation/parameterization.hpp), e.g. Tangent.
 template <class Param>
 struct PoseRegion {
+  /// Compile-time check that Param fulfils the rotation parameterization contract (a static_assert
+  /// macro, listed here only because the documentation tool takes it for a member).
   CONFORMAL_POSE_CHECK_ROTATION_PARAMETERIZATION(Param);
-  PoseRegionStatus status = PoseRegionStatus::NotRun;
-  std::string message = "not run";
-  RegionRule rule = RegionRule::Unit;
+  PoseRegionStatus status = PoseRegionStatus::NotRun;  ///< Success, Unbounded, or why there is no region
+  std::string message = "not run";  ///< empty on Success; otherwise why
+  RegionRule rule = RegionRule::Unit;  ///< the rule the region was sized with
   Pose<double> pose;           ///< the estimate: the regions' centre
   Ellipsoid3 rotation;         ///< in Param coordinates, degrees; center = Param::center(R_hat)
   Ellipsoid3 translation;      ///< metres; center = t_hat
@@ -134,33 +162,58 @@ struct PoseRegion {
   /// The 6-D region of the Joint rule (centre = (Param::center(R_hat), t_hat)); for the other rules
   /// only its centre is set and contains() tests the two blocks.
   Ellipsoid6 joint;
+  /// Param::singularity_margin_deg at the estimate, degrees (+inf for Tangent).
   double singularity_margin_deg = std::numeric_limits<double>::infinity();
+  /// The rotation region may come within PoseRegionOptions::singularity_warning_deg of the chart's
+  /// singularity (always set for an unbounded region of a chart that has one).
   bool near_singularity = false;
 
   /// A bounded region was made (Success). Unbounded, Singular, Degenerate and NotRun are not ok.
+  /// @return true when status == PoseRegionStatus::Success.
   bool ok() const { return status == PoseRegionStatus::Success; }
   /// The region is all of R^3 (infinite quantile or scale, overflowing volume): it holds every pose.
+  /// @return true when status == PoseRegionStatus::Unbounded.
   bool unbounded() const { return status == PoseRegionStatus::Unbounded; }
   /// A region exists, bounded or not: what membership tests need (an unbounded one contains all).
+  /// @return ok() || unbounded().
   bool formed() const { return ok() || unbounded(); }
 
   /// Rotation coordinates of R relative to the estimate (what the ellipsoid is about).
+  /// @param R a rotation (e.g. ground truth), 3x3.
+  /// @return Param::error(R, R_hat), degrees.
   Eigen::Vector3d rotation_offset(const Eigen::Matrix3d& R) const { return Param::error(R, pose.R); }
+  /// Whether rotation R lies in the rotation ellipsoid.
+  /// @param R a rotation (e.g. ground truth), 3x3.
+  /// @return false unless formed(); true for any R when the rotation block's scale is +inf (every
+  ///   Unbounded region except a PoseConformal one whose translation scale alone is infinite).
   bool contains_rotation(const Eigen::Matrix3d& R) const { return formed() && rotation.contains_offset(rotation_offset(R)); }
+  /// Whether translation t lies in the translation ellipsoid.
+  /// @param t a translation (e.g. ground truth), m.
+  /// @return false unless formed(); true for any t when the translation block's scale is +inf
+  ///   (every Unbounded region except a PoseConformal one whose rotation scale alone is infinite).
   bool contains_translation(const Eigen::Vector3d& t) const { return formed() && translation.contains_offset(t - pose.t); }
   /// The 6-D offset (Param::error(R, R_hat), t - t_hat) the joint ellipsoid is about.
+  /// @param p a pose (e.g. ground truth).
+  /// @return (rotation offset [deg], translation offset [m]).
   Vector6d pose_offset(const Pose<double>& p) const {
     Vector6d d;
     d << rotation_offset(p.R), p.t - pose.t;
     return d;
   }
   /// The whole pose: in the 6-D ellipsoid for the Joint rule, in both blocks otherwise.
+  /// @param p a pose (e.g. ground truth).
+  /// @return true when p lies in the region; false unless formed().
   bool contains(const Pose<double>& p) const {
     if (rule == RegionRule::Joint) return formed() && joint.contains_offset(pose_offset(p));
     return contains_rotation(p.R) && contains_translation(p.t);
   }
   /// sqrt of the Mahalanobis distance of a pose in each block's *shape* (scale ignored).
+  /// @param R a rotation, 3x3.
+  /// @return sqrt(e^T Shape_R^-1 e), e = rotation_offset(R) (unitless).
   double rotation_radius(const Eigen::Matrix3d& R) const { return std::sqrt(rotation.mahalanobis_squared(rotation_offset(R))); }
+  /// Mahalanobis radius of a translation in the translation block's shape (scale ignored).
+  /// @param t a translation, m.
+  /// @return sqrt(d^T Shape_t^-1 d), d = t - t_hat (unitless).
   double translation_radius(const Eigen::Vector3d& t) const { return std::sqrt(translation.mahalanobis_squared(t - pose.t)); }
 };
 
@@ -168,6 +221,13 @@ struct PoseRegion {
 /// blocks' shapes and scales and, for Joint, the 6-D ellipsoid; status Success, so that the
 /// membership tests (contains, contains_rotation, contains_translation) answer as they did on the
 /// region that was returned. An unbounded block has scale +inf and holds every offset.
+/// @tparam Param the rotation parameterization the blocks were made in.
+/// @param rule the rule the region was made with (contains() uses `joint` only for Joint).
+/// @param estimate the pose the region is about.
+/// @param rotation the rotation block (Param deg).
+/// @param translation the translation block (m).
+/// @param joint the 6-D ellipsoid (Joint rule only; default unbounded).
+/// @return a Success region holding these parts (covariance left zero).
 template <class Param>
 PoseRegion<Param> stored_pose_region(RegionRule rule, const Pose<double>& estimate, const Ellipsoid3& rotation,
                                      const Ellipsoid3& translation, const Ellipsoid6& joint = Ellipsoid6{}) {
@@ -347,6 +407,14 @@ PoseRegion<Param> pose_region(const Pose<double>& pose_hat, const Covariance& ta
 }  // namespace detail
 
 /// The pose region from the IFT Jacobian in the tangent chart (rows delta [rad], t [m]).
+/// @tparam Param rotation parameterization the region is reported in (e.g. Tangent).
+/// @param pose_hat the estimate (the regions' centre).
+/// @param J_pose_keypoints IftResult::J_pose_keypoints, 6 x 2N; a column count other than
+///   2 x regions or a non-finite entry throws invalid_argument.
+/// @param regions N calibrated keypoint regions (px).
+/// @param options rule and scales; unusable scales throw invalid_argument.
+/// @return the region; status Success, Unbounded, Singular (chart singular at
+///   the estimate) or Degenerate (a block not positive definite), with `message` saying why.
 template <class Param>
 PoseRegion<Param> make_pose_region(const Pose<double>& pose_hat, const Matrix6Xd& J_pose_keypoints,
                                    const KeypointRegions<double>& regions, const PoseRegionOptions& options = {}) {
@@ -363,6 +431,13 @@ PoseRegion<Param> make_pose_region(const Pose<double>& pose_hat, const Matrix6Xd
 /// H_yx,n^T) H_inv, which equals sum_n J_n S_n J_n^T (J_n = -H_inv H_yx,n) to rounding, at about half
 /// the flops of forming J and propagating it. Works with IftOptions::jacobian = false. Throws
 /// invalid_argument unless ift.ok() and its H_yx has 2 x regions columns.
+/// @tparam Param rotation parameterization the region is reported in (e.g. Tangent).
+/// @param pose_hat the estimate the IFT was taken at (the regions' centre).
+/// @param ift a successful IFT result (H_inv and H_yx are read).
+/// @param regions N calibrated keypoint regions (px).
+/// @param options rule and scales; unusable scales throw invalid_argument.
+/// @return the region; status Success, Unbounded, Singular (chart singular at
+///   the estimate) or Degenerate (a block not positive definite), with `message` saying why.
 template <class Param>
 PoseRegion<Param> make_pose_region(const Pose<double>& pose_hat, const IftResult& ift, const KeypointRegions<double>& regions,
                                    const PoseRegionOptions& options = {}) {
@@ -382,6 +457,9 @@ PoseRegion<Param> make_pose_region(const Pose<double>& pose_hat, const IftResult
 /// propagated covariance (the Unit shapes, and the full 6x6 for the joint rules) whatever rule
 /// `region` was built with. A region that is
 /// not Success gives an invalid record, which scores +inf (conservative).
+/// @param region the region made for this calibration instance (any rule).
+/// @param pose_gt the ground-truth pose of the instance.
+/// @return the record: shapes (deg^2, m^2) and true errors (deg, m), or valid == false.
 template <class Param>
 PoseCalibrationRecord make_pose_calibration_record(const PoseRegion<Param>& region, const Pose<double>& pose_gt) {
   PoseCalibrationRecord r;

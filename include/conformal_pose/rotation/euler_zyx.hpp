@@ -7,6 +7,9 @@
 /// determined; like scipy we set roll = 0 and put everything in yaw.
 ///
 /// Every function is templated on Scalar so that Eigen::AutoDiffScalar passes through.
+///
+/// Read next: `rotation/parameterization.hpp` (the EulerZYX chart and its Jacobian),
+/// `rotation/axis_angle.hpp` (the other degree-valued conversion).
 #pragma once
 
 #include <cmath>
@@ -35,6 +38,8 @@ double angle_value(const Scalar& x) {
 
 /// a + 360 k in (-180, 180] (degrees). Values already in range are returned unchanged (bit-exact,
 /// derivative 1 for autodiff); a non-finite input gives NaN.
+/// @param a angle, degrees (any value).
+/// @return the equivalent angle in (-180, 180] degrees, or NaN for a non-finite `a`.
 template <class Scalar>
 Scalar wrap_degrees(const Scalar& a) {
   const double v = detail::angle_value(a);
@@ -50,6 +55,8 @@ Scalar wrap_degrees(const Scalar& a) {
 
 /// R = Rz(yaw) Ry(pitch) Rx(roll) from v = (yaw, pitch, roll) in degrees. Any real angles are
 /// accepted (no range requirement on the input).
+/// @param v_deg (yaw, pitch, roll), degrees.
+/// @return the 3x3 rotation matrix.
 template <class Scalar>
 Eigen::Matrix<Scalar, 3, 3> euler_zyx_to_matrix(const Eigen::Matrix<Scalar, 3, 1>& v_deg) {
   using std::cos;
@@ -71,6 +78,9 @@ Eigen::Matrix<Scalar, 3, 3> euler_zyx_to_matrix(const Eigen::Matrix<Scalar, 3, 1
 /// +-90). With yaw known, R' = Rz(yaw)^T R = Ry(pitch) Rx(roll) has R'(1,1) = cos(roll) and
 /// R'(1,2) = -sin(roll) of unit scale even when cos(pitch) is tiny, where atan2(R(2,1), R(2,2))
 /// would divide two round-off-sized numbers.
+/// @param R 3x3 rotation matrix.
+/// @return (yaw, pitch, roll) in degrees: yaw, roll in (-180, 180], pitch in [-90, 90]; roll = 0
+///   at gimbal lock.
 template <class Scalar>
 Eigen::Matrix<Scalar, 3, 1> matrix_to_euler_zyx(const Eigen::Matrix<Scalar, 3, 3>& R) {
   using std::atan2;
@@ -101,7 +111,10 @@ Eigen::Matrix<Scalar, 3, 1> matrix_to_euler_zyx(const Eigen::Matrix<Scalar, 3, 3
   return Eigen::Matrix<Scalar, 3, 1>(wrap_degrees(Scalar(yaw * d)), pitch_deg, wrap_degrees(Scalar(roll * d)));
 }
 
-/// Component-wise wrap_degrees(a - b): the rotation difference used for coverage (design.md 2.5).
+/// Component-wise wrap_degrees(a - b): the rotation difference used for coverage (docs/design.md 2.5).
+/// @param a (yaw, pitch, roll), degrees.
+/// @param b (yaw, pitch, roll), degrees.
+/// @return a - b with each component wrapped into (-180, 180] degrees.
 template <class Scalar>
 Eigen::Matrix<Scalar, 3, 1> euler_zyx_difference(const Eigen::Matrix<Scalar, 3, 1>& a, const Eigen::Matrix<Scalar, 3, 1>& b) {
   return Eigen::Matrix<Scalar, 3, 1>(wrap_degrees(Scalar(a(0) - b(0))), wrap_degrees(Scalar(a(1) - b(1))),

@@ -1,5 +1,5 @@
 /// @file
-/// Rotation parameterizations (design.md 2.5): the coordinates in which the 3x3 rotation block of
+/// Rotation parameterizations (docs/design.md 2.5): the coordinates in which the 3x3 rotation block of
 /// the pose covariance is reported, as policy types EulerZYX, Tangent, AxisAngle.
 ///
 /// The IFT works in the LEFT tangent chart, R = Exp(delta) R_hat, delta in radians. A
@@ -16,18 +16,23 @@
 ///     template <class Scalar> static Eigen::Matrix<Scalar,3,1> center(const Eigen::Matrix<Scalar,3,3>& R_hat);
 ///     template <class Scalar> static Eigen::Matrix<Scalar,3,1> error(const Eigen::Matrix<Scalar,3,3>& R,
 ///                                                                    const Eigen::Matrix<Scalar,3,3>& R_hat);
-///     template <class Scalar> static Eigen::Matrix<Scalar,3,3> J_param_tangent(const Eigen::Matrix<Scalar,3,3>& R_hat);
+///     template <class Scalar> static Eigen::Matrix<Scalar,3,3> J_param_tangent(const Eigen::Matrix<Scalar,3,3>&
+/// R_hat);
 ///     template <class Scalar> static Scalar singularity_margin_deg(const Eigen::Matrix<Scalar,3,3>& R_hat);
 ///   };
 /// \endcode
-/// J_param_tangent is d c / d delta with both in degrees; it is finite only where
-/// singularity_margin_deg > 0, so check the margin (and report a status) before propagating.
+/// J_param_tangent is d c / d delta with both in degrees. Near a chart's singularity (Euler ZYX's
+/// pitch = +-90, axis-angle's cut at 180) it is huge or not finite, or the chart jumps, so check
+/// singularity_margin_deg (and report a status) before propagating.
 ///
 /// Volume element (why no code is needed): region volumes are reported in the chart's own
 /// coordinates (deg^3), as the paper does. They are not Haar volumes of SO(3): the Haar density is
 /// |cos(pitch)| in Euler ZYX coordinates and 2 (1 - cos th) / th^2 in tangent and axis-angle
 /// coordinates (th = |w| in radians). Within a few degrees of pitch = +-90 the Euler volume is
 /// therefore meaningless as a size, which is what the margin flags.
+///
+/// Read next: `propagation/pose_covariance.hpp` (where J_param_tangent maps the tangent covariance),
+/// `propagation/pose_region.hpp` (the pose region templated on a parameterization).
 #pragma once
 
 #include <cmath>
@@ -48,14 +53,20 @@ namespace conformal_pose {
 /// (yaw, pitch, roll) in degrees, R = Rz(yaw) Ry(pitch) Rx(roll) (the paper's output, scipy's
 /// intrinsic 'ZYX'). Singular at pitch = +-90.
 struct EulerZYX {
-  static constexpr const char* name = "euler-zyx";
+  static constexpr const char* name = "euler-zyx";  ///< CLI `--rotation` value.
 
+  /// Coordinates of the estimate itself: matrix_to_euler_zyx(R_hat).
+  /// @param R_hat estimated rotation (3x3).
+  /// @return (yaw, pitch, roll) of R_hat, degrees.
   template <class Scalar>
   static Eigen::Matrix<Scalar, 3, 1> center(const Eigen::Matrix<Scalar, 3, 3>& R_hat) {
     return matrix_to_euler_zyx(R_hat);
   }
 
   /// Component-wise wrap(euler(R) - euler(R_hat)) into (-180, 180].
+  /// @param R rotation to compare (e.g. ground truth), 3x3.
+  /// @param R_hat estimated rotation, 3x3.
+  /// @return (dyaw, dpitch, droll), degrees, each in (-180, 180].
   template <class Scalar>
   static Eigen::Matrix<Scalar, 3, 1> error(const Eigen::Matrix<Scalar, 3, 3>& R, const Eigen::Matrix<Scalar, 3, 3>& R_hat) {
     return euler_zyx_difference(matrix_to_euler_zyx(R), matrix_to_euler_zyx(R_hat));
@@ -67,6 +78,8 @@ struct EulerZYX {
   /// so J = E^-1 = [tp cy  tp sy  1; -sy  cy  0; cy/cp  sy/cp  0] (c = cos, s = sin, t = tan,
   /// y = yaw, p = pitch). With cp cy = R(0,0), cp sy = R(1,0), sp = -R(2,0) no angle is needed.
   /// Rows 0 and 2 grow as 1/cos(pitch); at |pitch| = 90 exactly the entries are not finite.
+  /// @param R_hat chart centre rotation, 3x3.
+  /// @return 3x3 J = d(yaw, pitch, roll) / d delta, deg per deg.
   template <class Scalar>
   static Eigen::Matrix<Scalar, 3, 3> J_param_tangent(const Eigen::Matrix<Scalar, 3, 3>& R_hat) {
     using std::sqrt;
@@ -81,6 +94,8 @@ struct EulerZYX {
   }
 
   /// 90 - |pitch| in degrees, computed as atan2(|cos pitch|, |sin pitch|) to keep digits near 0.
+  /// @param R_hat chart centre rotation, 3x3.
+  /// @return distance to gimbal lock, degrees in [0, 90].
   template <class Scalar>
   static Scalar singularity_margin_deg(const Eigen::Matrix<Scalar, 3, 3>& R_hat) {
     using std::abs;
@@ -95,21 +110,31 @@ struct EulerZYX {
 /// The left tangent chart itself, delta = Log(R R_hat^T) in degrees (recommended: no singularity
 /// within the 180-degree ball, J = I).
 struct Tangent {
-  static constexpr const char* name = "tangent";
+  static constexpr const char* name = "tangent";  ///< CLI `--rotation` value.
 
+  /// The chart is centred at the estimate, so the centre is always 0.
+  /// @return the zero 3-vector (the R_hat argument is ignored).
   template <class Scalar>
   static Eigen::Matrix<Scalar, 3, 1> center(const Eigen::Matrix<Scalar, 3, 3>&) {
     return Eigen::Matrix<Scalar, 3, 1>::Zero();
   }
+  /// Log(R R_hat^T) in degrees.
+  /// @param R rotation to compare (e.g. ground truth), 3x3.
+  /// @param R_hat estimated rotation, 3x3.
+  /// @return left tangent offset, degrees, norm in [0, 180].
   template <class Scalar>
   static Eigen::Matrix<Scalar, 3, 1> error(const Eigen::Matrix<Scalar, 3, 3>& R, const Eigen::Matrix<Scalar, 3, 3>& R_hat) {
     const Eigen::Matrix<Scalar, 3, 3> dR = R * R_hat.transpose();
     return Eigen::Matrix<Scalar, 3, 1>(so3_log(dR) * Constants<Scalar>::deg_per_rad());
   }
+  /// The chart is the tangent itself.
+  /// @return the 3x3 identity (the R_hat argument is ignored).
   template <class Scalar>
   static Eigen::Matrix<Scalar, 3, 3> J_param_tangent(const Eigen::Matrix<Scalar, 3, 3>&) {
     return Eigen::Matrix<Scalar, 3, 3>::Identity();
   }
+  /// No singularity at any R_hat.
+  /// @return +infinity (the R_hat argument is ignored).
   template <class Scalar>
   static Scalar singularity_margin_deg(const Eigen::Matrix<Scalar, 3, 3>&) {
     return Scalar(std::numeric_limits<double>::infinity());
@@ -119,8 +144,11 @@ struct Tangent {
 /// Rotation vector w = Log(R) in degrees, |w| <= 180 (BPnP's choice). The chart is smooth inside the
 /// 180-degree ball; on its boundary w and -w are the same rotation, so Log jumps there.
 struct AxisAngle {
-  static constexpr const char* name = "axis-angle";
+  static constexpr const char* name = "axis-angle";  ///< CLI `--rotation` value.
 
+  /// Rotation vector of the estimate.
+  /// @param R_hat estimated rotation, 3x3.
+  /// @return w(R_hat) = Log(R_hat), degrees, |w| <= 180.
   template <class Scalar>
   static Eigen::Matrix<Scalar, 3, 1> center(const Eigen::Matrix<Scalar, 3, 3>& R_hat) {
     return matrix_to_axis_angle(R_hat);
@@ -132,6 +160,9 @@ struct AxisAngle {
   /// sides of the Log's cut (the plain difference would jump by ~360 degrees there), so that it
   /// stays the quantity J_param_tangent linearises. The result can exceed 180 in norm only when
   /// R is far (~180 deg) from R_hat; the branch choice flips where both are equally near.
+  /// @param R rotation to compare (e.g. ground truth), 3x3.
+  /// @param R_hat estimated rotation, 3x3.
+  /// @return rotation-vector difference, degrees.
   template <class Scalar>
   static Eigen::Matrix<Scalar, 3, 1> error(const Eigen::Matrix<Scalar, 3, 3>& R, const Eigen::Matrix<Scalar, 3, 3>& R_hat) {
     using std::sqrt;
@@ -150,6 +181,9 @@ struct AxisAngle {
   ///   J_l^-1(w) = I - 1/2 [w]x + c(th) [w]x^2,  c = 1/th^2 - cot(th/2) / (2 th),  th = |w| (rad).
   /// cot(th/2) keeps c accurate up to th = pi (the (1 + cos)/sin form loses digits there); below
   /// th^2 = 1e-4 the two terms cancel, so use c = 1/12 + th^2/720 + th^4/30240 (next term th^6/1209600).
+  /// @param R_hat chart centre rotation, 3x3.
+  /// @return 3x3 J = dw / d delta, deg per deg; finite up to |w| = 180 (it diverges only towards
+  ///   360); the chart itself jumps from w to -w at 180 (see singularity_margin_deg).
   template <class Scalar>
   static Eigen::Matrix<Scalar, 3, 3> J_param_tangent(const Eigen::Matrix<Scalar, 3, 3>& R_hat) {
     using std::cos;
@@ -170,6 +204,8 @@ struct AxisAngle {
   }
 
   /// 180 - |w| in degrees.
+  /// @param R_hat chart centre rotation, 3x3.
+  /// @return distance of w(R_hat) to the 180-degree cut, degrees in [0, 180].
   template <class Scalar>
   static Scalar singularity_margin_deg(const Eigen::Matrix<Scalar, 3, 3>& R_hat) {
     return Scalar(Scalar(180) - so3_log(R_hat).norm() * Constants<Scalar>::deg_per_rad());
@@ -238,6 +274,8 @@ struct is_rotation_parameterization
                                        detail::has_parameterization_jacobian<P>::value &&
                                        detail::has_parameterization_margin<P>::value> {};
 
+/// True when P fulfils the contract: `is_rotation_parameterization<P>::value`, for `static_assert`
+/// and `if constexpr`.
 template <class P>
 constexpr bool is_rotation_parameterization_v = is_rotation_parameterization<P>::value;
 

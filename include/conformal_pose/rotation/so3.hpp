@@ -2,6 +2,9 @@
 /// SO(3) essentials: hat, Exp, Log (radians), projection of a 3x3 matrix onto SO(3), geodesic angle.
 /// Exp/Log switch to series below Constants::small_angle() so that they are smooth at 0 and
 /// safe for autodiff scalars.
+///
+/// Read next: `rotation/tangent_chart.hpp` (the left chart R = Exp(delta) R_hat built on Exp/Log),
+/// `rotation/parameterization.hpp` (the coordinates rotations are reported in).
 #pragma once
 
 #include <cmath>
@@ -15,6 +18,8 @@
 namespace conformal_pose {
 
 /// [w]x, so that hat(w) * v == w.cross(v).
+/// @param w 3-vector (any unit).
+/// @return the 3x3 skew-symmetric matrix [w]x.
 template <class Scalar>
 Eigen::Matrix<Scalar, 3, 3> hat(const Eigen::Matrix<Scalar, 3, 1>& w) {
   Eigen::Matrix<Scalar, 3, 3> m;
@@ -23,6 +28,8 @@ Eigen::Matrix<Scalar, 3, 3> hat(const Eigen::Matrix<Scalar, 3, 1>& w) {
 }
 
 /// Rodrigues: Exp(w) = I + sin(th)/th [w]x + (1 - cos th)/th^2 [w]x^2, th = |w| (radians).
+/// @param w rotation vector, radians (any norm; |w| > pi wraps around).
+/// @return the 3x3 rotation matrix Exp(w).
 template <class Scalar>
 Eigen::Matrix<Scalar, 3, 3> so3_exp(const Eigen::Matrix<Scalar, 3, 1>& w) {
   using std::cos;
@@ -43,6 +50,10 @@ Eigen::Matrix<Scalar, 3, 3> so3_exp(const Eigen::Matrix<Scalar, 3, 1>& w) {
 }
 
 /// Log(R) in radians, |w| in [0, pi]. Accurate near 0 and near pi.
+/// @param R 3x3 rotation matrix (precondition, not checked; cos(theta) is clamped to [-1, 1]).
+/// @return rotation vector w, radians, with Exp(w) = R. Just short of pi the sign follows the
+///   residual skew part; at exactly pi (no skew part) it is the sign of the symmetric part's
+///   largest column.
 template <class Scalar>
 Eigen::Matrix<Scalar, 3, 1> so3_log(const Eigen::Matrix<Scalar, 3, 3>& R) {
   using std::acos;
@@ -71,12 +82,17 @@ Eigen::Matrix<Scalar, 3, 1> so3_log(const Eigen::Matrix<Scalar, 3, 3>& R) {
 }
 
 /// Geodesic angle between two rotations, radians in [0, pi].
+/// @param Ra first rotation (3x3).
+/// @param Rb second rotation (3x3).
+/// @return |Log(Ra Rb^T)|, radians in [0, pi].
 template <class Scalar>
 Scalar rotation_angle(const Eigen::Matrix<Scalar, 3, 3>& Ra, const Eigen::Matrix<Scalar, 3, 3>& Rb) {
   return so3_log(Eigen::Matrix<Scalar, 3, 3>(Ra * Rb.transpose())).norm();
 }
 
 /// Closest rotation in Frobenius norm (SVD with det correction). Used for averaging rotations.
+/// @param M any 3x3 matrix (e.g. a sum of rotations).
+/// @return U D V^T with D = diag(1, 1, det(U V^T)), a proper rotation.
 template <class Scalar>
 Eigen::Matrix<Scalar, 3, 3> project_to_so3(const Eigen::Matrix<Scalar, 3, 3>& M) {
   Eigen::JacobiSVD<Eigen::Matrix<Scalar, 3, 3>> svd(M, Eigen::ComputeFullU | Eigen::ComputeFullV);
@@ -86,6 +102,8 @@ Eigen::Matrix<Scalar, 3, 3> project_to_so3(const Eigen::Matrix<Scalar, 3, 3>& M)
 }
 
 /// max |R^T R - I| (entrywise): how far a matrix is from orthonormal.
+/// @param R 3x3 matrix.
+/// @return max entry of |R^T R - I| (0 for an exact rotation or reflection).
 template <class Scalar>
 Scalar orthonormality_error(const Eigen::Matrix<Scalar, 3, 3>& R) {
   return (R.transpose() * R - Eigen::Matrix<Scalar, 3, 3>::Identity()).cwiseAbs().maxCoeff();
@@ -93,6 +111,9 @@ Scalar orthonormality_error(const Eigen::Matrix<Scalar, 3, 3>& R) {
 
 /// A rotation to within `tolerance`: finite, orthonormal to max |R^T R - I| <= tolerance, det > 0.
 /// The one test every entry point that takes a pose applies (refiner, estimator, CLI).
+/// @param R 3x3 matrix to test.
+/// @param tolerance bound on max |R^T R - I| (dimensionless), default 1e-6.
+/// @return true when R is finite, orthonormal within `tolerance`, and det(R) > 0.
 template <class Scalar>
 bool is_rotation(const Eigen::Matrix<Scalar, 3, 3>& R, Scalar tolerance = Scalar(1e-6)) {
   return all_finite(R) && orthonormality_error(R) <= tolerance && R.determinant() > Scalar(0);

@@ -4,7 +4,7 @@
 /// derivative at the chart origin is taken through. "Tangent" is the one name of this chart in the
 /// library (the Tangent parameterization of rotation/parameterization.hpp reports it in degrees).
 ///
-/// Chart (design.md 2.5, 2.7): R = Exp(delta) R_hat, t = t_hat + dt, delta in RADIANS. For first
+/// Chart (docs/design.md 2.5, 2.7): R = Exp(delta) R_hat, t = t_hat + dt, delta in RADIANS. For first
 /// and second derivatives at delta = 0 the rotation is evaluated as the polynomial
 ///   R(delta) = (I + [delta]x + 1/2 [delta]x^2) R_hat,
 /// which agrees with Exp(delta) R_hat to second order: no trigonometry, no division by |delta|.
@@ -15,6 +15,9 @@
 ///   all other second derivatives of p vanish.
 /// Pinhole pi(p) = ((fx X + s Y)/Z + cx, fy Y/Z + cy): with a_k the numerator of row k and alpha_k
 /// its gradient, d2 pi_k / dp2 = -(alpha_k e3^T + e3 alpha_k^T)/Z^2 + 2 a_k / Z^3 e3 e3^T.
+///
+/// Read next: `ift/ift.hpp` (the pose Jacobian taken in this chart), `rotation/parameterization.hpp`
+/// (how the chart's delta is mapped to the reported rotation coordinates).
 #pragma once
 
 #include <cmath>
@@ -29,6 +32,10 @@ namespace conformal_pose {
 
 /// R(delta) = (I + [delta]x + 1/2 [delta]x^2) R_hat, written entry by entry so that an autodiff
 /// delta multiplies only plain doubles of R_hat ([d]x^2 = d d^T - |d|^2 I).
+/// @tparam T double or an autodiff scalar (the differentiation variable).
+/// @param d rotation increment delta, radians.
+/// @param R_hat chart centre rotation (3x3, plain double).
+/// @return the second-order polynomial R(delta); not exactly orthonormal for delta != 0.
 template <class T>
 Eigen::Matrix<T, 3, 3> tangent_rotation_polynomial(const Eigen::Matrix<T, 3, 1>& d, const Eigen::Matrix3d& R_hat) {
   const T half(0.5);
@@ -52,6 +59,9 @@ Eigen::Matrix<T, 3, 3> tangent_rotation_polynomial(const Eigen::Matrix<T, 3, 1>&
 
 /// The pose at chart coordinates dy = (delta, dt) around `pose`: (Exp(delta) R, t + dt). Exact
 /// exponential, so the result stays a rotation (the polynomial is for derivatives only).
+/// @param pose chart centre (R_hat, t_hat).
+/// @param dy chart coordinates (delta [rad], dt [m]), a 6-vector.
+/// @return the retracted pose (Exp(delta) R_hat, t_hat + dt).
 template <class Scalar>
 Pose<Scalar> tangent_retract(const Pose<Scalar>& pose, const Eigen::Matrix<Scalar, 6, 1>& dy) {
   Pose<Scalar> out;
@@ -61,6 +71,10 @@ Pose<Scalar> tangent_retract(const Pose<Scalar>& pose, const Eigen::Matrix<Scala
 }
 
 /// Chart coordinates of `pose` around `pose_hat`: (Log(R R_hat^T) [rad], t - t_hat [m]).
+/// Inverse of tangent_retract for rotation offsets below pi.
+/// @param pose the pose to express.
+/// @param pose_hat chart centre.
+/// @return 6-vector (delta [rad], dt [m]).
 template <class Scalar>
 Eigen::Matrix<Scalar, 6, 1> tangent_difference(const Pose<Scalar>& pose, const Pose<Scalar>& pose_hat) {
   Eigen::Matrix<Scalar, 6, 1> y;

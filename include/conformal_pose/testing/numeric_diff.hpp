@@ -1,7 +1,7 @@
 /// @file
 /// Checks of a user's loss, objective term, whole objective, rotation parameterization, score or
 /// estimator against numeric differentiation: the same checks the library's own tests run
-/// (tests/test_numeric_diff.cpp; design.md 7).
+/// (tests/test_numeric_diff.cpp; docs/design.md 7).
 ///
 /// Derivation. A central difference D(h) = (f(x+h) - f(x-h)) / 2h errs by h^2/6 f''' (truncation)
 /// plus about eps |f| / h (rounding); the second difference (f(x+h) - 2 f(x) + f(x-h)) / h^2 by
@@ -33,7 +33,7 @@
 /// the library differentiates it.
 ///
 /// The estimator's Jacobian is checked against plain central differences of the estimator itself
-/// (design.md 2.7: perturb one keypoint coordinate by +-h, re-solve, difference the poses). Each
+/// (docs/design.md 2.7: perturb one keypoint coordinate by +-h, re-solve, difference the poses). Each
 /// evaluation is a full solve carrying the solver's stopping error, so extrapolation would buy
 /// nothing. One pair of solves per coordinate at h = 1e-3 px errs by ~h^2/6 relative (truncation,
 /// for a solution that varies on a scale of 1 px) plus ~1e-12 px / h (solver floor).
@@ -82,6 +82,10 @@
 /// - Every point should stay in front of the camera under perturbations of up to 2 step in every
 ///   coordinate. Levels whose stencil leaves the domain are dropped, and an entry with none left
 ///   fails.
+///
+/// Read next: `conformal_pose/objective/pose_objective.hpp` (the PoseObjective contract that
+/// check_objective tests) and `conformal_pose/objective/reprojection_term.hpp` (the term contract
+/// of check_term).
 #pragma once
 
 #include <algorithm>
@@ -132,7 +136,8 @@ struct NumericDiffOptions {
   /// ~eps |u| / |r| ~ 1e-13 (a residual of 1 px at u ~ 600 px); 1e-12 leaves room for sums over
   /// terms and larger images.
   double function_precision = 1e-12;
-  /// h_0 / 4^(levels - 1).
+  /// The finest level's step.
+  /// @return h_0 / 4^(levels - 1), in the coordinates' units.
   double finest_step() const { return step / std::pow(4.0, levels - 1); }
 };
 
@@ -172,8 +177,8 @@ struct CheckResult {
   std::size_t failed = 0;      ///< entries outside tolerance
   std::size_t skipped = 0;     ///< points not checked (check_loss: near a kink; check_score: score 0)
   std::string worst;           ///< the entry with the largest error relative to its tolerance, e.g. "H_yx(3,1)"
-  double worst_analytic = std::numeric_limits<double>::quiet_NaN();
-  double worst_numeric = std::numeric_limits<double>::quiet_NaN();
+  double worst_analytic = std::numeric_limits<double>::quiet_NaN();  ///< analytic value of `worst`; NaN if none
+  double worst_numeric = std::numeric_limits<double>::quiet_NaN();   ///< numeric (reference) value of `worst`; NaN if none
   /// What was checked and, on failure, which entries (analytic vs numeric, tolerance) and why.
   std::string message;
 };
@@ -512,7 +517,15 @@ inline const char* pose_row_name(Eigen::Index i) {
 /// kink: the numeric d2 blends both sides and d1 errs at O(h), whichever side's value the code
 /// returns at the kink itself. A loss with the packet form evaluate4 (objective/losses.hpp) must
 /// also give exactly the scalar functions' numbers at every s. Throws invalid_argument for a
-/// negative or non-finite s or kink.
+/// negative or non-finite s or a non-finite kink.
+/// @tparam Loss a loss (objective/losses.hpp contract, checked at compile time).
+/// @param loss the loss rho(s), with d1 = rho'(s) and d2 = rho''(s), s = r^T W r.
+/// @param s_values points to check, s >= 0 and finite (unitless, a squared whitened residual norm).
+/// @param kinks values of s where rho is only C^1 (Huber: delta^2); points near them are skipped.
+/// @param options steps and tolerances.
+/// @return the comparison: ok, the worst entry, and a message naming the failing entries.
+/// @throws conformal_pose::invalid_argument as above, or for options.levels outside [2, 12] or a
+///   step that is not positive and finite.
 template <class Loss>
 CheckResult check_loss(const Loss& loss, const std::vector<double>& s_values, const std::vector<double>& kinks = {},
                        const NumericDiffOptions& options = {}) {
@@ -573,6 +586,13 @@ CheckResult check_loss(const Loss& loss, const std::vector<double>& s_values, co
 /// mixed differences), of the term in plain double at
 /// tangent_retract(pose, dy) and x + dx. Works for any term, one that calls a camera functor included.
 /// Throws invalid_argument unless pose is a rotation with finite t and x is finite.
+/// @tparam Term an objective term (checked at compile time).
+/// @param term the term: term(R, t, x) is its cost at pose (R, t) for keypoint x.
+/// @param pose linearization point (R rotation, t in m); away from a minimum is best (file comment).
+/// @param x the keypoint the term observes, px.
+/// @param options steps and tolerances.
+/// @return the comparison: ok, the worst entry, and a message naming the failing entries.
+/// @throws conformal_pose::invalid_argument as above, or for bad options.levels / options.step.
 template <class Term>
 CheckResult check_term(const Term& term, const Pose<double>& pose, const Eigen::Vector2d& x, const NumericDiffOptions& options = {}) {
   CONFORMAL_POSE_CHECK_OBJECTIVE_TERM(Term, double);
@@ -606,6 +626,13 @@ CheckResult check_term(const Term& term, const Pose<double>& pose, const Eigen::
 /// linearize() at tangent_retract(pose, dy). For objectives with Gauss-Newton models, the cost
 /// and gradient of the GaussNewton and RobustGaussNewton linearizations must equal the exact ones.
 /// H_yx needs the keypoints: check_objective_with_keypoints.
+/// @tparam Objective a PoseObjective (checked at compile time).
+/// @param objective the objective, keypoints already observed.
+/// @param pose linearization point (R rotation, t in m).
+/// @param options steps and tolerances.
+/// @return the comparison: ok, the worst entry, and a message naming the failing entries.
+/// @throws conformal_pose::invalid_argument unless pose.R is a rotation and pose.t finite, or for
+///   bad options.levels / options.step. A failing linearize(pose, Exact) is a failed result, not a throw.
 template <class Objective>
 CheckResult check_objective(const Objective& objective, const Pose<double>& pose, const NumericDiffOptions& options = {}) {
   CONFORMAL_POSE_CHECK_POSE_OBJECTIVE(Objective);
@@ -635,6 +662,14 @@ CheckResult check_objective(const Objective& objective, const Pose<double>& pose
 /// check_objective plus H_yx (6 x 2N): `make_objective(keypoints)` returns the objective observing
 /// those keypoints (the same weights every time), and H_yx is checked against mixed central
 /// differences of its cost in (dy, dx). A column pair n is d2O/dy dx_n, exactly what the IFT uses.
+/// @tparam MakeObjective callable const std::vector<Eigen::Vector2d>& -> PoseObjective.
+/// @param make_objective builds the objective for given keypoints; called once per perturbation.
+/// @param keypoints the unperturbed keypoints, px (N of them; the objective's size() must be N).
+/// @param pose linearization point (R rotation, t in m).
+/// @param options steps and tolerances.
+/// @return the comparison: ok, the worst entry, and a message naming the failing entries.
+/// @throws conformal_pose::invalid_argument unless pose.R is a rotation and pose.t finite, when
+///   make_objective(keypoints).size() != N, or for bad options.levels / options.step.
 template <class MakeObjective>
 CheckResult check_objective_with_keypoints(const MakeObjective& make_objective, const std::vector<Eigen::Vector2d>& keypoints,
                                            const Pose<double>& pose, const NumericDiffOptions& options = {}) {
@@ -686,6 +721,12 @@ CheckResult check_objective_with_keypoints(const MakeObjective& make_objective, 
 /// R_hat must be more than 100 finest steps (rad) from the singularity (singularity_margin_deg):
 /// nearer, the Jacobian varies on the stencils' scale and the check reports that instead. Throws
 /// invalid_argument unless R_hat is a rotation.
+/// @tparam Param a rotation parameterization (checked at compile time).
+/// @param R_hat rotation at which to check; orthonormal with det +1.
+/// @param options steps and tolerances.
+/// @return the comparison: ok, the worst entry, and a message naming the failing entries.
+/// @throws conformal_pose::invalid_argument unless R_hat is a rotation, or for bad
+///   options.levels / options.step. Too near the singularity is a failed result, not a throw.
 template <class Param>
 CheckResult check_parameterization(const Eigen::Matrix3d& R_hat, const NumericDiffOptions& options = {}) {
   CONFORMAL_POSE_CHECK_ROTATION_PARAMETERIZATION(Param);
@@ -758,6 +799,13 @@ CheckResult check_parameterization(const Eigen::Matrix3d& R_hat, const NumericDi
 /// max_rel_error is |extent - 1|, extent = the region's reach along the probe's direction over the
 /// probe's distance (2 for a region twice too large). Throws invalid_argument for a non-finite x
 /// or a margin outside (0, 0.5).
+/// @tparam Score a nonconformity score (checked at compile time).
+/// @param prediction the predicted Gaussian.
+/// @param x a point with positive, finite score (not the mean), px; fails otherwise.
+/// @param options margin and whether to probe around the mean.
+/// @return the comparison: ok, the worst probe, and a message naming the failing ones.
+/// @throws conformal_pose::invalid_argument as above, or when a region at a probe's q leaves the
+///   floating-point range.
 template <class Score>
 CheckResult check_score(const KeypointGaussian<double>& prediction, const Eigen::Vector2d& x, const ScoreCheckOptions& options = {}) {
   CONFORMAL_POSE_CHECK_SCORE(Score);
@@ -815,6 +863,14 @@ CheckResult check_score(const KeypointGaussian<double>& prediction, const Eigen:
 /// at the end, so that the estimator holds that solution afterwards; its options are restored.
 /// `Estimator` needs estimate(const KeypointPrediction<double>&, const Pose<double>*) returning a
 /// solution with ok(), message, pose() and J_pose_keypoints(), and options().refine (PoseEstimator).
+/// @tparam Estimator e.g. PoseEstimator; see above.
+/// @param estimator the estimator; re-solved 4N + 2 times, left holding the unperturbed solution.
+/// @param predictions the N keypoint predictions to perturb.
+/// @param options perturbation step (px), tolerances and the tightened gradient tolerance.
+/// @param initial initial pose for the unperturbed solves; nullptr: the estimator's initializer.
+/// @return the comparison of all 6 x 2N entries; a failed solve is a failed result.
+/// @throws conformal_pose::invalid_argument for a step that is not positive and finite; whatever
+///   the estimator throws passes through (its options are restored first).
 template <class Estimator>
 CheckResult check_estimator_jacobian(Estimator& estimator, const KeypointPrediction<double>& predictions,
                                      const EstimatorCheckOptions& options = {}, const Pose<double>* initial = nullptr) {
