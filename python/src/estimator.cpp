@@ -128,19 +128,15 @@ class PyPoseEstimator {
                                       const OptionalStr& score_arg, const std::string& rule, unsigned threads) const {
     check_epsilon_arg(epsilon);
     const cp::QuantileRule qr = rule_from(rule);
-    std::string score = "mahalanobis";
-    double q = 0.0;
-    if (py::isinstance<ConformalQuantile>(quantile)) {
-      const auto& c = quantile.cast<const ConformalQuantile&>();
-      score = c.score;
-      q = c.quantile;
-    } else {
-      if (quantile.is_none()) value_error("quantile: required (a float or the result of calibrate_keypoints)");
-      q = quantile.cast<double>();
-      if (!score_arg.is_none()) score = score_arg.cast<std::string>();
-    }
-    if (!(q > 0.0) || !std::isfinite(q))
-      value_error("quantile: must be positive and finite for a pose calibration, got " + std::to_string(q));
+    if (quantile.is_none()) value_error("quantile: required (a float or the result of calibrate_keypoints)");
+    // The same reading as estimate(): a ConformalQuantile brings its score, and a score= that
+    // disagrees with it is refused. Pose scales need bounded keypoint regions, so inf is refused too.
+    const KeypointQuantile kq = keypoint_quantile(quantile, score_arg);
+    const std::string& score = kq.score;
+    const double q = kq.q;
+    if (!std::isfinite(q))
+      value_error("quantile: must be finite for a pose calibration (an infinite quantile has no pose error "
+                  "scale), got inf");
     PredictionArrays p = prediction_arrays(means, covs, size(), "keypoints_3d_m");
     if (p.B < 1) value_error("means: empty calibration set (M = 0)");
     Array R = as_array(R_gt, "R_gt", 3);

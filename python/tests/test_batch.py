@@ -177,6 +177,14 @@ def test_bad_input_raises_value_error_naming_the_argument(duck):
         Rg = np.repeat(np.eye(3)[None], 4, 0)
         Rg[1] *= 2.0
         est.calibrate_pose(means, covs, Rg, np.ones((4, 3)) * [0, 0, 1], quantile=3.0, epsilon=0.2)
+    # calibrate_pose reads quantile= and score= as estimate() does.
+    Rs, ts = np.repeat(np.eye(3)[None], 4, 0), np.ones((4, 3)) * [0, 0, 1]
+    kcal = cp.calibrate_keypoints(means, covs, means + 1.0, 0.5, score="euclidean")
+    with pytest.raises(ValueError, match="does not match the calibration's score 'euclidean'"):
+        est.calibrate_pose(means, covs, Rs, ts, quantile=kcal, epsilon=0.2, score="mahalanobis")
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="quantile: must be"):
+            est.calibrate_pose(means, covs, Rs, ts, quantile=bad, epsilon=0.2)
     assert issubclass(cp.InvalidArgument, ValueError)
 
 
