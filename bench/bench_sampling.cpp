@@ -1,4 +1,4 @@
-// The deterministic pose region against the sampling baselines on the same instance (design.md 5):
+// The deterministic pose region against the sampling baselines on the same instance (docs/design.md 5):
 // RANSAG with and without its hulls, Monte-Carlo propagation, OpenCV's solvePnP (pose only).
 //
 // Scenes:

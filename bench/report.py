@@ -6,6 +6,17 @@ Usage:
   bench_sampling --benchmark_format=json > sampling.json
   python3 bench/report.py sampling.json [more.json ...] [--md out.md] [--svg out.svg]
                           [--reference BM_DeterministicRegion] [--time real|cpu]
+  python3 bench/report.py --doc docs/benchmarks.md --template bench/benchmarks.md.in --dir RESULTS
+
+--doc writes a whole document from a template (tools/make-benchmarks-doc.sh runs every benchmark and
+then this). Template lines that start with "@" are directives, the rest is copied:
+  @machine                      the machine and the run (RESULTS/machine.json, the JSON contexts)
+  @table FILE [ref=NAME]        every benchmark of RESULTS/FILE: CPU time, ratio to NAME, counters
+  @pivot FILE ref=NAME FAMILY.. one row per argument N: each family's CPU time and its ratio to NAME at
+                                that N, then the marginal cost per keypoint between the two largest N
+  @include FILE                 RESULTS/FILE as it is (the Markdown the Python benchmarks print)
+  @svg FILE OUT                 the time-against-trials plot of RESULTS/FILE, written to OUT
+A directive whose file or benchmark is missing fails the run: the document never silently loses a table.
 
 Ratios: a benchmark named BM_<Tag>_<Rest> is compared with BM_<Tag>_DeterministicRegion when the
 same file has it (e.g. BM_Synthetic9_Ransag/5000 with BM_Synthetic9_DeterministicRegion), otherwise
@@ -16,6 +27,7 @@ import argparse
 import json
 import math
 import os
+import re
 import sys
 
 UNIT_TO_US = {"ns": 1e-3, "us": 1.0, "ms": 1e3, "s": 1e6}
@@ -52,7 +64,8 @@ def load(path):
         real = sum(r["real_time"] for r in runs) / len(runs) * scale
         cpu = sum(r["cpu_time"] for r in runs) / len(runs) * scale
         counters = {k: v for k, v in runs[0].items() if k not in COUNTER_SKIP and isinstance(v, (int, float))}
-        out.append({"name": name, "real_us": real, "cpu_us": cpu, "counters": counters, "file": path})
+        out.append({"name": name, "real_us": real, "cpu_us": cpu, "counters": counters, "file": path,
+                    "label": runs[0].get("label", "")})
     return data.get("context", {}), out
 
 
@@ -77,7 +90,10 @@ def fmt_time(us):
     return "%.3f" % us
 
 
-def fmt_counter(v):
+def fmt_counter(v, name=""):
+    # A counter named ns_per_<x> is a kInvert rate, which Google Benchmark writes in seconds.
+    if name.startswith("ns_per_"):
+        return "%.3g ns" % (v * 1e9)
     if float(v).is_integer():
         return "%d" % v
     return "%.3g" % v
@@ -217,14 +233,176 @@ def svg(files, metric):
     return "\n".join(e) + "\n"
 
 
+class DocError(Exception):
+    pass
+
+
+def _rows_of(directory, name):
+    path = os.path.join(directory, name)
+    if not os.path.exists(path):
+        raise DocError("%s: no such result file" % path)
+    ctx, rows = load(path)
+    if not rows:
+        raise DocError("%s: no benchmark results" % path)
+    return ctx, rows
+
+
+def _args(words):
+    named = dict(w.split("=", 1) for w in words if "=" in w)
+    return [w for w in words if "=" not in w], named
+
+
+def doc_table(directory, words):
+    positional, named = _args(words)
+    if len(positional) != 1:
+        raise DocError("@table takes one result file")
+    name = positional[0]
+    _, rows = _rows_of(directory, name)
+    by_name = {r["name"]: r for r in rows}
+    ref = named.get("ref")
+    if ref and ref not in by_name:
+        raise DocError("%s: reference %s is not among its benchmarks" % (name, ref))
+    head = ["benchmark", "CPU time"] + (["ratio"] if ref else []) + ["counters"]
+    out = ["| " + " | ".join(head) + " |", "|---|---:|" + ("---:|" if ref else "") + "---|"]
+    tagged = set()
+    # Natural order (BM_X/9 before BM_X/16): with interleaved repetitions the file's order is random.
+    natural = lambda r: [int(c) if c.isdigit() else c for c in re.split(r"(\d+)", r["name"])]
+    for r in sorted(rows, key=natural):
+        cells = ["`%s`" % r["name"], "%s us" % fmt_time(r["cpu_us"])]
+        if ref:
+            # BM_<Tag>_<Rest> against BM_<Tag>_DeterministicRegion where the file has it (reference_for).
+            row_ref = reference_for(r["name"], by_name, ref)
+            if row_ref != ref:
+                tagged.add(row_ref)
+            cells.append("%.3g" % (r["cpu_us"] / by_name[row_ref]["cpu_us"]))
+        info = ["%s = %s" % (k, fmt_counter(v, k)) for k, v in sorted(r["counters"].items())]
+        cells.append(", ".join(info + (["label: %s" % r["label"]] if r["label"] else [])))
+        out.append("| " + " | ".join(cells) + " |")
+    if ref:
+        out += ["", "Ratio: CPU time over `%s`'s%s." % (ref, "".join(
+            ", and over `%s`'s for the rows of its tag" % t for t in sorted(tagged)))]
+    return out
+
+
+def doc_pivot(directory, words):
+    positional, named = _args(words)
+    name, families = positional[0], positional[1:]
+    ref = named.get("ref")
+    if not ref or not families:
+        raise DocError("@pivot %s: needs ref=FAMILY and at least one family" % name)
+    _, rows = _rows_of(directory, name)
+    table = {}
+    for r in rows:
+        family, _, arg = r["name"].rpartition("/")
+        if family and arg.isdigit():
+            table.setdefault(family, {})[int(arg)] = r["cpu_us"]
+    for f in families + [ref]:
+        if f not in table:
+            raise DocError("%s: no benchmark family %s" % (name, f))
+    ns = sorted(set(table[ref]).intersection(*[set(table[f]) for f in families]))
+    if not ns:
+        raise DocError("%s: %s and %s share no argument" % (name, ", ".join(families), ref))
+    head = ["N"] + ["`%s`" % f for f in families] + ["`%s`" % ref] + ["%s / ref" % ("`%s`" % f) for f in families]
+    out = ["| " + " | ".join(head) + " |", "|" + "---:|" * len(head)]
+    for n in ns:
+        cells = [str(n)] + ["%s us" % fmt_time(table[f][n]) for f in families + [ref]]
+        cells += ["%.2f" % (table[f][n] / table[ref][n]) for f in families]
+        out.append("| " + " | ".join(cells) + " |")
+    if len(ns) >= 2:
+        a, b = ns[-2], ns[-1]
+        marginal = ["`%s` %.0f ns" % (f, (table[f][b] - table[f][a]) / (b - a) * 1e3) for f in families + [ref]]
+        out += ["", "Marginal CPU time per keypoint, (T(%d) - T(%d)) / %d: %s." % (b, a, b - a, ", ".join(marginal))]
+    return out
+
+
+def doc_machine(directory):
+    path = os.path.join(directory, "machine.json")
+    if not os.path.exists(path):
+        raise DocError("%s: no such file (tools/make-benchmarks-doc.sh writes it)" % path)
+    with open(path) as f:
+        m = json.load(f)
+    ctx = {}
+    for name in sorted(os.listdir(directory)):
+        if name.endswith(".json") and name != "machine.json":
+            with open(os.path.join(directory, name)) as f:
+                ctx = json.load(f).get("context", {})
+            if ctx:
+                break
+    return ["- CPU: %s, %s logical CPUs at %s MHz (%s)" % (m.get("cpu", "?"), ctx.get("num_cpus", "?"),
+                                                             ctx.get("mhz_per_cpu", "?"), m.get("cpu_flags", "?")),
+            "- memory: %s; OS: %s" % (m.get("memory", "?"), m.get("os", "?")),
+            "- compiler: %s, CMake build type %s, flags `%s`" % (m.get("compiler", "?"), m.get("build_type", "?"),
+                                                                  m.get("cxx_flags", "") or "(defaults)"),
+            "- Google Benchmark %s (built as %s); %s repetitions per benchmark, medians of CPU time" % (
+                m.get("benchmark_version", "?"), ctx.get("library_build_type", "?"), m.get("repetitions", "?")),
+            "- run: %s; load average before the run %s" % (m.get("date", "?"), m.get("load_before", "?"))]
+
+
+def write_doc(template, directory, out_path):
+    lines = []
+    with open(template) as f:
+        body = f.read().splitlines()
+    for number, line in enumerate(body, 1):
+        if not line.startswith("@"):
+            lines.append(line)
+            continue
+        words = line[1:].split()
+        try:
+            if words[0] == "machine":
+                lines += doc_machine(directory)
+            elif words[0] == "table" and len(words) >= 2:
+                lines += doc_table(directory, words[1:])
+            elif words[0] == "pivot" and len(words) >= 3:
+                lines += doc_pivot(directory, words[1:])
+            elif words[0] == "include" and len(words) == 2:
+                path = os.path.join(directory, words[1])
+                if not os.path.exists(path):
+                    raise DocError("%s: no such file" % path)
+                with open(path) as f:
+                    lines += f.read().rstrip("\n").splitlines()
+            elif words[0] == "svg" and len(words) == 3:
+                files = [_rows_of(directory, words[1])]
+                plot = svg(files, "cpu_us")
+                if plot is None:
+                    raise DocError("%s: no RANSAG / Monte-Carlo series to plot" % words[1])
+                target = os.path.join(os.path.dirname(out_path), words[2])
+                with open(target, "w") as f:
+                    f.write(plot)
+                lines.append("![time per call against trials and draws](%s)" % words[2])
+            else:
+                raise DocError("unknown directive or wrong arguments")
+        except DocError as e:
+            raise DocError("%s:%d: %s: %s" % (template, number, line, e))
+    text = "\n".join(lines).rstrip("\n") + "\n"
+    tmp = out_path + ".tmp"
+    with open(tmp, "w") as f:  # all or nothing: the old document stays if anything above failed
+        f.write(text)
+    os.replace(tmp, out_path)
+
+
 def main(argv):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("files", nargs="+", help="Google Benchmark JSON output files")
+    ap.add_argument("files", nargs="*", help="Google Benchmark JSON output files")
+    ap.add_argument("--doc", help="write a whole document here from --template and the results in --dir")
+    ap.add_argument("--template", help="the document's template (see above)")
+    ap.add_argument("--dir", help="the folder of result files the template names")
     ap.add_argument("--md", help="write the Markdown table here (default: stdout)")
     ap.add_argument("--svg", default="sampling_times.svg", help="SVG plot path (default: %(default)s)")
     ap.add_argument("--reference", default="BM_DeterministicRegion", help="benchmark the ratios refer to")
     ap.add_argument("--time", choices=["real", "cpu"], default="real", help="time column the ratios and plot use")
     a = ap.parse_args(argv)
+    if a.doc:
+        if not a.template or not a.dir:
+            ap.error("--doc needs --template and --dir")
+        try:
+            write_doc(a.template, a.dir, a.doc)
+        except DocError as e:
+            sys.stderr.write("report.py: %s\n" % e)
+            return 1
+        sys.stderr.write("wrote %s\n" % a.doc)
+        return 0
+    if not a.files:
+        ap.error("give result files, or --doc")
     metric = "real_us" if a.time == "real" else "cpu_us"
     files = [load(p) for p in a.files]
     md = markdown(files, metric, a.reference)

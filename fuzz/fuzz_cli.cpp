@@ -1,5 +1,5 @@
 // libFuzzer target: the conformal-pose tool in-process, every subcommand that reads stdin
-// (calibrate, region, calibrate-pose, sample), and the error contract of design.md section 4.
+// (calibrate, region, calibrate-pose, sample), and the error contract of docs/design.md section 4.
 //
 // Input layout:
 //   byte 0     subcommand (mod 4)

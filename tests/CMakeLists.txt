@@ -81,13 +81,16 @@ add_test(NAME data_sha256 COMMAND ${CMAKE_COMMAND} -DDATA_DIR=${CONFORMAL_POSE_D
 find_package(Python3 REQUIRED COMPONENTS Interpreter)
 add_test(NAME data_examples_reproducible COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/tools/make_cli_examples.py --check)
 
-# The layering of design.md section 7 on the include lines, and no detail:: in applications.
+# The layering of docs/design.md section 7 on the include lines, and no detail:: in applications.
 add_test(NAME layering COMMAND bash ${PROJECT_SOURCE_DIR}/tools/check-layers.sh)
 # Nothing refers to a folder beside the checkout: a plain clone has only what it holds.
 add_test(NAME standalone COMMAND bash ${PROJECT_SOURCE_DIR}/tools/check-standalone.sh)
 
-# The README's conformal-pose command lines, run as written on the files of data/.
+# bench/report.py --doc, which writes docs/benchmarks.md, on a hand-made result folder.
+add_test(NAME bench_report_doc COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/test_bench_report.py)
+
+# The conformal-pose command lines of README.md and docs/*.md, run as written on the files of data/.
 if(TARGET conformal-pose)
-  add_test(NAME readme_cli COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/run_readme_cli.py
+  add_test(NAME doc_cli COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/run_doc_cli.py
            --repo ${PROJECT_SOURCE_DIR} --cli $<TARGET_FILE:conformal-pose>)
 endif()

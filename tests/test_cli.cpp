@@ -1,4 +1,4 @@
-// The conformal-pose tool: JSON contract of design.md section 4 and its error contract.
+// The conformal-pose tool: JSON contract of docs/design.md section 4 and its error contract.
 #include <nlohmann/json.hpp>
 #include <random>
 

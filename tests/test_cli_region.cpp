@@ -1,4 +1,4 @@
-// conformal-pose region and calibrate-pose: the JSON contract (design.md section 4), the Jacobian
+// conformal-pose region and calibrate-pose: the JSON contract (docs/design.md section 4), the Jacobian
 // checked end to end by central differences through the tool, and the error contract.
 #include <cmath>
 #include <fstream>

@@ -769,7 +769,7 @@ void run_geometry_case(std::mt19937_64& rng, const GeometryCase& gc, double nois
       // The solver stops at a relative gradient of 1e-10, which H^-1 amplifies by its condition
       // number into the differenced poses: measured worst 1.4e-5 below cond 1e3 and 1.8e-4 at
       // cond 1.2e5 (10 cm at 100 m). A Gauss-Newton Hessian instead of the exact one is ~1e-3 off
-      // (design.md 2.7), a wrong sign or scale far more.
+      // (docs/design.md 2.7), a wrong sign or scale far more.
       const double tol = r.ift.condition_number < 1e3 ? 1e-4 : 5e-4;
       CAPTURE(r.ift.condition_number);
       CHECK(e(0) < tol);

@@ -61,7 +61,7 @@ TEMPLATE_TEST_CASE("real duck instance: unit ellipsoids do not reach the baselin
        << r.region.translation.volume() << " m^3; worst-case Mahalanobis radii: rotation " << rad_R << ", translation " << rad_t);
   CHECK(dR < 5.0);
   CHECK(dt < 0.05);
-  // design.md 2.8: the worst-case poses sit at radius ~2.3 (rotation) and ~3.6 (translation) of
+  // docs/design.md 2.8: the worst-case poses sit at radius ~2.3 (rotation) and ~3.6 (translation) of
   // the unit ellipsoid (weighted PnP, Sigma_x = r^2 I): the paper's unit region does not cover them.
   CHECK(rad_R == Approx(2.3).margin(0.1));
   CHECK(rad_t == Approx(3.6).margin(0.1));

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The layering of design.md section 7, checked on the include lines: a header under
+# The layering of docs/design.md section 7, checked on the include lines: a header under
 # include/conformal_pose/ may include its own layer and the layers below, never above; pnp/ and
 # ift/ never include each other; the core includes nothing outside Eigen and the standard library;
 # applications (examples/, fuzz/, python/) never name a detail:: namespace (the library's, or one of their

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The whole test suite: install what is missing, build (warnings are errors), run ctest, pip-install
 # the Python package into a venv and run its pytest suite on the installed copy, build its wheel,
-# then build and run the core's tests again under AddressSanitizer + UndefinedBehaviorSanitizer, the
+# build the C++ and Python API references (warnings fatal) and run the documents' examples, then
+# build and run the core's tests again under AddressSanitizer + UndefinedBehaviorSanitizer, the
 # batch pool under ThreadSanitizer, then the fuzzers. Each stage's time goes to stderr.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -50,6 +51,18 @@ quiet build/wheel-install.log build/venv-wheel/bin/pip install --no-index build/
 (cd python/tests && CONFORMAL_POSE_CLI="$PWD/../../build/examples/conformal-pose" CONFORMAL_POSE_EXPECT_INSTALLED=1 \
    CONFORMAL_POSE_EXPECT_PREFIX="$PWD/../../$venv" "$PWD/../../$venv/bin/python" -m pytest -q -p no:cacheprovider .) || { rc=$?; echo "run-tests: pytest failed (exit $rc; 5 = no tests collected)" >&2; exit "$rc"; }
 stage "Python pip install + wheel + pytest"
+
+# The documents: the C++ reference (doxygen; any warning, such as an undocumented public function or
+# parameter, fails), the Python reference from the installed package's docstrings, and every code
+# block of README.md and docs/*.md marked `run`: C++ built against the installed headers through
+# find_package, Python in the venv above.
+rm -rf build/docs build/doc-prefix
+mkdir -p build/docs
+doxygen docs/Doxyfile || { echo "run-tests: doxygen failed; its warnings:" >&2; cat build/docs/doxygen-warnings.txt >&2; exit 1; }
+"$venv/bin/python" tools/python_api_doc.py --out build/docs/python
+quiet build/doc-install.log cmake --install build --prefix build/doc-prefix
+/usr/bin/python3 tests/run_doc_code.py --repo . --prefix build/doc-prefix --python "$venv/bin/python" --jobs "$jobs"
+stage "docs: API references + examples"
 
 # Sanitized: -O1 without NDEBUG so internal assertions are on too; -g1 (line tables: symbolized
 # stack traces with file:line, 27 % less compile time than -g). On the programs of the estimator,

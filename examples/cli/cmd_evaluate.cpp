@@ -1,4 +1,4 @@
-// conformal-pose evaluate: the paper's tables (design.md 2.10, 3, 4) on the seeded LM-O / SPEED replicas,
+// conformal-pose evaluate: the paper's tables (docs/design.md 2.10, 3, 4) on the seeded LM-O / SPEED replicas,
 // every method side by side on the same test instances. Markdown on stdout, progress on stderr,
 // results.json and SVG figures in --out DIR (written all-or-nothing).
 #include <chrono>

@@ -1,5 +1,5 @@
 /// @file
-/// The paper's evaluation (design.md 2.10 and 3): every method on the same test instances of each replica split.
+/// The paper's evaluation (docs/design.md 2.10 and 3): every method on the same test instances of each replica split.
 ///
 /// Not part of the library: the `evaluate` subcommand and tests/test_evaluation.cpp include it. It
 /// glues the library's pieces together exactly as a user would, so that the tables measure the
@@ -12,7 +12,7 @@
 ///  - ours-pose-conformal: MahalanobisScore ellipses, PoseConformal scales calibrated on the same
 ///    calibration split (one scale per chart: Euler ZYX for eta_R, tangent for eta_R_tangent; the
 ///    translation scale is the same in both).
-///  - ours-joint: MahalanobisScore ellipses, Joint rule (design.md 9): the 6-D ellipsoid of the full
+///  - ours-joint: MahalanobisScore ellipses, Joint rule (docs/design.md 9): the 6-D ellipsoid of the full
 ///    Sigma_y with blocks pre-weighted on the first half of the calibration split and the joint
 ///    quantile on the other half (calibrate_joint_scale, one per chart like pose-conformal). eta_R,
 ///    eta_t and the volumes are its block shadows; eta_pose tests the 6-D ellipsoid (tangent chart).

@@ -1,5 +1,5 @@
 /// @file
-/// The evaluation's outputs: Markdown tables, results.json (design.md 4) and an all-or-nothing file writer.
+/// The evaluation's outputs: Markdown tables, results.json (docs/design.md 4) and an all-or-nothing file writer.
 #pragma once
 
 #include <cerrno>
@@ -35,7 +35,7 @@ using ojson = nlohmann::ordered_json;
 /// A number, or null when it is not finite (JSON has no infinity; e.g. a radius with an infinite quantile).
 inline ojson finite_or_null(double v) { return std::isfinite(v) ? ojson(v) : ojson(nullptr); }
 
-/// M of design.md 4, keys in the documented order.
+/// M of docs/design.md 4, keys in the documented order.
 inline ojson summary_json(const cp::MethodSummary& s) {
   ojson m;
   m["acc"] = s.acc;

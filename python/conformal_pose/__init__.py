@@ -1,6 +1,6 @@
 """conformal_pose: deterministic 6D pose confidence regions with conformal coverage.
 
-The C++ core (header-only, Eigen) through pybind11; names and keys as in design.md section 8.
+The C++ core (header-only, Eigen) through pybind11; names and keys as in docs/design.md section 8.
 Arrays may be float32 or float64 (any layout: they are copied to C-contiguous float64); results are
 float64. Batch calls release the GIL and run on ``threads`` threads (0 = all cores); results do not
 depend on the thread count. Bad input raises ValueError naming the argument; a numerical failure of

@@ -36,7 +36,7 @@ CPU computes: a CUDA tensor is copied to the host and the results back (one copy
 Regions from the same call: pass ``quantile`` (a float or the result of calibrate_keypoints) and, for
 the calibrated rules, ``region`` and ``pose_calibration`` (PoseEstimator.calibrate_pose or the CLI's
 calibrate-pose dict); ``info["regions"]`` then holds the rotation and translation regions (and for
-region="joint" the 6-D region) as float64 tensors, keys as in design.md 8. Regions are not
+region="joint" the 6-D region) as float64 tensors, keys as in docs/design.md 8. Regions are not
 differentiated. Rotation regions are in the chart ``rotation`` (default "tangent", degrees).
 """
 from typing import Any, Dict, List, Optional, Tuple, TypedDict, Union, cast

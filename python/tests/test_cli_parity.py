@@ -99,7 +99,7 @@ def test_pose_conformal_and_calibrate_pose_match_cli(cli, duck, tmp_path):
     assert cal.finite == out["finite"]
     assert_rel(cal.rotation_scale, out["rotation_scale"], what="rotation_scale")
     assert_rel(cal.translation_scale, out["translation_scale"], what="translation_scale")
-    # The joint rules' calibration (design.md 9) from the same records.
+    # The joint rules' calibration (docs/design.md 9) from the same records.
     assert cal.joint_finite and cal.joint_product_finite
     assert_rel(cal.joint_scale, out["joint_scale"], what="joint_scale")
     assert_rel(np.array(cal.joint_block_weights), np.array(out["joint_block_weights"]), what="joint_block_weights")

@@ -58,14 +58,22 @@ def test_help_shows_types_and_shapes():
     assert "cov: Optional[numpy.typing.ArrayLike] = None" in text and "x2d[B,N,2]" in text, text
 
 
-def test_every_public_name_has_a_docstring():
-    import conformal_pose.torch as cpt
-    for module in (cp, cpt):
-        for name in module.__all__:
-            obj = getattr(module, name)
-            if callable(obj):
-                assert (obj.__doc__ or "").strip(), f"{module.__name__}.{name}"
-            if isinstance(obj, type):
-                for attr, member in vars(obj).items():
-                    if not attr.startswith("_") and (callable(member) or isinstance(member, property)):
-                        assert (member.__doc__ or "").strip(), f"{module.__name__}.{name}.{attr}"
+def test_the_api_reference_builds_and_every_public_name_has_a_docstring(tmp_path):
+    # tools/python_api_doc.py is the reference's builder and the one docstring rule (a pybind11
+    # signature line alone does not count); it fails on any undocumented public name.
+    tool = HERE.parents[1] / "tools" / "python_api_doc.py"
+    p = run([str(tool), "--out", str(tmp_path)], tmp_path)
+    assert p.returncode == 0, p.stdout + p.stderr
+    page = (tmp_path / "conformal_pose.html").read_text()
+    assert "PoseEstimator" in page and "means[B,N,2]" in page
+
+
+def test_the_docstring_rule_refuses_a_bare_signature(tmp_path):
+    sys.path.insert(0, str(HERE.parents[1] / "tools"))
+    try:
+        import python_api_doc
+    finally:
+        sys.path.pop(0)
+    assert python_api_doc.own_text("f(x: int) -> int\n") == ""
+    assert python_api_doc.own_text("f(x: int) -> int\n\nThe count, px.") == "The count, px."
+    assert python_api_doc.own_text("P(covered) >= this") == "P(covered) >= this"

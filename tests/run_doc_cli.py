@@ -1,14 +1,14 @@
 #!/usr/bin/env python3
-"""ctest readme_cli: the README's conformal-pose command lines run as written from a fresh clone.
+"""ctest doc_cli: the conformal-pose command lines of README.md and docs/*.md run as written.
 
-Every line of a ```sh block that starts with ./build/examples/conformal-pose is run, in the order of
-the README, by bash in a scratch folder laid out like the repository root: data/ is the repository's
+Every line of a ```sh block that starts with ./build/examples/conformal-pose is run, file by file
+(README.md, then docs/*.md in name order) and in each file's order, by bash in a scratch folder laid out like the repository root: data/ is the repository's
 own, and build/examples/conformal-pose is the tool under test. Each must exit 0 with a JSON object on
 stdout, or in the file its `> FILE` redirection names (later lines read what earlier ones wrote).
-A comment line `# {...}` right below a command is the output the README promises: each key it names
-must have that value (numbers to 1e-12 relative).
+A comment line `# {...}` right below a command is the output the document promises: each key it
+names must have that value (numbers to 1e-12 relative).
 
-    run_readme_cli.py --repo DIR --cli PATH [--min-commands K]
+    run_doc_cli.py --repo DIR --cli PATH [--min-commands K]
 """
 import argparse
 import json
@@ -30,7 +30,8 @@ def command_lines(readme):
     for number, line in enumerate(lines, 1):
         fence = line.strip()
         if fence.startswith("```"):
-            in_sh = not in_sh and fence in ("```sh", "```bash")
+            words = fence[3:].split()
+            in_sh = not in_sh and bool(words) and words[0] in ("sh", "bash")
             continue
         if in_sh and line.startswith(PREFIX):
             if line.rstrip().endswith("\\"):
@@ -56,7 +57,7 @@ def broken_promises(promise, value):
         else:
             same = got == want
         if not same:
-            bad.append(f"{key}: README says {want!r}, the tool printed {got!r}")
+            bad.append(f"{key}: the document says {want!r}, the tool printed {got!r}")
     return bad
 
 
@@ -71,22 +72,23 @@ def main():
     ap.add_argument("--repo", required=True, type=pathlib.Path)
     ap.add_argument("--cli", required=True, type=pathlib.Path)
     ap.add_argument("--min-commands", type=int, default=6,
-                    help="fail when the README holds fewer tool lines (a rewrite must not make this test vacuous)")
+                    help="fail when the documents hold fewer tool lines (a rewrite must not make this test vacuous)")
     a = ap.parse_args()
-    readme = a.repo / "README.md"
-    lines = command_lines(readme)
+    docs = [a.repo / "README.md"] + sorted((a.repo / "docs").glob("*.md"))
+    lines = [(doc, number, command, promise) for doc in docs for number, command, promise in command_lines(doc)]
     if len(lines) < a.min_commands:
-        sys.exit(f"{readme}: {len(lines)} conformal-pose command lines in ```sh blocks, expected at least {a.min_commands}")
+        sys.exit(f"README.md and docs/*.md: {len(lines)} conformal-pose command lines in ```sh blocks, "
+                 f"expected at least {a.min_commands}")
     failures = 0
-    with tempfile.TemporaryDirectory(prefix="cp_readme_") as tmp:
+    with tempfile.TemporaryDirectory(prefix="cp_doc_cli_") as tmp:
         root = pathlib.Path(tmp)
         (root / "build" / "examples").mkdir(parents=True)
         os.symlink(a.cli.resolve(), root / "build" / "examples" / "conformal-pose")
         os.symlink((a.repo / "data").resolve(), root / "data")
-        for number, command, promise in lines:
+        for doc, number, command, promise in lines:
             p = subprocess.run(["bash", "-c", "set -o pipefail; " + command], cwd=root, capture_output=True, text=True,
                                timeout=300)
-            where = f"README.md:{number}: {command}"
+            where = f"{doc.relative_to(a.repo)}:{number}: {command}"
             if p.returncode != 0:
                 print(f"FAIL {where}\n  exit {p.returncode}: {p.stderr.strip()}")
                 failures += 1
