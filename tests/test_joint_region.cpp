@@ -23,6 +23,7 @@
 #include "conformal_pose/propagation/joint_region.hpp"
 #include "conformal_pose/propagation/pose_region.hpp"
 #include "conformal_pose/rotation/so3.hpp"
+#include "coverage_util.hpp"
 #include "test_util.hpp"
 
 namespace cp = conformal_pose;
@@ -85,17 +86,6 @@ bool in_blocks(const cp::PoseCalibrationRecord& r, const cp::PoseScales& s) {
          block_score(r.shape_translation, r.error_translation) <= s.translation;
 }
 
-/// The observed coverage is consistent with the conformal band [1 - eps, 1 - eps + 1/(m+1)): its
-/// Clopper-Pearson interval at confidence 1 - 1e-4 meets the band.
-void check_in_band(std::size_t covered, std::size_t reps, double eps, std::size_t m, const char* what) {
-  const cp::BinomialInterval ci = cp::binomial_interval(covered, reps, 1.0 - 1e-4);
-  const double lo = 1.0 - eps, hi = 1.0 - eps + 1.0 / double(m + 1);
-  INFO(what << ": eps " << eps << ", m " << m << ", coverage " << double(covered) / double(reps) << ", CP ["
-            << ci.lower << ", " << ci.upper << "], band [" << lo << ", " << hi << ")");
-  CHECK(ci.upper >= lo);
-  CHECK(ci.lower < hi);
-}
-
 }  // namespace
 
 // m = 10 scores per quantile, so (m+1)(1-eps) = 9.9 and 7.7: a rank taken with floor instead of ceil,
@@ -129,9 +119,9 @@ TEST_CASE("joint coverage by simulation: Joint, rescaled Joint and JointProduct 
       product += in_blocks(test, c.scales) ? 1 : 0;
       per_block += in_blocks(test, blocks.scales) ? 1 : 0;
     }
-    check_in_band(plain, reps, eps, m, "joint, no prescale");
-    check_in_band(rescaled, reps, eps, m, "joint, blocks rescaled on the held-out half");
-    check_in_band(product, reps, eps, m, "joint-product");
+    cp_test::check_in_band(plain, reps, eps, m, "joint, no prescale");
+    cp_test::check_in_band(rescaled, reps, eps, m, "joint, blocks rescaled on the held-out half");
+    cp_test::check_in_band(product, reps, eps, m, "joint-product");
     // Per-block pose-conformal covers each block, not the pose: its joint coverage is clearly short.
     const cp::BinomialInterval pb = cp::binomial_interval(per_block, reps, 1.0 - 1e-4);
     INFO("per-block pose-conformal, both blocks: " << double(per_block) / double(reps) << " at eps " << eps);

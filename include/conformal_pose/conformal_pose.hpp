@@ -24,6 +24,7 @@
 #include "conformal_pose/rotation/axis_angle.hpp"
 #include "conformal_pose/rotation/parameterization.hpp"
 #include "conformal_pose/rotation/tangent_chart.hpp"
+#include "conformal_pose/rotation/symmetry.hpp"
 
 // 2. predictions, their calibrated regions, and the pose-scale calibration
 #include "conformal_pose/keypoints/heatmap.hpp"

@@ -6,6 +6,7 @@
 /// calibrate) and `conformal_pose/pipeline/batch.hpp` (calibration and estimation over a data set).
 #pragma once
 
+#include <algorithm>
 #include <optional>
 #include <vector>
 
@@ -24,6 +25,11 @@ template <class Scalar = double>
 struct CalibrationInstance {
   KeypointPrediction<Scalar> predictions;  ///< one Gaussian per keypoint (px, px^2); same count for every instance
   std::vector<Eigen::Matrix<Scalar, 2, 1>> keypoints_gt;  ///< annotated keypoints, px, same order and count
+  /// For a symmetric object, the keypoints of the other equivalent poses T_gt * S (S != identity of
+  /// rotation/symmetry.hpp), each in the order and count of keypoints_gt. The instance then scores
+  /// the min over keypoints_gt and these, so that the regions hold the keypoints of SOME equivalent
+  /// with probability >= 1 - eps. Empty (the default): the instance's score is exactly as without.
+  std::vector<std::vector<Eigen::Matrix<Scalar, 2, 1>>> keypoints_gt_equivalents;
 };
 
 /// How calibrated keypoint regions are post-processed.
@@ -52,12 +58,14 @@ class KeypointCalibrator {
     check_epsilon(epsilon);
   }
 
-  /// Instance scores a_i = max_n phi_n, in input order.
+  /// Instance scores a_i = max_n phi_n, in input order; for an instance with
+  /// keypoints_gt_equivalents, the min of that over keypoints_gt and each equivalent.
   /// @param instances calibration set; every instance has as many ground-truth keypoints as
   ///   predictions, and all have the same keypoint count.
   /// @return one score per instance (Score's unit); +inf for an instance whose score is NaN.
   /// @throws conformal_pose::invalid_argument for an empty set, a keypoint count that differs from
-  ///   the first instance's, a ground-truth/prediction count mismatch or a non-finite ground truth.
+  ///   the first instance's, a ground-truth/prediction count mismatch or a non-finite ground truth
+  ///   (an equivalent's included).
   std::vector<Scalar> scores(const std::vector<CalibrationInstance<Scalar>>& instances) const {
     if (instances.empty()) detail::throw_invalid("calibration set is empty (n = 0)");
     std::vector<Scalar> s;
@@ -67,7 +75,10 @@ class KeypointCalibrator {
       if (instances[i].predictions.size() != N)
         detail::throw_invalid("calibration instance " + detail::to_string(i) + " has " +
                               detail::to_string(instances[i].predictions.size()) + " keypoints, the first has", N);
-      s.push_back(instance_score<Score>(instances[i].predictions, instances[i].keypoints_gt));
+      Scalar a = instance_score<Score>(instances[i].predictions, instances[i].keypoints_gt);
+      for (const auto& equivalent : instances[i].keypoints_gt_equivalents)
+        a = std::min(a, instance_score<Score>(instances[i].predictions, equivalent));
+      s.push_back(a);
     }
     return s;
   }

@@ -60,6 +60,11 @@ struct PoseCalibrationRecord {
   /// included (the joint rules). Zero means "not given" (a record made by hand with the two blocks
   /// only): pose_shape() then falls back to blockdiag(shape_rotation, shape_translation).
   Matrix6d shape_pose = Matrix6d::Zero();
+  /// For a symmetric object, the errors against the other equivalent poses T_gt * S (S != identity;
+  /// rotation/symmetry.hpp), each as error(): every score below is then the min over error() and
+  /// these (per block for PoseConformal, of the 6-D form for Joint, of the max for JointProduct),
+  /// so that SOME equivalent is covered with probability >= 1 - eps. Empty: the scores are as without.
+  std::vector<Vector6d> equivalent_errors;
 
   /// The 6x6 shape the joint rules use, (chart deg, m).
   /// @return shape_pose if it is nonzero, else blockdiag(shape_rotation, shape_translation).
@@ -154,12 +159,20 @@ double mahalanobis_or_inf(const Eigen::Matrix<double, N, N>& S, const Eigen::Mat
   return finite_or_inf(d.dot(llt.solve(d)));
 }
 
-/// Per-block scores (s_R, s_t) of a record; +inf for an invalid one.
+/// Per-block scores (s_R, s_t) of a record against error e (rotation, translation).
+inline Eigen::Vector2d block_scores_of(const PoseCalibrationRecord& r, const Vector6d& e) {
+  return Eigen::Vector2d(mahalanobis_or_inf<3>(r.shape_rotation, Eigen::Vector3d(e.head<3>())),
+                         mahalanobis_or_inf<3>(r.shape_translation, Eigen::Vector3d(e.tail<3>())));
+}
+
+/// Per-block scores (s_R, s_t) of a record, each the min over its equivalents; +inf for an invalid one.
 inline Eigen::Vector2d block_scores(const PoseCalibrationRecord& r) {
   const double inf = std::numeric_limits<double>::infinity();
   if (!r.valid) return Eigen::Vector2d(inf, inf);
-  return Eigen::Vector2d(mahalanobis_or_inf<3>(r.shape_rotation, r.error_rotation),
-                         mahalanobis_or_inf<3>(r.shape_translation, r.error_translation));
+  Eigen::Vector2d s(mahalanobis_or_inf<3>(r.shape_rotation, r.error_rotation),
+                    mahalanobis_or_inf<3>(r.shape_translation, r.error_translation));
+  for (const Vector6d& e : r.equivalent_errors) s = s.cwiseMin(block_scores_of(r, e));
+  return s;
 }
 
 /// How many leading records fit the block weights / normalisations: floor(n/2), none below n = 2.
@@ -211,8 +224,11 @@ inline JointScaleCalibration calibrate_joint_scale(const std::vector<PoseCalibra
       s.push_back(std::numeric_limits<double>::infinity());
       continue;
     }
-    const Vector6d e = r.error().cwiseProduct(d_inv);
-    s.push_back(detail::mahalanobis_or_inf<6>(r.pose_shape(), e));
+    const Matrix6d shape = r.pose_shape();
+    double a = detail::mahalanobis_or_inf<6>(shape, Vector6d(r.error().cwiseProduct(d_inv)));
+    for (const Vector6d& e : r.equivalent_errors)
+      a = std::min(a, detail::mahalanobis_or_inf<6>(shape, Vector6d(e.cwiseProduct(d_inv))));
+    s.push_back(a);
   }
   for (std::size_t i = 0; i < c.held_out; ++i) c.invalid += records[i].valid ? 0 : 1;
   c.quantile = conformal_quantile(s, epsilon, options.rule);
@@ -243,8 +259,17 @@ inline JointProductCalibration calibrate_joint_product_scales(const std::vector<
   for (std::size_t i = 0; i < c.n; ++i) {
     if (!records[i].valid) ++c.invalid;
     if (i < c.held_out) continue;
-    const Eigen::Vector2d sb = detail::block_scores(records[i]);
-    u.push_back(std::max(sb(0) / c.normalization_rotation, sb(1) / c.normalization_translation));
+    // The same equivalent must hold both blocks: the min over equivalents of the max.
+    const PoseCalibrationRecord& r = records[i];
+    const auto product_score = [&](const Eigen::Vector2d& sb) {
+      return std::max(sb(0) / c.normalization_rotation, sb(1) / c.normalization_translation);
+    };
+    double a = std::numeric_limits<double>::infinity();
+    if (r.valid) {
+      a = product_score(detail::block_scores_of(r, r.error()));
+      for (const Vector6d& e : r.equivalent_errors) a = std::min(a, product_score(detail::block_scores_of(r, e)));
+    }
+    u.push_back(a);
   }
   c.quantile = conformal_quantile(u, epsilon, rule);
   c.finite = c.quantile.finite;

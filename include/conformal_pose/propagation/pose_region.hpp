@@ -49,6 +49,7 @@
 #include "conformal_pose/propagation/joint_region.hpp"
 #include "conformal_pose/propagation/pose_covariance.hpp"
 #include "conformal_pose/rotation/parameterization.hpp"
+#include "conformal_pose/rotation/symmetry.hpp"
 
 namespace conformal_pose {
 
@@ -471,6 +472,56 @@ PoseCalibrationRecord make_pose_calibration_record(const PoseRegion<Param>& regi
   r.error_rotation = region.rotation_offset(pose_gt.R);
   r.error_translation = pose_gt.t - region.pose.t;
   return r;
+}
+
+/// The record of one calibration instance of a symmetric object: as above against pose_gt, plus
+/// the errors against its other equivalents pose_gt * S (PoseCalibrationRecord::equivalent_errors),
+/// so that every pose score is the min over the equivalents (rotation/symmetry.hpp says why that
+/// keeps the guarantee). A trivial group gives exactly the record above.
+/// @param region the region made for this calibration instance (any rule).
+/// @param pose_gt the annotated pose of the instance.
+/// @param symmetries the object's symmetry group.
+/// @return the record, or valid == false when the region is not Success.
+template <class Param>
+PoseCalibrationRecord make_pose_calibration_record(const PoseRegion<Param>& region, const Pose<double>& pose_gt,
+                                                   const SymmetryGroup& symmetries) {
+  PoseCalibrationRecord r = make_pose_calibration_record(region, pose_gt);
+  if (!r.valid || symmetries.trivial()) return r;
+  const std::vector<Pose<double>> equivalents = symmetries.equivalent_poses(pose_gt);
+  r.equivalent_errors.reserve(equivalents.size() - 1);
+  for (std::size_t k = 1; k < equivalents.size(); ++k) {
+    Vector6d e;
+    e << region.rotation_offset(equivalents[k].R), equivalents[k].t - region.pose.t;
+    r.equivalent_errors.push_back(e);
+  }
+  return r;
+}
+
+/// Coverage of a symmetric object: whether SOME equivalent pose * S of the truth lies in each part.
+struct EquivalentCoverage {
+  bool rotation = false;     ///< some equivalent's rotation is in the rotation block
+  bool translation = false;  ///< some equivalent's translation is in the translation block
+  bool pose = false;         ///< some equivalent is in the whole region (6-D for Joint, both blocks otherwise)
+};
+
+/// The coverage events of a symmetric object, each "some equivalent pose * S is inside": per block
+/// (the PoseConformal guarantee) and for the whole pose (Joint, JointProduct). The blocks may be
+/// covered by different equivalents; `pose` needs one equivalent in both. A trivial group gives
+/// contains_rotation, contains_translation and contains of `pose` itself.
+/// @param region a pose region (any rule).
+/// @param pose the annotated pose.
+/// @param symmetries the object's symmetry group.
+/// @return the three events; all false when the region is not formed.
+template <class Param>
+EquivalentCoverage covers_equivalent(const PoseRegion<Param>& region, const Pose<double>& pose,
+                                     const SymmetryGroup& symmetries) {
+  EquivalentCoverage c;
+  for (const Pose<double>& p : symmetries.equivalent_poses(pose)) {
+    c.rotation = c.rotation || region.contains_rotation(p.R);
+    c.translation = c.translation || region.contains_translation(p.t);
+    c.pose = c.pose || region.contains(p);
+  }
+  return c;
 }
 
 }  // namespace conformal_pose
