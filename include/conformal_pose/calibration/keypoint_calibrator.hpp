@@ -29,7 +29,7 @@ struct CalibrationInstance {
   /// rotation/symmetry.hpp), each in the order and count of keypoints_gt. The instance then scores
   /// the min over keypoints_gt and these, so that the regions hold the keypoints of SOME equivalent
   /// with probability >= 1 - eps. Empty (the default): the instance's score is exactly as without.
-  std::vector<std::vector<Eigen::Matrix<Scalar, 2, 1>>> keypoints_gt_equivalents;
+  std::vector<std::vector<Eigen::Matrix<Scalar, 2, 1>>> keypoints_gt_equivalents = {};
 };
 
 /// How calibrated keypoint regions are post-processed.

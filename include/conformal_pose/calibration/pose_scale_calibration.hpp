@@ -64,7 +64,7 @@ struct PoseCalibrationRecord {
   /// rotation/symmetry.hpp), each as error(): every score below is then the min over error() and
   /// these (per block for PoseConformal, of the 6-D form for Joint, of the max for JointProduct),
   /// so that SOME equivalent is covered with probability >= 1 - eps. Empty: the scores are as without.
-  std::vector<Vector6d> equivalent_errors;
+  std::vector<Vector6d> equivalent_errors = {};
 
   /// The 6x6 shape the joint rules use, (chart deg, m).
   /// @return shape_pose if it is nonzero, else blockdiag(shape_rotation, shape_translation).
