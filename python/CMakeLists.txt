@@ -20,7 +20,8 @@ endif()
 set(_cp_pkg ${CMAKE_CURRENT_BINARY_DIR}/conformal_pose)
 # NO_EXTRAS: no link-time optimisation (minutes on two cores, nothing measurable gained here).
 pybind11_add_module(conformal_pose_python MODULE NO_EXTRAS src/module.cpp src/calibration.cpp src/estimator.cpp
-                    src/pnp_batch.cpp src/metrics.cpp)
+                    src/pnp_batch.cpp src/metrics.cpp src/symmetry.cpp
+                    src/picture.cpp)
 set_target_properties(conformal_pose_python PROPERTIES OUTPUT_NAME _core LIBRARY_OUTPUT_DIRECTORY ${_cp_pkg})
 target_link_libraries(conformal_pose_python PRIVATE conformal_pose conformal_pose_dev_flags)
 target_compile_options(conformal_pose_python PRIVATE -O3)

@@ -78,6 +78,19 @@ TEST_CASE("exact and paper ranks equal integer-arithmetic references", "[calibra
   }
 }
 
+TEST_CASE("fewest_calibration_scores is the first n with a finite rank, by a linear scan", "[calibration]") {
+  for (QuantileRule rule : {QuantileRule::Exact, QuantileRule::Paper})
+    for (double eps : {0.5, 0.3, 0.25, 0.2, 0.1, 1.0 - 0.9, 0.05, 0.01, 0.013, 0.001}) {
+      std::size_t n = 1;
+      while (conformal_rank(n, eps, rule) > n) ++n;
+      INFO("eps=" << eps << " rule=" << to_string(rule));
+      CHECK(fewest_calibration_scores(eps, rule) == n);
+    }
+  CHECK(fewest_calibration_scores(0.1) == 9);
+  CHECK(fewest_calibration_scores(0.1, QuantileRule::Paper) == 10);
+  CHECK_THROWS_WITH(fewest_calibration_scores(1.0), Catch::Contains("epsilon must lie in (0, 1)"));
+}
+
 TEST_CASE("rank boundaries and the (1-0.9)*10 trap", "[calibration]") {
   // (1 - 0.1) * 10 evaluates to 9.000000000000002 in doubles: a naive ceil gives 10 > n (infinite).
   CHECK(conformal_rank(9, 0.1) == 9);

@@ -1,6 +1,8 @@
 // Propagation and pose regions (propagation/): Sigma_y, the three region rules, volumes, membership.
 #include <cmath>
+#include <cstdio>
 #include <limits>
+#include <string>
 #include <random>
 #include <vector>
 
@@ -9,6 +11,7 @@
 #include "conformal_pose/propagation/pose_covariance.hpp"
 #include "conformal_pose/propagation/pose_region.hpp"
 #include "conformal_pose/rotation/euler_zyx.hpp"
+#include "conformal_pose/visualization/instance_svg.hpp"
 #include "test_util.hpp"
 
 using namespace conformal_pose;
@@ -559,4 +562,87 @@ TEST_CASE("stored_pose_region answers membership as the region it was stored fro
     CHECK(inside > 20);   // the test sees both answers
     CHECK(inside < 380);
   }
+}
+
+namespace {
+
+std::size_t count(const std::string& s, const std::string& what) {
+  std::size_t n = 0;
+  for (std::size_t at = s.find(what); at != std::string::npos; at = s.find(what, at + 1)) ++n;
+  return n;
+}
+
+}  // namespace
+
+TEST_CASE("instance_svg: boundary poses on the region's surface, one line per visible axis, labels escaped", "[propagation][svg]") {
+  auto rng = cp_test::rng_for_test();
+  const PinholeCamera<double> camera(572.4, 573.6, 325.3, 242.0);
+  InstanceDrawing d;
+  for (int n = 0; n < 6; ++n) d.keypoints_3d_m.push_back(Eigen::Vector3d::Random() * 0.05);
+  d.regions = random_ellipses(rng, 6);
+  for (const auto& r : d.regions) d.means_px.push_back(r.center());
+  d.keypoints_gt_px = d.means_px;
+  Pose<double> p;
+  p.R = euler_zyx_to_matrix(Eigen::Vector3d(10.0, -25.0, 60.0));
+  p.t = Eigen::Vector3d(0.01, -0.02, 0.8);
+  d.pose_gt = p;
+  d.estimate = p;
+  const Matrix6Xd J = Matrix6Xd::Random(6, 12) * 1e-3;
+  InstanceSvgOptions o;
+  o.title = "duck <9> & \"friends\"";
+  for (RegionRule rule : {RegionRule::Unit, RegionRule::Joint}) {
+    PoseRegionOptions ro;
+    ro.rule = rule;
+    ro.joint_scale = {9.0, 0.8, 1.3};
+    d.region = make_pose_region<Tangent>(p, J, d.regions, ro);
+    REQUIRE(d.region.ok());
+    const InstanceSvg pic = instance_svg(camera, d, o);
+    const std::size_t poses = rule == RegionRule::Joint ? 12 + 24 : 12;
+    CHECK(pic.boundary_poses == poses);
+    // every pose drawn lies on the region's surface: Mahalanobis radius sqrt(scale)
+    if (rule == RegionRule::Joint) {
+      for (const auto& v : detail::ellipsoid_boundary(d.region.joint.shape, d.region.joint.scale, detail::boundary_directions(6, 24))) {
+        const Pose<double> q = detail::tangent_offset_pose(p, v.head<3>(), v.tail<3>());
+        CHECK(d.region.joint.mahalanobis_squared(d.region.pose_offset(q)) == Approx(d.region.joint.scale).epsilon(1e-9));
+      }
+    } else {
+      for (const auto& v : detail::ellipsoid_boundary(d.region.rotation.shape, d.region.rotation.scale, detail::boundary_directions(3, 0)))
+        CHECK(std::pow(d.region.rotation_radius(detail::tangent_offset_pose(p, v, Eigen::Vector3d::Zero()).R), 2) ==
+              Approx(d.region.rotation.scale).epsilon(1e-9));
+    }
+    // three axes per boundary pose (all in front of the camera here), then the truth's and the estimate's
+    const std::string boundary = pic.svg.substr(pic.svg.find("<g id=\"pose-region-boundary\">"),
+                                                pic.svg.find("<g id=\"keypoint-regions\">") - pic.svg.find("<g id=\"pose-region-boundary\">"));
+    CHECK(count(boundary, "<line ") == 3 * poses);
+    CHECK(count(pic.svg, "<line ") == 3 * poses + 6);
+    CHECK(count(pic.svg, "<ellipse ") == 6);
+    CHECK(count(pic.svg, "<circle ") == 6);
+    CHECK(pic.svg.find("duck &lt;9&gt; &amp; &quot;friends&quot;") != std::string::npos);
+    CHECK(pic.svg.find("region&apos;s boundary") != std::string::npos);
+    CHECK(pic.svg.find("<rect x=\"0\" y=\"0\" width=\"640\" height=\"480\" fill=\"#F4F4F4\"/>") != std::string::npos);
+  }
+  // the estimate's x axis: its first line, from the projected origin to the projected tip
+  double extent = 0.0;
+  for (const auto& x : d.keypoints_3d_m) extent = std::max(extent, x.norm());
+  const Eigen::Vector2d o0 = camera(p.t), x0 = camera(Eigen::Vector3d(p.R * Eigen::Vector3d(0.6 * extent, 0, 0) + p.t));
+  char want[160];
+  std::snprintf(want, sizeof want, "<line x1=\"%.6g\" y1=\"%.6g\" x2=\"%.6g\" y2=\"%.6g\" stroke=\"#D62728\" stroke-width=\"3\"",
+                o0(0), o0(1), x0(0), x0(1));
+  CHECK(instance_svg(camera, d, o).svg.find(want) != std::string::npos);
+
+  // an unbounded block has no boundary; no estimate: no region drawn, no estimate axes
+  PoseRegionOptions inf;
+  inf.rule = RegionRule::PoseConformal;
+  inf.scales = {std::numeric_limits<double>::infinity(), 2.0};
+  d.region = make_pose_region<Tangent>(p, J, d.regions, inf);
+  CHECK(instance_svg(camera, d, o).boundary_poses == (d.region.ok() ? 6u : 0u));
+  d.estimate.reset();
+  CHECK(instance_svg(camera, d, o).boundary_poses == 0);
+  CHECK(count(instance_svg(camera, d, o).svg, "<line ") == 3);
+  // cropped: 640 wide, the view inside the image
+  o.crop = true;
+  o.width_px = 1280;
+  CHECK(instance_svg(camera, d, o).svg.find("width=\"640\"") != std::string::npos);
+  o.width_px = 0.0;
+  CHECK_THROWS_WITH(instance_svg(camera, d, o), Catch::Contains("image size must be positive"));
 }

@@ -12,7 +12,7 @@ declare -A layer=(
   [objective]=3
   [pnp]=4 [ift]=4
   [propagation]=5 [metrics]=5
-  [pipeline]=6 [testing]=6
+  [pipeline]=6 [testing]=6 [visualization]=6
   [baselines]=7 [evaluation]=7
 )
 bad=0

@@ -76,20 +76,13 @@ inline std::string bop_dataset_name(const cp_eval::bop::ReadOptions& o) {
   return name.empty() ? "bop" : name;
 }
 
-/// Fewest calibration instances for a finite quantile at eps: ceil((1 - eps)(n + 1)) <= n.
-inline std::size_t fewest_calibration(double eps) {
-  std::size_t n = 1;
-  while (std::ceil((1.0 - eps) * double(n + 1) - 1e-9) > double(n)) ++n;
-  return n;
-}
-
 /// A BOP split must calibrate every selected method: the keypoint quantile on all n calibration
 /// instances, the joint rules on the n - floor(n / 2) not held out for their weights.
 inline void check_calibration_sizes(const std::vector<conformal_pose::evaluation::EvaluationSplit>& splits, double eps,
                              const std::vector<cp_eval::Method>& methods) {
   bool joint = false;
   for (cp_eval::Method m : methods) joint = joint || m == cp_eval::Method::OursJoint || m == cp_eval::Method::OursJointProduct;
-  const std::size_t need = fewest_calibration(eps);
+  const std::size_t need = conformal_pose::fewest_calibration_scores(eps);
   for (const auto& s : splits) {
     const std::size_t n = s.calibration.size(), usable = joint ? n - n / 2 : n;
     if (usable < need) {

@@ -15,6 +15,7 @@
 #include "conformal_pose/pipeline/pose_estimator.hpp"
 #include "conformal_pose/rotation/euler_zyx.hpp"
 #include "conformal_pose/rotation/parameterization.hpp"
+#include "conformal_pose/rotation/symmetry.hpp"
 
 namespace cp_cli {
 
@@ -38,6 +39,38 @@ inline conformal_pose::Pose<double> pose(const json& j, const std::string& path)
     throw CliError(join(path, "R") + ": not a rotation matrix (max |R^T R - I| = " +
                    std::to_string(conformal_pose::orthonormality_error(p.R)) + ", det " + std::to_string(p.R.determinant()) + ")");
   return p;
+}
+
+/// The optional "symmetries" of an input: {"discrete": [4x4 [R t; 0 0 0 1], t in m], "continuous":
+/// [{"axis": [3], "offset_m": [3]}], "max_step": 0.01}, each key optional; absent: the identity alone.
+inline conformal_pose::SymmetryGroup symmetry_group(const json& in) {
+  if (!in.contains("symmetries")) return conformal_pose::SymmetryGroup();
+  const json& s = in["symmetries"];
+  if (!s.is_object()) throw CliError("symmetries: expected an object with discrete, continuous, max_step");
+  for (auto it = s.begin(); it != s.end(); ++it)
+    if (it.key() != "discrete" && it.key() != "continuous" && it.key() != "max_step")
+      throw CliError("symmetries." + it.key() + ": unknown key (discrete, continuous, max_step)");
+  std::vector<conformal_pose::Pose<double>> discrete;
+  std::vector<conformal_pose::ContinuousSymmetry> continuous;
+  conformal_pose::SymmetryOptions options;
+  if (s.contains("discrete")) {
+    const json& d = array(s["discrete"], "symmetries.discrete");
+    for (std::size_t k = 0; k < d.size(); ++k) {
+      const std::string path = index("symmetries.discrete", k);
+      const Eigen::Matrix4d M = mat<4, 4>(d[k], path);
+      discrete.push_back(at_field(path, [&] { return conformal_pose::symmetry_from_matrix(M, "transform"); }));
+    }
+  }
+  if (s.contains("continuous")) {
+    const json& c = array(s["continuous"], "symmetries.continuous");
+    for (std::size_t k = 0; k < c.size(); ++k) {
+      const std::string path = index("symmetries.continuous", k);
+      continuous.push_back({vec<3>(field(c[k], "axis", path), join(path, "axis")),
+                            vec<3>(field(c[k], "offset_m", path), join(path, "offset_m"))});
+    }
+  }
+  if (s.contains("max_step")) options.max_step = number(s["max_step"], "symmetries.max_step");
+  return at_field("symmetries", [&] { return conformal_pose::SymmetryGroup(discrete, continuous, options); });
 }
 
 inline ojson pose_json(const conformal_pose::Pose<double>& p) {

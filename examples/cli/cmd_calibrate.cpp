@@ -1,4 +1,5 @@
-// conformal-pose calibrate: instance scores of a calibration set -> conformal quantile.
+// conformal-pose calibrate: instance scores of a calibration set -> conformal quantile (for a
+// symmetric object, each the min over the keypoints of its equivalents).
 #include <iostream>
 
 #include "cli_common.hpp"
@@ -32,6 +33,17 @@ int run_calibrate(int argc, char** argv) {
     if (inst.keypoints_gt.size() != inst.predictions.size())
       throw CliError(join(path, "keypoints_2d_gt") + ": " + std::to_string(inst.keypoints_gt.size()) +
                      " keypoints but " + std::to_string(inst.predictions.size()) + " predictions");
+    // A symmetric object: the keypoints of the other equivalent poses; the score is the min over all.
+    if (instances[i].contains("keypoints_2d_gt_equivalents")) {
+      const std::string eq_path = join(path, "keypoints_2d_gt_equivalents");
+      const json& eq = array(instances[i]["keypoints_2d_gt_equivalents"], eq_path);
+      for (std::size_t e = 0; e < eq.size(); ++e) {
+        inst.keypoints_gt_equivalents.push_back(points2(eq[e], index(eq_path, e)));
+        if (inst.keypoints_gt_equivalents.back().size() != inst.predictions.size())
+          throw CliError(index(eq_path, e) + ": " + std::to_string(inst.keypoints_gt_equivalents.back().size()) +
+                         " keypoints but " + std::to_string(inst.predictions.size()) + " predictions");
+      }
+    }
     if (i == 0) N = inst.predictions.size();
     if (inst.predictions.size() != N)
       throw CliError(join(path, "predictions") + ": " + std::to_string(inst.predictions.size()) +

@@ -1,5 +1,6 @@
 // conformal-pose calibrate-pose: the PoseConformal scales c_R, c_t from ground-truth poses, plus the
-// Joint scale (and its block weights) and the JointProduct scales from the same instances.
+// Joint scale (and its block weights) and the JointProduct scales from the same instances; with
+// "symmetries", every score the min over the equivalents pose_gt * S.
 #include <iostream>
 
 #include "cli_pose.hpp"
@@ -24,6 +25,7 @@ int run_calibrate_pose(int argc, char** argv) {
   const json in = parse_json(read_stdin(), "stdin");
   const auto cam = camera(in);
   const auto points = object_points(in);
+  const conformal_pose::SymmetryGroup symmetries = symmetry_group(in);
   const json& instances = array(field(in, "instances", ""), "instances");
   if (instances.empty()) throw CliError("instances: empty calibration set");
 
@@ -47,7 +49,8 @@ int run_calibrate_pose(int argc, char** argv) {
       std::vector<conformal_pose::KeypointRegions<double>> regions;
       regions.reserve(preds.size());
       for (const auto& p : preds) regions.push_back(regions_from(p, q, score));
-      return conformal_pose::calibrate_pose_scales<Param>(est, preds, regions, poses, eps);
+      return conformal_pose::calibrate_pose_scales<Param>(est, preds, regions, poses, eps,
+                                                          conformal_pose::QuantileRule::Exact, symmetries);
     });
   });
 

@@ -166,7 +166,7 @@ int run_draw(int argc, char** argv) {
     throw CliError("--out: " + std::string(e.what()));
   }
   std::cerr << "draw: wrote " << out.string() << " (" << title << "; " << cp_eval::method_name(method) << ": "
-            << (!pic.pose_ok ? "no pose" : !pic.region_formed ? "no region" : pic.covered ? "true pose inside" : "true pose outside")
+            << pic.verdict
             << ", " << pic.boundary_poses << " poses on the boundary; background "
             << (image_used.empty() ? "blank" : image_used) << ")" << std::endl;
   return 0;

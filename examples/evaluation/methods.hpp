@@ -241,15 +241,19 @@ inline Estimator make_estimator(const cp::PinholeCamera<double>& camera, const s
                    cp::EpnpInitializer(camera, points));
 }
 
-/// The split's estimator, reused across instances, and one of its own for an instance with its own
-/// camera (BOP: cam_K per image).
+/// The split's estimator, reused across instances, and one for an instance with its own camera
+/// (BOP: cam_K per image), rebuilt only when that camera differs from the previous one's (a BOP
+/// split usually has one K throughout).
 class Estimators {
  public:
   Estimators(const ev::EvaluationSplit& split, const ev::EvaluationInstance& any, const EvaluationOptions& o)
       : options_(o), shared_(make_estimator(split.camera, any.keypoints_3d, o)) {}
   Estimator& operator()(const ev::EvaluationInstance& im) {
     if (!im.camera) return shared_;
-    own_.emplace(make_estimator(*im.camera, im.keypoints_3d, options_));
+    if (!own_ || !(own_camera_.K() == im.camera->K())) {
+      own_.emplace(make_estimator(*im.camera, im.keypoints_3d, options_));
+      own_camera_ = *im.camera;
+    }
     return *own_;
   }
 
@@ -257,6 +261,7 @@ class Estimators {
   const EvaluationOptions& options_;
   Estimator shared_;
   std::optional<Estimator> own_;
+  cp::PinholeCamera<double> own_camera_;
 };
 
 /// The deterministic pipeline's outcome in both charts, from one solve: a failed stage (this call's,
@@ -329,13 +334,6 @@ inline void record_keypoints(const cp::KeypointRegions<double>& regions, const e
 
 /// Pose-conformal scales from the calibration split: the Mahalanobis regions of each calibration
 /// image, one solve, the records in both charts, and the exact quantile of the true errors.
-template <class Param>
-cp::PoseCalibrationRecord symmetric_record(const cp::PoseSolution& s, const cp::KeypointRegions<double>& regions,
-                                           const cp::Pose<double>& pose_gt, const cp::SymmetryGroup& group) {
-  if (!s.ift.ok()) return cp::PoseCalibrationRecord{};
-  return cp::make_pose_calibration_record(cp::make_pose_region<Param>(s, regions), pose_gt, group);
-}
-
 inline void calibrate_pose(const ev::EvaluationSplit& split, const EvaluationOptions& o, SplitCalibration& c) {
   Estimators estimators(split, split.calibration.front(), o);
   const cp::SymmetryGroup& group = symmetry_of(split, o);
@@ -345,8 +343,8 @@ inline void calibrate_pose(const ev::EvaluationSplit& split, const EvaluationOpt
   for (const auto& im : split.calibration) {
     const auto regions = keypoint_regions<cp::MahalanobisScore>(im.predictions, c.mahalanobis.quantile);
     const cp::PoseSolution& s = estimators(im).estimate(im.predictions);
-    euler.push_back(symmetric_record<cp::EulerZYX>(s, regions, im.pose_gt, group));
-    tangent.push_back(symmetric_record<cp::Tangent>(s, regions, im.pose_gt, group));
+    euler.push_back(cp::pose_calibration_record<cp::EulerZYX>(s, regions, im.pose_gt, group));
+    tangent.push_back(cp::pose_calibration_record<cp::Tangent>(s, regions, im.pose_gt, group));
   }
   c.pose_euler = cp::calibrate_pose_scales(euler, o.epsilon);
   c.pose_tangent = cp::calibrate_pose_scales(tangent, o.epsilon);

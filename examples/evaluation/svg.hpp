@@ -10,6 +10,7 @@
 #include <string>
 #include <vector>
 
+#include "conformal_pose/visualization/instance_svg.hpp"
 #include "methods.hpp"
 
 namespace cp_eval {
@@ -22,17 +23,7 @@ inline const char* color(std::size_t i) {
   return c[i % (sizeof(c) / sizeof(c[0]))];
 }
 
-inline std::string esc(const std::string& s) {
-  std::string o;
-  for (char ch : s) {
-    if (ch == '<') o += "&lt;";
-    else if (ch == '>') o += "&gt;";
-    else if (ch == '&') o += "&amp;";
-    else if (ch == '"') o += "&quot;";
-    else o += ch;
-  }
-  return o;
-}
+inline std::string esc(const std::string& s) { return conformal_pose::xml_escape(s); }
 
 inline std::string num(double v) {
   char b[32];

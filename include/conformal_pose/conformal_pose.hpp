@@ -1,6 +1,7 @@
 /// @file
 /// Umbrella header: the whole deterministic pipeline, in layer order (docs/design.md 7). Baselines (qhull) and the
-/// evaluation replicas are not included; include them from baselines/ and evaluation/.
+/// evaluation replicas are not included; include them from baselines/ and evaluation/, and the SVG picture of
+/// an instance from visualization/instance_svg.hpp.
 /// Including only the headers a program uses compiles faster.
 ///
 /// Read next: `pipeline/deterministic_region.hpp` (the method end to end in one class) and

@@ -25,14 +25,17 @@ from ._core import (  # noqa: F401
     InvalidArgument,
     PoseEstimator,
     PoseScaleCalibration,
+    SymmetryGroup,
     binomial_interval,
     calibrate_keypoints,
     gaussians_from_heatmaps,
+    instance_svg,
     keypoint_regions,
     keypoints_in_regions,
     mean_reprojection_error_px,
     method_metrics,
     pnp_batch,
+    pose_errors,
     pose_region_contains,
 )
 from ._types import (  # noqa: F401
@@ -41,17 +44,18 @@ from ._types import (  # noqa: F401
     MethodMetricsResult,
     PoseCalibrationDict,
     PoseContainsResult,
+    PoseErrorsResult,
     PoseResult,
 )
 
 __all__ = [
     "ACCURACY_THRESHOLD_PX", "LOSS_PARAMETERS", "LOSS_PARAMETER_DEFAULTS", "LOSSES", "QUANTILE_RULES", "REGION_RULES",
     "ROTATIONS", "SCORES", "__version__", "ConformalQuantile", "InvalidArgument", "PoseEstimator",
-    "PoseScaleCalibration", "accurate", "binomial_interval", "calibrate_keypoints", "gaussians_from_heatmaps",
-    "keypoint_regions", "keypoints_covered", "keypoints_in_regions", "mean_reprojection_error_px",
-    "method_metrics", "pnp_batch", "pose_region_contains",
+    "PoseScaleCalibration", "SymmetryGroup", "accurate", "binomial_interval", "calibrate_keypoints",
+    "gaussians_from_heatmaps", "instance_svg", "keypoint_regions", "keypoints_covered", "keypoints_in_regions",
+    "mean_reprojection_error_px", "method_metrics", "pnp_batch", "pose_errors", "pose_region_contains",
     "KeypointRegionsResult", "KeypointsInRegionsResult", "MethodMetricsResult", "PoseCalibrationDict",
-    "PoseContainsResult", "PoseResult",
+    "PoseContainsResult", "PoseErrorsResult", "PoseResult",
 ]
 
 # The old names of two classes, kept for one release (CHANGELOG.md); each use warns. Type checkers
@@ -85,8 +89,9 @@ def keypoints_covered(means: ArrayLike, covs: ArrayLike, keypoints_gt: ArrayLike
                       quantile: Union[float, ConformalQuantile], score: Optional[str] = None) -> NDArray[_np.bool_]:
     """eta_kpt's event per instance: all true keypoints inside their calibrated regions, [B] bool.
 
-    means[B,N,2], covs[B,N,2,2] (px, px^2), keypoints_gt[B,N,2] (px); ``quantile`` is a float or the
-    result of calibrate_keypoints (whose score is then used)."""
+    means[B,N,2], covs[B,N,2,2] (px, px^2), keypoints_gt[B,N,2] (px), or [B,G,N,2] for a symmetric
+    object (SymmetryGroup.project_keypoints: covered when some equivalent's keypoints all are);
+    ``quantile`` is a float or the result of calibrate_keypoints (whose score is then used)."""
     if isinstance(quantile, ConformalQuantile):
         if score is not None and score != quantile.score:
             raise ValueError(f"score: '{score}' does not match the calibration's score '{quantile.score}'")

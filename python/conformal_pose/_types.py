@@ -7,7 +7,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = ["PoseResult", "KeypointRegionsResult", "KeypointsInRegionsResult", "PoseContainsResult",
-           "MethodMetricsResult", "PoseCalibrationDict", "Float64Array"]
+           "MethodMetricsResult", "PoseCalibrationDict", "PoseErrorsResult", "Float64Array"]
 
 Float64Array = NDArray[np.float64]
 
@@ -57,16 +57,24 @@ class KeypointRegionsResult(TypedDict):
 
 
 class KeypointsInRegionsResult(TypedDict):
-    """keypoints_in_regions: each true keypoint inside its region, and all of an instance's (eta_kpt's event)."""
-    each: NDArray[np.bool_]  # [B,N]
+    """keypoints_in_regions: each true keypoint inside its region, and all of an instance's (eta_kpt's event);
+    with keypoints_gt[B,G,N,2], per equivalent, and all[B] when some equivalent's are all inside."""
+    each: NDArray[np.bool_]  # [B,N], or [B,G,N]
     all: NDArray[np.bool_]   # [B]
 
 
 class PoseContainsResult(TypedDict):
-    """pose_region_contains: the true pose inside the rotation, translation and whole-pose regions."""
+    """pose_region_contains: the true pose (with symmetries: some equivalent) inside the rotation,
+    translation and whole-pose regions."""
     rotation: NDArray[np.bool_]     # [B]
     translation: NDArray[np.bool_]  # [B]
     pose: NDArray[np.bool_]         # [B]
+
+
+class PoseErrorsResult(TypedDict):
+    """pose_errors: per instance, the errors against the truth (with symmetries: the nearest equivalent's)."""
+    rotation_deg: Float64Array   # [B] geodesic angle, degrees
+    translation_m: Float64Array  # [B] |t - t_gt|, m
 
 
 MethodMetricsResult = TypedDict("MethodMetricsResult", {

@@ -15,6 +15,7 @@ only instance, or nearest centroid, greedy), the same unmatched counts, the same
 calibration draw (so the same ``seed`` gives the same split as the CLI), metres inside (mm / 1000),
 and the same errors, raised as ValueError naming the file and the line or key.
 """
+import base64 as _base64
 import json
 import math
 import pathlib
@@ -23,6 +24,8 @@ from typing import Any, Dict, List, NoReturn, Optional, Tuple, Union
 
 import numpy as np
 from numpy.typing import NDArray
+
+from . import _core
 
 __all__ = ["BopInstances", "BopObject", "BopDataset", "read_dataset"]
 
@@ -63,6 +66,13 @@ class BopObject:
     predictions_without_gt: int = 0  #: predictions of this object no ground truth matched
     gt_without_prediction: int = 0   #: ground-truth instances of this object no prediction matched
 
+    def symmetry_group(self, max_step: float = 0.01) -> _core.SymmetryGroup:
+        """The object's SymmetryGroup from models_info (the CLI's, with --symmetry on): pass it as
+        ``symmetries``, and ``group.project_keypoints(...)`` as keypoints_gt."""
+        continuous = np.array([np.concatenate([a, o]) for a, o in self.symmetries_continuous],
+                              dtype=np.float64).reshape(-1, 2, 3)
+        return _core.SymmetryGroup(self.symmetries_discrete, continuous, max_step)
+
 
 @dataclass
 class BopDataset:
@@ -78,6 +88,20 @@ class BopDataset:
     #: ground-truth instances of objects without any prediction (not evaluated)
     gt_of_unpredicted_objects: int = 0
     split_rule: str = ""  #: how calibration and test were chosen
+    root: Optional[pathlib.Path] = None  #: the dataset folder read
+    split: str = ""  #: the split read (its folder under root)
+
+    def image_href(self, scene_id: int, im_id: int) -> str:
+        """The image of (scene_id, im_id) as a data: URI for instance_svg's background, as the CLI's draw
+        embeds it (SPLIT/NNNNNN/rgb/NNNNNN.png, .jpg or .jpeg, else gray/); "" when there is none."""
+        if self.root is None:
+            return ""
+        for folder in ("rgb", "gray"):
+            for ext, mime in ((".png", "image/png"), (".jpg", "image/jpeg"), (".jpeg", "image/jpeg")):
+                path = self.root / self.split / f"{scene_id:06d}" / folder / f"{im_id:06d}{ext}"
+                if path.is_file():
+                    return f"data:{mime};base64," + _base64.b64encode(path.read_bytes()).decode("ascii")
+        return ""
 
 
 for _cls in (BopInstances, BopObject, BopDataset):  # the dataclasses' generated __init__, for help()
@@ -574,7 +598,8 @@ def read_dataset(dataset: _Path, keypoints: _Path, predictions: _Path, *, split:
             matched.setdefault(obj, []).append((sid, im, c, free[a]))
         unmatched_pred[obj] += used.count(False)
 
-    d = BopDataset(objects=[], image_size=size, unmatched_only={}, scenes=len(scene_dirs), images=len(scenes), predictions=len(preds))
+    d = BopDataset(objects=[], image_size=size, unmatched_only={}, scenes=len(scene_dirs), images=len(scenes),
+                   predictions=len(preds), root=root, split=split)
     unmatched_gt: Dict[int, int] = {o: 0 for o in unmatched_pred}
     for (sid, im), (_, items) in sorted(scenes.items()):
         for i, g in enumerate(items):

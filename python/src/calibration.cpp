@@ -13,6 +13,7 @@
 #include "bindings.hpp"
 #include "calibration.hpp"
 #include "options.hpp"
+#include "symmetry.hpp"
 #include "typing.hpp"
 
 namespace cp_py {
@@ -25,23 +26,20 @@ ConformalQuantile calibrate_keypoints(const ArrayLike& means, const ArrayLike& c
   const cp::QuantileRule r = rule_from(rule);
   PredictionArrays p = prediction_arrays(means, covs, -1, "");
   if (p.B < 1) value_error("means: empty calibration set (M = 0)");
-  Array g = as_array(gt, "keypoints_gt", 3);
-  check_shape(g, "keypoints_gt", {p.B, p.N, 2}, "[M, N, 2]");
-  check_finite(g, "keypoints_gt");
+  const EquivalentKeypoints g = equivalent_keypoints_arg(gt, "keypoints_gt", p.B, p.N);
   return with_score(score, [&](auto tag) {
     using Score = decltype(tag);
-    std::vector<double> s(static_cast<std::size_t>(p.B));
-    cp::KeypointPrediction<double> pred(static_cast<std::size_t>(p.N));
-    std::vector<Eigen::Vector2d> kp(static_cast<std::size_t>(p.N));
-    const double* x = g.data();
+    // The library's calibrator: with equivalents, each score is the min over them (rotation/symmetry.hpp).
+    std::vector<cp::CalibrationInstance<double>> instances(static_cast<std::size_t>(p.B));
     for (py::ssize_t i = 0; i < p.B; ++i) {
-      for (py::ssize_t k = 0; k < p.N; ++k) {
-        const py::ssize_t o = i * p.N + k;
-        pred[static_cast<std::size_t>(k)] = p.gaussian(i, k);
-        kp[static_cast<std::size_t>(k)] = Eigen::Vector2d(x[2 * o], x[2 * o + 1]);
-      }
-      s[static_cast<std::size_t>(i)] = cp::instance_score<Score>(pred, kp);
+      cp::CalibrationInstance<double>& c = instances[static_cast<std::size_t>(i)];
+      c.predictions.resize(static_cast<std::size_t>(p.N));
+      for (py::ssize_t k = 0; k < p.N; ++k) c.predictions[static_cast<std::size_t>(k)] = p.gaussian(i, k);
+      c.keypoints_gt = g.set(i, 0);
+      for (py::ssize_t e = 1; e < g.G; ++e)
+        if (g.visible(i, e)) c.keypoints_gt_equivalents.push_back(g.set(i, e));
     }
+    const std::vector<double> s = cp::KeypointCalibrator<Score>(epsilon, r).scores(instances);
     const cp::ConformalQuantile<double> q = cp::conformal_quantile(s, epsilon, r);
     ConformalQuantile out;
     out.epsilon = epsilon;
@@ -110,7 +108,8 @@ void bind_calibration(py::module_& m) {
 
   m.def("calibrate_keypoints", &calibrate_keypoints, py::arg("means"), py::arg("covs"), py::arg("keypoints_gt"),
         py::arg("epsilon"), py::arg("score") = "mahalanobis", py::arg("rule") = "exact",
-        "Conformal keypoint quantile from a calibration set: means[M,N,2], covs[M,N,2,2], keypoints_gt[M,N,2].");
+        "Conformal keypoint quantile from a calibration set: means[M,N,2], covs[M,N,2,2], keypoints_gt[M,N,2], or "
+        "[M,G,N,2] for a symmetric object (SymmetryGroup.project_keypoints; each score the min over the equivalents).");
 
 }
 

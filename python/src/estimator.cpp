@@ -21,6 +21,7 @@
 #include "bindings.hpp"
 #include "calibration.hpp"
 #include "options.hpp"
+#include "symmetry.hpp"
 #include "typing.hpp"
 
 namespace cp_py {
@@ -125,7 +126,9 @@ class PyPoseEstimator {
 
   PoseScaleCalibration calibrate_pose(const ArrayLike& means, const ArrayLike& covs, const ArrayLike& R_gt,
                                       const ArrayLike& t_gt, const QuantileArg& quantile, double epsilon,
-                                      const OptionalStr& score_arg, const std::string& rule, unsigned threads) const {
+                                      const OptionalStr& score_arg, const std::string& rule, unsigned threads,
+                                      const OptionalSymmetryGroup& symmetries) const {
+    const cp::SymmetryGroup& group = symmetry_group_arg(symmetries);
     check_epsilon_arg(epsilon);
     const cp::QuantileRule qr = rule_from(rule);
     if (quantile.is_none()) value_error("quantile: required (a float or the result of calibrate_keypoints)");
@@ -156,7 +159,7 @@ class PyPoseEstimator {
           {
             py::gil_scoped_release release;
             const auto records = cp::pose_calibration_records_batch<Param, Score>(est, in, q, R.data(), t.data(),
-                                                                                  cp::BatchOptions{threads});
+                                                                                  cp::BatchOptions{threads}, group);
             cal = cp::calibrate_pose_scales(records, epsilon, qr);
           }
           out.fields = cp::pose_calibration_fields(cal);
@@ -240,8 +243,9 @@ void bind_estimator(py::module_& m) {
            "The same from calibrated balls: centers[B,N,2], radii[B,N].")
       .def("calibrate_pose", &PyPoseEstimator::calibrate_pose, py::arg("means"), py::arg("covs"), py::arg("R_gt"),
            py::arg("t_gt"), py::arg("quantile"), py::arg("epsilon"), py::arg("score") = py::none(),
-           py::arg("rule") = "exact", py::arg("threads") = 0u,
-           "PoseConformal scales c_R, c_t from M instances with true poses R_gt[M,3,3], t_gt[M,3].")
+           py::arg("rule") = "exact", py::arg("threads") = 0u, py::arg("symmetries") = py::none(),
+           "The calibrated rules' scales from M instances with true poses R_gt[M,3,3], t_gt[M,3]; with symmetries, "
+           "each score the min over the equivalents T_gt * S (pass the same group's keypoints to calibrate_keypoints).")
       .def_property_readonly("rotation", &PyPoseEstimator::rotation, "the rotation chart, one of ROTATIONS")
       .def_property_readonly("loss", &PyPoseEstimator::loss, "the loss, one of LOSSES")
       .def_property_readonly("loss_parameter", &PyPoseEstimator::loss_parameter, "the loss's parameter; None for quadratic")

@@ -18,6 +18,8 @@
 #include "arrays.hpp"
 #include "bindings.hpp"
 #include "options.hpp"
+#include "stored_regions.hpp"
+#include "symmetry.hpp"
 #include "typing.hpp"
 
 namespace cp_py {
@@ -88,101 +90,81 @@ KeypointRegionsResult keypoint_regions(const ArrayLike& means, const ArrayLike& 
 }
 
 /// Per keypoint and per instance: is keypoints_gt inside the ellipse {x : (x-c)^T S^-1 (x-c) <= 1}?
+/// With equivalents (keypoints_gt[B,G,N,2]) per equivalent, and `all` when some equivalent's are.
 KeypointsInRegionsResult keypoints_in_regions(const ArrayLike& centers_h, const ArrayLike& shapes_h, const ArrayLike& gt_h) {
   Array c = as_array(centers_h, "centers", 3);
   check_shape(c, "centers", {-1, -1, 2}, "[B, N, 2]");
   Array s = as_array(shapes_h, "shapes", 4);
   check_shape(s, "shapes", {c.shape(0), c.shape(1), 2, 2}, "[B, N, 2, 2]");
-  Array g = as_array(gt_h, "keypoints_gt", 3);
-  check_shape(g, "keypoints_gt", {c.shape(0), c.shape(1), 2}, "[B, N, 2]");
   check_finite(c, "centers");
   check_finite(s, "shapes", true);
-  check_finite(g, "keypoints_gt");
   const py::ssize_t B = c.shape(0), N = c.shape(1);
-  py::array_t<bool> each(std::vector<py::ssize_t>{B, N}), all(std::vector<py::ssize_t>{B});
+  const EquivalentKeypoints g = equivalent_keypoints_arg(gt_h, "keypoints_gt", B, N);
+  std::vector<py::ssize_t> each_shape{B, N};
+  if (g.grouped) each_shape = {B, g.G, N};
+  py::array_t<bool> each(each_shape), all(std::vector<py::ssize_t>{B});
+  bool* e = each.mutable_data();
+  cp::KeypointRegions<double> regions(static_cast<std::size_t>(N));
   for (py::ssize_t i = 0; i < B; ++i) {
-    bool a = true;
     for (py::ssize_t k = 0; k < N; ++k) {
       const py::ssize_t o = i * N + k;
       const double* S = s.data() + 4 * o;
-      bool inside = true;
+      const Eigen::Vector2d center(c.data()[2 * o], c.data()[2 * o + 1]);
+      auto& r = regions[static_cast<std::size_t>(k)];
       if (std::isfinite(S[0]) && std::isfinite(S[1]) && std::isfinite(S[2]) && std::isfinite(S[3])) {
         Eigen::Matrix2d M;
         M << S[0], S[1], S[2], S[3];
-        cp::KeypointRegion<double> r;
         try {
-          r = cp::KeypointRegion<double>::ellipse(Eigen::Vector2d(c.data()[2 * o], c.data()[2 * o + 1]), M);
-        } catch (const std::exception& e) {
-          value_error("shapes[" + std::to_string(i) + "][" + std::to_string(k) + "]: " + e.what());
+          r = cp::KeypointRegion<double>::ellipse(center, M);
+        } catch (const std::exception& ex) {
+          value_error("shapes[" + std::to_string(i) + "][" + std::to_string(k) + "]: " + ex.what());
         }
-        inside = r.contains(Eigen::Vector2d(g.data()[2 * o], g.data()[2 * o + 1]));
+      } else {
+        r = cp::KeypointRegion<double>::unbounded(center, cp::RegionShape::Ellipse);
       }
-      each.mutable_at(i, k) = inside;
-      a = a && inside;
     }
-    all.mutable_at(i) = a;
+    bool any = false;
+    for (py::ssize_t q = 0; q < g.G; ++q) {
+      bool a = g.visible(i, q);
+      for (py::ssize_t k = 0; k < N; ++k) {
+        const bool inside = g.visible(i, q) && regions[static_cast<std::size_t>(k)].contains(g.at(i, q, k));
+        e[(i * g.G + q) * N + k] = inside;
+        a = a && inside;
+      }
+      any = any || a;
+    }
+    all.mutable_at(i) = any;
   }
   return KeypointsInRegionsResult(py::dict(py::arg("each") = each, py::arg("all") = all));
 }
 
 /// Whether true poses lie in the regions of an estimate() result (chart from the result).
-PoseContainsResult pose_region_contains(const PoseResult& result, const ArrayLike& R_gt, const ArrayLike& t_gt) {
-  for (const char* k : {"R", "t_m", "rotation_center", "rotation_shape", "rotation_scale", "translation_shape",
-                        "translation_scale", "ok", "rotation"})
-    if (!result.contains(k)) value_error(std::string("result: missing key '") + k + "' (pass the dict estimate() returned)");
-  const std::string rotation = result["rotation"].cast<std::string>();
-  Array R = as_array(result["R"], "result['R']", 3);
-  const py::ssize_t B = R.shape(0);
-  Array t = as_array(result["t_m"], "result['t_m']", 2);
-  Array rs = as_array(result["rotation_shape"], "result['rotation_shape']", 3);
-  Array rsc = as_array(result["rotation_scale"], "result['rotation_scale']", 1);
-  Array ts = as_array(result["translation_shape"], "result['translation_shape']", 3);
-  Array tsc = as_array(result["translation_scale"], "result['translation_scale']", 1);
-  py::array_t<bool, py::array::c_style | py::array::forcecast> ok = py::array_t<bool, py::array::c_style | py::array::forcecast>::ensure(result["ok"]);
+PoseContainsResult pose_region_contains(const PoseResult& result, const ArrayLike& R_gt, const ArrayLike& t_gt,
+                                        const OptionalSymmetryGroup& symmetries) {
+  const cp::SymmetryGroup& group = symmetry_group_arg(symmetries);
+  const StoredRegions stored(result);
+  const py::ssize_t B = stored.B;
   Array Rg = as_array(R_gt, "R_gt", 3);
   check_shape(Rg, "R_gt", {B, 3, 3}, "[B, 3, 3]");
   Array tg = as_array(t_gt, "t_gt", 2);
   check_shape(tg, "t_gt", {B, 3}, "[B, 3]");
   check_finite(Rg, "R_gt");
   check_finite(tg, "t_gt");
-  // The library's membership tests on the stored regions (PoseRegion::contains: for the Joint rule the
-  // 6-D ellipsoid, its blocks being the shadows).
-  const bool joint = result.contains("region") && result["region"].cast<std::string>() == "joint";
-  Array js, jsc;
-  if (joint) {
-    for (const char* k : {"joint_shape", "joint_scale"})
-      if (!result.contains(k)) value_error(std::string("result: missing key '") + k + "' (pass the dict estimate() returned)");
-    js = as_array(result["joint_shape"], "result['joint_shape']", 3);
-    check_shape(js, "result['joint_shape']", {B, 6, 6}, "[B, 6, 6]");
-    jsc = as_array(result["joint_scale"], "result['joint_scale']", 1);
-    check_shape(jsc, "result['joint_scale']", {B}, "[B]");
-  }
+  // The library's membership tests on the stored regions (PoseRegion::contains; covers_equivalent
+  // with a group: some equivalent inside).
   py::array_t<bool> in_r(std::vector<py::ssize_t>{B}), in_t(std::vector<py::ssize_t>{B}), in_p(std::vector<py::ssize_t>{B});
-  with_rotation(rotation, [&](auto param) {
+  with_rotation(stored.rotation, [&](auto param) {
     using Param = decltype(param);
     for (py::ssize_t i = 0; i < B; ++i) {
       bool a = false, b = false, c = false;
-      if (ok.at(i)) {
-        const Eigen::Matrix3d Rh = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(R.data() + 9 * i);
+      if (stored.ok(i)) {
         const Eigen::Matrix3d Rt = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(Rg.data() + 9 * i);
         if (!cp::is_rotation(Rt)) value_error("R_gt[" + std::to_string(i) + "]: not a rotation");
-        cp::Ellipsoid3 er, et;
-        er.shape = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(rs.data() + 9 * i);
-        er.scale = rsc.at(i);
-        et.shape = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(ts.data() + 9 * i);
-        et.scale = tsc.at(i);
-        cp::Ellipsoid6 e;
-        if (joint) {
-          e.shape = Eigen::Map<const Eigen::Matrix<double, 6, 6, Eigen::RowMajor>>(js.data() + 36 * i);
-          e.scale = jsc.at(i);
-        }
-        const cp::Pose<double> estimate{Rh, Eigen::Vector3d(t.data()[3 * i], t.data()[3 * i + 1], t.data()[3 * i + 2])};
         const cp::Pose<double> truth{Rt, Eigen::Vector3d(tg.data()[3 * i], tg.data()[3 * i + 1], tg.data()[3 * i + 2])};
-        const auto region = cp::stored_pose_region<Param>(joint ? cp::RegionRule::Joint : cp::RegionRule::Unit, estimate,
-                                                          er, et, e);
-        a = region.contains_rotation(truth.R);
-        b = region.contains_translation(truth.t);
-        c = region.contains(truth);
+        const cp::EquivalentCoverage covered = cp::covers_equivalent(stored.region<Param>(i), truth, group);
+        a = covered.rotation;
+        b = covered.translation;
+        c = covered.pose;
       }
       in_r.mutable_at(i) = a;
       in_t.mutable_at(i) = b;
@@ -206,9 +188,7 @@ py::array_t<double> mean_reprojection_error_px(const ArrayLike& camera_K, const 
   const py::ssize_t B = R.shape(0), N = P.shape(0);
   Array t = as_array(t_h, "t", 2);
   check_shape(t, "t", {B, 3}, "[B, 3]");
-  Array g = as_array(gt_h, "keypoints_2d_gt", 3);
-  check_shape(g, "keypoints_2d_gt", {B, N, 2}, "[B, N, 2]");
-  check_finite(g, "keypoints_2d_gt");
+  const EquivalentKeypoints g = equivalent_keypoints_arg(gt_h, "keypoints_2d_gt", B, N);
   Eigen::Matrix3d Km;
   for (int r = 0; r < 3; ++r)
     for (int c = 0; c < 3; ++c) Km(r, c) = K.at(r, c);
@@ -216,15 +196,17 @@ py::array_t<double> mean_reprojection_error_px(const ArrayLike& camera_K, const 
   std::vector<Eigen::Vector3d> pts(static_cast<std::size_t>(N));
   for (py::ssize_t n = 0; n < N; ++n) pts[static_cast<std::size_t>(n)] = Eigen::Vector3d(P.at(n, 0), P.at(n, 1), P.at(n, 2));
   py::array_t<double> out(std::vector<py::ssize_t>{B});
-  std::vector<Eigen::Vector2d> kp(static_cast<std::size_t>(N));
   for (py::ssize_t i = 0; i < B; ++i) {
     cp::Pose<double> pose;
     pose.R = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(R.data() + 9 * i);
     pose.t = Eigen::Map<const Eigen::Vector3d>(t.data() + 3 * i);
-    for (py::ssize_t n = 0; n < N; ++n)
-      kp[static_cast<std::size_t>(n)] = Eigen::Vector2d(g.data()[2 * (i * N + n)], g.data()[2 * (i * N + n) + 1]);
-    // A failed estimate (NaN pose) is not accurate: +inf, as a point behind the camera.
-    out.mutable_at(i) = (cp::all_finite(pose.R) && cp::all_finite(pose.t)) ? cp::mean_reprojection_error_px(cam, pose, pts, kp) : kInf;
+    // A failed estimate (NaN pose) is not accurate: +inf, as a point behind the camera. With
+    // equivalents, the error against the nearest one's keypoints.
+    double e = kInf;
+    if (cp::all_finite(pose.R) && cp::all_finite(pose.t))
+      for (py::ssize_t q = 0; q < g.G; ++q)
+        if (g.visible(i, q)) e = std::min(e, cp::mean_reprojection_error_px(cam, pose, pts, g.set(i, q)));
+    out.mutable_at(i) = e;
   }
   return out;
 }
@@ -303,11 +285,16 @@ void bind_metrics(py::module_& m) {
   m.def("keypoint_regions", &keypoint_regions, py::arg("means"), py::arg("covs"), py::arg("quantile"),
         py::arg("score") = "mahalanobis", "Calibrated keypoint regions: dict center[B,N,2], shape[B,N,2,2], mean_radius_px[B].");
   m.def("keypoints_in_regions", &keypoints_in_regions, py::arg("centers"), py::arg("shapes"), py::arg("keypoints_gt"),
-        "Membership of true keypoints: dict each[B,N], all[B] (eta_kpt's event).");
+        "Membership of true keypoints: dict each[B,N], all[B] (eta_kpt's event); keypoints_gt[B,G,N,2] of a "
+        "symmetric object gives each[B,G,N], and all[B] when some equivalent's are all inside.");
   m.def("pose_region_contains", &pose_region_contains, py::arg("result"), py::arg("R_gt"), py::arg("t_gt"),
-        "Membership of true poses in the regions of an estimate() result: dict rotation[B], translation[B], pose[B].");
+        py::arg("symmetries") = py::none(),
+        "Membership of true poses in the regions of an estimate() result: dict rotation[B], translation[B], pose[B]; "
+        "with symmetries, of some equivalent T_gt * S (per block, and one equivalent in both for pose).");
   m.def("mean_reprojection_error_px", &mean_reprojection_error_px, py::arg("camera_K"), py::arg("keypoints_3d_m"),
-        py::arg("R"), py::arg("t"), py::arg("keypoints_2d_gt"), "Per instance, the Acc metric's error (inf for a failed pose).");
+        py::arg("R"), py::arg("t"), py::arg("keypoints_2d_gt"),
+        "Per instance, the Acc metric's error (inf for a failed pose); keypoints_2d_gt[B,G,N,2]: against the nearest "
+        "equivalent's keypoints.");
   m.def("method_metrics", &method_metrics, py::arg("accurate"), py::arg("kpt_covered"), py::arg("mean_radius_px"),
         py::arg("rot_inside"), py::arg("rot_volume"), py::arg("trans_inside"), py::arg("trans_volume"),
         py::arg("rot_inside_tangent") = py::none(), py::arg("microseconds") = py::none(),

@@ -26,10 +26,12 @@ PYBIND11_MODULE(_core, m) {
   py::register_exception<cp::invalid_argument>(m, "InvalidArgument", PyExc_ValueError)
       .attr("__doc__") = "Misuse (a bad name, shape or value) reported by the C++ core; a ValueError.";
   cp_py::check_loss_parameter_names();
+  cp_py::bind_symmetry(m);  // first: the others take a SymmetryGroup argument
   cp_py::bind_calibration(m);
   cp_py::bind_estimator(m);
   cp_py::bind_pnp_batch(m);
   cp_py::bind_metrics(m);
+  cp_py::bind_picture(m);
 
   m.attr("ACCURACY_THRESHOLD_PX") = cp::kAccuracyThresholdPx;
   // The names each choice takes: the library's lists (pipeline/front_end.hpp), as the CLI's.

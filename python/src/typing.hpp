@@ -33,12 +33,14 @@ CP_PY_TYPED_OBJECT(OptionalBool);
 CP_PY_TYPED_OBJECT(QuantileArg);
 CP_PY_TYPED_OBJECT(OptionalQuantileArg);
 CP_PY_TYPED_OBJECT(PoseCalibrationArg);
+CP_PY_TYPED_OBJECT(OptionalSymmetryGroup);
 CP_PY_TYPED_DICT(PoseResult);
 CP_PY_TYPED_DICT(KeypointRegionsResult);
 CP_PY_TYPED_DICT(KeypointsInRegionsResult);
 CP_PY_TYPED_DICT(PoseContainsResult);
 CP_PY_TYPED_DICT(MethodMetricsResult);
 CP_PY_TYPED_DICT(PoseCalibrationDict);
+CP_PY_TYPED_DICT(PoseErrorsResult);
 
 #undef CP_PY_TYPED_OBJECT
 #undef CP_PY_TYPED_DICT
@@ -60,12 +62,14 @@ CP_PY_TYPE_NAME(OptionalBool, "Optional[bool]");
 CP_PY_TYPE_NAME(QuantileArg, "Union[float, conformal_pose.ConformalQuantile]");
 CP_PY_TYPE_NAME(OptionalQuantileArg, "Optional[Union[float, conformal_pose.ConformalQuantile]]");
 CP_PY_TYPE_NAME(PoseCalibrationArg, "Optional[Union[conformal_pose.PoseScaleCalibration, Mapping[str, Any]]]");
+CP_PY_TYPE_NAME(OptionalSymmetryGroup, "Optional[conformal_pose.SymmetryGroup]");
 CP_PY_TYPE_NAME(PoseResult, "conformal_pose.PoseResult");
 CP_PY_TYPE_NAME(KeypointRegionsResult, "conformal_pose.KeypointRegionsResult");
 CP_PY_TYPE_NAME(KeypointsInRegionsResult, "conformal_pose.KeypointsInRegionsResult");
 CP_PY_TYPE_NAME(PoseContainsResult, "conformal_pose.PoseContainsResult");
 CP_PY_TYPE_NAME(MethodMetricsResult, "conformal_pose.MethodMetricsResult");
 CP_PY_TYPE_NAME(PoseCalibrationDict, "conformal_pose.PoseCalibrationDict");
+CP_PY_TYPE_NAME(PoseErrorsResult, "conformal_pose.PoseErrorsResult");
 #undef CP_PY_TYPE_NAME
 
 }  // namespace pybind11::detail

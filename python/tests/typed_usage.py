@@ -78,6 +78,15 @@ def main() -> None:
     assert metrics["instances"] == 4 and 0.0 <= lower <= upper <= 1.0 and hm_means.shape == (1, 8, 2)
     assert hm_covs.shape == (1, 8, 2, 2) and balls["status"].shape == (4,) and raw["region"] == "unit"
 
+    group = cp.SymmetryGroup(discrete=np.diag([-1.0, -1.0, 1.0, 1.0])[None])
+    equivalents: Array = group.project_keypoints(K, P, R_gt[:4], t_gt[:4])
+    q_sym: cp.ConformalQuantile = cp.calibrate_keypoints(means[:4], covs[:4], equivalents, 0.25)
+    errors: cp.PoseErrorsResult = cp.pose_errors(res["R"], res["t_m"], R_gt[:4], t_gt[:4], symmetries=group)
+    some: cp.PoseContainsResult = cp.pose_region_contains(res, R_gt[:4], t_gt[:4], symmetries=group)
+    svg: str = cp.instance_svg(K, P, (640, 480), result=res, index=0, means=means[:4], R_gt=R_gt[:4], t_gt=t_gt[:4])
+    assert len(group) == 2 and q_sym.n == 4 and errors["rotation_deg"].shape == (4,) and svg.startswith("<?xml")
+    assert some["pose"].shape == (4,)
+
     R, t, info = cpt.pnp(torch.tensor(means[:4]), torch.tensor(P), torch.tensor(K), quantile=q)
     pose_in: Dict[str, torch.Tensor] = cpt.region_contains(R, t, info, R_gt[:4], t_gt[:4])
     info_J: torch.Tensor = info["J_pose_keypoints"]

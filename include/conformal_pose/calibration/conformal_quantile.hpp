@@ -109,6 +109,28 @@ inline std::size_t conformal_rank(std::size_t n, double epsilon, QuantileRule ru
   return n - static_cast<std::size_t>(m) + 1;
 }
 
+/// The fewest calibration scores that give a finite quantile: the smallest n with
+/// conformal_rank(n, epsilon, rule) <= n (Exact: n >= 1/eps - 1, so 9 at eps = 0.1).
+/// @param epsilon error rate in (0, 1).
+/// @param rule rank rule.
+/// @return that n (>= 1).
+/// @throws conformal_pose::invalid_argument for eps outside (0, 1), or when no n below 2^53 will do.
+inline std::size_t fewest_calibration_scores(double epsilon, QuantileRule rule = QuantileRule::Exact) {
+  check_epsilon(epsilon);
+  // Both rules' rank - n is non-increasing in n (up to snapping): a doubling then a bisection.
+  std::size_t hi = 1;
+  while (conformal_rank(hi, epsilon, rule) > hi) {
+    if (hi >= (std::size_t(1) << 52)) detail::throw_invalid("no calibration set below 2^53 gives a finite quantile at eps", epsilon);
+    hi *= 2;
+  }
+  std::size_t lo = hi / 2;  // conformal_rank(lo) > lo, or lo == 0
+  while (hi - lo > 1) {
+    const std::size_t mid = lo + (hi - lo) / 2;
+    (conformal_rank(mid, epsilon, rule) <= mid ? hi : lo) = mid;
+  }
+  return hi;
+}
+
 /// q from the scores (copied; O(n) selection with nth_element). Throws on an empty set, NaN scores
 /// or eps outside (0, 1).
 /// @param scores calibration scores, one per calibration instance, any order; +inf allowed (a

@@ -169,8 +169,7 @@ inline Eigen::Vector2d block_scores_of(const PoseCalibrationRecord& r, const Vec
 inline Eigen::Vector2d block_scores(const PoseCalibrationRecord& r) {
   const double inf = std::numeric_limits<double>::infinity();
   if (!r.valid) return Eigen::Vector2d(inf, inf);
-  Eigen::Vector2d s(mahalanobis_or_inf<3>(r.shape_rotation, r.error_rotation),
-                    mahalanobis_or_inf<3>(r.shape_translation, r.error_translation));
+  Eigen::Vector2d s = block_scores_of(r, r.error());
   for (const Vector6d& e : r.equivalent_errors) s = s.cwiseMin(block_scores_of(r, e));
   return s;
 }

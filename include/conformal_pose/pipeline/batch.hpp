@@ -495,11 +495,15 @@ BatchSummary estimate_batch(const PoseEstimator<Objective, Initializer>& prototy
 /// @param R_gt [M][3][3] true rotations, row-major; each must be a rotation.
 /// @param t_gt [M][3] true translations (m); finite.
 /// @param options thread count and chunk size.
+/// @param symmetries the object's symmetry group: each record then also holds the errors against
+///   the other equivalents R_gt * S (make_pose_calibration_record); the identity alone (the
+///   default) gives the plain records.
 /// @return M records in item order, for calibrate_pose_scales(records, epsilon, rule).
 template <class Param, class Score, class Objective, class Initializer>
 std::vector<PoseCalibrationRecord> pose_calibration_records_batch(const PoseEstimator<Objective, Initializer>& prototype,
                                                                   const PredictionBatch& in, double q, const double* R_gt,
-                                                                  const double* t_gt, const BatchOptions& options = {}) {
+                                                                  const double* t_gt, const BatchOptions& options = {},
+                                                                  const SymmetryGroup& symmetries = SymmetryGroup()) {
   CONFORMAL_POSE_CHECK_SCORE(Score);
   using Worker = detail::PoseBatchWorker<PoseEstimator<Objective, Initializer>>;
   detail::check_batch_shape(in.batch, in.keypoints, prototype.size(), in.means, in.covs);
@@ -523,7 +527,7 @@ std::vector<PoseCalibrationRecord> pose_calibration_records_batch(const PoseEsti
     for (std::size_t n = 0; n < N; ++n) w.regions[n] = score_region<Score>(w.predictions[n], q);
     w.estimator.observe(w.predictions);
     w.estimator.solve_into(w.solution);
-    records[i] = pose_calibration_record<Param>(w.solution, w.regions, gt);
+    records[i] = pose_calibration_record<Param>(w.solution, w.regions, gt, symmetries);
     return records[i].valid;
   });
   return records;

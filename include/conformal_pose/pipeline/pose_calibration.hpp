@@ -27,13 +27,17 @@ namespace conformal_pose {
 /// @param solution the estimator's solution for the instance.
 /// @param regions the instance's N keypoint regions (px^2), the shapes' source.
 /// @param pose_gt the instance's true pose.
+/// @param symmetries the object's symmetry group: the record then also holds the errors against the
+///   other equivalents pose_gt * S (make_pose_calibration_record with a group); the identity alone
+///   (the default) gives the plain record.
 /// @return the Unit-rule shapes and the true errors (rotation in chart degrees, translation in m);
 ///   a record with valid = false when the solve failed or its Unit-rule region is not Success.
 template <class Param>
 PoseCalibrationRecord pose_calibration_record(const PoseSolution& solution, const KeypointRegions<double>& regions,
-                                              const Pose<double>& pose_gt) {
+                                              const Pose<double>& pose_gt,
+                                              const SymmetryGroup& symmetries = SymmetryGroup()) {
   if (!solution.ift.ok()) return PoseCalibrationRecord{};
-  return make_pose_calibration_record(make_pose_region<Param>(solution, regions), pose_gt);
+  return make_pose_calibration_record(make_pose_region<Param>(solution, regions), pose_gt, symmetries);
 }
 
 /// One estimate per instance (predictions[i] with keypoint regions regions[i] and truth poses_gt[i]).
@@ -43,13 +47,16 @@ PoseCalibrationRecord pose_calibration_record(const PoseSolution& solution, cons
 /// @param predictions M instances of N keypoint predictions each.
 /// @param regions M instances of N calibrated keypoint regions.
 /// @param poses_gt M true poses.
+/// @param symmetries the object's symmetry group: the records then hold the errors against every
+///   equivalent poses_gt[i] * S; the identity alone (the default) gives the plain records.
 /// @return M records, in instance order; failed instances give invalid records (+inf scores).
 /// @throws invalid_argument when the three sizes differ, or for bad input to the estimator.
 template <class Param, class Estimator>
 std::vector<PoseCalibrationRecord> pose_calibration_records(Estimator& estimator,
                                                             const std::vector<KeypointPrediction<double>>& predictions,
                                                             const std::vector<KeypointRegions<double>>& regions,
-                                                            const std::vector<Pose<double>>& poses_gt) {
+                                                            const std::vector<Pose<double>>& poses_gt,
+                                                            const SymmetryGroup& symmetries = SymmetryGroup()) {
   if (regions.size() != predictions.size() || poses_gt.size() != predictions.size())
     detail::throw_invalid("pose calibration: predictions, regions and poses_gt differ in size (" +
                               detail::to_string(predictions.size()) + ", " + detail::to_string(regions.size()) + ", " +
@@ -58,7 +65,7 @@ std::vector<PoseCalibrationRecord> pose_calibration_records(Estimator& estimator
   records.reserve(predictions.size());
   for (std::size_t i = 0; i < predictions.size(); ++i) {
     const PoseSolution& s = estimator.estimate(predictions[i]);
-    records.push_back(pose_calibration_record<Param>(s, regions[i], poses_gt[i]));
+    records.push_back(pose_calibration_record<Param>(s, regions[i], poses_gt[i], symmetries));
   }
   return records;
 }
@@ -72,6 +79,8 @@ std::vector<PoseCalibrationRecord> pose_calibration_records(Estimator& estimator
 /// @param poses_gt M true poses.
 /// @param epsilon error rate in (0, 1), else invalid_argument (checked before any solve).
 /// @param rule rank rule of every quantile.
+/// @param symmetries the object's symmetry group: every score the min over the equivalents
+///   (rotation/symmetry.hpp); the identity alone (the default) gives the plain scales.
 /// @return per-block scales c_R, c_t plus the Joint and JointProduct results (see
 ///   calibrate_pose_scales(records, epsilon, rule)).
 /// @throws invalid_argument for eps outside (0, 1), an empty set, sizes that differ, or bad input
@@ -80,9 +89,11 @@ template <class Param, class Estimator>
 PoseScaleCalibration calibrate_pose_scales(Estimator& estimator, const std::vector<KeypointPrediction<double>>& predictions,
                                            const std::vector<KeypointRegions<double>>& regions,
                                            const std::vector<Pose<double>>& poses_gt, double epsilon,
-                                           QuantileRule rule = QuantileRule::Exact) {
+                                           QuantileRule rule = QuantileRule::Exact,
+                                           const SymmetryGroup& symmetries = SymmetryGroup()) {
   check_epsilon(epsilon);
-  return calibrate_pose_scales(pose_calibration_records<Param>(estimator, predictions, regions, poses_gt), epsilon, rule);
+  return calibrate_pose_scales(pose_calibration_records<Param>(estimator, predictions, regions, poses_gt, symmetries),
+                               epsilon, rule);
 }
 
 }  // namespace conformal_pose
