@@ -88,6 +88,10 @@ add_test(NAME standalone COMMAND bash ${PROJECT_SOURCE_DIR}/tools/check-standalo
 
 # bench/report.py --doc, which writes docs/benchmarks.md, on a hand-made result folder.
 add_test(NAME bench_report_doc COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/test_bench_report.py)
+# The compile-cost programs (bench/compile_cost/, measured by tools/make-benchmarks-doc.sh) still compile.
+add_test(NAME compile_cost_programs COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/bench/compile_cost/measure.py
+         --syntax-only --cxx ${CMAKE_CXX_COMPILER})
+set_tests_properties(compile_cost_programs PROPERTIES TIMEOUT 900)
 
 # The conformal-pose command lines of README.md and docs/*.md, run as written on the files of data/.
 if(TARGET conformal-pose)

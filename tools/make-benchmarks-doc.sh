@@ -5,7 +5,7 @@
 # the package: pip-installed in build/venv, as the test command leaves it), records the machine, and
 # has bench/report.py write the document from bench/benchmarks.md.in. All figures come from this one
 # run on this one machine: read them as ratios (the machines here are shared).
-#   bash tools/make-benchmarks-doc.sh            (about 7 minutes on 2 cores, after a build)
+#   bash tools/make-benchmarks-doc.sh            (about 25 minutes on 2 cores, after a build)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out=build/bench-results
@@ -24,6 +24,8 @@ for p in "${programs[@]}"; do
   "build/bench/$p" --benchmark_repetitions=3 --benchmark_report_aggregates_only=true --benchmark_enable_random_interleaving=true \
     --benchmark_out="$out.tmp/$p.json" --benchmark_out_format=json > /dev/null
 done
+echo "make-benchmarks-doc: bench/compile_cost/measure.py" >&2
+/usr/bin/python3 bench/compile_cost/measure.py --runs 3 > "$out.tmp/compile_cost.md"
 echo "make-benchmarks-doc: bench_python.py, bench_torch.py" >&2
 "$python" bench/bench_python.py --bench-batch build/bench/bench_batch --cli build/examples/conformal-pose > "$out.tmp/python.md"
 "$python" bench/bench_torch.py > "$out.tmp/torch.md"
