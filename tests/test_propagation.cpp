@@ -564,16 +564,6 @@ TEST_CASE("stored_pose_region answers membership as the region it was stored fro
   }
 }
 
-namespace {
-
-std::size_t count(const std::string& s, const std::string& what) {
-  std::size_t n = 0;
-  for (std::size_t at = s.find(what); at != std::string::npos; at = s.find(what, at + 1)) ++n;
-  return n;
-}
-
-}  // namespace
-
 TEST_CASE("instance_svg: boundary poses on the region's surface, one line per visible axis, labels escaped", "[propagation][svg]") {
   auto rng = cp_test::rng_for_test();
   const PinholeCamera<double> camera(572.4, 573.6, 325.3, 242.0);
@@ -613,10 +603,10 @@ TEST_CASE("instance_svg: boundary poses on the region's surface, one line per vi
     // three axes per boundary pose (all in front of the camera here), then the truth's and the estimate's
     const std::string boundary = pic.svg.substr(pic.svg.find("<g id=\"pose-region-boundary\">"),
                                                 pic.svg.find("<g id=\"keypoint-regions\">") - pic.svg.find("<g id=\"pose-region-boundary\">"));
-    CHECK(count(boundary, "<line ") == 3 * poses);
-    CHECK(count(pic.svg, "<line ") == 3 * poses + 6);
-    CHECK(count(pic.svg, "<ellipse ") == 6);
-    CHECK(count(pic.svg, "<circle ") == 6);
+    CHECK(cp_test::count_occurrences(boundary, "<line ") == 3 * poses);
+    CHECK(cp_test::count_occurrences(pic.svg, "<line ") == 3 * poses + 6);
+    CHECK(cp_test::count_occurrences(pic.svg, "<ellipse ") == 6);
+    CHECK(cp_test::count_occurrences(pic.svg, "<circle ") == 6);
     CHECK(pic.svg.find("duck &lt;9&gt; &amp; &quot;friends&quot;") != std::string::npos);
     CHECK(pic.svg.find("region&apos;s boundary") != std::string::npos);
     CHECK(pic.svg.find("<rect x=\"0\" y=\"0\" width=\"640\" height=\"480\" fill=\"#F4F4F4\"/>") != std::string::npos);
@@ -638,7 +628,7 @@ TEST_CASE("instance_svg: boundary poses on the region's surface, one line per vi
   CHECK(instance_svg(camera, d, o).boundary_poses == (d.region.ok() ? 6u : 0u));
   d.estimate.reset();
   CHECK(instance_svg(camera, d, o).boundary_poses == 0);
-  CHECK(count(instance_svg(camera, d, o).svg, "<line ") == 3);
+  CHECK(cp_test::count_occurrences(instance_svg(camera, d, o).svg, "<line ") == 3);
   // cropped: 640 wide, the view inside the image
   o.crop = true;
   o.width_px = 1280;

@@ -42,6 +42,13 @@ inline std::uint64_t seed_from_test_name(const std::string& salt = "") {
   return h;
 }
 
+/// Occurrences of `what` in `s` (overlapping ones too), e.g. the elements of an SVG.
+inline std::size_t count_occurrences(const std::string& s, const std::string& what) {
+  std::size_t n = 0;
+  for (std::size_t at = s.find(what); at != std::string::npos; at = s.find(what, at + 1)) ++n;
+  return n;
+}
+
 inline std::mt19937_64 rng_for_test(const std::string& salt = "") { return std::mt19937_64(seed_from_test_name(salt)); }
 
 /// |a - b| <= tol * max(1, |a|, |b|) in max-norm: relative, safe at near-zero norms.

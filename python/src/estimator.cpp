@@ -17,6 +17,7 @@
 #include <conformal_pose/pnp/initializers.hpp>
 
 #include "arrays.hpp"
+#include "geometry_args.hpp"
 #include "batch_output.hpp"
 #include "bindings.hpp"
 #include "calibration.hpp"
@@ -50,18 +51,8 @@ class PyPoseEstimator {
   PyPoseEstimator(const py::handle& camera_K, const py::handle& keypoints_3d_m, const std::string& loss,
                   const py::dict& loss_parameters, const std::string& rotation)
       : loss_(loss), rotation_(rotation) {
-    Array K = as_array(camera_K, "camera_K", 2);
-    check_shape(K, "camera_K", {3, 3}, "[3, 3]");
-    check_finite(K, "camera_K");
-    for (int r = 0; r < 3; ++r)
-      for (int c = 0; c < 3; ++c) K_(r, c) = K.at(r, c);
-    const cp::PinholeCamera<double> cam = [&] {
-      try {
-        return cp::PinholeCamera<double>(K_);  // the camera's own checks, under the argument's name
-      } catch (const cp::invalid_argument& e) {
-        value_error(std::string("camera_K: ") + e.what());
-      }
-    }();
+    const cp::PinholeCamera<double> cam = camera_arg(camera_K);
+    K_ = cam.K();
     Array P = as_array(keypoints_3d_m, "keypoints_3d_m", 2);
     check_shape(P, "keypoints_3d_m", {-1, 3}, "[N, 3]");
     check_finite(P, "keypoints_3d_m");

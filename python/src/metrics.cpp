@@ -16,6 +16,7 @@
 #include <conformal_pose/propagation/pose_region.hpp>
 
 #include "arrays.hpp"
+#include "geometry_args.hpp"
 #include "bindings.hpp"
 #include "options.hpp"
 #include "stored_regions.hpp"
@@ -144,12 +145,7 @@ PoseContainsResult pose_region_contains(const PoseResult& result, const ArrayLik
   const cp::SymmetryGroup& group = symmetry_group_arg(symmetries);
   const StoredRegions stored(result);
   const py::ssize_t B = stored.B;
-  Array Rg = as_array(R_gt, "R_gt", 3);
-  check_shape(Rg, "R_gt", {B, 3, 3}, "[B, 3, 3]");
-  Array tg = as_array(t_gt, "t_gt", 2);
-  check_shape(tg, "t_gt", {B, 3}, "[B, 3]");
-  check_finite(Rg, "R_gt");
-  check_finite(tg, "t_gt");
+  const std::vector<cp::Pose<double>> truths = poses_arg(R_gt, t_gt, "R_gt", "t_gt", B);
   // The library's membership tests on the stored regions (PoseRegion::contains; covers_equivalent
   // with a group: some equivalent inside).
   py::array_t<bool> in_r(std::vector<py::ssize_t>{B}), in_t(std::vector<py::ssize_t>{B}), in_p(std::vector<py::ssize_t>{B});
@@ -158,10 +154,8 @@ PoseContainsResult pose_region_contains(const PoseResult& result, const ArrayLik
     for (py::ssize_t i = 0; i < B; ++i) {
       bool a = false, b = false, c = false;
       if (stored.ok(i)) {
-        const Eigen::Matrix3d Rt = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(Rg.data() + 9 * i);
-        if (!cp::is_rotation(Rt)) value_error("R_gt[" + std::to_string(i) + "]: not a rotation");
-        const cp::Pose<double> truth{Rt, Eigen::Vector3d(tg.data()[3 * i], tg.data()[3 * i + 1], tg.data()[3 * i + 2])};
-        const cp::EquivalentCoverage covered = cp::covers_equivalent(stored.region<Param>(i), truth, group);
+        const cp::EquivalentCoverage covered =
+            cp::covers_equivalent(stored.region<Param>(i), truths[static_cast<std::size_t>(i)], group);
         a = covered.rotation;
         b = covered.translation;
         c = covered.pose;
@@ -177,9 +171,7 @@ PoseContainsResult pose_region_contains(const PoseResult& result, const ArrayLik
 
 py::array_t<double> mean_reprojection_error_px(const ArrayLike& camera_K, const ArrayLike& pts_h, const ArrayLike& R_h,
                                                const ArrayLike& t_h, const ArrayLike& gt_h) {
-  Array K = as_array(camera_K, "camera_K", 2);
-  check_shape(K, "camera_K", {3, 3}, "[3, 3]");
-  check_finite(K, "camera_K");
+  const cp::PinholeCamera<double> cam = camera_arg(camera_K);
   Array P = as_array(pts_h, "keypoints_3d_m", 2);
   check_shape(P, "keypoints_3d_m", {-1, 3}, "[N, 3]");
   check_finite(P, "keypoints_3d_m");
@@ -189,10 +181,6 @@ py::array_t<double> mean_reprojection_error_px(const ArrayLike& camera_K, const 
   Array t = as_array(t_h, "t", 2);
   check_shape(t, "t", {B, 3}, "[B, 3]");
   const EquivalentKeypoints g = equivalent_keypoints_arg(gt_h, "keypoints_2d_gt", B, N);
-  Eigen::Matrix3d Km;
-  for (int r = 0; r < 3; ++r)
-    for (int c = 0; c < 3; ++c) Km(r, c) = K.at(r, c);
-  const cp::PinholeCamera<double> cam(Km);
   std::vector<Eigen::Vector3d> pts(static_cast<std::size_t>(N));
   for (py::ssize_t n = 0; n < N; ++n) pts[static_cast<std::size_t>(n)] = Eigen::Vector3d(P.at(n, 0), P.at(n, 1), P.at(n, 2));
   py::array_t<double> out(std::vector<py::ssize_t>{B});

@@ -14,6 +14,7 @@
 #include <conformal_pose/visualization/instance_svg.hpp>
 
 #include "arrays.hpp"
+#include "geometry_args.hpp"
 #include "bindings.hpp"
 #include "stored_regions.hpp"
 #include "symmetry.hpp"
@@ -40,16 +41,7 @@ std::string instance_svg(const ArrayLike& camera_K, const ArrayLike& keypoints_3
                          const OptionalSymmetryGroup& symmetries, const std::string& background, const std::string& title,
                          const OptionalStr& caption_h, bool crop) {
   if (index < 0) value_error("index: must be >= 0, got " + std::to_string(index));
-  Array K = as_array(camera_K, "camera_K", 2);
-  check_shape(K, "camera_K", {3, 3}, "[3, 3]");
-  check_finite(K, "camera_K");
-  const cp::PinholeCamera<double> camera = [&] {
-    try {
-      return cp::PinholeCamera<double>(Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(K.data()));
-    } catch (const cp::invalid_argument& e) {
-      value_error(std::string("camera_K: ") + e.what());
-    }
-  }();
+  const cp::PinholeCamera<double> camera = camera_arg(camera_K);
   Array P = as_array(keypoints_3d_m, "keypoints_3d_m", 2);
   check_shape(P, "keypoints_3d_m", {-1, 3}, "[N, 3]");
   check_finite(P, "keypoints_3d_m");

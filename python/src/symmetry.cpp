@@ -14,6 +14,7 @@
 #include <conformal_pose/rotation/symmetry.hpp>
 
 #include "arrays.hpp"
+#include "geometry_args.hpp"
 #include "bindings.hpp"
 #include "symmetry.hpp"
 #include "typing.hpp"
@@ -61,27 +62,6 @@ EquivalentKeypoints equivalent_keypoints_arg(const py::handle& obj, const char* 
 
 namespace {
 
-Eigen::Matrix3d matrix3(const double* p) { return Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(p); }
-
-/// B poses from R[B,3,3] and t[B,3] (checked: rotations, finite), named `R_name` / `t_name`.
-std::vector<cp::Pose<double>> poses_arg(const ArrayLike& R_h, const ArrayLike& t_h, const char* R_name, const char* t_name,
-                                        py::ssize_t B = -1) {
-  Array R = as_array(R_h, R_name, 3);
-  check_shape(R, R_name, {B, 3, 3}, "[B, 3, 3]");
-  Array t = as_array(t_h, t_name, 2);
-  check_shape(t, t_name, {R.shape(0), 3}, "[B, 3]");
-  check_finite(R, R_name);
-  check_finite(t, t_name);
-  std::vector<cp::Pose<double>> out(static_cast<std::size_t>(R.shape(0)));
-  for (py::ssize_t i = 0; i < R.shape(0); ++i) {
-    out[static_cast<std::size_t>(i)].R = matrix3(R.data() + 9 * i);
-    if (!cp::is_rotation(out[static_cast<std::size_t>(i)].R))
-      value_error(std::string(R_name) + "[" + std::to_string(i) + "]: not a rotation");
-    out[static_cast<std::size_t>(i)].t = Eigen::Vector3d(t.data()[3 * i], t.data()[3 * i + 1], t.data()[3 * i + 2]);
-  }
-  return out;
-}
-
 cp::SymmetryGroup make_group(const OptionalArrayLike& discrete_h, const OptionalArrayLike& continuous_h, double max_step) {
   std::vector<cp::Pose<double>> discrete;
   std::vector<cp::ContinuousSymmetry> continuous;
@@ -103,29 +83,6 @@ cp::SymmetryGroup make_group(const OptionalArrayLike& discrete_h, const Optional
     }
   }
   return cp::SymmetryGroup(discrete, continuous, cp::SymmetryOptions{max_step});
-}
-
-/// The camera of instance i: camera_K[3,3] for all, or camera_K[B,3,3] one each.
-struct Cameras {
-  std::vector<cp::PinholeCamera<double>> each;
-  const cp::PinholeCamera<double>& operator[](py::ssize_t i) const { return each[each.size() == 1 ? 0 : static_cast<std::size_t>(i)]; }
-};
-
-Cameras cameras_arg(const ArrayLike& K_h, py::ssize_t B) {
-  py::array raw = py::array::ensure(K_h);
-  const bool per_item = raw && raw.ndim() == 3;
-  Array K = as_array(K_h, "camera_K", per_item ? 3 : 2);
-  if (per_item) check_shape(K, "camera_K", {B, 3, 3}, "[B, 3, 3]"); else check_shape(K, "camera_K", {3, 3}, "[3, 3]");
-  check_finite(K, "camera_K");
-  Cameras c;
-  for (py::ssize_t i = 0; i < (per_item ? B : 1); ++i) {
-    try {
-      c.each.emplace_back(matrix3(K.data() + 9 * i));
-    } catch (const cp::invalid_argument& e) {
-      value_error(std::string("camera_K") + (per_item ? "[" + std::to_string(i) + "]" : "") + ": " + e.what());
-    }
-  }
-  return c;
 }
 
 py::array_t<double> project_keypoints(const cp::SymmetryGroup& group, const ArrayLike& K_h, const ArrayLike& P_h,
