@@ -97,4 +97,9 @@ set_tests_properties(compile_cost_programs PROPERTIES TIMEOUT 900)
 if(TARGET conformal-pose)
   add_test(NAME doc_cli COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/run_doc_cli.py
            --repo ${PROJECT_SOURCE_DIR} --cli $<TARGET_FILE:conformal-pose>)
+  # The replicas' fitted detector values in replica.hpp are what tools/fit-replica.py gives now
+  # (about 3 minutes: some 1000 paper-unit evaluations).
+  add_test(NAME replica_fit_reproducible COMMAND ${Python3_EXECUTABLE} ${PROJECT_SOURCE_DIR}/tools/fit-replica.py
+           --check --cli $<TARGET_FILE:conformal-pose>)
+  set_tests_properties(replica_fit_reproducible PROPERTIES TIMEOUT 1200)
 endif()

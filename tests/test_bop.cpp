@@ -158,7 +158,7 @@ TEST_CASE("a replica written as BOP reads back to the same instances and evaluat
     }
   CHECK(changed <= splits[0].test.size() / 4);
 
-  for (bool symmetry : {true, false}) {
+  for (cp_eval::SymmetryHandling symmetry : cp_eval::kSymmetryHandlings) {
     cp_eval::EvaluationOptions o = small_options();
     o.symmetry = symmetry;
     const auto a = cp_eval::evaluate("lmo", ex.splits, o);

@@ -15,6 +15,7 @@
 
 #include "cli_util.hpp"
 #include "temp_dir.hpp"
+#include "test_util.hpp"
 
 namespace fs = std::filesystem;
 using nlohmann::json;
@@ -74,7 +75,7 @@ TEST_CASE("evaluate --bop on export-bop's dataset gives the replica's numbers", 
   const json a = json::parse(read_file(t.path / "bop-out/results.json"));
   const json b = json::parse(read_file(t.path / "rep-out/results.json"));
   CHECK(a["simulated_detector"] == false);
-  CHECK(a["symmetry"] == true);
+  CHECK(a["symmetry"] == "except-paper");
   for (const auto& [method, m] : a["methods"].items()) {
     INFO(method);
     for (const auto& [bop_key, rep_key] : {std::pair<std::string, std::string>{"9", "duck"}, {"10", "eggbox"}}) {
@@ -150,46 +151,36 @@ TEST_CASE("export-bop writes a new folder whole, or nothing", "[cli][bop]") {
   CHECK(entries == 0);  // no staging folder left behind
 }
 
-namespace {
-
-std::size_t count(const std::string& s, const std::string& what) {
-  std::size_t n = 0;
-  for (std::size_t p = s.find(what); p != std::string::npos; p = s.find(what, p + 1)) ++n;
-  return n;
-}
-
-}  // namespace
-
 TEST_CASE("draw: one instance's regions, keypoints, axes and pose-region boundary as SVG", "[cli][draw]") {
   TempDir t;
   // The replica: a blank canvas of the camera's size, the eggbox's 9 keypoint ellipses, 36 poses on
   // the joint region's 6-D boundary (3 axes each).
-  const auto r = run_cli("draw --dataset lmo --object 10 --image 3 --out " + (t.path / "replica.svg").string(), "");
+  const auto r = run_cli("draw --dataset lmo --object 10 --image 6 --out " + (t.path / "replica.svg").string(), "");
   INFO(r.err);
   REQUIRE(r.exit_code == 0);
   REQUIRE(r.out.empty());
   const std::string svg = read_file(t.path / "replica.svg");
   CHECK(svg.find("width=\"640\" height=\"480\"") != std::string::npos);
-  CHECK(count(svg, "<ellipse ") == 9);
-  CHECK(count(svg, "<circle ") == 9);
+  CHECK(cp_test::count_occurrences(svg, "<ellipse ") == 9);
+  CHECK(cp_test::count_occurrences(svg, "<circle ") == 9);
   const std::string boundary = svg.substr(svg.find("<g id=\"pose-region-boundary\">"),
                                           svg.find("</g>", svg.find("pose-region-boundary")) - svg.find("<g id=\"pose-region-boundary\">"));
-  CHECK(count(boundary, "<line ") == 36 * 3);
+  CHECK(cp_test::count_occurrences(boundary, "<line ") == 36 * 3);
   CHECK(svg.find("ours-joint, eps 0.1") != std::string::npos);
   CHECK(svg.find("<image") == std::string::npos);
-  CHECK(count(svg, "</svg>") == 1);
+  CHECK(cp_test::count_occurrences(svg, "</svg>") == 1);
   CHECK(r.err.find("36 poses on the boundary; background blank") != std::string::npos);
   // --crop on: the instance's box, 640 px wide, inside the image.
-  REQUIRE(run_cli("draw --dataset lmo --object 10 --image 3 --crop on --out " + (t.path / "crop.svg").string(), "").exit_code == 0);
+  REQUIRE(run_cli("draw --dataset lmo --object 10 --image 6 --crop on --out " + (t.path / "crop.svg").string(), "").exit_code == 0);
   const std::string crop = read_file(t.path / "crop.svg");
   CHECK(crop.find("width=\"640\"") != std::string::npos);
   CHECK(crop.find("viewBox=\"0 0 640 480\"") == std::string::npos);
-  CHECK(count(crop, "<ellipse ") == 9);
+  CHECK(cp_test::count_occurrences(crop, "<ellipse ") == 9);
   // A block rule: 6 rotation and 6 translation extremes.
   REQUIRE(run_cli("draw --dataset lmo --object 9 --method ours-pose-conformal --out " + (t.path / "pc.svg").string(), "")
               .exit_code == 0);
   const std::string pc = read_file(t.path / "pc.svg");
-  CHECK(count(pc.substr(0, pc.find("<g id=\"keypoint-regions\">")), "<line ") == 12 * 3);
+  CHECK(cp_test::count_occurrences(pc.substr(0, pc.find("<g id=\"keypoint-regions\">")), "<line ") == 12 * 3);
 
   // BOP: the image of the instance, embedded.
   const fs::path d = t.path / "ds";

@@ -234,6 +234,89 @@ TEST_CASE("evaluate --out: a directory that cannot be created, and none left beh
   REQUIRE(names(snapshot(tmp.path)) == "file ");
 }
 
+TEST_CASE("evaluate --detector: DetectorModel fields by name, refused by name when unknown, and --figures off",
+          "[cli][evaluate]") {
+  TempDir tmp;
+  const fs::path file = tmp.path / "detector.json";
+  const std::string base = "evaluate --dataset speed --images 60 --methods paper-unit --detector " + file.string();
+  const auto run = [&](const std::string& model, const std::string& extra = "") {
+    write_file(file, model);
+    return run_cli(base + extra, "");
+  };
+  // --figures off: results.json alone.
+  const fs::path out = tmp.path / "out";
+  write_file(file, "{}");
+  const auto plain = run_cli(base + " --out " + out.string() + " --figures off", "");
+  INFO(plain.err);
+  REQUIRE(plain.exit_code == 0);
+  REQUIRE(names(snapshot(out)) == "results.json ");
+  const json j = json::parse(read_file(out / "results.json"));
+  REQUIRE(j["paper"]["mean"]["eta_t"].get<double>() == Approx(0.8669));  // the paper's SPEED row
+  // An override reaches the simulation and the printed model; `{}` is the fitted model itself.
+  const auto model_block = [](const std::string& md) {
+    const std::size_t a = md.find("Simulated detector (DetectorModel):");
+    return a == std::string::npos ? std::string() : md.substr(a, md.find("### Mean") - a);
+  };
+  const auto fitted = run_cli("evaluate --dataset speed --images 60 --methods paper-unit --out " +
+                                  (tmp.path / "fitted").string() + " --figures off",
+                              "");
+  REQUIRE(fitted.exit_code == 0);
+  REQUIRE(!model_block(fitted.out).empty());
+  CHECK(model_block(plain.out) == model_block(fitted.out));
+  const json jf = json::parse(read_file(tmp.path / "fitted/results.json"));
+  CHECK(jf["methods"]["paper-unit"]["mean"]["eta_R"] == j["methods"]["paper-unit"]["mean"]["eta_R"]);
+  const auto wider = run(R"({"sigma_median_px": 5, "image_errors": {"rotation_deg": 0}})");
+  REQUIRE(wider.exit_code == 0);
+  CHECK(wider.out.find("sigma_median_px = 5") != std::string::npos);
+  const std::size_t line = wider.out.find("\nimage_errors = ");
+  REQUIRE(line != std::string::npos);
+  CHECK(wider.out.substr(line, wider.out.find('\n', line + 1) - line).find(", rotation_deg 0,") != std::string::npos);
+  CHECK(model_block(wider.out) != model_block(fitted.out));
+  // Bad files name the key.
+  require_evaluate_error(run(R"({"sigma_mediam_px": 5})"), "sigma_mediam_px: unknown key (a DetectorModel field: ");
+  require_evaluate_error(run(R"({"image_errors": {"offset": 1}})"), "image_errors.offset: unknown key (offset_px, ");
+  require_evaluate_error(run(R"({"image_errors_per_object": {"ape": {}}})"),
+                         "image_errors_per_object.ape: the key must be an object id");
+  require_evaluate_error(run(R"({"image_errors": {"symmetric_label_share": 2}})"),
+                         "DetectorModel.image_errors.symmetric_label_share must be in [0, 1]");
+  require_evaluate_error(run(R"({"occluded_min": 1.5})"), "occluded_min: expected an integer");
+  require_evaluate_error(run("[1]"), "expected a JSON object of DetectorModel fields");
+  require_evaluate_error(run("{"), "--detector " + file.string() + ": not valid JSON");
+  require_evaluate_error(run_cli("evaluate --dataset speed --images 60 --figures off", ""), "--figures: only with --out");
+  require_evaluate_error(run_cli("evaluate --dataset speed --detector /nonexistent/d.json", ""),
+                         "--detector: cannot open '/nonexistent/d.json'");
+  require_evaluate_error(run_cli("evaluate --dataset speed --symmetry maybe", ""),
+                         "--symmetry: 'maybe' is not one of except-paper|on|off");
+}
+
+TEST_CASE("evaluate --symmetry: paper-unit without symmetry handling by default, the other methods with it",
+          "[cli][evaluate]") {
+  TempDir tmp;
+  std::map<std::string, json> r;
+  for (const char* mode : {"except-paper", "on", "off"}) {
+    const fs::path out = tmp.path / mode;
+    const auto run = run_cli("evaluate --dataset lmo --test-per-object 40 --methods paper-unit,ours-pose-conformal "
+                             "--figures off --symmetry " + std::string(mode) + " --out " + out.string(),
+                             "");
+    INFO(run.err);
+    REQUIRE(run.exit_code == 0);
+    r[mode] = json::parse(read_file(out / "results.json"));
+    CHECK(r[mode]["symmetry"] == mode);
+  }
+  // Per object and method, without the timing (the one figure that may differ between runs).
+  const auto at = [&](const char* mode, const char* method, const char* object) {
+    json m = r[mode]["methods"][method]["per_object"][object];
+    m.erase("us_per_instance");
+    return m;
+  };
+  const auto egg = [&](const char* mode, const char* method) { return at(mode, method, "eggbox"); };
+  CHECK(egg("except-paper", "paper-unit") == egg("off", "paper-unit"));
+  CHECK(egg("except-paper", "ours-pose-conformal") == egg("on", "ours-pose-conformal"));
+  CHECK(egg("on", "paper-unit") != egg("off", "paper-unit"));
+  // Objects without symmetries are the same under every mode.
+  CHECK(at("on", "paper-unit", "ape") == at("off", "paper-unit", "ape"));
+}
+
 #else
 
 TEST_CASE("evaluate: CONFORMAL_POSE_CLI is not defined for this test", "[cli][evaluate]") {

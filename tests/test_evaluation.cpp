@@ -92,6 +92,11 @@ void check_pooled(const std::vector<SplitCount>& cs, bool lower_only = false) {
 
 std::size_t count_of(double share, std::size_t n) { return static_cast<std::size_t>(std::llround(share * double(n))); }
 
+/// Test instances whose true pose block may be inside its region: covered (inside and not Out) or
+/// Out. The guarantee is on "inside"; the metric also counts a region over tau as a miss, so where
+/// the fitted replica's regions are often Out (the glue's rotations) only this count bounds it.
+std::size_t covered_or_out(double share, std::size_t out, std::size_t m) { return std::min(m, count_of(share, m) + out); }
+
 cp_eval::EvaluationOptions deterministic_options(double eps = 0.1) {
   cp_eval::EvaluationOptions o;
   o.epsilon = eps;
@@ -109,9 +114,12 @@ void collect(const cp_eval::EvaluationResult& r, Pools& p) {
   for (std::size_t s = 0; s < r.splits.size(); ++s) {
     const auto& cal = r.splits[s].calibration;
     const std::size_t m = r.splits[s].test_images, n = r.splits[s].calibration_images;
-    REQUIRE(cal.paper_det.n == n);
-    REQUIRE(cal.paper_det.rank == rank_for_eps_0_1(n));  // the exact rule, independently computed
-    REQUIRE(cal.mahalanobis.rank == rank_for_eps_0_1(n));
+    // paper-unit without symmetry handling (the default), the ours-* methods with it.
+    const cp_eval::KeypointCalibration& paper = cal.keypoints(false);
+    const cp_eval::KeypointCalibration& ours = cal.keypoints(true);
+    REQUIRE(paper.paper_det.n == n);
+    REQUIRE(paper.paper_det.rank == rank_for_eps_0_1(n));  // the exact rule, independently computed
+    REQUIRE(ours.mahalanobis.rank == rank_for_eps_0_1(n));
     REQUIRE(cal.pose_euler);
     REQUIRE(cal.pose_tangent);
     REQUIRE(cal.pose_euler->rotation.rank == rank_for_eps_0_1(n));
@@ -121,8 +129,8 @@ void collect(const cp_eval::EvaluationResult& r, Pools& p) {
     const cp::MethodSummary pc = r.summary(s, Method::OursPoseConformal);
     REQUIRE(pu.instances == m);
     REQUIRE(pc.instances == m);
-    p.kpt_paper.push_back({count_of(pu.eta_kpt, m), m, cal.paper_det.rank, n});
-    p.kpt_mahalanobis.push_back({count_of(pc.eta_kpt, m), m, cal.mahalanobis.rank, n});
+    p.kpt_paper.push_back({count_of(pu.eta_kpt, m), m, paper.paper_det.rank, n});
+    p.kpt_mahalanobis.push_back({count_of(pc.eta_kpt, m), m, ours.mahalanobis.rank, n});
     p.pose_R.push_back({count_of(pc.eta_R, m), m, cal.pose_euler->rotation.rank, n});
     p.pose_t.push_back({count_of(pc.eta_t, m), m, cal.pose_euler->translation.rank, n});
     // paper-unit: reported, no claim; only that it is a share of the same instances.
@@ -230,12 +238,22 @@ TEST_CASE("results.json has exactly the documented keys", "[evaluation][json]") 
     for (auto it = o.begin(); it != o.end(); ++it) k.push_back(it.key());
     return k;
   };
-  CHECK(keys(j) == std::vector<std::string>{"dataset", "epsilon", "seed", "simulated_detector", "symmetry", "methods"});
+  CHECK(keys(j) ==
+        std::vector<std::string>{"dataset", "epsilon", "seed", "simulated_detector", "symmetry", "methods", "paper"});
   CHECK(j["dataset"] == "lmo");
   CHECK(j["epsilon"] == 0.1);
   CHECK(j["seed"] == splits.front().seed);
   CHECK(j["simulated_detector"] == true);
-  CHECK(j["symmetry"] == true);
+  CHECK(j["symmetry"] == "except-paper");
+  // The paper's own figures for paper-unit, per object of the splits evaluated (ape, can), and its mean row.
+  CHECK(keys(j["paper"]) == std::vector<std::string>{"method", "per_object", "mean"});
+  CHECK(j["paper"]["method"] == "paper-unit");
+  CHECK(keys(j["paper"]["per_object"]) == std::vector<std::string>{"ape", "can"});
+  CHECK(j["paper"]["per_object"]["ape"]["eta_t"] == Approx(0.7052));
+  CHECK(j["paper"]["per_object"]["can"]["eta_R"] == Approx(0.8998));
+  CHECK(j["paper"]["mean"].is_null());  // only with all 8 objects
+  const std::vector<std::string> P{"object_id", "acc", "eta_t", "eta_R", "V_t_1e-3m3", "out_t", "V_R_1e3deg3", "out_R"};
+  CHECK(keys(j["paper"]["per_object"]["ape"]) == P);
   CHECK(keys(j["methods"]) == std::vector<std::string>{"paper-unit", "ours-linearized", "ours-pose-conformal", "ours-joint",
                                                         "ours-joint-product", "ransag-5000", "monte-carlo-1000"});
   const std::vector<std::string> M{"acc", "eta_R", "eta_R_tangent", "eta_kpt", "eta_pose", "eta_t", "instances", "mean_radius_px",
@@ -440,7 +458,7 @@ std::size_t rank_for_tenths(std::size_t n, std::size_t tenths) { return ((10 - t
 
 }  // namespace
 
-TEST_CASE("the LM-O replica's symmetric objects: half their images follow the flipped pose, the others none",
+TEST_CASE("the LM-O replica's symmetric objects: their share of images follows the flipped pose, the others none",
           "[evaluation][symmetry][statistics]") {
   const auto splits = ev::make_lmo_replica(cp_test::seed_from_test_name(), 100, 400);
   for (const auto& s : splits) {
@@ -464,11 +482,45 @@ TEST_CASE("the LM-O replica's symmetric objects: half their images follow the fl
     if (s.object_id == 10 || s.object_id == 11) {
       CHECK(s.symmetry.size() == 2);
       const cp::BinomialInterval ci = cp::binomial_interval(flipped, m, 0.999);
-      CHECK(ci.lower <= s.detector.symmetric_label_share);
-      CHECK(ci.upper >= s.detector.symmetric_label_share);
+      const double share = s.detector.image_errors_for(s.object_id).symmetric_label_share;
+      CHECK(ci.lower <= share);
+      CHECK(ci.upper >= share);
+      if (s.object_id == 10) CHECK(share > 0.1);  // the eggbox: enough to make paper-unit's coverage collapse
     } else {
       CHECK(s.symmetry.trivial());
       CHECK(flipped == 0);
+    }
+  }
+}
+
+TEST_CASE("fitted LM-O replica: every object's calibrated coverage in its band at eps 0.1 and 0.3",
+          "[evaluation][statistics]") {
+  // The replica's detector is fitted to the paper's paper-unit figures (replica.hpp); the calibrated
+  // rules are not, and must keep their guarantees on it, object by object: 3 seeds x 8 objects x
+  // (200 calibration, 300 test) per eps, each split checked on its own.
+  const std::uint64_t base = cp_test::seed_from_test_name();
+  for (std::size_t tenths : {std::size_t(1), std::size_t(3)}) {
+    cp_eval::EvaluationOptions o;
+    o.epsilon = double(tenths) / 10.0;
+    o.methods = {Method::PaperUnit, Method::OursPoseConformal, Method::OursJoint, Method::OursJointProduct};
+    for (std::uint64_t i = 0; i < 3; ++i) {
+      const auto splits = ev::make_lmo_replica(base + 11 * tenths + i, 200, 300);
+      const cp_eval::EvaluationResult r = cp_eval::evaluate("lmo", splits, o);
+      for (std::size_t s = 0; s < r.splits.size(); ++s) {
+        INFO("eps = " << o.epsilon << ", " << r.splits[s].name << ", seed " << i);
+        const auto& cal = r.splits[s].calibration;
+        const std::size_t m = r.splits[s].test_images, n = r.splits[s].calibration_images;
+        const cp::MethodSummary pc = r.summary(s, Method::OursPoseConformal);
+        const auto& jq = cal.pose_tangent->joint.quantile;
+        const auto& pq = cal.pose_tangent->joint_product.quantile;
+        check_split_consistent({count_of(pc.eta_kpt, m), m, cal.keypoints(true).mahalanobis.rank, n});
+        check_split_consistent({count_of(r.summary(s, Method::PaperUnit).eta_kpt, m), m,
+                                cal.keypoints(false).paper_det.rank, n});
+        check_split_consistent({covered_or_out(pc.eta_R, pc.out_R, m), m, cal.pose_euler->rotation.rank, n}, true);
+        check_split_consistent({covered_or_out(pc.eta_t, pc.out_t, m), m, cal.pose_euler->translation.rank, n}, true);
+        check_split_consistent({count_of(r.summary(s, Method::OursJoint).eta_pose, m), m, jq.rank, jq.n}, true);
+        check_split_consistent({count_of(r.summary(s, Method::OursJointProduct).eta_pose, m), m, pq.rank, pq.n}, true);
+      }
     }
   }
 }
@@ -481,8 +533,9 @@ TEST_CASE("symmetric objects: coverage in the band with symmetry handling at eps
     cp_eval::EvaluationOptions on;
     on.epsilon = double(tenths) / 10.0;
     on.methods = {Method::PaperUnit, Method::OursPoseConformal, Method::OursJoint, Method::OursJointProduct};
+    on.symmetry = cp_eval::SymmetryHandling::On;
     cp_eval::EvaluationOptions off = on;
-    off.symmetry = false;
+    off.symmetry = cp_eval::SymmetryHandling::Off;
     std::vector<SplitCount> kpt, kpt_paper, pose_R, pose_t, joint, joint_product, kpt_off;
     // 16 seeds x 2 objects x (600 calibration, 600 test): the pooled bands stay under 0.03.
     for (std::uint64_t i = 0; i < 16; ++i) {
@@ -494,27 +547,30 @@ TEST_CASE("symmetric objects: coverage in the band with symmetry handling at eps
         const auto& cal = r.splits[s].calibration;
         const std::size_t m = r.splits[s].test_images, n = r.splits[s].calibration_images;
         CHECK(r.splits[s].symmetries == 2);
-        CHECK(r_off.splits[s].symmetries == 1);
-        REQUIRE(cal.mahalanobis.rank == rank_for_tenths(n, tenths));
+        const cp_eval::KeypointCalibration& k = cal.keypoints(true);
+        REQUIRE(k.mahalanobis.rank == rank_for_tenths(n, tenths));
         REQUIRE(cal.pose_euler->rotation.rank == rank_for_tenths(n, tenths));
         const auto& jq = cal.pose_tangent->joint.quantile;
         const auto& pq = cal.pose_tangent->joint_product.quantile;
         REQUIRE(jq.rank == rank_for_tenths(jq.n, tenths));
         REQUIRE(pq.rank == rank_for_tenths(pq.n, tenths));
         const cp::MethodSummary pc = r.summary(s, Method::OursPoseConformal);
-        kpt.push_back({count_of(pc.eta_kpt, m), m, cal.mahalanobis.rank, n});
-        kpt_paper.push_back({count_of(r.summary(s, Method::PaperUnit).eta_kpt, m), m, cal.paper_det.rank, n});
-        pose_R.push_back({count_of(pc.eta_R, m), m, cal.pose_euler->rotation.rank, n});
-        pose_t.push_back({count_of(pc.eta_t, m), m, cal.pose_euler->translation.rank, n});
+        kpt.push_back({count_of(pc.eta_kpt, m), m, k.mahalanobis.rank, n});
+        kpt_paper.push_back({count_of(r.summary(s, Method::PaperUnit).eta_kpt, m), m, k.paper_det.rank, n});
+        pose_R.push_back({covered_or_out(pc.eta_R, pc.out_R, m), m, cal.pose_euler->rotation.rank, n});
+        pose_t.push_back({covered_or_out(pc.eta_t, pc.out_t, m), m, cal.pose_euler->translation.rank, n});
         joint.push_back({count_of(r.summary(s, Method::OursJoint).eta_pose, m), m, jq.rank, jq.n});
         joint_product.push_back({count_of(r.summary(s, Method::OursJointProduct).eta_pose, m), m, pq.rank, pq.n});
-        // Off: conformal calibration still reaches its level on the keypoints, by widening the
-        // regions to the flip distance; the pose regions then pass the volume threshold.
+        // Off: conformal calibration still reaches its level on the keypoints. Where more than eps
+        // of the images follow the flip (the eggbox at eps 0.1) it does so by widening the regions
+        // to the flip distance, and the pose regions then pass the volume threshold.
         const cp::MethodSummary pc_off = r_off.summary(s, Method::OursPoseConformal);
         const auto& cal_off = r_off.splits[s].calibration;
-        kpt_off.push_back({count_of(pc_off.eta_kpt, m), m, cal_off.mahalanobis.rank, n});
-        CHECK(pc_off.mean_radius_px > 3.0 * pc.mean_radius_px);
-        CHECK(pc_off.out_R > pc.out_R + m / 10);
+        kpt_off.push_back({count_of(pc_off.eta_kpt, m), m, cal_off.keypoints(false).mahalanobis.rank, n});
+        if (splits[s].detector.image_errors_for(splits[s].object_id).symmetric_label_share > on.epsilon + 0.05) {
+          CHECK(pc_off.mean_radius_px > 1.5 * pc.mean_radius_px);
+          CHECK(pc_off.out_R > pc.out_R + m / 10);
+        }
       }
     }
     for (const auto* pool : {&kpt, &kpt_paper, &kpt_off})
@@ -523,6 +579,11 @@ TEST_CASE("symmetric objects: coverage in the band with symmetry handling at eps
       for (const auto& c : *pool) check_split_consistent(c, true);
     check_pooled(kpt);
     check_pooled(kpt_paper);
-    for (const auto* pool : {&pose_R, &pose_t, &joint, &joint_product}) check_pooled(*pool, true);
+    const char* names[] = {"pose-conformal eta_R", "pose-conformal eta_t", "joint eta_pose", "joint-product eta_pose"};
+    int k = 0;
+    for (const auto* pool : {&pose_R, &pose_t, &joint, &joint_product}) {
+      INFO(names[k++]);
+      check_pooled(*pool, true);
+    }
   }
 }

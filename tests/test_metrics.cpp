@@ -305,8 +305,12 @@ TEST_CASE("deterministic methods: evaluation results do not depend on the thread
   std::size_t finite_volumes = 0;
   for (std::size_t s = 0; s < 3; ++s) {
     CHECK(a.splits[s].name == b.splits[s].name);
-    CHECK(a.splits[s].calibration.mahalanobis.quantile == b.splits[s].calibration.mahalanobis.quantile);
-    CHECK(a.splits[s].calibration.paper_det.quantile == b.splits[s].calibration.paper_det.quantile);
+    for (bool symmetric : {true, false}) {
+      const auto& ka = a.splits[s].calibration.keypoints(symmetric);
+      const auto& kb = b.splits[s].calibration.keypoints(symmetric);
+      CHECK(ka.mahalanobis.quantile == kb.mahalanobis.quantile);
+      CHECK(ka.paper_det.quantile == kb.paper_det.quantile);
+    }
     for (const cp_eval::Method m : o.methods) {
       CAPTURE(s, cp_eval::method_name(m));
       const auto& x = a.at(s, m);

@@ -1,6 +1,7 @@
 // Tests for evaluation/geometry_data.hpp and evaluation/replica.hpp: the embedded figures against
 // the repository's data/, the SPEED conventions on real images, determinism and the detector model's statistics.
 #include <cmath>
+#include <complex>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -333,10 +334,22 @@ TEST_CASE("replica geometry: keypoints in view, p_cam = R p + t, distances in ra
   CHECK(dmax > 25.0);
 }
 
+/// `m` without its whole-image errors (symmetric label shares kept), so that each keypoint's error is
+/// its own; and with sigma_log_spread 0.3 so that the spread of sigma is tested too.
+DetectorModel per_keypoint_errors_only(DetectorModel m) {
+  m.sigma_log_spread = 0.3;
+  m.image_errors = ImageErrors{};
+  for (auto& [id, e] : m.image_errors_per_object) {
+    (void)id;
+    e = ImageErrors{0.0, 0.0, 0.0, e.symmetric_label_share};
+  }
+  return m;
+}
+
 TEST_CASE("LM-O detector: error scale, occlusion rate and anisotropy match the model", "[replica][statistics]") {
   const std::uint64_t seed = cp_test::seed_from_test_name();
-  const DetectorModel model = DetectorModel::lmo();
-  const auto splits = make_lmo_replica(seed, 40, 160);
+  const DetectorModel model = per_keypoint_errors_only(DetectorModel::lmo());
+  const auto splits = make_lmo_replica(seed, 40, 160, model);
   // u = e^T Sigma^-1 e / (2 m^2) ~ Exp(1) for a regular keypoint: mean 1, variance 1; P(u <= ln 10) = 0.9.
   std::size_t n = 0, inside90 = 0, occluded_images = 0, images = 0, occluded_kpts = 0;
   std::size_t too_anisotropic = 0, bad_occlusion_error = 0, bad_occluded_count = 0, miscal_changed = 0;
@@ -424,10 +437,10 @@ TEST_CASE("LM-O detector: error scale, occlusion rate and anisotropy match the m
 TEST_CASE("SPEED detector: per-keypoint scale from the source's error statistics, no occlusion",
           "[replica][statistics]") {
   const std::uint64_t seed = cp_test::seed_from_test_name();
-  const DetectorModel model = DetectorModel::speed();
+  const DetectorModel model = per_keypoint_errors_only(DetectorModel::speed());
   REQUIRE(model.keypoint_sigma_median_px.size() == kTangoKeypointCount);
   CHECK(model.occlusion_probability == 0.0);
-  const auto folds = make_speed_replica(seed, 1200, 6);
+  const auto folds = make_speed_replica(seed, 1200, 6, model);
   const std::size_t K = kTangoKeypointCount;
   std::vector<double> su(K, 0.0), slog(K, 0.0);
   std::size_t images = 0;
@@ -457,11 +470,71 @@ TEST_CASE("SPEED detector: per-keypoint scale from the source's error statistics
   }
 }
 
+TEST_CASE("whole-image errors: each image's keypoints move by one offset, scale and rotation of the model's spread",
+          "[replica][statistics]") {
+  // Per-keypoint errors made negligible and no occlusion, so that the predicted means are the true
+  // keypoints under one 2-D similarity per image; fitted back in closed form (least squares over
+  // complex numbers: y - c_y = a (x - c_x), a = s e^{i phi}) and compared with the model's spreads.
+  DetectorModel model = DetectorModel::lmo();
+  model.sigma_median_px = 1e-7;
+  model.occlusion_probability = 0.0;
+  model.image_errors_per_object.clear();
+  model.image_errors = ImageErrors{5.0, 0.05, 4.0, 0.0};
+  const ImageErrors duck{1.0, 0.01, 0.5, 0.0};  // an object's own entry overrides the default
+  model.image_errors_per_object[9] = duck;
+  const auto splits = make_lmo_replica(cp_test::seed_from_test_name(), 100, 300, model);
+  for (const EvaluationSplit& sp : splits) {
+    INFO(sp.name);
+    const ImageErrors& e = sp.object_id == 9 ? duck : model.image_errors;
+    double su = 0, su2 = 0, sl2 = 0, sp2 = 0, worst_fit = 0;
+    std::size_t images = 0;
+    for (const auto* part : {&sp.calibration, &sp.test})
+      for (const EvaluationInstance& im : *part) {
+        const std::size_t N = im.predictions.size();
+        std::complex<double> cx = 0, cy = 0, num = 0;
+        double den = 0;
+        for (std::size_t n = 0; n < N; ++n) {
+          cx += std::complex<double>(im.keypoints_2d_gt[n](0), im.keypoints_2d_gt[n](1));
+          cy += std::complex<double>(im.predictions[n].mean()(0), im.predictions[n].mean()(1));
+        }
+        cx /= double(N);
+        cy /= double(N);
+        for (std::size_t n = 0; n < N; ++n) {
+          const std::complex<double> x = std::complex<double>(im.keypoints_2d_gt[n](0), im.keypoints_2d_gt[n](1)) - cx;
+          const std::complex<double> y = std::complex<double>(im.predictions[n].mean()(0), im.predictions[n].mean()(1)) - cy;
+          num += std::conj(x) * y;
+          den += std::norm(x);
+        }
+        const std::complex<double> a = num / den;
+        for (std::size_t n = 0; n < N; ++n) {
+          const std::complex<double> x = std::complex<double>(im.keypoints_2d_gt[n](0), im.keypoints_2d_gt[n](1)) - cx;
+          const std::complex<double> y = std::complex<double>(im.predictions[n].mean()(0), im.predictions[n].mean()(1)) - cy;
+          worst_fit = std::max(worst_fit, std::abs(y - a * x));
+        }
+        const std::complex<double> offset = cy - cx;
+        su += offset.real() + offset.imag();
+        su2 += std::norm(offset);
+        sl2 += std::log(std::abs(a)) * std::log(std::abs(a));
+        sp2 += std::arg(a) * std::arg(a);
+        ++images;
+      }
+    const double n = double(images);
+    CHECK(worst_fit < 1e-4);  // one similarity per image explains the predictions
+    // Sample standard deviations within 15 % (their relative error is about 1/sqrt(2n) = 3 %).
+    CHECK(std::abs(su / (2 * n)) < 5.0 * e.offset_px / std::sqrt(2 * n));
+    CHECK(std::sqrt(su2 / (2 * n)) == Approx(e.offset_px).epsilon(0.15));
+    CHECK(std::sqrt(sl2 / n) == Approx(e.scale_log_spread).epsilon(0.15));
+    CHECK(std::sqrt(sp2 / n) * 180.0 / std::acos(-1.0) == Approx(e.rotation_deg).epsilon(0.15));
+  }
+}
+
 TEST_CASE("DetectorModel::describe names every parameter", "[replica]") {
   const std::string d = DetectorModel::lmo().describe();
-  for (const char* key : {"sigma_median_px = 3", "sigma_log_spread", "max_aspect", "miscalibration_log_spread",
+  for (const char* key : {"sigma_median_px = ", "sigma_log_spread", "max_aspect", "miscalibration_log_spread",
                           "occlusion_probability = 0.2", "occluded_min", "occluded_max", "occlusion_error_min_px",
-                          "occlusion_error_max_px", "occlusion_sigma_inflation"})
+                          "occlusion_error_max_px", "occlusion_sigma_inflation", "image_errors = offset_px",
+                          "image_errors_per_object[10] = offset_px", "scale_log_spread", "rotation_deg",
+                          "symmetric_label_share"})
     CHECK(d.find(key) != std::string::npos);
   CHECK(DetectorModel::speed().describe().find("keypoint_sigma_median_px =") != std::string::npos);
 }

@@ -20,6 +20,13 @@ namespace cp_cli {
 inline constexpr const char* kBopOptions[] = {"split", "keypoints", "keypoints-key", "predictions", "calibration-fraction",
                                               "calibration-scenes"};
 
+/// --symmetry of `evaluate` and `draw`, from the evaluation's table of modes (default: the first).
+inline cp_eval::SymmetryHandling symmetry_option(const Args& a) {
+  std::vector<std::string> names;
+  for (cp_eval::SymmetryHandling h : cp_eval::kSymmetryHandlings) names.push_back(cp_eval::symmetry_handling_name(h));
+  return *cp_eval::symmetry_handling_from_name(a.choice("symmetry", names.front(), names));
+}
+
 /// `names` plus --bop and kBopOptions: what Args accepts for a command that reads BOP datasets.
 inline std::vector<std::string> with_bop_options(std::initializer_list<const char*> names) {
   std::vector<std::string> out(names.begin(), names.end());

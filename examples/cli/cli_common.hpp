@@ -4,10 +4,12 @@
 #pragma once
 
 #include <cmath>
+#include <fstream>
 #include <iostream>
 #include <iterator>
 #include <map>
 #include <optional>
+#include <sstream>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -222,6 +224,15 @@ auto with_score(const std::string& name, F&& f) {
 
 inline conformal_pose::QuantileRule rule_option(const Args& a) {
   return conformal_pose::from_string<conformal_pose::QuantileRule>(a.get("rule", "exact"), "--rule");
+}
+
+/// The whole of file `path`, which `option` named.
+inline std::string read_file(const std::string& path, const std::string& option) {
+  std::ifstream f(path);
+  if (!f) throw CliError(option + ": cannot open '" + path + "'");
+  std::stringstream ss;
+  ss << f.rdbuf();
+  return ss.str();
 }
 
 /// All of stdin; an error when it holds only whitespace.

@@ -2,8 +2,6 @@
 // input, pose JSON, the quantile source, and dispatch over rotation charts and losses.
 #pragma once
 
-#include <fstream>
-#include <sstream>
 #include <string>
 #include <vector>
 
@@ -79,14 +77,6 @@ inline ojson pose_json(const conformal_pose::Pose<double>& p) {
   o["t_m"] = to_json(p.t);
   o["euler_zyx_deg"] = to_json(conformal_pose::matrix_to_euler_zyx(p.R));
   return o;
-}
-
-inline std::string read_file(const std::string& path, const std::string& option) {
-  std::ifstream f(path);
-  if (!f) throw CliError(option + ": cannot open '" + path + "'");
-  std::stringstream ss;
-  ss << f.rdbuf();
-  return ss.str();
 }
 
 /// The keypoint quantile: --quantile Q, or --calibration FILE (the output of `calibrate`).

@@ -83,7 +83,7 @@ std::string usage_draw() {
   return "draw --dataset lmo --object ID [--image K] --out FILE.svg [--method M] [--epsilon E] [--seed S] [--crop on|off]\n"
          "  conformal-pose draw --bop DIR --keypoints FILE [--keypoints-key KEY] --predictions FILE.jsonl\n"
          "         --instance SCENE:IM:OBJ --out FILE.svg [--split test] [--calibration-fraction F |\n"
-         "         --calibration-scenes S1,S2] [--method M] [--epsilon E] [--seed S] [--symmetry on|off] [--crop on|off]";
+         "         --calibration-scenes S1,S2] [--method M] [--epsilon E] [--seed S] [--symmetry except-paper|on|off] [--crop on|off]";
 }
 
 int run_draw(int argc, char** argv) {
@@ -100,7 +100,7 @@ int run_draw(int argc, char** argv) {
   const long seed = args.integer("seed", 1);
   if (seed < 0) throw CliError("--seed: must be a non-negative integer, got " + args.get("seed", ""));
   opt.seed = static_cast<std::uint64_t>(seed);
-  opt.symmetry = args.choice("symmetry", "on", {"on", "off"}) == "on";
+  opt.symmetry = symmetry_option(args);
   std::vector<std::string> choices;
   for (cp_eval::Method m : cp_eval::all_methods())
     if (m != cp_eval::Method::Ransag && m != cp_eval::Method::MonteCarlo) choices.push_back(cp_eval::method_name(m));

@@ -21,6 +21,7 @@
 #include "../evaluation/svg.hpp"
 #include "cli_bop.hpp"
 #include "cli_common.hpp"
+#include "cli_detector.hpp"
 
 namespace cp_cli {
 
@@ -84,10 +85,11 @@ std::string usage_evaluate() {
   std::string methods;
   for (cp_eval::Method m : cp_eval::all_methods()) methods += (methods.empty() ? "" : ",") + std::string(cp_eval::method_name(m));
   return "evaluate --dataset lmo|speed [--epsilon E] [--out DIR] [--seed S] [--test-per-object K] [--images M]\n"
-         "         [--methods " + methods + "] [--symmetry on|off]\n"
+         "         [--methods " + methods + "] [--symmetry except-paper|on|off]\n"
+         "         [--detector FILE.json] [--figures on|off]\n"
          "  conformal-pose evaluate --bop DIR --keypoints FILE [--keypoints-key KEY] --predictions FILE.jsonl\n"
          "         [--split test] [--calibration-fraction F | --calibration-scenes S1,S2] [--seed S]\n"
-         "         [--epsilon E] [--methods ...] [--symmetry on|off] [--out DIR] [--bop-results FILE.csv]";
+         "         [--epsilon E] [--methods ...] [--symmetry except-paper|on|off] [--out DIR] [--bop-results FILE.csv]";
 }
 
 namespace {
@@ -115,7 +117,7 @@ std::string bop_instances_report(const cp_eval::bop::Dataset& d) {
 int run_evaluate(int argc, char** argv) {
   const Args args(argc, argv, 1,
                   with_bop_options({"dataset", "epsilon", "out", "seed", "test-per-object", "images", "methods", "symmetry",
-                                    "bop-results"}));
+                                    "bop-results", "detector", "figures"}));
   const bool bop_mode = args.has("bop");
   if (bop_mode && args.has("dataset")) throw CliError("--dataset: not with --bop (the data come from the BOP folder)");
   if (!bop_mode && !args.has("dataset")) throw CliError("--dataset: missing (lmo|speed), or --bop DIR");
@@ -123,7 +125,7 @@ int run_evaluate(int argc, char** argv) {
     if (!bop_mode && args.has(o)) throw CliError("--" + std::string(o) + ": only with --bop");
   if (!bop_mode && args.has("bop-results")) throw CliError("--bop-results: only with --bop");
   if (bop_mode)
-    for (const char* o : {"test-per-object", "images"})
+    for (const char* o : {"test-per-object", "images", "detector"})
       if (args.has(o)) throw CliError("--" + std::string(o) + ": only with --dataset (a replica)");
   const double eps = epsilon_option(args);
   const long seed = args.integer("seed", 1);
@@ -132,7 +134,7 @@ int run_evaluate(int argc, char** argv) {
   opt.epsilon = eps;
   opt.seed = static_cast<std::uint64_t>(seed);
   opt.methods = methods_option(args);
-  opt.symmetry = args.choice("symmetry", "on", {"on", "off"}) == "on";
+  opt.symmetry = symmetry_option(args);
   opt.threads = 2;
   opt.progress = [](const std::string& line) { std::cerr << line << std::endl; };
 
@@ -140,6 +142,7 @@ int run_evaluate(int argc, char** argv) {
   long test_per_object = 0, images = 0;
   const long folds = conformal_pose::evaluation::kSpeedFolds;
   cp_eval::bop::ReadOptions bop_options;
+  std::optional<conformal_pose::evaluation::DetectorModel> detector;
   if (!bop_mode) {
     dataset = args.choice("dataset", "lmo", {"lmo", "speed"});
     if (dataset == "lmo" && args.has("images")) throw CliError("--images: only with --dataset speed");
@@ -150,6 +153,12 @@ int run_evaluate(int argc, char** argv) {
     images = args.integer("images", conformal_pose::evaluation::kSpeedImages);
     if (images < 2 * folds || images > kMaxImages || images % folds != 0)
       throw CliError("--images: must be a multiple of 6 in [12, 1200000], got " + args.get("images", ""));
+    if (args.has("detector")) {
+      const std::string file = args.get("detector", "");
+      detector = detector_model(parse_json(read_file(file, "--detector"), "--detector " + file), file,
+                                dataset == "lmo" ? conformal_pose::evaluation::DetectorModel::lmo()
+                                                 : conformal_pose::evaluation::DetectorModel::speed());
+    }
   } else {
     bop_options = bop_read_options(args, opt.seed);
     dataset = bop_dataset_name(bop_options);
@@ -159,11 +168,15 @@ int run_evaluate(int argc, char** argv) {
   std::vector<std::filesystem::path> out_files;
   std::filesystem::path csv_file;
   CreatedDirectories created;
+  if (args.has("figures") && !args.has("out")) throw CliError("--figures: only with --out");
+  // --figures off: results.json alone, without the coverage sweep the figures need (fast reruns).
+  const bool figures = args.choice("figures", "on", {"on", "off"}) == "on";
   if (args.has("out")) {
     out_dir = args.get("out", "");
     if (out_dir.empty()) throw CliError("--out: empty directory name");
-    for (const char* name : {"results.json", "cdf_V_R.svg", "box_V_t.svg", "coverage_vs_eps.svg"})
-      out_files.push_back(out_dir / name);
+    out_files.push_back(out_dir / "results.json");
+    if (figures)
+      for (const char* name : {"cdf_V_R.svg", "box_V_t.svg", "coverage_vs_eps.svg"}) out_files.push_back(out_dir / name);
   }
   if (args.has("bop-results")) {
     csv_file = args.get("bop-results", "");
@@ -199,10 +212,11 @@ int run_evaluate(int argc, char** argv) {
   cp_eval::bop::Dataset bop_data;
   if (!bop_mode) {
     prepare_outputs();
-    splits = dataset == "lmo"
-                 ? conformal_pose::evaluation::make_lmo_replica(opt.seed, conformal_pose::evaluation::kLmoCalibrationPerObject,
-                                                                static_cast<int>(test_per_object))
-                 : conformal_pose::evaluation::make_speed_replica(opt.seed, static_cast<int>(images), static_cast<int>(folds));
+    namespace ev = conformal_pose::evaluation;
+    splits = dataset == "lmo" ? ev::make_lmo_replica(opt.seed, ev::kLmoCalibrationPerObject, static_cast<int>(test_per_object),
+                                                     detector.value_or(ev::DetectorModel::lmo()))
+                              : ev::make_speed_replica(opt.seed, static_cast<int>(images), static_cast<int>(folds),
+                                                       detector.value_or(ev::DetectorModel::speed()));
     std::cerr << "[" << dataset << "] replica of " << splits.size() << " splits simulated (" << std::fixed
               << std::setprecision(1) << std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count()
               << " s)" << std::endl;
@@ -220,30 +234,35 @@ int run_evaluate(int argc, char** argv) {
   }
 
   const cp_eval::EvaluationResult result = cp_eval::evaluate(dataset, splits, opt);
-  // The symmetric splits once more with symmetry handling off, to show what it buys.
-  std::optional<cp_eval::EvaluationResult> without_symmetry;
-  if (opt.symmetry) {
+  // The symmetric splits once more with symmetry handling on and off for every deterministic
+  // method, to show what it buys.
+  std::optional<cp_eval::EvaluationResult> with_symmetry, without_symmetry;
+  if (opt.symmetry != cp_eval::SymmetryHandling::Off) {
     std::vector<conformal_pose::evaluation::EvaluationSplit> symmetric;
     for (const auto& s : splits)
       if (!s.symmetry.trivial()) symmetric.push_back(s);
-    if (!symmetric.empty()) {
-      cp_eval::EvaluationOptions off = opt;
-      off.symmetry = false;
-      off.methods.clear();
-      for (cp_eval::Method m : opt.methods)
-        if (m != cp_eval::Method::Ransag && m != cp_eval::Method::MonteCarlo) off.methods.push_back(m);
-      off.progress = nullptr;
-      if (!off.methods.empty()) without_symmetry = cp_eval::evaluate(dataset, symmetric, off);
+    cp_eval::EvaluationOptions both = opt;
+    both.methods.clear();
+    for (cp_eval::Method m : opt.methods)
+      if (m != cp_eval::Method::Ransag && m != cp_eval::Method::MonteCarlo) both.methods.push_back(m);
+    both.progress = nullptr;
+    if (!symmetric.empty() && !both.methods.empty()) {
+      both.symmetry = cp_eval::SymmetryHandling::On;
+      with_symmetry = cp_eval::evaluate(dataset, symmetric, both);
+      both.symmetry = cp_eval::SymmetryHandling::Off;
+      without_symmetry = cp_eval::evaluate(dataset, symmetric, both);
     }
   }
 
   std::vector<std::pair<std::filesystem::path, std::string>> files;
   if (!out_dir.empty()) {
-    const std::vector<cp_eval::CoveragePoint> sweep = cp_eval::coverage_sweep(dataset, splits, opt);
-    files = {{out_files[0], cp_eval::results_json(result).dump(2) + "\n"},
-             {out_files[1], cp_eval::svg::cdf_rotation_volume(result)},
-             {out_files[2], cp_eval::svg::box_translation_volume(result)},
-             {out_files[3], cp_eval::svg::coverage_vs_epsilon(sweep, dataset, opt.seed, result.simulated)}};
+    files = {{out_files[0], cp_eval::results_json(result).dump(2) + "\n"}};
+    if (figures) {
+      const std::vector<cp_eval::CoveragePoint> sweep = cp_eval::coverage_sweep(dataset, splits, opt);
+      files.emplace_back(out_files[1], cp_eval::svg::cdf_rotation_volume(result));
+      files.emplace_back(out_files[2], cp_eval::svg::box_translation_volume(result));
+      files.emplace_back(out_files[3], cp_eval::svg::coverage_vs_epsilon(sweep, dataset, opt.seed, result.simulated));
+    }
   }
   std::size_t csv_rows = 0, csv_failed = 0;
   if (!csv_file.empty()) {
@@ -262,10 +281,11 @@ int run_evaluate(int argc, char** argv) {
   }
   const double total = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   std::cout << cp_eval::markdown_report(result);
-  if (without_symmetry) std::cout << cp_eval::symmetry_comparison(result, *without_symmetry);
+  if (without_symmetry) std::cout << cp_eval::symmetry_comparison(*with_symmetry, *without_symmetry);
   if (bop_mode) std::cout << bop_instances_report(bop_data);
   std::cerr << "[" << dataset << "] done in " << std::fixed << std::setprecision(1) << total << " s"
-            << (out_dir.empty() ? std::string() : ", wrote " + out_dir.string() + "/results.json and 3 SVG figures")
+            << (out_dir.empty() ? std::string()
+                                : ", wrote " + out_dir.string() + "/results.json" + (figures ? " and 3 SVG figures" : ""))
             << (csv_file.empty() ? std::string()
                                  : ", wrote " + csv_file.string() + " (" + std::to_string(csv_rows) + " poses, " +
                                        std::to_string(csv_failed) + " failed estimates left out)")

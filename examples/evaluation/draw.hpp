@@ -43,10 +43,11 @@ inline InstancePicture instance_svg(const ev::EvaluationSplit& split, const ev::
   const cp::PinholeCamera<double>& camera = ev::camera_of(split, im);
   cp::RegionOptions paper_cap;
   paper_cap.radius_cap_px = cp_eval::impl::image_diagonal_px(split);
+  const KeypointCalibration& k = c.keypoints(uses_symmetry(m, o.symmetry));
   const cp::KeypointRegions<double> regions =
       m == Method::PaperUnit
-          ? cp_eval::impl::keypoint_regions<cp::PaperDetScore>(im.predictions, c.paper_det.quantile, paper_cap)
-          : cp_eval::impl::keypoint_regions<cp::MahalanobisScore>(im.predictions, c.mahalanobis.quantile);
+          ? cp_eval::impl::keypoint_regions<cp::PaperDetScore>(im.predictions, k.paper_det.quantile, paper_cap)
+          : cp_eval::impl::keypoint_regions<cp::MahalanobisScore>(im.predictions, k.mahalanobis.quantile);
   auto est = cp_eval::impl::make_estimator(camera, im.keypoints_3d, o);
   const cp::PoseSolution& s = est.estimate(im.predictions);
   out.pose_ok = s.ok();
@@ -67,7 +68,7 @@ inline InstancePicture instance_svg(const ev::EvaluationSplit& split, const ev::
   view.background_href = background_href;
   view.title = title;
   std::ostringstream caption;
-  out.verdict = cp::coverage_verdict(out.pose_ok, drawing.region, drawing.pose_gt, cp_eval::impl::symmetry_of(split, o));
+  out.verdict = cp::coverage_verdict(out.pose_ok, drawing.region, drawing.pose_gt, cp_eval::impl::symmetry_of(split, m, o));
   caption << method_name(m) << ", eps " << o.epsilon << ": " << out.verdict;
   view.caption = caption.str();
   view.crop = crop;

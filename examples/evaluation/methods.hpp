@@ -7,7 +7,8 @@
 ///
 /// Methods (names are the JSON keys of results.json):
 ///  - paper-unit: PaperDetScore balls (exact conformal quantile, radius capped at the image diagonal as
-///    the paper does), weighted Huber PnP + IFT, Unit rule (c = 1). The paper's method.
+///    the paper does), weighted Huber PnP + IFT, Unit rule (c = 1). The paper's method; under the
+///    default SymmetryHandling::ExceptPaper evaluated as the paper does, without symmetry handling.
 ///  - ours-linearized: MahalanobisScore ellipses, outer ellipsoid of the linearised image (Linearized).
 ///  - ours-pose-conformal: MahalanobisScore ellipses, PoseConformal scales calibrated on the same
 ///    calibration split (one scale per chart: Euler ZYX for eta_R, tangent for eta_R_tangent; the
@@ -116,6 +117,41 @@ inline constexpr bool have_baselines() {
 #endif
 }
 
+/// Which methods take the nearest symmetric equivalent of the truth (rotation/symmetry.hpp) on a
+/// split with symmetries.
+enum class SymmetryHandling : int {
+  /// Every method but paper-unit, which is evaluated as the paper evaluates it, against the annotated
+  /// pose alone, so that its figures compare with the paper's tables.
+  ExceptPaper = 0,
+  On,   ///< every method
+  Off   ///< none: the annotated pose alone, as the paper and the sampling baseline do
+};
+
+/// The CLI's and the report's names of the modes.
+inline const char* symmetry_handling_name(SymmetryHandling h) {
+  switch (h) {
+    case SymmetryHandling::ExceptPaper: return "except-paper";
+    case SymmetryHandling::On: return "on";
+    case SymmetryHandling::Off: return "off";
+  }
+  return "unknown";
+}
+
+/// Every mode, the default first.
+inline constexpr SymmetryHandling kSymmetryHandlings[] = {SymmetryHandling::ExceptPaper, SymmetryHandling::On,
+                                                          SymmetryHandling::Off};
+
+inline std::optional<SymmetryHandling> symmetry_handling_from_name(const std::string& name) {
+  for (SymmetryHandling h : kSymmetryHandlings)
+    if (name == symmetry_handling_name(h)) return h;
+  return std::nullopt;
+}
+
+/// Whether method `m` takes the nearest symmetric equivalent under `h`.
+inline bool uses_symmetry(Method m, SymmetryHandling h) {
+  return h == SymmetryHandling::On || (h == SymmetryHandling::ExceptPaper && m != Method::PaperUnit);
+}
+
 struct EvaluationOptions {
   double epsilon = 0.1;
   /// Seed of the methods' own randomness (RANSAG, Monte-Carlo); the replica has its own.
@@ -125,10 +161,9 @@ struct EvaluationOptions {
   std::size_t ransag_trials = 5000;
   std::size_t monte_carlo_draws = 1000;
   double huber_delta = 1.345;
-  /// Symmetry handling (rotation/symmetry.hpp): for a split with symmetries, every score, coverage
-  /// event and accuracy takes the nearest equivalent T_gt * S of the truth. Off: the annotated pose
-  /// alone, as the paper and the sampling baseline do.
-  bool symmetry = true;
+  /// Symmetry handling (rotation/symmetry.hpp): for a split with symmetries, a method that uses it
+  /// takes the nearest equivalent T_gt * S of the truth in every score, coverage event and accuracy.
+  SymmetryHandling symmetry = SymmetryHandling::ExceptPaper;
   unsigned threads = 2;
   /// Called (serialised) with one line per finished split x method; may be empty.
   std::function<void(const std::string&)> progress;
@@ -145,18 +180,36 @@ struct MethodSplitResult {
   double seconds = 0.0;
 };
 
-/// What the calibration split gave.
-struct SplitCalibration {
+/// The keypoint quantiles of one calibration split under one symmetry handling.
+struct KeypointCalibration {
   cp::ConformalQuantile<double> paper_det;    ///< PaperDetScore quantile (paper-unit, RANSAG)
   cp::ConformalQuantile<double> mahalanobis;  ///< MahalanobisScore quantile (ours-*)
-  /// When ours-pose-conformal, ours-joint or ours-joint-product runs (the joint scales are inside).
+};
+
+/// What the calibration split gave.
+struct SplitCalibration {
+  /// The keypoint quantiles with and without symmetry handling, each when a selected method needs
+  /// it (on a split without symmetries the two are the same).
+  std::optional<KeypointCalibration> with_symmetry, without_symmetry;
+  /// When ours-pose-conformal, ours-joint or ours-joint-product runs (the joint scales are inside),
+  /// with those methods' symmetry handling.
   std::optional<cp::PoseScaleCalibration> pose_euler, pose_tangent;
+
+  /// The keypoint quantiles a method uses: with or without symmetry handling.
+  const KeypointCalibration& keypoints(bool symmetric) const {
+    const std::optional<KeypointCalibration>& k = symmetric ? with_symmetry : without_symmetry;
+    if (!k)
+      throw cp::invalid_argument(std::string("the split's keypoint calibration ") +
+                                 (symmetric ? "with" : "without") + " symmetry handling did not run");
+    return *k;
+  }
 };
 
 struct SplitResult {
   std::string name;
   std::size_t calibration_images = 0, test_images = 0;
-  /// Size of the symmetry group the scores and coverage used (1: the annotated pose alone).
+  /// Size of the split's symmetry group (1: the object has none), which the methods that use
+  /// symmetry handling apply.
   std::size_t symmetries = 1;
   SplitCalibration calibration;
   std::array<MethodSplitResult, kMethodCount> methods;
@@ -170,7 +223,7 @@ struct EvaluationResult {
   /// described by `source`.
   bool simulated = true;
   std::string source;
-  bool symmetry = true;  ///< EvaluationOptions::symmetry
+  SymmetryHandling symmetry = SymmetryHandling::ExceptPaper;  ///< EvaluationOptions::symmetry
   ev::DetectorModel detector;
   std::vector<Method> methods;
   std::vector<SplitResult> splits;
@@ -198,10 +251,15 @@ inline double microseconds_since(Clock::time_point t0) {
 
 constexpr double kInf = std::numeric_limits<double>::infinity();
 
-/// The symmetry group the options say to use on a split: its own, or the identity alone.
-inline const cp::SymmetryGroup& symmetry_of(const ev::EvaluationSplit& split, const EvaluationOptions& o) {
+/// The symmetry group of a split with or without symmetry handling: its own, or the identity alone.
+inline const cp::SymmetryGroup& symmetry_of(const ev::EvaluationSplit& split, bool symmetric) {
   static const cp::SymmetryGroup trivial;
-  return o.symmetry ? split.symmetry : trivial;
+  return symmetric ? split.symmetry : trivial;
+}
+
+/// The symmetry group method `m` uses on a split under the options.
+inline const cp::SymmetryGroup& symmetry_of(const ev::EvaluationSplit& split, Method m, const EvaluationOptions& o) {
+  return symmetry_of(split, uses_symmetry(m, o.symmetry));
 }
 
 /// The keypoints of the truth's other equivalents (empty for the identity alone).
@@ -213,8 +271,7 @@ inline std::vector<std::vector<Eigen::Vector2d>> equivalent_keypoints(const ev::
 }
 
 inline std::vector<cp::CalibrationInstance<double>> calibration_instances(const ev::EvaluationSplit& split,
-                                                                         const EvaluationOptions& o) {
-  const cp::SymmetryGroup& group = symmetry_of(split, o);
+                                                                         const cp::SymmetryGroup& group) {
   std::vector<cp::CalibrationInstance<double>> out;
   out.reserve(split.calibration.size());
   for (const auto& im : split.calibration)
@@ -336,12 +393,14 @@ inline void record_keypoints(const cp::KeypointRegions<double>& regions, const e
 /// image, one solve, the records in both charts, and the exact quantile of the true errors.
 inline void calibrate_pose(const ev::EvaluationSplit& split, const EvaluationOptions& o, SplitCalibration& c) {
   Estimators estimators(split, split.calibration.front(), o);
-  const cp::SymmetryGroup& group = symmetry_of(split, o);
+  const bool symmetric = uses_symmetry(Method::OursPoseConformal, o.symmetry);
+  const cp::SymmetryGroup& group = symmetry_of(split, symmetric);
+  const double q = c.keypoints(symmetric).mahalanobis.quantile;
   std::vector<cp::PoseCalibrationRecord> euler, tangent;
   euler.reserve(split.calibration.size());
   tangent.reserve(split.calibration.size());
   for (const auto& im : split.calibration) {
-    const auto regions = keypoint_regions<cp::MahalanobisScore>(im.predictions, c.mahalanobis.quantile);
+    const auto regions = keypoint_regions<cp::MahalanobisScore>(im.predictions, q);
     const cp::PoseSolution& s = estimators(im).estimate(im.predictions);
     euler.push_back(cp::pose_calibration_record<cp::EulerZYX>(s, regions, im.pose_gt, group));
     tangent.push_back(cp::pose_calibration_record<cp::Tangent>(s, regions, im.pose_gt, group));
@@ -353,9 +412,15 @@ inline void calibrate_pose(const ev::EvaluationSplit& split, const EvaluationOpt
 inline SplitCalibration calibrate_split(const ev::EvaluationSplit& split, const EvaluationOptions& o) {
   if (split.calibration.empty()) throw cp::invalid_argument("split " + split.name + " has no calibration images");
   SplitCalibration c;
-  const auto inst = calibration_instances(split, o);
-  c.paper_det = cp::KeypointCalibrator<cp::PaperDetScore>(o.epsilon).calibrate(inst);
-  c.mahalanobis = cp::KeypointCalibrator<cp::MahalanobisScore>(o.epsilon).calibrate(inst);
+  const auto keypoints = [&](bool symmetric) {
+    const auto inst = calibration_instances(split, symmetry_of(split, symmetric));
+    return KeypointCalibration{cp::KeypointCalibrator<cp::PaperDetScore>(o.epsilon).calibrate(inst),
+                               cp::KeypointCalibrator<cp::MahalanobisScore>(o.epsilon).calibrate(inst)};
+  };
+  bool with = false, without = false;
+  for (Method m : o.methods) (uses_symmetry(m, o.symmetry) ? with : without) = true;
+  if (with) c.with_symmetry = keypoints(true);
+  if (without) c.without_symmetry = split.symmetry.trivial() && with ? *c.with_symmetry : keypoints(false);
   for (Method m : {Method::OursPoseConformal, Method::OursJoint, Method::OursJointProduct})
     if (std::find(o.methods.begin(), o.methods.end(), m) != o.methods.end()) {
       calibrate_pose(split, o, c);
@@ -397,7 +462,8 @@ inline void run_deterministic(Method m, const ev::EvaluationSplit& split, const 
                               const EvaluationOptions& o, MethodSplitResult& out) {
   const cp::PoseRegionOptions euler_opt = region_options(m, c, true), tangent_opt = region_options(m, c, false);
   Estimators estimators(split, split.test.front(), o);
-  const cp::SymmetryGroup& group = symmetry_of(split, o);
+  const cp::SymmetryGroup& group = symmetry_of(split, m, o);
+  const KeypointCalibration& k = c.keypoints(uses_symmetry(m, o.symmetry));
   cp::RegionOptions paper_cap;
   paper_cap.radius_cap_px = image_diagonal_px(split);
   for (const auto& im : split.test) {
@@ -405,8 +471,8 @@ inline void run_deterministic(Method m, const ev::EvaluationSplit& split, const 
     Estimator& est = estimators(im);
     const auto t0 = Clock::now();
     const cp::KeypointRegions<double> regions =
-        m == Method::PaperUnit ? keypoint_regions<cp::PaperDetScore>(im.predictions, c.paper_det.quantile, paper_cap)
-                               : keypoint_regions<cp::MahalanobisScore>(im.predictions, c.mahalanobis.quantile);
+        m == Method::PaperUnit ? keypoint_regions<cp::PaperDetScore>(im.predictions, k.paper_det.quantile, paper_cap)
+                               : keypoint_regions<cp::MahalanobisScore>(im.predictions, k.mahalanobis.quantile);
     const cp::PoseSolution& s = est.estimate(im.predictions);
     cp::PoseRegion<cp::EulerZYX> euler = cp::make_pose_region<cp::EulerZYX>(s, regions, euler_opt);
     r.microseconds = microseconds_since(t0);
@@ -429,7 +495,8 @@ inline void run_ransag(const ev::EvaluationSplit& split, std::size_t split_index
                        const EvaluationOptions& o, MethodSplitResult& out) {
   cp::RegionOptions paper_cap;
   paper_cap.radius_cap_px = image_diagonal_px(split);
-  const cp::SymmetryGroup& group = symmetry_of(split, o);
+  const cp::SymmetryGroup& group = symmetry_of(split, Method::Ransag, o);
+  const cp::ConformalQuantile<double>& paper_det = c.keypoints(uses_symmetry(Method::Ransag, o.symmetry)).paper_det;
   for (const auto& im : split.test) {
     const std::vector<Eigen::Vector3d>& pts = im.keypoints_3d;
     const cp::PinholeCamera<double>& camera = ev::camera_of(split, im);
@@ -438,10 +505,10 @@ inline void run_ransag(const ev::EvaluationSplit& split, std::size_t split_index
     r.rot_volume_tangent = kInf;
     const auto t0 = Clock::now();
     const cp::KeypointRegions<double> regions =
-        keypoint_regions<cp::PaperDetScore>(im.predictions, c.paper_det.quantile, paper_cap);
+        keypoint_regions<cp::PaperDetScore>(im.predictions, paper_det.quantile, paper_cap);
     std::optional<cp::RansagResult> res;
     std::optional<cp::RansagRegion> region;
-    if (c.paper_det.finite) {
+    if (paper_det.finite) {
       cp::RansagOptions ro;
       ro.trials = o.ransag_trials;
       ro.seed = ev::derive_seed(o.seed, kStreamRansag, split_index, im.index);
@@ -490,7 +557,7 @@ inline bool ellipsoid_usable(const cp::Ellipsoid3& e) { return cp::is_positive_d
 inline void run_monte_carlo(const ev::EvaluationSplit& split, std::size_t split_index, const EvaluationOptions& o,
                             MethodSplitResult& out) {
   Estimators estimators(split, split.test.front(), o);
-  const cp::SymmetryGroup& group = symmetry_of(split, o);
+  const cp::SymmetryGroup& group = symmetry_of(split, Method::MonteCarlo, o);
   const double k = cp::Constants<double>::deg_per_rad();
   for (const auto& im : split.test) {
     const std::vector<Eigen::Vector3d>& pts = im.keypoints_3d;
@@ -653,7 +720,7 @@ inline EvaluationResult evaluate(const std::string& dataset, const std::vector<e
     res.splits[i].name = splits[i].name;
     res.splits[i].calibration_images = splits[i].calibration.size();
     res.splits[i].test_images = splits[i].test.size();
-    res.splits[i].symmetries = impl::symmetry_of(splits[i], options).size();
+    res.splits[i].symmetries = splits[i].symmetry.size();
     res.splits[i].calibration = impl::calibrate_split(splits[i], options);
   });
   progress("[" + dataset + "] calibrated " + std::to_string(splits.size()) + " splits (elapsed " + fmt(elapsed()) + " s)");

@@ -26,6 +26,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "conformal_pose/evaluation/paper_results.hpp"
 #include "methods.hpp"
 
 namespace cp_eval {
@@ -54,14 +55,65 @@ inline ojson summary_json(const cp::MethodSummary& s) {
   return m;
 }
 
-/// {"dataset","epsilon","seed","simulated_detector","symmetry","methods":{NAME:{"mean":M,"per_object":{OBJ:M}}}}
+/// The seed paper's figures for its own method that a result compares with: on the LM-O replica one
+/// per object (by name), on the SPEED replica the paper's one row against the mean over folds
+/// (`split` = -1 for the mean); none for a BOP dataset or when paper-unit did not run.
+struct PaperComparison {
+  std::string label;
+  long split = -1;
+  const ev::PaperResult* paper = nullptr;
+};
+
+inline std::vector<PaperComparison> paper_comparisons(const EvaluationResult& r) {
+  std::vector<PaperComparison> out;
+  if (!r.simulated || std::find(r.methods.begin(), r.methods.end(), Method::PaperUnit) == r.methods.end()) return out;
+  if (r.dataset == "lmo") {
+    for (std::size_t s = 0; s < r.splits.size(); ++s)
+      for (const ev::PaperResult& p : ev::kPaperUnitLmo)
+        if (r.splits[s].name == p.name) out.push_back({p.name, static_cast<long>(s), &p});
+    if (out.size() == std::size(ev::kPaperUnitLmo)) out.push_back({"**mean**", -1, &ev::kPaperUnitLmoMean});
+  } else if (r.dataset == "speed") {
+    out.push_back({"tango (mean over folds)", -1, &ev::kPaperUnitSpeed});
+  }
+  return out;
+}
+
+/// The paper's figures as results.json's "paper" entry: {"method","per_object":{OBJ:P},"mean":P}.
+inline ojson paper_json(const EvaluationResult& r) {
+  const auto one = [](const ev::PaperResult& p) {
+    ojson e;
+    e["object_id"] = p.object_id;
+    e["acc"] = p.acc_pct / 100.0;
+    e["eta_t"] = p.eta_t_pct / 100.0;
+    e["eta_R"] = p.eta_R_pct / 100.0;
+    e["V_t_1e-3m3"] = p.V_t_1em3m3;
+    e["out_t"] = p.out_t;
+    e["V_R_1e3deg3"] = p.V_R_1e3deg3;
+    e["out_R"] = p.out_R;
+    return e;
+  };
+  ojson j;
+  j["method"] = method_name(Method::PaperUnit);
+  ojson per = ojson::object();
+  ojson mean;
+  for (const PaperComparison& c : paper_comparisons(r)) {
+    if (c.split >= 0) per[r.splits[std::size_t(c.split)].name] = one(*c.paper);
+    else mean = one(*c.paper);
+  }
+  j["per_object"] = per;
+  j["mean"] = mean;
+  return j;
+}
+
+/// {"dataset","epsilon","seed","simulated_detector","symmetry","methods":{NAME:{"mean":M,"per_object":{OBJ:M}}},
+///  "paper" (a replica with paper-unit only)}
 inline ojson results_json(const EvaluationResult& r) {
   ojson j;
   j["dataset"] = r.dataset;
   j["epsilon"] = r.epsilon;
   j["seed"] = r.seed;
   j["simulated_detector"] = r.simulated;
-  j["symmetry"] = r.symmetry;
+  j["symmetry"] = symmetry_handling_name(r.symmetry);
   ojson methods = ojson::object();
   for (Method m : r.methods) {
     ojson e;
@@ -72,6 +124,7 @@ inline ojson results_json(const EvaluationResult& r) {
     methods[method_name(m)] = e;
   }
   j["methods"] = methods;
+  if (!paper_comparisons(r).empty()) j["paper"] = paper_json(r);
   return j;
 }
 
@@ -137,10 +190,13 @@ inline std::string markdown_report(const EvaluationResult& r) {
   std::string symmetric;
   for (const auto& s : r.splits)
     if (s.symmetries > 1) symmetric += (symmetric.empty() ? "" : ", ") + s.name + " (" + std::to_string(s.symmetries) + ")";
-  o << "Symmetry handling: " << (r.symmetry ? "on" : "off");
-  if (r.symmetry && !symmetric.empty())
-    o << "; for " << symmetric << " (group sizes) every score, coverage event and Acc takes the nearest "
-      << "symmetric equivalent of the annotated pose";
+  o << "Symmetry handling: " << symmetry_handling_name(r.symmetry);
+  if (r.symmetry == SymmetryHandling::ExceptPaper)
+    o << " (paper-unit is evaluated as the paper evaluates it, against the annotated pose alone)";
+  if (r.symmetry != SymmetryHandling::Off && !symmetric.empty())
+    o << "; for " << symmetric << " (group sizes) every score, coverage event and Acc of "
+      << (r.symmetry == SymmetryHandling::On ? "every method" : "the other methods")
+      << " takes the nearest symmetric equivalent of the annotated pose";
   o << ".\n\n";
   if (r.simulated) o << "Simulated detector (DetectorModel):\n\n```\n" << r.detector.describe() << "```\n\n";
   o << "### Mean over " << (folds ? "folds" : "objects") << "\n\n" << impl::header("method");
@@ -167,11 +223,35 @@ inline std::string markdown_report(const EvaluationResult& r) {
     for (std::size_t s = 0; s < r.splits.size(); ++s) o << impl::row(r.splits[s].name, r.summary(s, m));
     o << impl::row("**mean**", r.mean(m)) << '\n';
   }
+  const std::vector<PaperComparison> paper = paper_comparisons(r);
+  if (!paper.empty()) {
+    o << "### paper-unit against the paper's own results (real detections; Tables 3 and 4 of Wang et al. 2025)\n\n"
+      << "The simulated detector is fitted to the paper's figures for this one method and rule at eps = 0.1 "
+      << "(tools/fit-replica.py): per object eta_t and eta_R, and the means of Acc, V_t and V_R. Every other "
+      << "figure here, and every other method's, is a prediction on the same simulated data. Symmetry "
+      << "handling for paper-unit: "
+      << (uses_symmetry(Method::PaperUnit, r.symmetry) ? "on (the paper has none)" : "off, as in the paper")
+      << ".\n\n"
+      << "| object | Acc % | paper | eta_t % | paper | eta_R % | paper | V_t 1e-3 m^3 | paper | V_R 1e3 deg^3 | paper | "
+         "Out_R | paper |\n"
+      << "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n";
+    for (const PaperComparison& c : paper) {
+      const cp::MethodSummary s = c.split >= 0 ? r.summary(std::size_t(c.split), Method::PaperUnit) : r.mean(Method::PaperUnit);
+      std::size_t out_R = s.out_R;
+      if (c.split < 0 && !r.splits.empty()) out_R = (s.out_R + r.splits.size() / 2) / r.splits.size();  // the mean count
+      o << "| " << c.label << " | " << impl::pct(s.acc) << " | " << impl::fixed(c.paper->acc_pct, 2) << " | "
+        << impl::pct(s.eta_t) << " | " << impl::fixed(c.paper->eta_t_pct, 2) << " | "
+        << impl::pct(s.eta_R) << " | " << impl::fixed(c.paper->eta_R_pct, 2) << " | " << impl::sig(s.V_t_1em3m3) << " | "
+        << impl::sig(c.paper->V_t_1em3m3) << " | " << impl::sig(s.V_R_1e3deg3) << " | "
+        << impl::sig(c.paper->V_R_1e3deg3) << " | " << out_R << " | " << c.paper->out_R << " |\n";
+    }
+    o << "\nOut_R of the mean row: the mean count per " << (folds ? "fold" : "object") << ".\n\n";
+  }
   return o.str();
 }
 
-/// The symmetric splits of `on` (symmetry handling on) next to the same splits and methods of
-/// `off` (handling off, evaluated on those splits alone): what coverage falls to, and why.
+/// The symmetric splits of `on` (symmetry handling on for every method) next to the same splits and
+/// methods of `off` (handling off), both evaluated on those splits alone: what coverage falls to, and why.
 inline std::string symmetry_comparison(const EvaluationResult& on, const EvaluationResult& off) {
   std::ostringstream o;
   o << "### Symmetric objects: symmetry handling on and off\n\n"

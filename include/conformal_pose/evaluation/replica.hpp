@@ -16,6 +16,7 @@
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
+#include <map>
 #include <optional>
 #include <random>
 #include <sstream>
@@ -101,7 +102,8 @@ class PortableRandom {
   /// Uniform on SO(3): the unit quaternion of four standard normals (uniform on S^3).
   Eigen::Matrix3d rotation() {
     Eigen::Vector4d q;
-    do q = Eigen::Vector4d(normal(), normal(), normal(), normal());
+    do
+      for (int k = 0; k < 4; ++k) q(k) = normal();  // in order: a call's argument order is unspecified
     while (q.squaredNorm() < 1e-12);
     q.normalize();
     return Eigen::Quaterniond(q(0), q(1), q(2), q(3)).toRotationMatrix();
@@ -116,6 +118,75 @@ class PortableRandom {
 // ---------------------------------------------------------------------------------------------
 // The simulated detector.
 
+/// The errors a detector makes on a whole image of one object at once (DetectorModel), drawn once
+/// per image: its severity for that object.
+struct ImageErrors {
+  /// Standard deviation of the shared offset o of every keypoint, per image axis (px).
+  double offset_px = 0.0;
+  /// Log-space standard deviation of the shared scale s about the keypoints' centroid.
+  double scale_log_spread = 0.0;
+  /// Standard deviation of the shared in-plane rotation phi about the centroid (degrees).
+  double rotation_deg = 0.0;
+  /// For an object with symmetries: the share of images whose predictions follow a symmetric
+  /// equivalent T_gt * S instead of T_gt (S uniform over the non-identity transforms, drawn per
+  /// image). A detector cannot tell those poses apart, so its labels follow whichever it saw in
+  /// training.
+  double symmetric_label_share = 0.0;
+
+  /// Throws invalid_argument naming the first bad field; `where` prefixes the names.
+  void validate(const std::string& where) const {
+    const auto nonnegative = [&](double v, const char* name) {
+      if (!(v >= 0.0) || !std::isfinite(v)) detail::throw_invalid(where + "." + name + " must be >= 0", v);
+    };
+    nonnegative(offset_px, "offset_px");
+    nonnegative(scale_log_spread, "scale_log_spread");
+    nonnegative(rotation_deg, "rotation_deg");
+    if (!(symmetric_label_share >= 0.0 && symmetric_label_share <= 1.0))
+      detail::throw_invalid(where + ".symmetric_label_share must be in [0, 1]", symmetric_label_share);
+  }
+};
+
+/// One object's fitted whole-image errors.
+struct FittedImageErrors {
+  int object_id;  ///< BOP id (LM-O), 0 for SPEED's Tango
+  ImageErrors errors;
+};
+
+// The fitted detector parameters. tools/fit-replica.py writes the lines between BEGIN and END and
+// checks them (--check); do not edit them by hand. The fit matches paper-unit (no symmetry
+// handling, eps = 0.1, seed 1) to the paper's Table 3 per object (paper_results.hpp): offset_px to
+// eta_t, rotation_deg to eta_R (the eggbox: symmetric_label_share, its rotation_deg the others'
+// mean); LM-O's sigma_median_px and sigma_log_spread, one pair, from a grid for the paper's mean Acc,
+// V_t and V_R. SPEED: scale_log_spread to eta_t and rotation_deg to eta_R on a grid, offset_px 0.
+// Fixed, not fitted: LM-O's scale_log_spread 0.03; glue's symmetric_label_share 0 (the paper's glue
+// row shows no collapse).
+// BEGIN fitted by tools/fit-replica.py
+// paper-unit on the fitted replica (seed 1, eps = 0.1) against paper_results.hpp:
+//   ape: eta_t 70.59 % (paper 70.52), eta_R 91.27 % (paper 91.26)
+//   can: eta_t 88.71 % (paper 88.73), eta_R 89.79 % (paper 89.98)
+//   cat: eta_t 77.68 % (paper 77.28), eta_R 87.56 % (paper 87.55)
+//   driller: eta_t 85.01 % (paper 85.09), eta_R 96.54 % (paper 96.62)
+//   duck: eta_t 97.20 % (paper 97.18), eta_R 79.74 % (paper 79.70)
+//   eggbox: eta_t 98.35 % (paper 98.36), eta_R 1.24 % (paper 1.46)
+//   glue: eta_t 79.98 % (paper 79.73), eta_R 87.73 % (paper 87.76)
+//   holepuncher: eta_t 72.57 % (paper 69.01), eta_R 86.99 % (paper 86.94)
+//   LM-O mean Acc 65.03 % (paper 74.45), V_t 6.73 1e-3 m^3 (paper 8.6), V_R 99.6 1e3 deg^3 (paper 91.3)
+//   SPEED: eta_t 86.75 % (paper 86.69), eta_R 88.85 % (paper 88.81)
+inline constexpr double kLmoSigmaMedianPx = 1.0;
+inline constexpr double kLmoSigmaLogSpread = 0.1;
+inline constexpr FittedImageErrors kLmoImageErrors[8] = {
+    {1, {1.85, 0.03, 4.01, 0.0}},
+    {5, {2.23, 0.03, 4.29, 0.0}},
+    {6, {1.74, 0.03, 3.64, 0.0}},
+    {8, {0.68, 0.03, 1.16, 0.0}},
+    {9, {0.73, 0.03, 5.11, 0.0}},
+    {10, {15.07, 0.03, 4.81, 0.16}},
+    {11, {5.38, 0.03, 8.68, 0.0}},
+    {12, {3.8, 0.03, 6.75, 0.0}}};
+inline constexpr double kSpeedSigmaLogSpread = 0.25;
+inline constexpr FittedImageErrors kSpeedImageErrors = {0, {0.0, 0.0414, 5.62, 0.0}};
+// END fitted by tools/fit-replica.py
+
 /// The detector model. Per image and keypoint n (docs/design.md 3):
 ///   predicted covariance  Sigma_n = U(theta) diag(a sigma^2, sigma^2 / a) U(theta)^T, so det(Sigma_n)^(1/4) = sigma,
 ///                         sigma ~ lognormal(median, sigma_log_spread), a ~ U[1, max_aspect], theta ~ U[0, pi);
@@ -128,7 +199,12 @@ class PortableRandom {
 ///   symmetric labels      for an object with symmetries, with probability symmetric_label_share per
 ///                         image the detector aims at the keypoints x_S of T_gt * S (S uniform over
 ///                         the non-identity transforms) instead of x_gt;
-///   prediction            mean = x_gt (or x_S) + e_n, covariance Sigma_n.
+///   whole-image errors    per image, the aimed-at keypoints move together about their centroid c:
+///                         x -> c + s R(phi) (x - c) + o, s = exp(scale_log_spread z_1),
+///                         phi = rotation_deg z_2 (degrees), o ~ N(0, offset_px^2 I) (ImageErrors, a
+///                         severity per object): blur, a wrong scale or a tilt moves a real detector's
+///                         keypoints in one piece, which independent errors cannot imitate;
+///   prediction            mean = x_gt (or x_S), moved, + e_n, covariance Sigma_n.
 struct DetectorModel {
   /// Median of the predicted std sigma (px), used for every keypoint unless keypoint_sigma_median_px is set.
   double sigma_median_px = 3.0;
@@ -151,14 +227,28 @@ struct DetectorModel {
   double occlusion_error_max_px = 50.0;
   /// Factor on the predicted std of an occluded keypoint.
   double occlusion_sigma_inflation = 3.0;
-  /// Share of the images of a symmetric object whose predictions follow a symmetric equivalent
-  /// T_gt * S instead of T_gt (S uniform over the non-identity transforms, drawn per image): a
-  /// detector cannot tell those poses apart, so its labels follow whichever it saw in training.
-  double symmetric_label_share = 0.5;
+  /// Whole-image errors of every object not in image_errors_per_object.
+  ImageErrors image_errors;
+  /// Whole-image errors per object id (BOP id; 0 for SPEED's Tango), overriding image_errors.
+  std::map<int, ImageErrors> image_errors_per_object;
 
-  /// The LM-O detector: the defaults above.
-  static DetectorModel lmo() { return DetectorModel{}; }
-  /// The SPEED detector: no occlusion, per-keypoint scale from the source's error statistics. The file's
+  /// The whole-image errors of object `object_id`.
+  const ImageErrors& image_errors_for(int object_id) const {
+    const auto it = image_errors_per_object.find(object_id);
+    return it == image_errors_per_object.end() ? image_errors : it->second;
+  }
+
+  /// The LM-O detector: the defaults above, with the fitted sigma_median_px, sigma_log_spread and
+  /// per-object whole-image errors (kLmoImageErrors).
+  static DetectorModel lmo() {
+    DetectorModel m;
+    m.sigma_median_px = kLmoSigmaMedianPx;
+    m.sigma_log_spread = kLmoSigmaLogSpread;
+    for (const FittedImageErrors& f : kLmoImageErrors) m.image_errors_per_object[f.object_id] = f.errors;
+    return m;
+  }
+  /// The SPEED detector: no occlusion, the fitted whole-image errors (kSpeedImageErrors), per-keypoint
+  /// scale from the source's error statistics. The file's
   /// mean is read as the mean error length E||e||, which for an isotropic Gaussian is sigma sqrt(pi/2),
   /// so sigma_n = mean_n / sqrt(pi/2) (0.44 .. 0.84 px, errors about 1 px).
   static DetectorModel speed() {
@@ -166,7 +256,8 @@ struct DetectorModel {
     m.keypoint_sigma_median_px.clear();
     const double sqrt_half_pi = std::sqrt(2.0 * std::atan(1.0));
     for (double mean : kTangoKeypointErrorMeanPx) m.keypoint_sigma_median_px.push_back(mean / sqrt_half_pi);
-    m.sigma_log_spread = 0.25;
+    m.sigma_log_spread = kSpeedSigmaLogSpread;
+    m.image_errors = kSpeedImageErrors.errors;
     m.max_aspect = 2.0;
     m.miscalibration_log_spread = 0.15;
     m.occlusion_probability = 0.0;
@@ -209,8 +300,9 @@ struct DetectorModel {
                             occlusion_error_max_px);
     if (!(occlusion_sigma_inflation >= 1.0) || !std::isfinite(occlusion_sigma_inflation))
       detail::throw_invalid("DetectorModel.occlusion_sigma_inflation must be >= 1", occlusion_sigma_inflation);
-    if (!(symmetric_label_share >= 0.0 && symmetric_label_share <= 1.0))
-      detail::throw_invalid("DetectorModel.symmetric_label_share must be in [0, 1]", symmetric_label_share);
+    image_errors.validate("DetectorModel.image_errors");
+    for (const auto& [id, e] : image_errors_per_object)
+      e.validate("DetectorModel.image_errors_per_object[" + std::to_string(id) + "]");
   }
 
   /// "name = value" lines, for the evaluation's report.
@@ -232,8 +324,13 @@ struct DetectorModel {
        << "occluded_max = " << occluded_max << '\n'
        << "occlusion_error_min_px = " << occlusion_error_min_px << '\n'
        << "occlusion_error_max_px = " << occlusion_error_max_px << '\n'
-       << "occlusion_sigma_inflation = " << occlusion_sigma_inflation << '\n'
-       << "symmetric_label_share = " << symmetric_label_share << '\n';
+       << "occlusion_sigma_inflation = " << occlusion_sigma_inflation << '\n';
+    const auto line = [&os](const std::string& name, const ImageErrors& e) {
+      os << name << " = offset_px " << e.offset_px << ", scale_log_spread " << e.scale_log_spread << ", rotation_deg "
+         << e.rotation_deg << ", symmetric_label_share " << e.symmetric_label_share << '\n';
+    };
+    line("image_errors", image_errors);
+    for (const auto& [id, e] : image_errors_per_object) line("image_errors_per_object[" + std::to_string(id) + "]", e);
     return os.str();
   }
 };
@@ -344,8 +441,9 @@ inline evaluation::EvaluationInstance replica_simulate_image(
   bool placed = false;
   for (int attempt = 0; attempt < scene.max_attempts && !placed; ++attempt) {
     im.pose_gt.R = rng.rotation();
-    const Eigen::Vector2d pixel(rng.uniform(0.0, double(image_size(0) - 1)),
-                                rng.uniform(0.0, double(image_size(1) - 1)));
+    const double u = rng.uniform(0.0, double(image_size(0) - 1));  // u first, then v: one draw per statement
+    const double v = rng.uniform(0.0, double(image_size(1) - 1));
+    const Eigen::Vector2d pixel(u, v);
     const double distance = rng.uniform(scene.min_distance_m, scene.max_distance_m);
     const Eigen::Vector2d xy = camera.unproject(pixel);
     im.pose_gt.t = Eigen::Vector3d(xy(0), xy(1), 1.0).normalized() * distance;
@@ -372,7 +470,9 @@ inline evaluation::EvaluationInstance replica_simulate_image(
     const double c = std::cos(theta), s = std::sin(theta);
     const double s_major = sigma * std::sqrt(aspect), s_minor = sigma / std::sqrt(aspect);
     L[n] << c * s_major, -s * s_minor, s * s_major, c * s_minor;  // U(theta) diag(s_major, s_minor)
-    const Eigen::Vector2d z(rng.normal(), rng.normal());
+    Eigen::Vector2d z;
+    z(0) = rng.normal();  // one draw per statement: a call's argument order is unspecified
+    z(1) = rng.normal();
     error[n] = miscalibration[n] * (L[n] * z);
   }
   // Occlusion, drawn after the regular errors so that those do not depend on it.
@@ -393,11 +493,11 @@ inline evaluation::EvaluationInstance replica_simulate_image(
       im.occluded[n] = 1;
     }
   }
-  // Symmetric labels, drawn last and only for a symmetric object, so that every other object's
-  // images are the same draws as without the feature. An equivalent with a keypoint behind the
+  // Symmetric labels, drawn only for a symmetric object. An equivalent with a keypoint behind the
   // camera cannot be what the detector saw: the image keeps its annotated labels.
+  const evaluation::ImageErrors& whole = model.image_errors_for(object_id);
   std::vector<Eigen::Vector2d> target = im.keypoints_2d_gt;
-  if (!symmetry.trivial() && rng.uniform01() < model.symmetric_label_share) {
+  if (!symmetry.trivial() && rng.uniform01() < whole.symmetric_label_share) {
     const std::size_t k = 1 + static_cast<std::size_t>(rng.index(symmetry.size() - 1));
     const Pose<double>& S = symmetry.transforms()[k];
     const Pose<double> equivalent{im.pose_gt.R * S.R, im.pose_gt.R * S.t + im.pose_gt.t};
@@ -412,6 +512,24 @@ inline evaluation::EvaluationInstance replica_simulate_image(
       target = std::move(x);
       im.predicted_equivalent = k;
     }
+  }
+  // Whole-image errors, drawn last (always four normals, so that a zero severity draws the same
+  // numbers as any other).
+  {
+    const double z_scale = rng.normal();
+    const double z_rotation = rng.normal();
+    const double z_u = rng.normal();
+    const double z_v = rng.normal();
+    const Eigen::Vector2d offset = whole.offset_px * Eigen::Vector2d(z_u, z_v);
+    const double scale = std::exp(whole.scale_log_spread * z_scale);
+    const double phi = whole.rotation_deg * z_rotation / Constants<double>::deg_per_rad();
+    Eigen::Matrix2d A;
+    A << std::cos(phi), -std::sin(phi), std::sin(phi), std::cos(phi);
+    A *= scale;
+    Eigen::Vector2d centroid = Eigen::Vector2d::Zero();
+    for (const Eigen::Vector2d& x : target) centroid += x;
+    if (N > 0) centroid /= double(N);
+    for (Eigen::Vector2d& x : target) x = centroid + A * (x - centroid) + offset;
   }
   im.predictions.reserve(N);
   for (std::size_t n = 0; n < N; ++n) {
