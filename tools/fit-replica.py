@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Fits the replicas' simulated detectors to the seed paper's own results (issue 31).
+"""Fits the replicas' simulated detectors to the seed paper's own results.
 
 The paper's method (`paper-unit`: paper-det balls, the Unit rule, no symmetry handling) at eps = 0.1,
 seed 1, on the LM-O replica must give, per object, the eta_t and eta_R of the paper's Table 3; on the
@@ -39,7 +39,7 @@ SCALE_LOG_SPREAD = 0.03
 LMO_SIGMA_MEDIANS_PX = [0.75, 1.0, 1.5]
 LMO_SIGMA_LOG_SPREADS = [0.0, 0.05, 0.1]
 SPEED_SIGMA_LOG_SPREAD = 0.25
-EGGBOX, GLUE, TANGO = 10, 11, 0
+EGGBOX, TANGO = 10, 0
 ROUNDS = 4
 STEPS = 10
 OFFSET_RANGE = (0.0, 16.0)

@@ -4,8 +4,10 @@
 #pragma once
 
 #include <map>
+#include <optional>
 #include <string>
 
+#include "../evaluation/bop_reader.hpp"
 #include "cli_common.hpp"
 #include "conformal_pose/evaluation/replica.hpp"
 
@@ -13,25 +15,37 @@ namespace cp_cli {
 
 namespace impl {
 
-/// "a, b, c": the keys of a name table, for an error message.
-template <class Map>
-std::string keys_of(const Map& m) {
+/// "a, b, c": the names of a model's fields, for an error message.
+template <class Fields>
+std::string names_of(const Fields& fields) {
   std::string out;
-  for (const auto& kv : m) out += (out.empty() ? "" : ", ") + kv.first;
+  for (const auto& f : fields) out += (out.empty() ? "" : ", ") + std::string(f.name);
   return out;
+}
+
+/// Sets the field of `model` that `key` names from `j`; false when no scalar field has that name.
+template <class Model>
+bool set_field(Model& model, const std::string& key, const json& j, const std::string& path) {
+  for (const conformal_pose::evaluation::NamedField<Model>& f : Model::fields()) {
+    if (key != f.name) continue;
+    if (f.real) {
+      model.*f.real = number(j, path);
+    } else {
+      if (!j.is_number_integer() || j.get<long long>() < -1000000 || j.get<long long>() > 1000000)
+        throw CliError(path + ": expected an integer in [-1e6, 1e6]");
+      model.*f.integer = j.get<int>();
+    }
+    return true;
+  }
+  return false;
 }
 
 inline void image_errors_fields(const json& j, const std::string& path, conformal_pose::evaluation::ImageErrors& e) {
   if (!j.is_object()) throw CliError(path + ": expected an object");
-  const std::map<std::string, double*> fields{{"offset_px", &e.offset_px},
-                                              {"scale_log_spread", &e.scale_log_spread},
-                                              {"rotation_deg", &e.rotation_deg},
-                                              {"symmetric_label_share", &e.symmetric_label_share}};
   for (auto it = j.begin(); it != j.end(); ++it) {
-    const auto f = fields.find(it.key());
-    if (f == fields.end())
-      throw CliError(join(path, it.key().c_str()) + ": unknown key (" + keys_of(fields) + ")");
-    *f->second = number(*it, join(path, it.key().c_str()));
+    const std::string where = join(path, it.key().c_str());
+    if (!set_field(e, it.key(), *it, where))
+      throw CliError(where + ": unknown key (" + names_of(conformal_pose::evaluation::ImageErrors::fields()) + ")");
   }
 }
 
@@ -43,16 +57,6 @@ inline void image_errors_fields(const json& j, const std::string& path, conforma
 inline conformal_pose::evaluation::DetectorModel detector_model(const json& j, const std::string& file,
                                                                 conformal_pose::evaluation::DetectorModel base) {
   if (!j.is_object()) throw CliError(file + ": expected a JSON object of DetectorModel fields");
-  using D = conformal_pose::evaluation::DetectorModel;
-  const std::map<std::string, double D::*> numbers{{"sigma_median_px", &D::sigma_median_px},
-                                                   {"sigma_log_spread", &D::sigma_log_spread},
-                                                   {"max_aspect", &D::max_aspect},
-                                                   {"miscalibration_log_spread", &D::miscalibration_log_spread},
-                                                   {"occlusion_probability", &D::occlusion_probability},
-                                                   {"occlusion_error_min_px", &D::occlusion_error_min_px},
-                                                   {"occlusion_error_max_px", &D::occlusion_error_max_px},
-                                                   {"occlusion_sigma_inflation", &D::occlusion_sigma_inflation}};
-  const std::map<std::string, int D::*> integers{{"occluded_min", &D::occluded_min}, {"occluded_max", &D::occluded_max}};
   enum Structured { kKeypointSigmas, kImageErrors, kImageErrorsPerObject };
   const std::map<std::string, Structured> structured{{"keypoint_sigma_median_px", kKeypointSigmas},
                                                      {"image_errors", kImageErrors},
@@ -60,15 +64,13 @@ inline conformal_pose::evaluation::DetectorModel detector_model(const json& j, c
   for (auto it = j.begin(); it != j.end(); ++it) {
     const std::string& key = it.key();
     const std::string path = file + ": " + key;
-    if (const auto f = numbers.find(key); f != numbers.end()) {
-      base.*(f->second) = number(*it, path);
-    } else if (const auto g = integers.find(key); g != integers.end()) {
-      if (!it->is_number_integer() || it->get<long long>() < -1000000 || it->get<long long>() > 1000000)
-        throw CliError(path + ": expected an integer in [-1e6, 1e6]");
-      base.*(g->second) = it->get<int>();
-    } else if (const auto h = structured.find(key); h == structured.end()) {
-      throw CliError(path + ": unknown key (a DetectorModel field: " + impl::keys_of(numbers) + ", " +
-                     impl::keys_of(integers) + ", " + impl::keys_of(structured) + ")");
+    const auto h = structured.find(key);
+    if (h == structured.end()) {
+      if (!impl::set_field(base, key, *it, path)) {
+        std::string names = impl::names_of(conformal_pose::evaluation::DetectorModel::fields());
+        for (const auto& kv : structured) names += ", " + kv.first;
+        throw CliError(path + ": unknown key (a DetectorModel field: " + names + ")");
+      }
     } else if (h->second == kKeypointSigmas) {
       base.keypoint_sigma_median_px.clear();
       array(*it, path);
@@ -79,18 +81,12 @@ inline conformal_pose::evaluation::DetectorModel detector_model(const json& j, c
       if (!it->is_object()) throw CliError(path + ": expected an object keyed by object id");
       for (auto o = it->begin(); o != it->end(); ++o) {
         const std::string where = path + "." + o.key();
-        std::size_t used = 0;
-        int id = -1;
-        try {
-          id = std::stoi(o.key(), &used);
-        } catch (const std::exception&) {
-          used = 0;
-        }
-        if (used == 0 || used != o.key().size() || id < 0) throw CliError(where + ": the key must be an object id");
+        const std::optional<int> id = cp_eval::bop::id_from_key(o.key());
+        if (!id) throw CliError(where + ": the key must be an object id (decimal digits)");
         // An object's entry starts from its current whole-image errors, so a file may set one field.
-        conformal_pose::evaluation::ImageErrors e = base.image_errors_for(id);
+        conformal_pose::evaluation::ImageErrors e = base.image_errors_for(*id);
         impl::image_errors_fields(*o, where, e);
-        base.image_errors_per_object[id] = e;
+        base.image_errors_per_object[*id] = e;
       }
     }
   }

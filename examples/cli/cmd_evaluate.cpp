@@ -239,16 +239,26 @@ int run_evaluate(int argc, char** argv) {
   std::optional<cp_eval::EvaluationResult> with_symmetry, without_symmetry;
   if (opt.symmetry != cp_eval::SymmetryHandling::Off) {
     std::vector<conformal_pose::evaluation::EvaluationSplit> symmetric;
-    for (const auto& s : splits)
-      if (!s.symmetry.trivial()) symmetric.push_back(s);
+    std::vector<std::size_t> symmetric_index;
+    for (std::size_t i = 0; i < splits.size(); ++i)
+      if (!splits[i].symmetry.trivial()) {
+        symmetric.push_back(splits[i]);
+        symmetric_index.push_back(i);
+      }
     cp_eval::EvaluationOptions both = opt;
     both.methods.clear();
     for (cp_eval::Method m : opt.methods)
       if (m != cp_eval::Method::Ransag && m != cp_eval::Method::MonteCarlo) both.methods.push_back(m);
     both.progress = nullptr;
     if (!symmetric.empty() && !both.methods.empty()) {
-      both.symmetry = cp_eval::SymmetryHandling::On;
-      with_symmetry = cp_eval::evaluate(dataset, symmetric, both);
+      if (opt.symmetry == cp_eval::SymmetryHandling::On) {
+        // The main run already has handling on, and a deterministic method's result on a split does
+        // not depend on the other splits.
+        with_symmetry = cp_eval::select(result, symmetric_index, both.methods);
+      } else {
+        both.symmetry = cp_eval::SymmetryHandling::On;
+        with_symmetry = cp_eval::evaluate(dataset, symmetric, both);
+      }
       both.symmetry = cp_eval::SymmetryHandling::Off;
       without_symmetry = cp_eval::evaluate(dataset, symmetric, both);
     }

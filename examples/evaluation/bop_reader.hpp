@@ -102,6 +102,13 @@ struct Dataset {
   }
 };
 
+/// The id a BOP key names ("0", "12": decimal digits, at most nine), or nothing. The CLI's
+/// `--detector` file keys its per-object entries the same way.
+inline std::optional<int> id_from_key(const std::string& k) {
+  if (k.empty() || k.size() > 9 || k.find_first_not_of("0123456789") != std::string::npos) return std::nullopt;
+  return std::stoi(k);
+}
+
 namespace impl {
 
 [[noreturn]] inline void fail(const std::string& where, const std::string& what) {
@@ -162,11 +169,10 @@ inline std::vector<double> numbers(const json& j, const std::string& where, std:
   for (std::size_t i = 0; i < size; ++i) v[i] = number(j[i], item(where, i));
   return v;
 }
-/// A BOP key that names an integer id ("0", "12").
 inline int id_key(const std::string& k, const std::string& where) {
-  if (k.empty() || k.size() > 9 || k.find_first_not_of("0123456789") != std::string::npos)
-    fail(where, "key \"" + k + "\" is not a non-negative integer id");
-  return std::stoi(k);
+  const std::optional<int> id = id_from_key(k);
+  if (!id) fail(where, "key \"" + k + "\" is not a non-negative integer id");
+  return *id;
 }
 
 inline Eigen::Vector2i image_size(const fs::path& dir) {

@@ -239,6 +239,16 @@ struct EvaluationResult {
   }
 };
 
+/// `r` on the splits `split_index` (in that order) and the methods `methods` alone.
+inline EvaluationResult select(const EvaluationResult& r, const std::vector<std::size_t>& split_index,
+                               const std::vector<Method>& methods) {
+  EvaluationResult out = r;
+  out.splits.clear();
+  for (std::size_t i : split_index) out.splits.push_back(r.splits.at(i));
+  out.methods = methods;
+  return out;
+}
+
 namespace impl {
 
 inline constexpr std::uint64_t kStreamRansag = 0x52414E534147ull;

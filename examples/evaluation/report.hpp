@@ -78,8 +78,9 @@ inline std::vector<PaperComparison> paper_comparisons(const EvaluationResult& r)
   return out;
 }
 
-/// The paper's figures as results.json's "paper" entry: {"method","per_object":{OBJ:P},"mean":P}.
-inline ojson paper_json(const EvaluationResult& r) {
+/// The paper's figures as results.json's "paper" entry: {"method","per_object":{OBJ:P},"mean":P};
+/// `comparisons` is paper_comparisons(r).
+inline ojson paper_json(const EvaluationResult& r, const std::vector<PaperComparison>& comparisons) {
   const auto one = [](const ev::PaperResult& p) {
     ojson e;
     e["object_id"] = p.object_id;
@@ -96,7 +97,7 @@ inline ojson paper_json(const EvaluationResult& r) {
   j["method"] = method_name(Method::PaperUnit);
   ojson per = ojson::object();
   ojson mean;
-  for (const PaperComparison& c : paper_comparisons(r)) {
+  for (const PaperComparison& c : comparisons) {
     if (c.split >= 0) per[r.splits[std::size_t(c.split)].name] = one(*c.paper);
     else mean = one(*c.paper);
   }
@@ -124,7 +125,7 @@ inline ojson results_json(const EvaluationResult& r) {
     methods[method_name(m)] = e;
   }
   j["methods"] = methods;
-  if (!paper_comparisons(r).empty()) j["paper"] = paper_json(r);
+  if (const std::vector<PaperComparison> paper = paper_comparisons(r); !paper.empty()) j["paper"] = paper_json(r, paper);
   return j;
 }
 

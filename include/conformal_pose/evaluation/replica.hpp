@@ -13,6 +13,7 @@
 /// image does not change when the number of images asked for changes.
 #pragma once
 
+#include <array>
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
@@ -118,6 +119,16 @@ class PortableRandom {
 // ---------------------------------------------------------------------------------------------
 // The simulated detector.
 
+/// One scalar field of a model struct, by name: `real` or `integer` points at it. The one list of a
+/// model's names, read by its describe(), by the CLI's `evaluate --detector` reader and by its
+/// error messages.
+template <class Model>
+struct NamedField {
+  const char* name;
+  double Model::*real = nullptr;
+  int Model::*integer = nullptr;
+};
+
 /// The errors a detector makes on a whole image of one object at once (DetectorModel), drawn once
 /// per image: its severity for that object.
 struct ImageErrors {
@@ -132,6 +143,14 @@ struct ImageErrors {
   /// image). A detector cannot tell those poses apart, so its labels follow whichever it saw in
   /// training.
   double symmetric_label_share = 0.0;
+
+  /// The fields by name, in the order describe() prints them.
+  static std::array<NamedField<ImageErrors>, 4> fields() {
+    return {{{"offset_px", &ImageErrors::offset_px},
+             {"scale_log_spread", &ImageErrors::scale_log_spread},
+             {"rotation_deg", &ImageErrors::rotation_deg},
+             {"symmetric_label_share", &ImageErrors::symmetric_label_share}}};
+  }
 
   /// Throws invalid_argument naming the first bad field; `where` prefixes the names.
   void validate(const std::string& where) const {
@@ -232,6 +251,22 @@ struct DetectorModel {
   /// Whole-image errors per object id (BOP id; 0 for SPEED's Tango), overriding image_errors.
   std::map<int, ImageErrors> image_errors_per_object;
 
+  /// The scalar fields by name, in the order describe() prints them. keypoint_sigma_median_px,
+  /// image_errors and image_errors_per_object are the structured rest.
+  static std::array<NamedField<DetectorModel>, 10> fields() {
+    using D = DetectorModel;
+    return {{{"sigma_median_px", &D::sigma_median_px},
+             {"sigma_log_spread", &D::sigma_log_spread},
+             {"max_aspect", &D::max_aspect},
+             {"miscalibration_log_spread", &D::miscalibration_log_spread},
+             {"occlusion_probability", &D::occlusion_probability},
+             {"occluded_min", nullptr, &D::occluded_min},
+             {"occluded_max", nullptr, &D::occluded_max},
+             {"occlusion_error_min_px", &D::occlusion_error_min_px},
+             {"occlusion_error_max_px", &D::occlusion_error_max_px},
+             {"occlusion_sigma_inflation", &D::occlusion_sigma_inflation}}};
+  }
+
   /// The whole-image errors of object `object_id`.
   const ImageErrors& image_errors_for(int object_id) const {
     const auto it = image_errors_per_object.find(object_id);
@@ -309,25 +344,25 @@ struct DetectorModel {
   std::string describe() const {
     std::ostringstream os;
     os.precision(6);
-    if (keypoint_sigma_median_px.empty()) {
-      os << "sigma_median_px = " << sigma_median_px << '\n';
-    } else {
-      os << "keypoint_sigma_median_px =";
-      for (double s : keypoint_sigma_median_px) os << ' ' << s;
+    for (const NamedField<DetectorModel>& f : fields()) {
+      if (f.real == &DetectorModel::sigma_median_px && !keypoint_sigma_median_px.empty()) {
+        os << "keypoint_sigma_median_px =";
+        for (double s : keypoint_sigma_median_px) os << ' ' << s;
+      } else {
+        os << f.name << " = ";
+        if (f.real) os << this->*f.real;
+        else os << this->*f.integer;
+      }
       os << '\n';
     }
-    os << "sigma_log_spread = " << sigma_log_spread << '\n'
-       << "max_aspect = " << max_aspect << '\n'
-       << "miscalibration_log_spread = " << miscalibration_log_spread << '\n'
-       << "occlusion_probability = " << occlusion_probability << '\n'
-       << "occluded_min = " << occluded_min << '\n'
-       << "occluded_max = " << occluded_max << '\n'
-       << "occlusion_error_min_px = " << occlusion_error_min_px << '\n'
-       << "occlusion_error_max_px = " << occlusion_error_max_px << '\n'
-       << "occlusion_sigma_inflation = " << occlusion_sigma_inflation << '\n';
     const auto line = [&os](const std::string& name, const ImageErrors& e) {
-      os << name << " = offset_px " << e.offset_px << ", scale_log_spread " << e.scale_log_spread << ", rotation_deg "
-         << e.rotation_deg << ", symmetric_label_share " << e.symmetric_label_share << '\n';
+      os << name << " =";
+      const char* separator = " ";
+      for (const NamedField<ImageErrors>& f : ImageErrors::fields()) {
+        os << separator << f.name << ' ' << e.*f.real;
+        separator = ", ";
+      }
+      os << '\n';
     };
     line("image_errors", image_errors);
     for (const auto& [id, e] : image_errors_per_object) line("image_errors_per_object[" + std::to_string(id) + "]", e);
