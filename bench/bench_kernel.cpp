@@ -139,7 +139,7 @@ void set_counters(benchmark::State& state, double ops_per_keypoint) {
 // SingleHessian: the same with the gradient in double (allow_single_precision_hessian), for the
 // refiner's steps that cannot yet reach the gradient test.
 enum Precision { Double, Single, SingleHessian };
-// The second argument, avx2, picks the kernel (core/lanes.hpp): 0 the build's own (Baseline; SSE2
+// The second argument, avx2, picks the kernel (core/kernel_isa.hpp): 0 the build's own (Baseline; SSE2
 // in a default build), 1 its AVX2 copy, which a default GCC build carries and runs on CPUs that
 // have AVX2 (skipped where there is none: this build's flags have AVX2 already, or the CPU lacks it).
 template <cp::HessianKind K, bool kWithHyx, int kPrecision = Double>

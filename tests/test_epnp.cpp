@@ -281,7 +281,7 @@ TEST_CASE("epnp weights: zero weight removes a point, uniform weights change not
   }
 }
 
-TEST_CASE("epnp float instantiation recovers the pose at float precision", "[epnp][float]") {
+TEST_CASE("epnp float instantiation recovers the pose at float precision, and so do the float initializers", "[epnp][float]") {
   auto rng = cp_test::rng_for_test();
   const auto cam = cp_test::linemod_camera();
   const cp::PinholeCamera<float> camf(float(cam.fx()), float(cam.fy()), float(cam.cx()), float(cam.cy()));
@@ -296,6 +296,18 @@ TEST_CASE("epnp float instantiation recovers the pose at float precision", "[epn
     }
     const cp::EpnpResult<float> r = cp::epnp(camf, pf, xf);
     REQUIRE(r.ok());
+    // The float initializers: the same solve as epnp() (object frame precomputed), and through a
+    // distortion-free radial-tangential camera the same pose to float rounding of the undistortion.
+    cp::BasicEpnpInitializer<float> init(camf, pf);
+    cp::BasicUndistortedEpnpInitializer<float> undistorted(
+        cp::RadialTangentialCamera<float>(camf, cp::RadialTangentialCamera<float>::Coefficients::Zero()), pf);
+    cp::Pose<float> p, q;
+    const char* message = nullptr;
+    REQUIRE(init.initialize(xf.data(), nullptr, xf.size(), p, message) == cp::PnpStatus::Success);
+    CHECK(p.R == r.pose.R);
+    CHECK(p.t == r.pose.t);
+    REQUIRE(undistorted.initialize(xf.data(), nullptr, xf.size(), q, message) == cp::PnpStatus::Success);
+    CHECK((q.R - p.R).cwiseAbs().maxCoeff() < 1e-4f);
     const cp::Pose<double> pd = r.pose.cast<double>();
     errors.push_back(std::max(rotation_error(pd, sc.pose), translation_error(pd, sc.pose)));
   }

@@ -677,7 +677,7 @@ TEMPLATE_TEST_CASE("PinholeObjective's blocked kernel equals the view's gathered
 
 TEMPLATE_TEST_CASE("the AVX2 kernel gives the baseline kernel's bits in double, float rounding in single precision",
                    "[ift][linearization][isa]", cp::QuadraticLoss, cp::HuberLoss, cp::CauchyLoss) {
-  // A default GCC build carries an AVX2 copy of the blocked kernel (core/lanes.hpp), chosen at run
+  // A default GCC build carries an AVX2 copy of the blocked kernel (core/kernel_isa.hpp), chosen at run
   // time; without FMA it does the baseline's operations in the baseline's order, four doubles to a
   // register instead of two. limit_kernel_isa(Baseline) holds one process to the SSE2 copy.
   CP_TEST_NEED_AVX2_KERNEL(restore);

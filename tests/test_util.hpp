@@ -11,13 +11,13 @@
 #include <catch2/catch.hpp>
 
 #include "conformal_pose/camera/pinhole.hpp"
-#include "conformal_pose/core/lanes.hpp"
+#include "conformal_pose/core/kernel_isa.hpp"
 #include "conformal_pose/core/pose.hpp"
 #include "conformal_pose/rotation/so3.hpp"
 
 namespace cp_test {
 
-/// For a test that compares the AVX2 kernel with the baseline one (core/lanes.hpp): returns from
+/// For a test that compares the AVX2 kernel with the baseline one (core/kernel_isa.hpp): returns from
 /// the test, with a warning, when this build or CPU has no AVX2 kernel; otherwise declares `name`,
 /// which lifts the kernel cap again when the test ends (or fails).
 struct KernelIsaRestore {

@@ -16,8 +16,9 @@ declare -A layer=(
   [baselines]=7 [evaluation]=7
 )
 bad=0
-for f in include/conformal_pose/*/*.hpp; do
-  from=$(basename "$(dirname "$f")")
+for f in include/conformal_pose/*/*.hpp include/conformal_pose/*/detail/*.hpp; do
+  [ -f "$f" ] || continue
+  from=${f#include/conformal_pose/}; from=${from%%/*}  # a layer's detail/ files are in its layer
   [ -n "${layer[$from]:-}" ] || { echo "$f: folder '$from' has no layer in tools/check-layers.sh"; bad=1; continue; }
   while IFS= read -r inc; do
     to=${inc#conformal_pose/}; to=${to%%/*}

@@ -9,7 +9,7 @@
 #pragma once
 
 #include "conformal_pose/core/common.hpp"
-#include "conformal_pose/core/lanes.hpp"
+#include "conformal_pose/core/kernel_isa.hpp"
 #include "conformal_pose/core/names.hpp"
 #include "conformal_pose/core/pose.hpp"
 #include "conformal_pose/core/scalar.hpp"
@@ -63,6 +63,7 @@
 #include "conformal_pose/pipeline/pose_estimator.hpp"
 #include "conformal_pose/pipeline/pose_calibration.hpp"
 #include "conformal_pose/pipeline/deterministic_region.hpp"
+#include "conformal_pose/pipeline/thread_pool.hpp"
 #include "conformal_pose/pipeline/batch.hpp"
 #include "conformal_pose/pipeline/correspondence_batch.hpp"
 #include "conformal_pose/pipeline/front_end.hpp"

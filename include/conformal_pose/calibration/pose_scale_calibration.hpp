@@ -160,13 +160,15 @@ double mahalanobis_or_inf(const Eigen::Matrix<double, N, N>& S, const Eigen::Mat
 }
 
 /// Per-block scores (s_R, s_t) of a record against error e (rotation, translation).
-inline Eigen::Vector2d block_scores_of(const PoseCalibrationRecord& r, const Vector6d& e) {
+template <class = void>
+Eigen::Vector2d block_scores_of(const PoseCalibrationRecord& r, const Vector6d& e) {
   return Eigen::Vector2d(mahalanobis_or_inf<3>(r.shape_rotation, Eigen::Vector3d(e.head<3>())),
                          mahalanobis_or_inf<3>(r.shape_translation, Eigen::Vector3d(e.tail<3>())));
 }
 
 /// Per-block scores (s_R, s_t) of a record, each the min over its equivalents; +inf for an invalid one.
-inline Eigen::Vector2d block_scores(const PoseCalibrationRecord& r) {
+template <class = void>
+Eigen::Vector2d block_scores(const PoseCalibrationRecord& r) {
   const double inf = std::numeric_limits<double>::infinity();
   if (!r.valid) return Eigen::Vector2d(inf, inf);
   Eigen::Vector2d s = block_scores_of(r, r.error());
@@ -179,7 +181,8 @@ inline std::size_t joint_held_out(std::size_t n) { return n < 2 ? 0 : n / 2; }
 
 /// A block's normalisation from the held-out records: median of its score over the chi^2_3 median
 /// (2.366), so that 1 means "the shape is right". Not finite or not positive: 1 (a constant).
-inline double block_normalization(const std::vector<PoseCalibrationRecord>& records, std::size_t held_out, int block) {
+template <class = void>
+double block_normalization(const std::vector<PoseCalibrationRecord>& records, std::size_t held_out, int block) {
   if (held_out == 0) return 1.0;
   std::vector<double> s;
   s.reserve(held_out);
@@ -200,7 +203,8 @@ inline double block_normalization(const std::vector<PoseCalibrationRecord>& reco
 /// @return scale, weights and quantile; finite == false when the kept records are too few for
 ///   1 - eps or the selected score is +inf.
 /// @throws conformal_pose::invalid_argument for an empty `records` or eps outside (0, 1).
-inline JointScaleCalibration calibrate_joint_scale(const std::vector<PoseCalibrationRecord>& records, double epsilon,
+template <class = void>
+JointScaleCalibration calibrate_joint_scale(const std::vector<PoseCalibrationRecord>& records, double epsilon,
                                                    const JointCalibrationOptions& options = {}) {
   check_epsilon(epsilon);
   if (records.empty()) detail::throw_invalid("pose calibration set is empty (n = 0)");
@@ -243,7 +247,8 @@ inline JointScaleCalibration calibrate_joint_scale(const std::vector<PoseCalibra
 /// @param rule rank rule of the quantile.
 /// @return block scales c m_R, c m_t (+inf where not finite) and the quantile behind them.
 /// @throws conformal_pose::invalid_argument for an empty `records` or eps outside (0, 1).
-inline JointProductCalibration calibrate_joint_product_scales(const std::vector<PoseCalibrationRecord>& records,
+template <class = void>
+JointProductCalibration calibrate_joint_product_scales(const std::vector<PoseCalibrationRecord>& records,
                                                               double epsilon, QuantileRule rule = QuantileRule::Exact) {
   check_epsilon(epsilon);
   if (records.empty()) detail::throw_invalid("pose calibration set is empty (n = 0)");
@@ -288,7 +293,8 @@ inline JointProductCalibration calibrate_joint_product_scales(const std::vector<
 /// @param rule rank rule of every quantile.
 /// @return per-block quantiles and scales, plus the joint rules' results.
 /// @throws conformal_pose::invalid_argument for an empty `records` or eps outside (0, 1).
-inline PoseScaleCalibration calibrate_pose_scales(const std::vector<PoseCalibrationRecord>& records, double epsilon,
+template <class = void>
+PoseScaleCalibration calibrate_pose_scales(const std::vector<PoseCalibrationRecord>& records, double epsilon,
                                                   QuantileRule rule = QuantileRule::Exact) {
   check_epsilon(epsilon);
   if (records.empty()) detail::throw_invalid("pose calibration set is empty (n = 0)");

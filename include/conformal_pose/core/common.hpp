@@ -6,15 +6,22 @@
 /// Numerical failures (degenerate geometry, no convergence, a singular chart) are not exceptions
 /// but status values (PnpStatus, IftStatus, PoseRegionStatus, PipelineStatus).
 ///
+/// Why some functions of doubles are written `template <class = void>`, and some classes of fixed
+/// types as a template on the scalar with a double alias (BasicEllipsoid3 / Ellipsoid3,
+/// BasicEpnpInitializer / EpnpInitializer): a non-template inline body is compiled, with every
+/// Eigen solver it calls, in each file that includes its header; a template's body only in a file
+/// that uses it. A call reads the same either way.
+///
 /// Read next: `core/pose.hpp` (the pose convention every header uses) and `core/types.hpp` (the
 /// 6-D pose chart's Eigen types).
 #pragma once
 
 #include <cmath>
+#include <cstdio>
 #include <limits>
-#include <sstream>
 #include <stdexcept>
 #include <string>
+#include <type_traits>
 
 #include <Eigen/Core>
 
@@ -30,17 +37,24 @@ class invalid_argument : public std::invalid_argument {
 namespace detail {
 
 [[noreturn]] inline void assert_failed(const char* expr, const char* file, int line) {
-  std::ostringstream os;
-  os << "conformal_pose internal invariant violated: " << expr << " (" << file << ':' << line << ')';
-  throw std::logic_error(os.str());
+  throw std::logic_error(std::string("conformal_pose internal invariant violated: ") + expr + " (" + file + ':' +
+                         std::to_string(line) + ')');
 }
 
+/// A number as the messages print it: integers in decimal, floating point with 17 significant
+/// digits (what an ostream with precision 17 prints; <cstdio> keeps <sstream> out of every header).
 template <class T>
 std::string to_string(const T& v) {
-  std::ostringstream os;
-  os.precision(17);
-  os << v;
-  return os.str();
+  static_assert(std::is_arithmetic_v<T>, "detail::to_string formats numbers");
+  if constexpr (std::is_floating_point_v<T>) {
+    char buffer[32];
+    std::snprintf(buffer, sizeof buffer, "%.17g", static_cast<double>(v));
+    return buffer;
+  } else if constexpr (std::is_same_v<T, bool>) {
+    return v ? "1" : "0";
+  } else {
+    return std::to_string(v);
+  }
 }
 
 /// Throws conformal_pose::invalid_argument with "what: value".

@@ -10,20 +10,24 @@
 /// Read next: `ift/ift.hpp` (the nested autodiff this is for) and `objective/losses.hpp` (a user of it).
 #pragma once
 
+#include <type_traits>
+
 #include <Eigen/Core>
 #include <unsupported/Eigen/AutoDiff>
 
 namespace conformal_pose {
 namespace detail {
 
-/// The arithmetic type at the bottom of a (possibly nested) autodiff type.
+/// The arithmetic type at the bottom of a type with a `Scalar` member, followed down: an autodiff
+/// number (nested or not: its Scalar is that of its derivatives), an Eigen array (the kernel's lane
+/// packets), or the type itself (double, float, bench_kernel's operation counter).
 template <class T, class = void>
 struct base_scalar {
   using type = T;
 };
-template <class DerType>
-struct base_scalar<Eigen::AutoDiffScalar<DerType>> {
-  using type = typename base_scalar<typename Eigen::internal::remove_all<DerType>::type::Scalar>::type;
+template <class T>
+struct base_scalar<T, std::void_t<typename T::Scalar>> {
+  using type = typename base_scalar<typename T::Scalar>::type;
 };
 
 }  // namespace detail

@@ -275,7 +275,8 @@ inline void extreme_eigenvalues_spd(const Matrix6d& S, const Matrix6d& S_inv, do
 /// Shared tail of every path: `out.H_yy` and `out.H_yx` set on entry; on exit either Success with
 /// H_inv = H_yy^-1 (and J = -H_inv H_yx when options.jacobian), or a refusal status with NaN in J
 /// and H_yx.
-inline void ift_finish(IftResult& out, const Vector6d& gradient, double gradient_scale, const IftOptions& options) {
+template <class = void>
+void ift_finish(IftResult& out, const Vector6d& gradient, double gradient_scale, const IftOptions& options) {
   auto refuse = [&out](IftStatus s, std::string msg) {
     out.status = s;
     out.message = std::move(msg);
@@ -385,7 +386,8 @@ inline void ift_refuse_non_finite_input(IftResult& out, std::size_t n, const Ift
 /// @param out result, overwritten; out.status: Success, NotStationary, IllConditioned, NonFinite or
 ///   PointBehindCamera, with out.message saying why.
 /// @param options refusal thresholds, and whether to form J.
-inline void ift_from_linearization(Linearization& lin, IftResult& out, const IftOptions& options = {}) {
+template <class = void>
+void ift_from_linearization(Linearization& lin, IftResult& out, const IftOptions& options = {}) {
   if (lin.kind == HessianKind::RobustGaussNewton)
     detail::throw_invalid("ift_from_linearization: the robust Gauss-Newton model is not a Hessian of the objective");
   if (!lin.with_H_yx) detail::throw_invalid("ift_from_linearization: the linearization holds no H_yx (set with_H_yx)");

@@ -46,8 +46,13 @@ constexpr std::size_t kEpnpInitializerMaxPoints = 64;
 /// EPnP as the estimator's initializer. With more than `max_points` correspondences it solves on the
 /// evenly spaced subset i = floor(j N / max_points), j < max_points (with their row scales), and on all of
 /// them if that subset holds less than half its share of the positive row scales or fails (degenerate).
-/// No allocation per call.
-class EpnpInitializer {
+/// No allocation per call. A template on the scalar, so that a file that includes this header and
+/// does not use it compiles none of EPnP; EpnpInitializer is the double one, the estimators' contract.
+template <class Scalar>
+class BasicEpnpInitializer {
+  using Vector2 = Eigen::Matrix<Scalar, 2, 1>;
+  using Vector3 = Eigen::Matrix<Scalar, 3, 1>;
+
  public:
   /// Stores the object and precomputes its EPnP frame (and that of the subset, if one is used).
   /// @param camera pinhole intrinsics of the images to come.
@@ -55,8 +60,8 @@ class EpnpInitializer {
   ///   a non-finite point throws invalid_argument.
   /// @param options EPnP tolerances, passed to every solve.
   /// @param max_points subset size for dense input, >= 4 (else invalid_argument).
-  EpnpInitializer(const PinholeCamera<double>& camera, std::vector<Eigen::Vector3d> object_points,
-                  const EpnpOptions<double>& options = {}, std::size_t max_points = kEpnpInitializerMaxPoints)
+  BasicEpnpInitializer(const PinholeCamera<Scalar>& camera, std::vector<Vector3> object_points,
+                       const EpnpOptions<Scalar>& options = {}, std::size_t max_points = kEpnpInitializerMaxPoints)
       : camera_(camera), points_(std::move(object_points)), options_(options), max_points_(max_points) {
     for (std::size_t n = 0; n < points_.size(); ++n)
       if (!all_finite(points_[n])) detail::throw_invalid("object point " + detail::to_string(n) + " is not finite");
@@ -78,7 +83,7 @@ class EpnpInitializer {
   /// @param pose output; written only on Success.
   /// @param message output; static text saying why on failure, "" on success.
   /// @return the EpnpResult status of the solve that was used (subset, or all points).
-  PnpStatus initialize(const Eigen::Vector2d* keypoints, const double* row_scales, std::size_t n, Pose<double>& pose,
+  PnpStatus initialize(const Vector2* keypoints, const Scalar* row_scales, std::size_t n, Pose<Scalar>& pose,
                        const char*& message) {
     if (n != points_.size()) detail::throw_invalid("EpnpInitializer: keypoint count differs from the object's points", n);
     if (n > max_points_) {
@@ -88,11 +93,11 @@ class EpnpInitializer {
       std::size_t sub_positive = 0;
       for (std::size_t j = 0; j < max_points_; ++j) {
         sub_keypoints_[j] = keypoints[subset_index(j)];
-        sub_row_scales_[j] = row_scales ? row_scales[subset_index(j)] : 1.0;
-        sub_positive += sub_row_scales_[j] > 0.0 ? 1 : 0;
+        sub_row_scales_[j] = row_scales ? row_scales[subset_index(j)] : Scalar(1);
+        sub_positive += sub_row_scales_[j] > Scalar(0) ? 1 : 0;
       }
       if (2 * sub_positive * n >= positive * max_points_) {
-        const EpnpResult<double> e =
+        const EpnpResult<Scalar> e =
             run(sub_frame_, sub_points_.data(), sub_keypoints_.data(), max_points_, sub_row_scales_.data());
         if (e.ok()) {
           message = e.message;
@@ -101,49 +106,57 @@ class EpnpInitializer {
         }
       }
     }
-    const EpnpResult<double> e = run(frame_, points_.data(), keypoints, n, row_scales);
+    const EpnpResult<Scalar> e = run(frame_, points_.data(), keypoints, n, row_scales);
     message = e.message;
     if (e.ok()) pose = e.pose;
     return e.status;
   }
   /// @return the pinhole intrinsics given at construction.
-  const PinholeCamera<double>& camera() const { return camera_; }
+  const PinholeCamera<Scalar>& camera() const { return camera_; }
   /// @return all object points (not the subset), object frame.
-  const std::vector<Eigen::Vector3d>& object_points() const { return points_; }
+  const std::vector<Vector3>& object_points() const { return points_; }
   /// @return the subset size used when there are more correspondences than this.
   std::size_t max_points() const { return max_points_; }
 
  private:
   std::size_t subset_index(std::size_t j) const { return j * points_.size() / max_points_; }
   /// epnp() with the object's frame computed once (the same result to the bit).
-  EpnpResult<double> run(const detail::EpnpObjectFrame<double>& frame, const Eigen::Vector3d* points,
-                         const Eigen::Vector2d* keypoints, std::size_t n, const double* row_scales) const {
-    EpnpResult<double> res;
+  EpnpResult<Scalar> run(const detail::EpnpObjectFrame<Scalar>& frame, const Vector3* points, const Vector2* keypoints,
+                         std::size_t n, const Scalar* row_scales) const {
+    EpnpResult<Scalar> res;
     std::size_t positive = 0;
     if (!detail::epnp_check_input(points, keypoints, n, row_scales, options_, res, positive)) return res;
     return detail::epnp_in_frame(camera_, frame, points, keypoints, n, row_scales, positive, options_);
   }
 
-  PinholeCamera<double> camera_;
-  std::vector<Eigen::Vector3d> points_;
-  EpnpOptions<double> options_;
+  PinholeCamera<Scalar> camera_;
+  std::vector<Vector3> points_;
+  EpnpOptions<Scalar> options_;
   std::size_t max_points_;
-  std::vector<Eigen::Vector3d> sub_points_;
-  std::vector<Eigen::Vector2d> sub_keypoints_;
-  std::vector<double> sub_row_scales_;
-  detail::EpnpObjectFrame<double> frame_, sub_frame_;  ///< of points_ and of sub_points_
+  std::vector<Vector3> sub_points_;
+  std::vector<Vector2> sub_keypoints_;
+  std::vector<Scalar> sub_row_scales_;
+  detail::EpnpObjectFrame<Scalar> frame_, sub_frame_;  ///< of points_ and of sub_points_
 };
 
+/// The estimators' EPnP initializer (double, the initializer contract's scalar).
+using EpnpInitializer = BasicEpnpInitializer<double>;
+
 /// EPnP for a radial-tangential camera: each keypoint is undistorted into the camera's pinhole
-/// image, then EpnpInitializer runs on those pixels (EPnP itself needs a pinhole model).
-class UndistortedEpnpInitializer {
+/// image, then BasicEpnpInitializer runs on those pixels (EPnP itself needs a pinhole model). A
+/// template on the scalar for the reason BasicEpnpInitializer is.
+template <class Scalar>
+class BasicUndistortedEpnpInitializer {
+  using Vector2 = Eigen::Matrix<Scalar, 2, 1>;
+  using Vector3 = Eigen::Matrix<Scalar, 3, 1>;
+
  public:
-  /// Builds the inner EpnpInitializer on camera.pinhole().
+  /// Builds the inner BasicEpnpInitializer on camera.pinhole().
   /// @param camera distorted camera of the images to come.
   /// @param object_points model points in the object frame (e.g. m); non-finite throws invalid_argument.
   /// @param options EPnP tolerances, passed to every solve.
-  UndistortedEpnpInitializer(const RadialTangentialCamera<double>& camera, const std::vector<Eigen::Vector3d>& object_points,
-                             const EpnpOptions<double>& options = {})
+  BasicUndistortedEpnpInitializer(const RadialTangentialCamera<Scalar>& camera, const std::vector<Vector3>& object_points,
+                                  const EpnpOptions<Scalar>& options = {})
       : camera_(camera), epnp_(camera.pinhole(), object_points, options), pixels_(object_points.size()) {}
   /// Undistorted, weighted EPnP start pose for one image.
   /// @param keypoints n detected (distorted) keypoints, px, in the order of the object points.
@@ -153,7 +166,7 @@ class UndistortedEpnpInitializer {
   /// @param message output; static text saying why on failure, "" on success.
   /// @return Success; NonFiniteInput for a non-finite keypoint; DegenerateGeometry when a keypoint
   ///   cannot be undistorted; otherwise the EPnP status.
-  PnpStatus initialize(const Eigen::Vector2d* keypoints, const double* row_scales, std::size_t n, Pose<double>& pose,
+  PnpStatus initialize(const Vector2* keypoints, const Scalar* row_scales, std::size_t n, Pose<Scalar>& pose,
                        const char*& message) {
     if (n != pixels_.size())
       detail::throw_invalid("UndistortedEpnpInitializer: keypoint count differs from the object's points", n);
@@ -162,23 +175,26 @@ class UndistortedEpnpInitializer {
         message = "non-finite keypoint";
         return PnpStatus::NonFiniteInput;
       }
-      Eigen::Vector2d m;
+      Vector2 m;
       if (!camera_.undistort(keypoints[i], m)) {
         message = "a keypoint cannot be undistorted (outside the distortion model's monotonic zone)";
         return PnpStatus::DegenerateGeometry;
       }
-      pixels_[i] = camera_.pinhole()(Eigen::Vector3d(m(0), m(1), 1.0));
+      pixels_[i] = camera_.pinhole()(Vector3(m(0), m(1), Scalar(1)));
     }
     return epnp_.initialize(pixels_.data(), row_scales, n, pose, message);
   }
   /// @return the distorted camera given at construction.
-  const RadialTangentialCamera<double>& camera() const { return camera_; }
+  const RadialTangentialCamera<Scalar>& camera() const { return camera_; }
 
  private:
-  RadialTangentialCamera<double> camera_;
-  EpnpInitializer epnp_;
-  std::vector<Eigen::Vector2d> pixels_;  ///< workspace: the undistorted keypoints in the pinhole image
+  RadialTangentialCamera<Scalar> camera_;
+  BasicEpnpInitializer<Scalar> epnp_;
+  std::vector<Vector2> pixels_;  ///< workspace: the undistorted keypoints in the pinhole image
 };
+
+/// The estimators' undistorting EPnP initializer (double).
+using UndistortedEpnpInitializer = BasicUndistortedEpnpInitializer<double>;
 
 /// Returns a pose set by the caller, ignoring the keypoints: tracking (last frame's pose), a
 /// detector's own pose estimate, or a test. Until a pose is set, initialize() reports NotRun.

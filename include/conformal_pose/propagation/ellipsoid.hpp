@@ -18,13 +18,19 @@
 namespace conformal_pose {
 
 /// {d : (d - center)^T shape^-1 (d - center) <= scale} in rotation coordinates (deg) or
-/// translation (m). Default: the unit ball at 0.
-struct Ellipsoid3 {
-  Eigen::Vector3d center = Eigen::Vector3d::Zero();  ///< centre, same coordinates as `shape` (deg or m)
+/// translation (m). Default: the unit ball at 0. A template on the scalar, so that a file that
+/// includes this header and does not use it compiles none of Eigen's solvers; Ellipsoid3 is the
+/// double one, the one the pose regions hold.
+template <class Scalar>
+struct BasicEllipsoid3 {
+  using Vector3 = Eigen::Matrix<Scalar, 3, 1>;  ///< a point or offset
+  using Matrix3 = Eigen::Matrix<Scalar, 3, 3>;  ///< the shape
+
+  Vector3 center = Vector3::Zero();  ///< centre, same coordinates as `shape` (deg or m)
   /// SPD shape (e.g. the propagated covariance block, deg^2 or m^2).
-  Eigen::Matrix3d shape = Eigen::Matrix3d::Identity();
+  Matrix3 shape = Matrix3::Identity();
   /// c: the region is shape scaled by c (a Mahalanobis radius of sqrt(c)). +inf: all of R^3.
-  double scale = 1.0;
+  Scalar scale = Scalar(1);
 
   /// @return false when scale is +inf (the region is all of R^3).
   bool bounded() const { return std::isfinite(scale); }
@@ -34,14 +40,14 @@ struct Ellipsoid3 {
   /// @return the squared Mahalanobis distance (unitless). For a singular shape it is a finite
   ///   pseudo-inverse value (0 along the null space): test the shape with is_positive_definite
   ///   first (a PoseRegion with such a shape is Degenerate and contains nothing).
-  double mahalanobis_squared(const Eigen::Vector3d& d_minus_center) const {
-    const Eigen::LDLT<Eigen::Matrix3d> ldlt(shape);
+  Scalar mahalanobis_squared(const Vector3& d_minus_center) const {
+    const Eigen::LDLT<Matrix3> ldlt(shape);
     return d_minus_center.dot(ldlt.solve(d_minus_center));
   }
   /// Membership of an offset from the centre (what the pose-region `error()` functions give).
   /// @param offset d - center (deg or m, as `shape`).
   /// @return true when mahalanobis_squared(offset) <= scale; always true when unbounded.
-  bool contains_offset(const Eigen::Vector3d& offset) const {
+  bool contains_offset(const Vector3& offset) const {
     if (!bounded()) return true;
     return mahalanobis_squared(offset) <= scale;
   }
@@ -51,31 +57,32 @@ struct Ellipsoid3 {
   /// in logarithms from the eigenvalues, so the result is +inf only if the volume itself is.
   /// @return volume in deg^3 or m^3 (+inf when unbounded, 0 when det Shape <= 0, NaN for a
   ///   non-finite shape).
-  double volume() const {
-    if (!bounded()) return std::numeric_limits<double>::infinity();
-    const double k = 4.0 / 3.0 * Constants<double>::pi();
-    const double det = shape.determinant();
-    const double c32 = std::pow(scale, 1.5);
+  Scalar volume() const {
+    if (!bounded()) return std::numeric_limits<Scalar>::infinity();
+    const Scalar k = Scalar(4) / Scalar(3) * Constants<Scalar>::pi();
+    const Scalar det = shape.determinant();
+    const Scalar c32 = std::pow(scale, Scalar(1.5));
     if (std::isnormal(det) && std::isnormal(c32)) {
-      if (det < 0.0) return 0.0;
-      const double v = k * c32 * std::sqrt(det);
+      if (det < Scalar(0)) return Scalar(0);
+      const Scalar v = k * c32 * std::sqrt(det);
       if (std::isnormal(v)) return v;
     }
-    if (!detail::all_finite(shape)) return std::numeric_limits<double>::quiet_NaN();
-    const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(shape, Eigen::EigenvaluesOnly);
-    if (!(es.eigenvalues().minCoeff() > 0.0)) return 0.0;
-    const double log_v = std::log(k) + 1.5 * std::log(scale) + 0.5 * es.eigenvalues().array().log().sum();
+    if (!detail::all_finite(shape)) return std::numeric_limits<Scalar>::quiet_NaN();
+    const Eigen::SelfAdjointEigenSolver<Matrix3> es(shape, Eigen::EigenvaluesOnly);
+    if (!(es.eigenvalues().minCoeff() > Scalar(0))) return Scalar(0);
+    const Scalar log_v = std::log(k) + Scalar(1.5) * std::log(scale) + Scalar(0.5) * es.eigenvalues().array().log().sum();
     return std::exp(log_v);
   }
   /// Semi-axis lengths sqrt(c lambda_i), ascending.
   /// @return the three semi-axes, in the units of `center` (negative eigenvalues clamped to 0).
-  Eigen::Vector3d semi_axes() const;
+  Vector3 semi_axes() const {
+    const Eigen::SelfAdjointEigenSolver<Matrix3> es(shape, Eigen::EigenvaluesOnly);
+    return (es.eigenvalues().cwiseMax(Scalar(0)) * scale).cwiseSqrt();
+  }
 };
 
-inline Eigen::Vector3d Ellipsoid3::semi_axes() const {
-  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(shape, Eigen::EigenvaluesOnly);
-  return (es.eigenvalues().cwiseMax(0.0) * scale).cwiseSqrt();
-}
+/// The rotation or translation block of a pose region (double).
+using Ellipsoid3 = BasicEllipsoid3<double>;
 
 /// Whether a 3x3 is symmetric positive definite to within a relative eigenvalue floor (finite,
 /// largest eigenvalue positive, smallest above rel_floor times the largest): a usable ellipsoid shape.
@@ -86,17 +93,19 @@ inline Eigen::Vector3d Ellipsoid3::semi_axes() const {
 /// @param m 3x3 matrix (lower triangle read).
 /// @param rel_floor smallest allowed lambda_min / lambda_max, default 1e-14.
 /// @return true when m is finite and SPD with lambda_min > rel_floor * lambda_max.
-inline bool is_positive_definite(const Eigen::Matrix3d& m, double rel_floor = 1e-14) {
+template <class Scalar>
+bool is_positive_definite(const Eigen::Matrix<Scalar, 3, 3>& m, Scalar rel_floor = Scalar(1e-14)) {
+  using Matrix3 = Eigen::Matrix<Scalar, 3, 3>;
   if (!all_finite(m)) return false;
-  const Eigen::LLT<Eigen::Matrix3d> llt(m);
+  const Eigen::LLT<Matrix3> llt(m);
   if (llt.info() == Eigen::Success) {
-    const Eigen::Matrix3d L_inv = llt.matrixL().solve(Eigen::Matrix3d::Identity());
-    const double bound = m.trace() * L_inv.squaredNorm();
-    if (std::isfinite(bound) && bound * rel_floor < 1e-2) return true;
+    const Matrix3 L_inv = llt.matrixL().solve(Matrix3::Identity());
+    const Scalar bound = m.trace() * L_inv.squaredNorm();
+    if (std::isfinite(bound) && bound * rel_floor < Scalar(1e-2)) return true;
   }
-  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(m, Eigen::EigenvaluesOnly);
-  const double hi = es.eigenvalues().maxCoeff(), lo = es.eigenvalues().minCoeff();
-  return hi > 0.0 && lo > rel_floor * hi;
+  const Eigen::SelfAdjointEigenSolver<Matrix3> es(m, Eigen::EigenvaluesOnly);
+  const Scalar hi = es.eigenvalues().maxCoeff(), lo = es.eigenvalues().minCoeff();
+  return hi > Scalar(0) && lo > rel_floor * hi;
 }
 
 }  // namespace conformal_pose

@@ -246,7 +246,8 @@ PoseRegion<Param> stored_pose_region(RegionRule rule, const Pose<double>& estima
 namespace detail {
 
 /// Outer ellipsoid of the Minkowski sum of flat ellipsoids {Q_n} (3x3 PSD).
-inline Eigen::Matrix3d minkowski_outer(const std::vector<Eigen::Matrix3d>& Q, bool min_volume) {
+template <class = void>
+Eigen::Matrix3d minkowski_outer(const std::vector<Eigen::Matrix3d>& Q, bool min_volume) {
   const std::size_t N = Q.size();
   std::vector<double> p(N, 0.0);
   auto assemble = [&](const std::vector<double>& w) {
@@ -282,7 +283,8 @@ inline Eigen::Matrix3d minkowski_outer(const std::vector<Eigen::Matrix3d>& Q, bo
 namespace detail {
 
 /// Largest eigenvalue of a symmetric 3x3 (closed form: the near-singularity reach needs no more).
-inline double largest_eigenvalue(const Eigen::Matrix3d& m) {
+template <class = void>
+double largest_eigenvalue(const Eigen::Matrix3d& m) {
   Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es;
   es.computeDirect(m, Eigen::EigenvaluesOnly);
   return es.eigenvalues()(2);

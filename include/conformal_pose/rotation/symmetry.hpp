@@ -143,7 +143,8 @@ struct SymmetricPoseError {
 /// @param truth the annotated pose.
 /// @param symmetries the object's symmetry group (trivial: the plain errors).
 /// @return both minima.
-inline SymmetricPoseError symmetric_pose_error(const Pose<double>& estimate, const Pose<double>& truth,
+template <class = void>
+SymmetricPoseError symmetric_pose_error(const Pose<double>& estimate, const Pose<double>& truth,
                                                const SymmetryGroup& symmetries) {
   SymmetricPoseError e{std::numeric_limits<double>::infinity(), std::numeric_limits<double>::infinity()};
   for (const Pose<double>& p : symmetries.equivalent_poses(truth)) {
@@ -193,7 +194,8 @@ std::vector<std::vector<Eigen::Vector2d>> equivalent_keypoints(const Camera& cam
 /// @return the transform (R, t).
 /// @throws conformal_pose::invalid_argument when the last row is not 0 0 0 1, the 3x3 part is not a
 ///   rotation (to 1e-6), or an entry is not finite.
-inline Pose<double> symmetry_from_matrix(const Eigen::Matrix4d& M, const std::string& what = "symmetry") {
+template <class = void>
+Pose<double> symmetry_from_matrix(const Eigen::Matrix4d& M, const std::string& what = "symmetry") {
   if (!all_finite(M)) detail::throw_invalid(what + ": an entry is not finite");
   if (!(M(3, 0) == 0.0 && M(3, 1) == 0.0 && M(3, 2) == 0.0 && M(3, 3) == 1.0))
     detail::throw_invalid(what + ": the last row must be 0 0 0 1");

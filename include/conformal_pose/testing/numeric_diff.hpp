@@ -91,9 +91,8 @@
 #include <algorithm>
 #include <cmath>
 #include <cstddef>
-#include <iomanip>
+#include <cstdio>
 #include <limits>
-#include <sstream>
 #include <string>
 #include <type_traits>
 #include <utility>
@@ -185,10 +184,10 @@ struct CheckResult {
 
 namespace detail {
 
-inline std::string fmt(double v) {
-  std::ostringstream os;
-  os << std::setprecision(9) << v;
-  return os.str();
+inline std::string fmt(double v) {  // as an ostream with precision 9 prints it
+  char buffer[32];
+  std::snprintf(buffer, sizeof buffer, "%.9g", v);
+  return buffer;
 }
 
 inline std::string index_label(const char* what, Eigen::Index i) { return std::string(what) + "(" + std::to_string(i) + ")"; }

@@ -1,14 +1,13 @@
 /// @file
-/// Run-time choice of the per-keypoint kernel's instruction set (kernel_isa, limit_kernel_isa), and
-/// the four-double and eight-float lanes the AVX2 kernel computes in.
+/// Run-time choice of the per-keypoint kernel's instruction set: kernel_isa(), limit_kernel_isa().
 ///
 /// Eigen picks its packets when a translation unit is compiled: a default x86-64 build (no -march)
 /// gets SSE2, two doubles per instruction, whatever CPU runs it. The pinhole objective's blocked
-/// kernel (objective/pinhole_objective.hpp) is the one loop whose cost grows with N, so it alone
+/// kernel (objective/detail/pinhole_kernel.hpp) is the one loop whose cost grows with N, so it alone
 /// is also compiled for AVX2 (GCC's target attribute) in such builds and chosen at run time when
-/// the CPU has AVX2. The AVX2 copy computes in GCC vector types (NativeLanes below: Eigen cannot
-/// switch its packets inside one translation unit) and without FMA, so every double lane does the
-/// same IEEE operations in the same order as the SSE2 copy: a double linearization has the same
+/// the CPU has AVX2. The AVX2 copy computes in GCC vector types (objective/detail/lanes.hpp: Eigen
+/// cannot switch its packets inside one translation unit) and without FMA, so every double lane does
+/// the same IEEE operations in the same order as the SSE2 copy: a double linearization has the same
 /// bits on either (test_ift). The single-precision passes the refiner makes far from the minimum
 /// sum their floats eight lanes wide instead of four, so they agree to float rounding; the poses
 /// and regions they lead to agree to the refiner's tolerance (test_pose_estimator).
@@ -21,15 +20,11 @@
 /// with -mavx2 in one and without in another are two definitions of one function, and the linker
 /// keeps either.
 ///
-/// Read next: `objective/pinhole_objective.hpp` (the kernel these choose between) and
+/// Read next: `objective/pinhole_objective.hpp` (the objective whose kernel these choose between) and
 /// `core/common.hpp` (CONFORMAL_POSE_FLATTEN, CONFORMAL_POSE_ALWAYS_INLINE).
 #pragma once
 
 #include <atomic>
-#include <cstring>
-#include <type_traits>
-
-#include <Eigen/Core>
 
 #include "conformal_pose/core/common.hpp"
 
@@ -96,93 +91,4 @@ inline KernelIsa limit_kernel_isa(KernelIsa cap) {
   return static_cast<KernelIsa>(detail::kernel_isa_limit().exchange(static_cast<int>(cap)));
 }
 
-namespace detail {
-
-#if CONFORMAL_POSE_DISPATCH_AVX2
-/// L lanes of T in one GCC vector (32 bytes: one AVX register), with the operators the pinhole
-/// kernel's lane code uses (the same as Eigen::Array's): lane-wise + - * / and negation, scalars
-/// broadcast, lane l by operator(). Meant to be inlined into a target("avx2") function only: out of
-/// line, in code compiled for SSE2, GCC would split every operation in two.
-template <class T, int L>
-struct NativeLanes {
-  using Scalar = T;
-  typedef T Vec __attribute__((vector_size(sizeof(T) * L)));
-  Vec v;
-
-  NativeLanes() = default;
-  NativeLanes(T x) : v(Vec{} + x) {}  // NOLINT: broadcast, as Eigen::Array's scalar constructor
-  static NativeLanes from(const Vec& x) {
-    NativeLanes r;
-    r.v = x;
-    return r;
-  }
-  static NativeLanes load(const T* p) {
-    NativeLanes r;
-    std::memcpy(&r.v, p, sizeof(Vec));
-    return r;
-  }
-  T operator()(int l) const { return v[l]; }
-
-  friend NativeLanes operator+(const NativeLanes& a, const NativeLanes& b) { return from(a.v + b.v); }
-  friend NativeLanes operator-(const NativeLanes& a, const NativeLanes& b) { return from(a.v - b.v); }
-  friend NativeLanes operator*(const NativeLanes& a, const NativeLanes& b) { return from(a.v * b.v); }
-  friend NativeLanes operator/(const NativeLanes& a, const NativeLanes& b) { return from(a.v / b.v); }
-  friend NativeLanes operator-(const NativeLanes& a) { return from(-a.v); }
-  NativeLanes& operator+=(const NativeLanes& b) {
-    v += b.v;
-    return *this;
-  }
-  NativeLanes& operator-=(const NativeLanes& b) {
-    v -= b.v;
-    return *this;
-  }
-};
-using Lanes4d = NativeLanes<double, 4>;
-using Lanes8f = NativeLanes<float, 8>;
-
-template <class T, int L>
-inline NativeLanes<T, L> lane_abs(const NativeLanes<T, L>& x) {
-  // Clear the sign bit, as std::abs (-0 -> +0, NaN stays NaN).
-  using Bits = std::conditional_t<sizeof(T) == 8, long long, int>;
-  typedef Bits IVec __attribute__((vector_size(sizeof(T) * L)));
-  const IVec mask = IVec{} + static_cast<Bits>(~(Bits(1) << (8 * sizeof(T) - 1)));
-  using Vec = typename NativeLanes<T, L>::Vec;
-  return NativeLanes<T, L>::from((Vec)((IVec)x.v & mask));  // vector casts keep the bits
-}
-/// c < 0 ? a : b, per lane.
-template <class T, int L>
-inline NativeLanes<T, L> lane_if_negative(const NativeLanes<T, L>& c, const NativeLanes<T, L>& a,
-                                          const NativeLanes<T, L>& b) {
-  return NativeLanes<T, L>::from(c.v < T(0) ? a.v : b.v);
-}
-inline Lanes4d lane_inverse(const Lanes4d& x) { return Lanes4d::from(1.0 / x.v); }
-
-/// Lanes to and from Eigen arrays (the loss's evaluate4, the final sums): a store and a load.
-template <class T, int L>
-inline Eigen::Array<T, L, 1> to_eigen(const NativeLanes<T, L>& x) {
-  Eigen::Array<T, L, 1> r;
-  std::memcpy(r.data(), &x.v, sizeof(x.v));
-  return r;
-}
-template <class T, int L>
-inline NativeLanes<T, L> from_eigen(const Eigen::Array<T, L, 1>& x) {
-  return NativeLanes<T, L>::load(x.data());
-}
-
-/// Two blocks of four doubles as eight floats (lo in lanes 0-3, hi in 4-7), and an eight-float sum
-/// back to four doubles, lanes l and l + 4 added in double: as the Eigen overloads of
-/// objective/pinhole_objective.hpp.
-inline Lanes8f to_single(const Lanes4d& lo, const Lanes4d& hi) {
-  typedef float F4 __attribute__((vector_size(16)));
-  const F4 a = __builtin_convertvector(lo.v, F4), b = __builtin_convertvector(hi.v, F4);
-  return Lanes8f::from(Lanes8f::Vec{a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3]});
-}
-inline Lanes4d to_double_lanes(const Lanes8f& x) {
-  typedef float F4 __attribute__((vector_size(16)));
-  const F4 lo{x.v[0], x.v[1], x.v[2], x.v[3]}, hi{x.v[4], x.v[5], x.v[6], x.v[7]};
-  return Lanes4d::from(__builtin_convertvector(lo, Lanes4d::Vec) + __builtin_convertvector(hi, Lanes4d::Vec));
-}
-#endif
-
-}  // namespace detail
 }  // namespace conformal_pose
