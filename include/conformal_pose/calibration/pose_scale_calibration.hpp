@@ -205,7 +205,7 @@ double block_normalization(const std::vector<PoseCalibrationRecord>& records, st
 /// @throws conformal_pose::invalid_argument for an empty `records` or eps outside (0, 1).
 template <class = void>
 JointScaleCalibration calibrate_joint_scale(const std::vector<PoseCalibrationRecord>& records, double epsilon,
-                                                   const JointCalibrationOptions& options = {}) {
+                                            const JointCalibrationOptions& options = {}) {
   check_epsilon(epsilon);
   if (records.empty()) detail::throw_invalid("pose calibration set is empty (n = 0)");
   JointScaleCalibration c;
@@ -249,7 +249,7 @@ JointScaleCalibration calibrate_joint_scale(const std::vector<PoseCalibrationRec
 /// @throws conformal_pose::invalid_argument for an empty `records` or eps outside (0, 1).
 template <class = void>
 JointProductCalibration calibrate_joint_product_scales(const std::vector<PoseCalibrationRecord>& records,
-                                                              double epsilon, QuantileRule rule = QuantileRule::Exact) {
+                                                       double epsilon, QuantileRule rule = QuantileRule::Exact) {
   check_epsilon(epsilon);
   if (records.empty()) detail::throw_invalid("pose calibration set is empty (n = 0)");
   JointProductCalibration c;
@@ -295,7 +295,7 @@ JointProductCalibration calibrate_joint_product_scales(const std::vector<PoseCal
 /// @throws conformal_pose::invalid_argument for an empty `records` or eps outside (0, 1).
 template <class = void>
 PoseScaleCalibration calibrate_pose_scales(const std::vector<PoseCalibrationRecord>& records, double epsilon,
-                                                  QuantileRule rule = QuantileRule::Exact) {
+                                           QuantileRule rule = QuantileRule::Exact) {
   check_epsilon(epsilon);
   if (records.empty()) detail::throw_invalid("pose calibration set is empty (n = 0)");
   std::vector<double> sR, st;

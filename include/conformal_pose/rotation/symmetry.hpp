@@ -145,7 +145,7 @@ struct SymmetricPoseError {
 /// @return both minima.
 template <class = void>
 SymmetricPoseError symmetric_pose_error(const Pose<double>& estimate, const Pose<double>& truth,
-                                               const SymmetryGroup& symmetries) {
+                                        const SymmetryGroup& symmetries) {
   SymmetricPoseError e{std::numeric_limits<double>::infinity(), std::numeric_limits<double>::infinity()};
   for (const Pose<double>& p : symmetries.equivalent_poses(truth)) {
     e.rotation_deg = std::min(e.rotation_deg, rotation_angle(estimate.R, p.R) * 180.0 / Constants<double>::pi());
