@@ -27,8 +27,8 @@
 ///   estimate_correspondence_batch<Tangent, MahalanobisScore>(HuberLoss(1.345), in, kInf, {}, out);
 /// \endcode
 ///
-/// Read next: `pipeline/batch.hpp` (PoseBatchOutput, BatchOptions, the thread pool) and
-/// `objective/pinhole_objective.hpp` (the objective each item solves).
+/// Read next: `pipeline/batch.hpp` (PoseBatchOutput), `pipeline/thread_pool.hpp` (BatchOptions, the
+/// pool) and `objective/pinhole_objective.hpp` (the objective each item solves).
 #pragma once
 
 #include <cmath>
@@ -47,6 +47,7 @@
 #include "conformal_pose/objective/pinhole_objective.hpp"
 #include "conformal_pose/pipeline/batch.hpp"
 #include "conformal_pose/pipeline/pose_estimator.hpp"
+#include "conformal_pose/pipeline/thread_pool.hpp"
 #include "conformal_pose/pnp/initializers.hpp"
 #include "conformal_pose/scores/nonconformity_scores.hpp"
 
