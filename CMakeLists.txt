@@ -19,6 +19,7 @@ option(CONFORMAL_POSE_BUILD_TESTS "Build the Catch2 tests" ${CONFORMAL_POSE_IS_T
 option(CONFORMAL_POSE_BUILD_BENCHMARKS "Build the Google Benchmark programs" ${CONFORMAL_POSE_IS_TOP_LEVEL})
 option(CONFORMAL_POSE_BUILD_EXAMPLES "Build the examples and the conformal-pose tool" ${CONFORMAL_POSE_IS_TOP_LEVEL})
 option(CONFORMAL_POSE_INSTALL "Generate the install target" ${CONFORMAL_POSE_IS_TOP_LEVEL})
+option(CONFORMAL_POSE_BUILD_COMPILED "Build conformal_pose::compiled, the default instantiations compiled once" ON)
 option(CONFORMAL_POSE_SANITIZE "Build tests and tools with AddressSanitizer + UBSan" OFF)
 option(CONFORMAL_POSE_SANITIZE_THREAD "Build tests and tools with ThreadSanitizer" OFF)
 # The Python module (python/: pybind11 + numpy) defaults ON when this is the top-level project and
@@ -44,26 +45,6 @@ target_include_directories(conformal_pose INTERFACE
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_link_libraries(conformal_pose INTERFACE Eigen3::Eigen)
 
-if(CONFORMAL_POSE_INSTALL)
-  include(CMakePackageConfigHelpers)
-  # The core alone: Eigen is its only dependency. The baselines (qhull) and the evaluation replicas
-  # are components of this repository's applications, not of the installed library.
-  install(DIRECTORY include/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}
-          PATTERN "baselines" EXCLUDE PATTERN "evaluation" EXCLUDE)
-  install(TARGETS conformal_pose EXPORT conformal_poseTargets)
-  set(CONFORMAL_POSE_CMAKE_DIR ${CMAKE_INSTALL_DATADIR}/cmake/conformal_pose)
-  install(EXPORT conformal_poseTargets NAMESPACE conformal_pose::
-          DESTINATION ${CONFORMAL_POSE_CMAKE_DIR})
-  configure_package_config_file(cmake/conformal_poseConfig.cmake.in
-    ${CMAKE_CURRENT_BINARY_DIR}/conformal_poseConfig.cmake
-    INSTALL_DESTINATION ${CONFORMAL_POSE_CMAKE_DIR})
-  write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/conformal_poseConfigVersion.cmake
-    COMPATIBILITY SameMajorVersion ARCH_INDEPENDENT)
-  install(FILES ${CMAKE_CURRENT_BINARY_DIR}/conformal_poseConfig.cmake
-                ${CMAKE_CURRENT_BINARY_DIR}/conformal_poseConfigVersion.cmake
-          DESTINATION ${CONFORMAL_POSE_CMAKE_DIR})
-endif()
-
 # Project-internal flags for our own programs only; nothing here reaches consumers.
 add_library(conformal_pose_dev_flags INTERFACE)
 target_compile_options(conformal_pose_dev_flags INTERFACE -Wall -Wextra -Wpedantic -Werror)
@@ -75,6 +56,72 @@ endif()
 if(CONFORMAL_POSE_SANITIZE_THREAD)
   target_compile_options(conformal_pose_dev_flags INTERFACE -fsanitize=thread -fno-omit-frame-pointer)
   target_link_options(conformal_pose_dev_flags INTERFACE -fsanitize=thread)
+endif()
+
+# The compiled mode (core/common.hpp): the same headers, with the default instantiations compiled
+# once into a static library. Linking it defines CONFORMAL_POSE_COMPILED, under which the headers
+# declare those instantiations extern. src/ itself is compiled without that define: it instantiates
+# what it calls as a header-only file would. src/pinhole_estimator.cpp is compiled once per built-in
+# loss, read from the one list of them (objective/losses.hpp), one object each, so cores share them.
+if(CONFORMAL_POSE_BUILD_COMPILED)
+  file(STRINGS ${CMAKE_CURRENT_SOURCE_DIR}/include/conformal_pose/objective/losses.hpp cp_loss_line
+       REGEX "^#define CONFORMAL_POSE_FOR_EACH_BUILTIN_LOSS\\(X\\) ")
+  string(REGEX MATCHALL "X\\([A-Za-z0-9_]+\\)" cp_losses "${cp_loss_line}")
+  if(NOT cp_losses)
+    message(FATAL_ERROR "include/conformal_pose/objective/losses.hpp: no one-line "
+                        "'#define CONFORMAL_POSE_FOR_EACH_BUILTIN_LOSS(X) X(...) ...' to read the built-in losses from")
+  endif()
+  set(cp_compiled_sources src/ift.cpp src/propagation.cpp src/calibration.cpp)
+  foreach(x ${cp_losses})
+    string(REGEX REPLACE "X\\(([A-Za-z0-9_]+)\\)" "\\1" loss "${x}")
+    set(cp_loss_source ${CMAKE_CURRENT_BINARY_DIR}/compiled/pinhole_estimator_${loss}.cpp)
+    # Written through configure_file, which leaves an unchanged file (and its object) alone.
+    file(WRITE ${cp_loss_source}.in
+         "#define CONFORMAL_POSE_COMPILED_LOSS ${loss}\n#include \"${CMAKE_CURRENT_SOURCE_DIR}/src/pinhole_estimator.cpp\"\n")
+    configure_file(${cp_loss_source}.in ${cp_loss_source} COPYONLY)
+    list(APPEND cp_compiled_sources ${cp_loss_source})
+  endforeach()
+  add_library(conformal_pose_compiled STATIC ${cp_compiled_sources})
+  add_library(conformal_pose::compiled ALIAS conformal_pose_compiled)
+  target_link_libraries(conformal_pose_compiled PUBLIC conformal_pose)
+  target_compile_definitions(conformal_pose_compiled INTERFACE CONFORMAL_POSE_COMPILED=1)
+  # PIC: it links into shared objects too (the Python module). Hidden: its instances stay inside
+  # the program or library that links it, as a header-only user's would.
+  set_target_properties(conformal_pose_compiled PROPERTIES EXPORT_NAME compiled POSITION_INDEPENDENT_CODE ON
+                        CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON)
+  if(CONFORMAL_POSE_IS_TOP_LEVEL)
+    target_link_libraries(conformal_pose_compiled PRIVATE $<BUILD_INTERFACE:conformal_pose_dev_flags>)
+  endif()
+endif()
+# What this project's own programs link: the compiled mode when it is built. The benchmarks and
+# the -march=x86-64-v3 tests stay header-only: their point is the code their own flags generate.
+if(TARGET conformal_pose_compiled)
+  set(CONFORMAL_POSE_LINK conformal_pose::compiled)
+else()
+  set(CONFORMAL_POSE_LINK conformal_pose::conformal_pose)
+endif()
+
+if(CONFORMAL_POSE_INSTALL)
+  include(CMakePackageConfigHelpers)
+  # The core alone: Eigen is its only dependency. The baselines (qhull) and the evaluation replicas
+  # are components of this repository's applications, not of the installed library.
+  install(DIRECTORY include/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}
+          PATTERN "baselines" EXCLUDE PATTERN "evaluation" EXCLUDE)
+  install(TARGETS conformal_pose EXPORT conformal_poseTargets)
+  if(TARGET conformal_pose_compiled)
+    install(TARGETS conformal_pose_compiled EXPORT conformal_poseTargets ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR})
+  endif()
+  set(CONFORMAL_POSE_CMAKE_DIR ${CMAKE_INSTALL_DATADIR}/cmake/conformal_pose)
+  install(EXPORT conformal_poseTargets NAMESPACE conformal_pose::
+          DESTINATION ${CONFORMAL_POSE_CMAKE_DIR})
+  configure_package_config_file(cmake/conformal_poseConfig.cmake.in
+    ${CMAKE_CURRENT_BINARY_DIR}/conformal_poseConfig.cmake
+    INSTALL_DESTINATION ${CONFORMAL_POSE_CMAKE_DIR})
+  write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/conformal_poseConfigVersion.cmake
+    COMPATIBILITY SameMajorVersion ARCH_INDEPENDENT)
+  install(FILES ${CMAKE_CURRENT_BINARY_DIR}/conformal_poseConfig.cmake
+                ${CMAKE_CURRENT_BINARY_DIR}/conformal_poseConfigVersion.cmake
+          DESTINATION ${CONFORMAL_POSE_CMAKE_DIR})
 endif()
 
 # Sampling baselines need qhull; they are kept out of the core include graph.

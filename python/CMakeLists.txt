@@ -23,7 +23,7 @@ pybind11_add_module(conformal_pose_python MODULE NO_EXTRAS src/module.cpp src/ca
                     src/pnp_batch.cpp src/metrics.cpp src/symmetry.cpp
                     src/picture.cpp)
 set_target_properties(conformal_pose_python PROPERTIES OUTPUT_NAME _core LIBRARY_OUTPUT_DIRECTORY ${_cp_pkg})
-target_link_libraries(conformal_pose_python PRIVATE conformal_pose conformal_pose_dev_flags)
+target_link_libraries(conformal_pose_python PRIVATE ${CONFORMAL_POSE_LINK} conformal_pose_dev_flags)
 target_compile_options(conformal_pose_python PRIVATE -O3)
 find_package(Threads REQUIRED)
 target_link_libraries(conformal_pose_python PRIVATE Threads::Threads)

@@ -9,9 +9,13 @@ target_link_libraries(conformal_pose_catch_main PUBLIC Catch2::Catch2 conformal_
 target_compile_options(conformal_pose_catch_main PRIVATE -Wno-maybe-uninitialized)
 target_compile_definitions(conformal_pose_catch_main PUBLIC CONFORMAL_POSE_DATA_DIR="${CONFORMAL_POSE_DATA_DIR}")
 
-# One test program: the Catch2 main, the evaluation layer, the peers, JSON when found, ctest entries.
+# One test program: the Catch2 main, the library (compiled mode when built; HEADER_ONLY: never),
+# the evaluation layer, the peers, JSON when found, ctest entries.
 function(conformal_pose_add_test name src)
   add_executable(${name} ${src})
+  if(NOT "HEADER_ONLY" IN_LIST ARGN)
+    target_link_libraries(${name} PRIVATE ${CONFORMAL_POSE_LINK})
+  endif()
   target_link_libraries(${name} PRIVATE conformal_pose_catch_main conformal_pose::evaluation)
   conformal_pose_link_peers(${name})
   target_link_libraries(${name} PRIVATE nlohmann_json::nlohmann_json)
@@ -48,7 +52,7 @@ if(CONFORMAL_POSE_TEST_X86_64_V3 AND CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AM
   if(v3_compiles AND v3_runs EQUAL 0)
     message(STATUS "conformal_pose: test_ift and test_refine also built with -march=x86-64-v3")
     foreach(name test_ift test_refine)
-      conformal_pose_add_test(${name}_x86_64_v3 ${name}.cpp)
+      conformal_pose_add_test(${name}_x86_64_v3 ${name}.cpp HEADER_ONLY)
       target_compile_options(${name}_x86_64_v3 PRIVATE -march=x86-64-v3)
     endforeach()
   else()
@@ -56,24 +60,38 @@ if(CONFORMAL_POSE_TEST_X86_64_V3 AND CMAKE_SYSTEM_PROCESSOR MATCHES "^(x86_64|AM
   endif()
 endif()
 
-# Packaging: a consumer project through find_package (installed tree) and through add_subdirectory.
+# Packaging: a consumer project through find_package (installed tree) and through add_subdirectory,
+# each built header-only and in the compiled mode, with the same output (tests/consumer).
 if(CONFORMAL_POSE_INSTALL)
   add_test(NAME consumer_find_package COMMAND ${CMAKE_COMMAND} -DMODE=find_package
+           -DEXPECT_COMPILED=${CONFORMAL_POSE_BUILD_COMPILED}
            -DSOURCE_DIR=${PROJECT_SOURCE_DIR} -DBUILD_DIR=${PROJECT_BINARY_DIR}
            -DCONSUMER_DIR=${CMAKE_CURRENT_SOURCE_DIR}/consumer -DWORK_DIR=${CMAKE_CURRENT_BINARY_DIR}/consumer_fp
            -P ${CMAKE_CURRENT_SOURCE_DIR}/consumer/run_consumer.cmake)
-  set_tests_properties(consumer_find_package PROPERTIES TIMEOUT 600)
+  set_tests_properties(consumer_find_package PROPERTIES TIMEOUT 1200)
 endif()
-add_test(NAME consumer_add_subdirectory COMMAND ${CMAKE_COMMAND} -DMODE=add_subdirectory
+add_test(NAME consumer_add_subdirectory COMMAND ${CMAKE_COMMAND} -DMODE=add_subdirectory -DEXPECT_COMPILED=ON
          -DSOURCE_DIR=${PROJECT_SOURCE_DIR} -DBUILD_DIR=${PROJECT_BINARY_DIR}
          -DCONSUMER_DIR=${CMAKE_CURRENT_SOURCE_DIR}/consumer -DWORK_DIR=${CMAKE_CURRENT_BINARY_DIR}/consumer_as
          -P ${CMAKE_CURRENT_SOURCE_DIR}/consumer/run_consumer.cmake)
-set_tests_properties(consumer_add_subdirectory PROPERTIES TIMEOUT 600)
+set_tests_properties(consumer_add_subdirectory PROPERTIES TIMEOUT 1800)
 
 # ODR: two translation units including every header, linked together.
 add_executable(odr_two_translation_units odr/odr_a.cpp odr/odr_b.cpp)
 target_link_libraries(odr_two_translation_units PRIVATE conformal_pose conformal_pose_dev_flags)
 add_test(NAME odr_two_translation_units COMMAND odr_two_translation_units)
+if(TARGET conformal_pose_compiled)
+  # The same, with every extern declaration of the compiled mode.
+  add_executable(odr_two_translation_units_compiled odr/odr_a.cpp odr/odr_b.cpp)
+  target_link_libraries(odr_two_translation_units_compiled PRIVATE conformal_pose::compiled conformal_pose_dev_flags)
+  add_test(NAME odr_two_translation_units_compiled COMMAND odr_two_translation_units_compiled)
+  # A user's file in the compiled mode leaves every stage of the estimator to the library.
+  add_library(compiled_mode_user_file OBJECT ${PROJECT_SOURCE_DIR}/bench/compile_cost/one_region.cpp)
+  target_link_libraries(compiled_mode_user_file PRIVATE conformal_pose::compiled conformal_pose_dev_flags)
+  add_test(NAME compiled_mode_leaves_the_stages_to_the_library
+           COMMAND ${CMAKE_COMMAND} -DNM=${CMAKE_NM} -DOBJECT=$<TARGET_OBJECTS:compiled_mode_user_file>
+                   -P ${CMAKE_CURRENT_SOURCE_DIR}/compiled_mode/check_extern.cmake)
+endif()
 
 # data/ holds the files it was copied with (data/README.md), byte for byte.
 add_test(NAME data_sha256 COMMAND ${CMAKE_COMMAND} -DDATA_DIR=${CONFORMAL_POSE_DATA_DIR}

@@ -3,10 +3,10 @@
 
 A block opened by ```cpp run is a whole program: it is built in a scratch CMake project that finds
 the INSTALLED package (find_package(conformal_pose CONFIG REQUIRED) with --prefix on
-CMAKE_PREFIX_PATH) and run from the repository root. A block opened by ```python run is run by
---python (the venv the package was pip-installed into) from the repository root. Each must exit 0
-within --timeout seconds; its output is printed. Blocks not marked `run` (fragments, sketches) are
-not touched. Fewer than --min-cpp or --min-python marked blocks fail the run, so that a rewrite of
+CMAKE_PREFIX_PATH; its compiled mode) and run from the repository root. A block opened by
+```python run is run by --python (the venv the package was pip-installed into) from the repository
+root. Each must exit 0 within --timeout seconds; its output is printed. Blocks not marked `run`
+(fragments, sketches) are not touched. Fewer than --min-cpp or --min-python marked blocks fail the run, so that a rewrite of
 the documents cannot make this test vacuous.
 
     run_doc_code.py --repo DIR --prefix INSTALL_PREFIX --python VENV_PYTHON [--jobs 2]
@@ -21,7 +21,7 @@ CMAKE_PROJECT = """cmake_minimum_required(VERSION 3.16)
 project(doc_example CXX)
 find_package(conformal_pose CONFIG REQUIRED)
 add_executable(doc_example main.cpp)
-target_link_libraries(doc_example PRIVATE conformal_pose::conformal_pose)
+target_link_libraries(doc_example PRIVATE conformal_pose::compiled)  # as the README says to
 target_compile_options(doc_example PRIVATE -Wall -Wextra -Werror)
 """
 

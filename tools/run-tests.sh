@@ -71,8 +71,11 @@ stage "docs: API references + examples"
 # CLI and the whole core API (EPnP, P3P, scores, calibration, regions, the pipeline) run under the
 # same sanitizers in the fuzzers below. Each test program costs 1.5 to 4 min to compile on this
 # 2-core machine, most of it instantiating EPnP and Eigen's solvers, so the list stays short.
+# Header-only (CONFORMAL_POSE_BUILD_COMPILED=OFF), as the TSan build and the fuzzers: the Release
+# stage runs every test against conformal_pose::compiled, these the same code instantiated in each
+# test's own file.
 asan_tests=(test_pose_estimator test_refine test_ift test_propagation)
-cmake -S . -B build-asan -DCONFORMAL_POSE_SANITIZE=ON -DCONFORMAL_POSE_BUILD_BENCHMARKS=OFF \
+cmake -S . -B build-asan -DCONFORMAL_POSE_SANITIZE=ON -DCONFORMAL_POSE_BUILD_COMPILED=OFF -DCONFORMAL_POSE_BUILD_BENCHMARKS=OFF \
       -DCONFORMAL_POSE_BUILD_EXAMPLES=OFF -DCONFORMAL_POSE_BUILD_PYTHON=OFF -DCMAKE_BUILD_TYPE= -DCMAKE_CXX_FLAGS="-O1 -g1"
 # The Makefile generator builds several --target goals one after another (its top level is
 # .NOTPARALLEL) and each of these is one translation unit: two builds side by side use both cores.
@@ -90,7 +93,7 @@ stage "ASan ctest"
 # ThreadSanitizer on the batch pool: results on 2 and 4 threads, and the Python bindings' pattern
 # (4 threads calling one estimator's batch and the correspondence batch at once, GIL released),
 # rebuilt in C++. One translation unit: the programs that run the pool.
-cmake -S . -B build-tsan -DCONFORMAL_POSE_SANITIZE_THREAD=ON -DCONFORMAL_POSE_BUILD_BENCHMARKS=OFF \
+cmake -S . -B build-tsan -DCONFORMAL_POSE_SANITIZE_THREAD=ON -DCONFORMAL_POSE_BUILD_COMPILED=OFF -DCONFORMAL_POSE_BUILD_BENCHMARKS=OFF \
       -DCONFORMAL_POSE_BUILD_EXAMPLES=OFF -DCONFORMAL_POSE_BUILD_PYTHON=OFF -DCONFORMAL_POSE_TEST_X86_64_V3=OFF \
       -DCMAKE_BUILD_TYPE= -DCMAKE_CXX_FLAGS="-O1 -g1"
 cmake --build build-tsan --target test_batch_threads -j"$jobs"

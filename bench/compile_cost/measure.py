@@ -3,9 +3,10 @@
 per user program, printed as a Markdown table for docs/benchmarks.md.
 
 Each program is one translation unit a user's project would have: the umbrella header alone, one
-region, an estimator on a custom term (examples/custom_objective.cpp), the Python module's largest
-TU (python/src/estimator.cpp), and two references without the library (Eigen alone; OpenCV's SQPnP
-with a hand-made covariance). Each is compiled to an object file with g++ -std=c++17 and the flags
+region (header-only and in the compiled mode, with the compiled mode's own largest file), an
+estimator on a custom term (examples/custom_objective.cpp), the Python module's largest TU
+(python/src/estimator.cpp) in both modes, and two references without the library (Eigen alone;
+OpenCV's SQPnP with a hand-made covariance). Each is compiled to an object file with g++ -std=c++17 and the flags
 of its row, one after the other (never two at once), `--runs` times; the table gives the median
 time and the largest peak RSS of the compiler (cc1plus, read from wait4's rusage as /usr/bin/time
 does). Read the times as ratios: the machines here are shared.
@@ -39,10 +40,20 @@ PROGRAMS = [
      True),  # the umbrella: tests/odr includes it
     ("one `DeterministicPoseRegion::estimate` call", HERE / "one_region.cpp", ["-O2"], [], False),
     ("the same, debug build", HERE / "one_region.cpp", ["-O0", "-g"], [], True),
+    # The compiled mode: the same file in a project that links conformal_pose::compiled (the target
+    # defines CONFORMAL_POSE_COMPILED); the instances it then calls are compiled once, in the row below.
+    ("one `DeterministicPoseRegion::estimate` call, compiled mode", HERE / "one_region.cpp",
+     ["-O2", "-DCONFORMAL_POSE_COMPILED=1"], [], False),
+    ("the same, compiled mode, debug build", HERE / "one_region.cpp", ["-O0", "-g", "-DCONFORMAL_POSE_COMPILED=1"], [],
+     False),
+    ("once per build: the compiled mode's estimator of one loss (src/pinhole_estimator.cpp)",
+     REPO / "src" / "pinhole_estimator.cpp", ["-O3", "-fPIC", "-DCONFORMAL_POSE_COMPILED_LOSS=HuberLoss"], [], True),
     ("`PoseEstimator` on a custom term (examples/custom_objective.cpp)", REPO / "examples" / "custom_objective.cpp",
      ["-O2"], [], True),
-    ("the Python module's largest file (python/src/estimator.cpp)", REPO / "python" / "src" / "estimator.cpp",
+    ("the Python module's largest file (python/src/estimator.cpp), header-only", REPO / "python" / "src" / "estimator.cpp",
      ["-O3", "-fPIC", "-fvisibility=hidden"], ["pybind11", "python"], True),
+    ("the same, compiled mode (as the module is built)", REPO / "python" / "src" / "estimator.cpp",
+     ["-O3", "-fPIC", "-fvisibility=hidden", "-DCONFORMAL_POSE_COMPILED=1"], ["pybind11", "python"], True),
 ]
 
 

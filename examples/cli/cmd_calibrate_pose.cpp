@@ -44,7 +44,7 @@ int run_calibrate_pose(int argc, char** argv) {
     using Param = decltype(param);
     return with_loss(args, [&](auto loss) {
       using Loss = decltype(loss);
-      conformal_pose::PoseEstimator<conformal_pose::PinholeObjective<Loss>, conformal_pose::EpnpInitializer> est(
+      conformal_pose::PinholePoseEstimator<Loss> est(
           conformal_pose::PinholeObjective<Loss>(cam, points, loss), conformal_pose::EpnpInitializer(cam, points));
       std::vector<conformal_pose::KeypointRegions<double>> regions;
       regions.reserve(preds.size());

@@ -61,6 +61,7 @@
 #include "conformal_pose/evaluation/replica.hpp"
 #include "conformal_pose/metrics/metrics.hpp"
 #include "conformal_pose/pipeline/pose_calibration.hpp"
+#include "conformal_pose/pipeline/pinhole_estimator.hpp"
 #include "conformal_pose/pipeline/pose_estimator.hpp"
 #include "conformal_pose/propagation/pose_region.hpp"
 #include "conformal_pose/rotation/euler_zyx.hpp"
@@ -300,7 +301,7 @@ cp::KeypointRegions<double> keypoint_regions(const cp::KeypointPrediction<double
   return cp::KeypointCalibrator<Score>::regions(p, q, options);
 }
 
-using Estimator = cp::PoseEstimator<cp::PinholeObjective<cp::HuberLoss>, cp::EpnpInitializer>;
+using Estimator = cp::PinholePoseEstimator<cp::HuberLoss>;
 
 inline Estimator make_estimator(const cp::PinholeCamera<double>& camera, const std::vector<Eigen::Vector3d>& points,
                                 const EvaluationOptions& o) {

@@ -13,6 +13,7 @@
 #include <conformal_pose/camera/pinhole.hpp>
 #include <conformal_pose/pipeline/batch.hpp>
 #include <conformal_pose/pipeline/pose_calibration.hpp>
+#include <conformal_pose/pipeline/pinhole_estimator.hpp>
 #include <conformal_pose/pipeline/pose_estimator.hpp>
 #include <conformal_pose/pnp/initializers.hpp>
 
@@ -30,7 +31,7 @@ namespace cp_py {
 namespace {
 
 template <class Loss>
-using Estimator = cp::PoseEstimator<cp::PinholeObjective<Loss>, cp::EpnpInitializer>;
+using Estimator = cp::PinholePoseEstimator<Loss>;
 
 /// One estimator of any built-in loss.
 template <class Tuple>

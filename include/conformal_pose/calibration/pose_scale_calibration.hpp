@@ -330,4 +330,17 @@ PoseScaleCalibration calibrate_pose_scales(const std::vector<PoseCalibrationReco
   return c;
 }
 
+/// The compiled mode's instances of this header (core/common.hpp), defined in src/calibration.cpp.
+/// `prefix` is `extern` or empty, as in CONFORMAL_POSE_IFT_INSTANCES (ift/ift.hpp).
+#define CONFORMAL_POSE_POSE_SCALE_CALIBRATION_INSTANCES(prefix)                                                 \
+  prefix template JointScaleCalibration calibrate_joint_scale<>(const std::vector<PoseCalibrationRecord>&,   \
+                                                                double, const JointCalibrationOptions&);     \
+  prefix template JointProductCalibration calibrate_joint_product_scales<>(                                  \
+      const std::vector<PoseCalibrationRecord>&, double, QuantileRule);                                      \
+  prefix template PoseScaleCalibration calibrate_pose_scales<>(const std::vector<PoseCalibrationRecord>&,    \
+                                                               double, QuantileRule);
+#ifdef CONFORMAL_POSE_COMPILED
+CONFORMAL_POSE_POSE_SCALE_CALIBRATION_INSTANCES(extern)
+#endif
+
 }  // namespace conformal_pose

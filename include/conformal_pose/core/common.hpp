@@ -12,6 +12,13 @@
 /// Eigen solver it calls, in each file that includes its header; a template's body only in a file
 /// that uses it. A call reads the same either way.
 ///
+/// The compiled mode (CMake target conformal_pose::compiled, option CONFORMAL_POSE_BUILD_COMPILED)
+/// compiles the default instantiations once (src/). A file that links it gets CONFORMAL_POSE_COMPILED
+/// defined, and the headers then declare those instantiations `extern template`: such a file compiles
+/// declarations where it would have compiled EPnP, the LM, the IFT and the regions. Only bodies
+/// defined outside their class (and function templates not declared inline) can be declared so:
+/// the compiler instantiates an inline body for inlining whatever the declaration says.
+///
 /// Read next: `core/pose.hpp` (the pose convention every header uses) and `core/types.hpp` (the
 /// 6-D pose chart's Eigen types).
 #pragma once
@@ -21,11 +28,24 @@
 #include <limits>
 #include <stdexcept>
 #include <string>
+#include <tuple>
 #include <type_traits>
 
 #include <Eigen/Core>
 
+/// `, T`: the step that spells a list X-macro's types as template arguments (see BuiltinLosses).
+#define CONFORMAL_POSE_COMMA_THEN(T) , T
+
 namespace conformal_pose {
+
+namespace detail {
+/// std::tuple of every type but the first: `void` and then a list X-macro expanded with
+/// CONFORMAL_POSE_COMMA_THEN (a leading comma cannot start a template argument list).
+template <class First, class... Rest>
+struct tuple_of_rest {
+  using type = std::tuple<Rest...>;  ///< std::tuple<Rest...>
+};
+}  // namespace detail
 
 /// Misuse of the API (a value outside its domain, sizes that do not match, NaN input).
 /// The message names the offending argument and, where there is one, its value.

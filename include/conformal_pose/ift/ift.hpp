@@ -535,4 +535,14 @@ IftResult ift_jacobian(const std::vector<Term>& terms, const std::vector<Eigen::
   return out;
 }
 
+/// The compiled mode's instances of this header (core/common.hpp), defined in src/ift.cpp:
+/// `prefix` is `extern` for the declarations a file linking conformal_pose::compiled sees, and
+/// empty for the definitions.
+#define CONFORMAL_POSE_IFT_INSTANCES(prefix)                                                              \
+  prefix template void detail::ift_finish<>(IftResult&, const Vector6d&, double, const IftOptions&); \
+  prefix template void ift_from_linearization<>(Linearization&, IftResult&, const IftOptions&);
+#ifdef CONFORMAL_POSE_COMPILED
+CONFORMAL_POSE_IFT_INSTANCES(extern)
+#endif
+
 }  // namespace conformal_pose

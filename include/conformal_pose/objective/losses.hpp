@@ -157,12 +157,17 @@ struct CauchyLoss {
   }
 };
 
+/// The built-in losses, the default first, as an X-macro (X(Loss) for each): the one list that
+/// BuiltinLosses and the compiled mode's instances (pipeline/pinhole_estimator.hpp, and
+/// CMakeLists.txt, which reads this line) are made from. Keep it on one line.
+#define CONFORMAL_POSE_FOR_EACH_BUILTIN_LOSS(X) X(HuberLoss) X(QuadraticLoss) X(CauchyLoss)
+
 /// The built-in losses, the default first: the list the front ends offer (pipeline/front_end.hpp:
 /// with_loss). `name` is the loss's front-end name; `parameter`, when not null, names its one
 /// parameter (whitened units), which the loss takes as its constructor's argument and returns from
 /// parameter_value(): a front end calls it "<name>-<parameter>" (the CLI's --huber-delta) or
 /// "<name>_<parameter>" (Python's huber_delta).
-using BuiltinLosses = std::tuple<HuberLoss, QuadraticLoss, CauchyLoss>;
+using BuiltinLosses = detail::tuple_of_rest<void CONFORMAL_POSE_FOR_EACH_BUILTIN_LOSS(CONFORMAL_POSE_COMMA_THEN)>::type;
 
 namespace detail {
 template <class Loss, class = void>

@@ -46,6 +46,7 @@
 #include "conformal_pose/keypoints/keypoint_region.hpp"
 #include "conformal_pose/objective/pinhole_objective.hpp"
 #include "conformal_pose/pipeline/batch.hpp"
+#include "conformal_pose/pipeline/pinhole_estimator.hpp"
 #include "conformal_pose/pipeline/pose_estimator.hpp"
 #include "conformal_pose/pipeline/thread_pool.hpp"
 #include "conformal_pose/pnp/initializers.hpp"
@@ -68,16 +69,13 @@ struct CorrespondenceBatch {
 
 namespace detail {
 
-template <class Loss>
-using CorrespondenceEstimator = PoseEstimator<PinholeObjective<Loss>, EpnpInitializer>;
-
 /// Per-thread state: the estimator of the current geometry (rebuilt when the geometry is per item)
 /// and reused scratch.
 template <class Loss>
 struct CorrespondenceWorker {
   Loss loss;
   EstimatorOptions options;
-  std::optional<CorrespondenceEstimator<Loss>> estimator;
+  std::optional<PinholePoseEstimator<Loss>> estimator;
   std::vector<Eigen::Vector3d> points;
   KeypointRegions<double> regions;
   PoseSolution solution;

@@ -23,6 +23,7 @@
 #include "conformal_pose/keypoints/keypoint_gaussian.hpp"
 #include "conformal_pose/keypoints/keypoint_region.hpp"
 #include "conformal_pose/objective/pinhole_objective.hpp"
+#include "conformal_pose/pipeline/pinhole_estimator.hpp"
 #include "conformal_pose/pipeline/pose_estimator.hpp"
 #include "conformal_pose/pnp/initializers.hpp"
 #include "conformal_pose/propagation/pose_region.hpp"
@@ -40,7 +41,7 @@ template <class Param = Tangent, class Loss = HuberLoss>
 class DeterministicPoseRegion {
  public:
   /// The estimator this class composes (reachable through estimator()).
-  using Estimator = PoseEstimator<PinholeObjective<Loss>, EpnpInitializer>;
+  using Estimator = PinholePoseEstimator<Loss>;
   /// Every stage's configuration, fixed at construction except `region` (set_region_options).
   struct Options {
     Loss loss{};                               ///< the loss and its parameter (default-constructed)

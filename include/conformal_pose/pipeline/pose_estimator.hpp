@@ -280,46 +280,9 @@ class PoseEstimator {
   Options& options() { return options_; }
 
  private:
-  void run_stages(Solution& s, const Pose<double>* initial) {
-    if (initial) {
-      if (!is_rotation(initial->R) || !all_finite(initial->t))
-        detail::throw_invalid("initial pose: R is not a rotation or t is not finite; max |R^T R - I|",
-                              orthonormality_error(initial->R));
-      s.initial_pose = *initial;
-      s.init_status = PnpStatus::Success;
-      s.init_message = "given";
-    } else {
-      s.init_status = initializer_.initialize(keypoints_.data(), row_scales_.data(), keypoints_.size(), s.initial_pose,
-                                              s.init_message);
-      if (s.init_status != PnpStatus::Success) {
-        s.initial_pose = Pose<double>{};
-        s.status = PipelineStatus::InitializationFailed;
-        s.message = std::string("initialization: ") + to_string(s.init_status) +
-                    (s.init_message && *s.init_message ? std::string(": ") + s.init_message : std::string());
-        return;
-      }
-    }
-    s.refine = refine_pose(objective_, s.initial_pose, options_.refine, workspace_);
-    if (!s.refine.ok()) {
-      s.status = PipelineStatus::RefinementFailed;
-      s.message = "refinement: " + std::string(to_string(s.refine.status)) +
-                  (s.refine.message.empty() ? "" : ": " + s.refine.message);
-      return;
-    }
-    // The refiner's last linearization is at the returned pose: when its H_yy has the kind the
-    // IFT asks for, it is all the IFT needs.
-    if (workspace_.last.ok() && workspace_.last.kind == options_.hessian)
-      ift_from_linearization(workspace_.last, s.ift, options_.ift);
-    else
-      ift_jacobian(objective_, s.refine.pose, s.ift, options_.ift, options_.hessian);
-    if (!s.ift.ok()) {
-      s.status = PipelineStatus::IftFailed;
-      s.message = "IFT: " + std::string(to_string(s.ift.status)) + ": " + s.ift.message;
-      return;
-    }
-    s.status = PipelineStatus::Success;
-    s.message.clear();
-  }
+  // Out of the class body, so that conformal_pose::compiled can hold it (core/common.hpp): the
+  // initializer, the LM and the IFT are all below this call.
+  void run_stages(Solution& s, const Pose<double>* initial);
 
   void check_count(std::size_t got, const char* what) const {
     if (got != objective_.size())
@@ -336,6 +299,48 @@ class PoseEstimator {
   RefineWorkspace workspace_;
   Solution solution_;
 };
+
+template <class Objective, class Initializer>
+void PoseEstimator<Objective, Initializer>::run_stages(Solution& s, const Pose<double>* initial) {
+  if (initial) {
+    if (!is_rotation(initial->R) || !all_finite(initial->t))
+      detail::throw_invalid("initial pose: R is not a rotation or t is not finite; max |R^T R - I|",
+                            orthonormality_error(initial->R));
+    s.initial_pose = *initial;
+    s.init_status = PnpStatus::Success;
+    s.init_message = "given";
+  } else {
+    s.init_status = initializer_.initialize(keypoints_.data(), row_scales_.data(), keypoints_.size(), s.initial_pose,
+                                            s.init_message);
+    if (s.init_status != PnpStatus::Success) {
+      s.initial_pose = Pose<double>{};
+      s.status = PipelineStatus::InitializationFailed;
+      s.message = std::string("initialization: ") + to_string(s.init_status) +
+                  (s.init_message && *s.init_message ? std::string(": ") + s.init_message : std::string());
+      return;
+    }
+  }
+  s.refine = refine_pose(objective_, s.initial_pose, options_.refine, workspace_);
+  if (!s.refine.ok()) {
+    s.status = PipelineStatus::RefinementFailed;
+    s.message = "refinement: " + std::string(to_string(s.refine.status)) +
+                (s.refine.message.empty() ? "" : ": " + s.refine.message);
+    return;
+  }
+  // The refiner's last linearization is at the returned pose: when its H_yy has the kind the
+  // IFT asks for, it is all the IFT needs.
+  if (workspace_.last.ok() && workspace_.last.kind == options_.hessian)
+    ift_from_linearization(workspace_.last, s.ift, options_.ift);
+  else
+    ift_jacobian(objective_, s.refine.pose, s.ift, options_.ift, options_.hessian);
+  if (!s.ift.ok()) {
+    s.status = PipelineStatus::IftFailed;
+    s.message = "IFT: " + std::string(to_string(s.ift.status)) + ": " + s.ift.message;
+    return;
+  }
+  s.status = PipelineStatus::Success;
+  s.message.clear();
+}
 
 /// The pose region of a solution: make_pose_region on its pose and J when its IFT succeeded (so
 /// every stage before it did, in this call), otherwise a region with status NotRun whose message

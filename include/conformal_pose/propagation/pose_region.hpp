@@ -526,4 +526,26 @@ EquivalentCoverage covers_equivalent(const PoseRegion<Param>& region, const Pose
   return c;
 }
 
+/// The compiled mode's instances of this header (core/common.hpp), defined in src/propagation.cpp:
+/// the rules' eigen-solvers, and both make_pose_region overloads in chart Param (one of
+/// CONFORMAL_POSE_FOR_EACH_BUILTIN_CHART). `prefix` is `extern` or empty, as in
+/// CONFORMAL_POSE_IFT_INSTANCES.
+#define CONFORMAL_POSE_POSE_REGION_INSTANCES(prefix)                                                       \
+  prefix template Eigen::Matrix3d detail::minkowski_outer<>(const std::vector<Eigen::Matrix3d>&, bool); \
+  prefix template double detail::largest_eigenvalue<>(const Eigen::Matrix3d&);
+/// One chart's make_pose_region instances (see CONFORMAL_POSE_POSE_REGION_INSTANCES).
+#define CONFORMAL_POSE_POSE_REGION_CHART_INSTANCES(prefix, Param)                                             \
+  prefix template PoseRegion<Param> make_pose_region<Param>(const Pose<double>&, const Matrix6Xd&,          \
+                                                            const KeypointRegions<double>&,                   \
+                                                            const PoseRegionOptions&);                        \
+  prefix template PoseRegion<Param> make_pose_region<Param>(const Pose<double>&, const IftResult&,          \
+                                                            const KeypointRegions<double>&,                   \
+                                                            const PoseRegionOptions&);
+#ifdef CONFORMAL_POSE_COMPILED
+CONFORMAL_POSE_POSE_REGION_INSTANCES(extern)
+#define CONFORMAL_POSE_EXTERN_CHART(Param) CONFORMAL_POSE_POSE_REGION_CHART_INSTANCES(extern, Param)
+CONFORMAL_POSE_FOR_EACH_BUILTIN_CHART(CONFORMAL_POSE_EXTERN_CHART)
+#undef CONFORMAL_POSE_EXTERN_CHART
+#endif
+
 }  // namespace conformal_pose

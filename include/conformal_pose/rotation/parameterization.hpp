@@ -212,8 +212,12 @@ struct AxisAngle {
   }
 };
 
+/// The built-in charts, the default first, as an X-macro (X(Chart) for each): the one list that
+/// BuiltinCharts and the compiled mode's region instances (propagation/pose_region.hpp) are made from.
+#define CONFORMAL_POSE_FOR_EACH_BUILTIN_CHART(X) X(Tangent) X(EulerZYX) X(AxisAngle)
+
 /// The built-in charts, the default first: the list the front ends offer (pipeline/front_end.hpp).
-using BuiltinCharts = std::tuple<Tangent, EulerZYX, AxisAngle>;
+using BuiltinCharts = detail::tuple_of_rest<void CONFORMAL_POSE_FOR_EACH_BUILTIN_CHART(CONFORMAL_POSE_COMMA_THEN)>::type;
 
 namespace detail {
 

@@ -204,4 +204,14 @@ Pose<double> symmetry_from_matrix(const Eigen::Matrix4d& M, const std::string& w
   return Pose<double>{R, M.topRightCorner<3, 1>()};
 }
 
+/// The compiled mode's instances of this header (core/common.hpp), defined in src/calibration.cpp.
+/// `prefix` is `extern` or empty, as in CONFORMAL_POSE_IFT_INSTANCES (ift/ift.hpp).
+#define CONFORMAL_POSE_SYMMETRY_INSTANCES(prefix)                                                            \
+  prefix template SymmetricPoseError symmetric_pose_error<>(const Pose<double>&, const Pose<double>&,     \
+                                                            const SymmetryGroup&);                        \
+  prefix template Pose<double> symmetry_from_matrix<>(const Eigen::Matrix4d&, const std::string&);
+#ifdef CONFORMAL_POSE_COMPILED
+CONFORMAL_POSE_SYMMETRY_INSTANCES(extern)
+#endif
+
 }  // namespace conformal_pose
