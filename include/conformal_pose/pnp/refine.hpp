@@ -135,7 +135,8 @@ struct RefineWorkspace {
 
 namespace detail {
 
-inline void check_initial_rotation(const Eigen::Matrix3d& R) {
+template <class = void>
+void check_initial_rotation(const Eigen::Matrix3d& R) {
   if (!is_rotation(R)) throw_invalid("refine_pose: initial.R is not a rotation; max |R^T R - I|", orthonormality_error(R));
 }
 

@@ -65,6 +65,7 @@ class SymmetryGroup {
   /// @param options the step of the continuous symmetries.
   /// @throws conformal_pose::invalid_argument for a discrete R_S that is not a rotation, a non-finite
   ///   t_S, an axis that is zero or not finite, a non-finite offset, or max_step outside (0, 1].
+  template <class = void>
   SymmetryGroup(const std::vector<Pose<double>>& discrete, const std::vector<ContinuousSymmetry>& continuous,
                 const SymmetryOptions& options = {}) {
     if (!(options.max_step > 0.0 && options.max_step <= 1.0))

@@ -497,7 +497,8 @@ void compare_model_kinds(Comparison& cmp, const Objective& objective, const Pose
   }
 }
 
-inline void require_pose(const Pose<double>& pose, const char* who) {
+template <class = void>
+void require_pose(const Pose<double>& pose, const char* who) {
   if (!is_rotation(pose.R) || !all_finite(pose.t))
     conformal_pose::detail::throw_invalid(std::string(who) + ": pose.R is not a rotation or pose.t is not finite; max |R^T R - I|",
                                           orthonormality_error(pose.R));
