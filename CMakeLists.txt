@@ -91,10 +91,15 @@ if(CONFORMAL_POSE_BUILD_COMPILED)
                         CXX_VISIBILITY_PRESET hidden VISIBILITY_INLINES_HIDDEN ON)
   if(CONFORMAL_POSE_IS_TOP_LEVEL)
     target_link_libraries(conformal_pose_compiled PRIVATE $<BUILD_INTERFACE:conformal_pose_dev_flags>)
+  elseif(NOT CONFORMAL_POSE_INSTALL)
+    # Under add_subdirectory it is built only as the dependency of a target that links it: a
+    # project that uses the headers alone does not wait for it.
+    set_target_properties(conformal_pose_compiled PROPERTIES EXCLUDE_FROM_ALL ON)
   endif()
 endif()
-# What this project's own programs link: the compiled mode when it is built. The benchmarks and
-# the -march=x86-64-v3 tests stay header-only: their point is the code their own flags generate.
+# What this project's own programs link: the compiled mode when it is built. These stay
+# header-only: the benchmarks, which measure the default build a user gets from the headers, and
+# the -march=x86-64-v3 tests, whose point is the code their own flags generate.
 if(TARGET conformal_pose_compiled)
   set(CONFORMAL_POSE_LINK conformal_pose::compiled)
 else()

@@ -19,7 +19,17 @@ if(MODE STREQUAL "find_package")
   run(${CMAKE_COMMAND} --install ${BUILD_DIR} --prefix ${WORK_DIR}/prefix)
   run(${CMAKE_COMMAND} -S ${CONSUMER_DIR} -B ${WORK_DIR}/build -DCMAKE_PREFIX_PATH=${WORK_DIR}/prefix)
 else()
-  run(${CMAKE_COMMAND} -S ${CONSUMER_DIR} -B ${WORK_DIR}/build -DCONFORMAL_POSE_SOURCE_DIR=${SOURCE_DIR})
+  # First the header-only program alone: building all of a project that links only the headers
+  # must not build the compiled library. Then the same build directory with both programs.
+  run(${CMAKE_COMMAND} -S ${CONSUMER_DIR} -B ${WORK_DIR}/build -DCONFORMAL_POSE_SOURCE_DIR=${SOURCE_DIR}
+      -DCONSUMER_COMPILED=OFF)
+  run(${CMAKE_COMMAND} --build ${WORK_DIR}/build --parallel 2)
+  file(GLOB_RECURSE built_library ${WORK_DIR}/build/libconformal_pose_compiled.a
+                                  ${WORK_DIR}/build/conformal_pose_compiled.lib)
+  if(built_library)
+    message(FATAL_ERROR "add_subdirectory: a project that links only conformal_pose::conformal_pose built ${built_library}")
+  endif()
+  run(${CMAKE_COMMAND} -S ${CONSUMER_DIR} -B ${WORK_DIR}/build -DCONSUMER_COMPILED=ON)
 endif()
 run(${CMAKE_COMMAND} --build ${WORK_DIR}/build --parallel 2)
 run(${WORK_DIR}/build/consumer_header_only)

@@ -339,7 +339,7 @@ PoseScaleCalibration calibrate_pose_scales(const std::vector<PoseCalibrationReco
       const std::vector<PoseCalibrationRecord>&, double, QuantileRule);                                      \
   prefix template PoseScaleCalibration calibrate_pose_scales<>(const std::vector<PoseCalibrationRecord>&,    \
                                                                double, QuantileRule);
-#ifdef CONFORMAL_POSE_COMPILED
+#if CONFORMAL_POSE_EXTERN_INSTANCES
 CONFORMAL_POSE_POSE_SCALE_CALIBRATION_INSTANCES(extern)
 #endif
 

@@ -33,6 +33,15 @@
 
 #include <Eigen/Core>
 
+/// 1 when the headers declare the compiled mode's instances extern: CONFORMAL_POSE_COMPILED is
+/// defined, and not to 0 (conformal_pose::compiled sets it to 1; `-DCONFORMAL_POSE_COMPILED`, an
+/// empty definition, counts as on). The second test tells an empty definition from 0: `0 - - 1`.
+#if defined(CONFORMAL_POSE_COMPILED) && !((CONFORMAL_POSE_COMPILED + 0) == 0 && (0 - CONFORMAL_POSE_COMPILED - 1) == -1)
+#define CONFORMAL_POSE_EXTERN_INSTANCES 1
+#else
+#define CONFORMAL_POSE_EXTERN_INSTANCES 0
+#endif
+
 /// `, T`: the step that spells a list X-macro's types as template arguments (see BuiltinLosses).
 #define CONFORMAL_POSE_COMMA_THEN(T) , T
 

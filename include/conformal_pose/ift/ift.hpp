@@ -541,7 +541,7 @@ IftResult ift_jacobian(const std::vector<Term>& terms, const std::vector<Eigen::
 #define CONFORMAL_POSE_IFT_INSTANCES(prefix)                                                              \
   prefix template void detail::ift_finish<>(IftResult&, const Vector6d&, double, const IftOptions&); \
   prefix template void ift_from_linearization<>(Linearization&, IftResult&, const IftOptions&);
-#ifdef CONFORMAL_POSE_COMPILED
+#if CONFORMAL_POSE_EXTERN_INSTANCES
 CONFORMAL_POSE_IFT_INSTANCES(extern)
 #endif
 

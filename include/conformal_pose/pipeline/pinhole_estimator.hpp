@@ -26,7 +26,7 @@ using PinholePoseEstimator = PoseEstimator<PinholeObjective<Loss>, EpnpInitializ
 /// sees, and empty for the definition.
 #define CONFORMAL_POSE_PINHOLE_ESTIMATOR_INSTANCE(prefix, Loss) \
   prefix template class PoseEstimator<PinholeObjective<Loss>, EpnpInitializer>;
-#ifdef CONFORMAL_POSE_COMPILED
+#if CONFORMAL_POSE_EXTERN_INSTANCES
 #define CONFORMAL_POSE_EXTERN_LOSS(Loss) CONFORMAL_POSE_PINHOLE_ESTIMATOR_INSTANCE(extern, Loss)
 CONFORMAL_POSE_FOR_EACH_BUILTIN_LOSS(CONFORMAL_POSE_EXTERN_LOSS)
 #undef CONFORMAL_POSE_EXTERN_LOSS

@@ -541,7 +541,7 @@ EquivalentCoverage covers_equivalent(const PoseRegion<Param>& region, const Pose
   prefix template PoseRegion<Param> make_pose_region<Param>(const Pose<double>&, const IftResult&,          \
                                                             const KeypointRegions<double>&,                   \
                                                             const PoseRegionOptions&);
-#ifdef CONFORMAL_POSE_COMPILED
+#if CONFORMAL_POSE_EXTERN_INSTANCES
 CONFORMAL_POSE_POSE_REGION_INSTANCES(extern)
 #define CONFORMAL_POSE_EXTERN_CHART(Param) CONFORMAL_POSE_POSE_REGION_CHART_INSTANCES(extern, Param)
 CONFORMAL_POSE_FOR_EACH_BUILTIN_CHART(CONFORMAL_POSE_EXTERN_CHART)

@@ -211,7 +211,7 @@ Pose<double> symmetry_from_matrix(const Eigen::Matrix4d& M, const std::string& w
   prefix template SymmetricPoseError symmetric_pose_error<>(const Pose<double>&, const Pose<double>&,     \
                                                             const SymmetryGroup&);                        \
   prefix template Pose<double> symmetry_from_matrix<>(const Eigen::Matrix4d&, const std::string&);
-#ifdef CONFORMAL_POSE_COMPILED
+#if CONFORMAL_POSE_EXTERN_INSTANCES
 CONFORMAL_POSE_SYMMETRY_INSTANCES(extern)
 #endif
 
