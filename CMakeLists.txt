@@ -97,9 +97,9 @@ if(CONFORMAL_POSE_BUILD_COMPILED)
     set_target_properties(conformal_pose_compiled PROPERTIES EXCLUDE_FROM_ALL ON)
   endif()
 endif()
-# What this project's own programs link: the compiled mode when it is built. These stay
-# header-only: the benchmarks, which measure the default build a user gets from the headers, and
-# the -march=x86-64-v3 tests, whose point is the code their own flags generate.
+# What this project's own programs link: the compiled mode when it is built (the benchmarks only in
+# a Release tree, bench/CMakeLists.txt). The -march=x86-64-v3 tests stay header-only: their point is
+# the code their own flags generate.
 if(TARGET conformal_pose_compiled)
   set(CONFORMAL_POSE_LINK conformal_pose::compiled)
 else()

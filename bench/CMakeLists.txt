@@ -2,10 +2,17 @@
 find_package(benchmark REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)  # bench_sampling reads data/lmo_duck_purse_instance.json
 file(GLOB CONFORMAL_POSE_BENCH_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/bench_*.cpp)
+# Every benchmark is built -O3. In a Release tree they link the compiled mode, which is built -O3
+# too and holds the same code (tests/consumer checks the bits); in any other tree its objects would
+# not be optimised like the benchmark, so they stay header-only.
+set(cp_bench_link conformal_pose)
+if(CMAKE_BUILD_TYPE STREQUAL "Release")
+  set(cp_bench_link ${CONFORMAL_POSE_LINK})
+endif()
 foreach(src ${CONFORMAL_POSE_BENCH_SOURCES})
   get_filename_component(name ${src} NAME_WE)
   add_executable(${name} ${src})
-  target_link_libraries(${name} PRIVATE conformal_pose conformal_pose_dev_flags benchmark::benchmark)
+  target_link_libraries(${name} PRIVATE ${cp_bench_link} conformal_pose_dev_flags benchmark::benchmark)
   target_compile_options(${name} PRIVATE -O3)
   conformal_pose_link_peers(${name})
 endforeach()

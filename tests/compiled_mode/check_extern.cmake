@@ -1,9 +1,10 @@
-# ctest driver: in the compiled mode a user's file that calls DeterministicPoseRegion::estimate
-# (bench/compile_cost/one_region.cpp, OBJECT) must leave the estimator's stages and the region to
-# conformal_pose::compiled: they are undefined there, and nothing under them (EPnP, the LM, the IFT,
-# the kernel, the region rules) is defined in it. Fails when a header stops declaring an instance
-# extern or an inline body brings a stage back into the user's file.
-foreach(v NM OBJECT)
+# ctest driver: in the compiled mode a user's OBJECT must leave what conformal_pose::compiled holds
+# to it: each of NEEDED (comma-separated, nm -C spelling) is an undefined symbol there, and nothing
+# of the library (EPnP, the LM, the IFT, the kernel, the region rules) is defined in it. The objects:
+# bench/compile_cost/one_region.cpp, which calls DeterministicPoseRegion::estimate, and
+# refine_and_ift.cpp, which calls refine_pose and ift_jacobian itself. Fails when a header stops
+# declaring an instance extern or an inline body brings a stage back into the user's file.
+foreach(v NM OBJECT NEEDED)
   if(NOT DEFINED ${v})
     message(FATAL_ERROR "check_extern.cmake needs -D${v}=...")
   endif()
@@ -13,8 +14,8 @@ if(NOT rc EQUAL 0)
   message(FATAL_ERROR "${NM} -C ${OBJECT} failed (${rc}): ${err}")
 endif()
 string(REPLACE "\n" ";" lines "${symbols}")
-foreach(needed "PoseEstimator<conformal_pose::PinholeObjective<conformal_pose::HuberLoss>, conformal_pose::BasicEpnpInitializer<double> >::run_stages"
-               "conformal_pose::make_pose_region<conformal_pose::Tangent>")
+string(REPLACE "," ";" needed_symbols "${NEEDED}")
+foreach(needed ${needed_symbols})
   set(found OFF)
   foreach(line ${lines})
     string(FIND "${line}" "${needed}" at)
@@ -31,4 +32,4 @@ foreach(line ${lines})
     message(FATAL_ERROR "${OBJECT} defines what conformal_pose::compiled holds:\n${line}")
   endif()
 endforeach()
-message(STATUS "the compiled mode's user file defines no stage of the estimator")
+message(STATUS "${OBJECT} leaves ${NEEDED} to the library and defines none of it")

@@ -541,8 +541,17 @@ IftResult ift_jacobian(const std::vector<Term>& terms, const std::vector<Eigen::
 #define CONFORMAL_POSE_IFT_INSTANCES(prefix)                                                              \
   prefix template void detail::ift_finish<>(IftResult&, const Vector6d&, double, const IftOptions&); \
   prefix template void ift_from_linearization<>(Linearization&, IftResult&, const IftOptions&);
+/// The compiled mode's ift_jacobian on the pinhole objective of one loss, defined by
+/// src/pinhole_estimator.cpp with the estimator of that loss (`prefix` as above).
+#define CONFORMAL_POSE_IFT_PINHOLE_INSTANCE(prefix, Loss)                                               \
+  prefix template void ift_jacobian<PinholeObjective<Loss>, void>(const PinholeObjective<Loss>&,       \
+                                                                  const Pose<double>&, IftResult&,    \
+                                                                  const IftOptions&, HessianKind);
 #if CONFORMAL_POSE_EXTERN_INSTANCES
 CONFORMAL_POSE_IFT_INSTANCES(extern)
+#define CONFORMAL_POSE_EXTERN_LOSS(Loss) CONFORMAL_POSE_IFT_PINHOLE_INSTANCE(extern, Loss)
+CONFORMAL_POSE_FOR_EACH_BUILTIN_LOSS(CONFORMAL_POSE_EXTERN_LOSS)
+#undef CONFORMAL_POSE_EXTERN_LOSS
 #endif
 
 }  // namespace conformal_pose

@@ -533,4 +533,16 @@ RefineResult<double> refine_pose_generic(const std::vector<Term>& terms, const s
   return refine_pose_generic(terms.data(), keypoints.data(), terms.size(), initial, options);
 }
 
+/// The compiled mode's refine_pose on the pinhole objective of one loss (core/common.hpp), defined
+/// by src/pinhole_estimator.cpp with the estimator of that loss: `prefix` is `extern` for the
+/// declarations a file linking conformal_pose::compiled sees, and empty for the definition.
+#define CONFORMAL_POSE_REFINE_PINHOLE_INSTANCE(prefix, Loss)                                           \
+  prefix template RefineResult<double> refine_pose<PinholeObjective<Loss>, void>(                      \
+      const PinholeObjective<Loss>&, const Pose<double>&, const RefineOptions&, RefineWorkspace&);
+#if CONFORMAL_POSE_EXTERN_INSTANCES
+#define CONFORMAL_POSE_EXTERN_LOSS(Loss) CONFORMAL_POSE_REFINE_PINHOLE_INSTANCE(extern, Loss)
+CONFORMAL_POSE_FOR_EACH_BUILTIN_LOSS(CONFORMAL_POSE_EXTERN_LOSS)
+#undef CONFORMAL_POSE_EXTERN_LOSS
+#endif
+
 }  // namespace conformal_pose
