@@ -4,7 +4,7 @@
 // CONFORMAL_POSE_COMPILED_LOSS set, so that two cores build them side by side. Like every file of
 // src/, it is compiled without CONFORMAL_POSE_COMPILED: it instantiates what it calls as a
 // header-only user's file would, so both modes run the same code.
-#include "conformal_pose/pipeline/pinhole_estimator.hpp"
+#include "conformal_pose/pipeline/pose_estimator.hpp"
 
 #ifndef CONFORMAL_POSE_COMPILED_LOSS
 #error "CMakeLists.txt compiles src/pinhole_estimator.cpp once per built-in loss, with CONFORMAL_POSE_COMPILED_LOSS set"

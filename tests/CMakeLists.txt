@@ -86,20 +86,20 @@ if(TARGET conformal_pose_compiled)
   target_link_libraries(odr_two_translation_units_compiled PRIVATE conformal_pose::compiled conformal_pose_dev_flags)
   add_test(NAME odr_two_translation_units_compiled COMMAND odr_two_translation_units_compiled)
   # A user's file in the compiled mode leaves every stage of the estimator to the library, and so
-  # does one that runs refine_pose and ift_jacobian on the pinhole objective itself.
-  set(cp_symbol_prefix "conformal_pose::")
-  set(cp_huber_objective "${cp_symbol_prefix}PinholeObjective<${cp_symbol_prefix}HuberLoss>")
+  # does one that uses the pieces itself (tests/compiled_mode/direct_calls.cpp).
+  set(cp_ns "conformal_pose::")
+  set(cp_huber_objective "${cp_ns}PinholeObjective<${cp_ns}HuberLoss>")
   add_library(compiled_mode_user_file OBJECT ${PROJECT_SOURCE_DIR}/bench/compile_cost/one_region.cpp)
   target_link_libraries(compiled_mode_user_file PRIVATE conformal_pose::compiled conformal_pose_dev_flags)
   add_test(NAME compiled_mode_leaves_the_stages_to_the_library
            COMMAND ${CMAKE_COMMAND} -DNM=${CMAKE_NM} -DOBJECT=$<TARGET_OBJECTS:compiled_mode_user_file>
-                   "-DNEEDED=PoseEstimator<${cp_huber_objective}, ${cp_symbol_prefix}BasicEpnpInitializer<double> >::run_stages,${cp_symbol_prefix}make_pose_region<${cp_symbol_prefix}Tangent>"
+                   "-DNEEDED=PoseEstimator<${cp_huber_objective}, ${cp_ns}BasicEpnpInitializer<double> >::run_stages,${cp_ns}make_pose_region<${cp_ns}Tangent>"
                    -P ${CMAKE_CURRENT_SOURCE_DIR}/compiled_mode/check_extern.cmake)
-  add_library(compiled_mode_refine_file OBJECT compiled_mode/refine_and_ift.cpp)
-  target_link_libraries(compiled_mode_refine_file PRIVATE conformal_pose::compiled conformal_pose_dev_flags)
-  add_test(NAME compiled_mode_leaves_refine_and_ift_to_the_library
-           COMMAND ${CMAKE_COMMAND} -DNM=${CMAKE_NM} -DOBJECT=$<TARGET_OBJECTS:compiled_mode_refine_file>
-                   "-DNEEDED=refine_pose<${cp_huber_objective}, void>,ift_jacobian<${cp_huber_objective}, void>,refine_pose<${cp_symbol_prefix}PinholeObjective<${cp_symbol_prefix}CauchyLoss>, void>"
+  add_library(compiled_mode_direct_calls OBJECT compiled_mode/direct_calls.cpp)
+  target_link_libraries(compiled_mode_direct_calls PRIVATE conformal_pose::compiled conformal_pose_dev_flags)
+  add_test(NAME compiled_mode_leaves_direct_calls_to_the_library
+           COMMAND ${CMAKE_COMMAND} -DNM=${CMAKE_NM} -DOBJECT=$<TARGET_OBJECTS:compiled_mode_direct_calls>
+                   "-DNEEDED=refine_pose<${cp_huber_objective}, void>,ift_jacobian<${cp_huber_objective}, void>,refine_pose<${cp_ns}PinholeObjective<${cp_ns}CauchyLoss>, void>,PoseEstimator<${cp_ns}PinholeObjective<${cp_ns}QuadraticLoss>, ${cp_ns}BasicEpnpInitializer<double> >::run_stages"
                    -P ${CMAKE_CURRENT_SOURCE_DIR}/compiled_mode/check_extern.cmake)
 endif()
 

@@ -61,7 +61,6 @@
 #include "conformal_pose/evaluation/replica.hpp"
 #include "conformal_pose/metrics/metrics.hpp"
 #include "conformal_pose/pipeline/pose_calibration.hpp"
-#include "conformal_pose/pipeline/pinhole_estimator.hpp"
 #include "conformal_pose/pipeline/pose_estimator.hpp"
 #include "conformal_pose/propagation/pose_region.hpp"
 #include "conformal_pose/rotation/euler_zyx.hpp"

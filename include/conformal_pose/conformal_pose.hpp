@@ -61,7 +61,6 @@
 
 // 6. the estimator, and the classic pipeline
 #include "conformal_pose/pipeline/pose_estimator.hpp"
-#include "conformal_pose/pipeline/pinhole_estimator.hpp"
 #include "conformal_pose/pipeline/pose_calibration.hpp"
 #include "conformal_pose/pipeline/deterministic_region.hpp"
 #include "conformal_pose/pipeline/thread_pool.hpp"

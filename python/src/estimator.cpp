@@ -13,7 +13,6 @@
 #include <conformal_pose/camera/pinhole.hpp>
 #include <conformal_pose/pipeline/batch.hpp>
 #include <conformal_pose/pipeline/pose_calibration.hpp>
-#include <conformal_pose/pipeline/pinhole_estimator.hpp>
 #include <conformal_pose/pipeline/pose_estimator.hpp>
 #include <conformal_pose/pnp/initializers.hpp>
 

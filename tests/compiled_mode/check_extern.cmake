@@ -2,8 +2,8 @@
 # to it: each of NEEDED (comma-separated, nm -C spelling) is an undefined symbol there, and nothing
 # of the library (EPnP, the LM, the IFT, the kernel, the region rules) is defined in it. The objects:
 # bench/compile_cost/one_region.cpp, which calls DeterministicPoseRegion::estimate, and
-# refine_and_ift.cpp, which calls refine_pose and ift_jacobian itself. Fails when a header stops
-# declaring an instance extern or an inline body brings a stage back into the user's file.
+# direct_calls.cpp, which calls refine_pose, ift_jacobian and the estimator itself. Fails when a
+# header stops declaring an instance extern or an inline body brings a stage back into the file.
 foreach(v NM OBJECT NEEDED)
   if(NOT DEFINED ${v})
     message(FATAL_ERROR "check_extern.cmake needs -D${v}=...")

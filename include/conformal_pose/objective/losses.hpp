@@ -158,7 +158,7 @@ struct CauchyLoss {
 };
 
 /// The built-in losses, the default first, as an X-macro (X(Loss) for each): the one list that
-/// BuiltinLosses and the compiled mode's instances (pipeline/pinhole_estimator.hpp, and
+/// BuiltinLosses and the compiled mode's instances (pipeline/pose_estimator.hpp, and
 /// CMakeLists.txt, which reads this line) are made from. Keep it on one line.
 #define CONFORMAL_POSE_FOR_EACH_BUILTIN_LOSS(X) X(HuberLoss) X(QuadraticLoss) X(CauchyLoss)
 

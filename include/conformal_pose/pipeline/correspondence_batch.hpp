@@ -46,7 +46,6 @@
 #include "conformal_pose/keypoints/keypoint_region.hpp"
 #include "conformal_pose/objective/pinhole_objective.hpp"
 #include "conformal_pose/pipeline/batch.hpp"
-#include "conformal_pose/pipeline/pinhole_estimator.hpp"
 #include "conformal_pose/pipeline/pose_estimator.hpp"
 #include "conformal_pose/pipeline/thread_pool.hpp"
 #include "conformal_pose/pnp/initializers.hpp"

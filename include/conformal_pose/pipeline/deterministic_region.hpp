@@ -23,7 +23,6 @@
 #include "conformal_pose/keypoints/keypoint_gaussian.hpp"
 #include "conformal_pose/keypoints/keypoint_region.hpp"
 #include "conformal_pose/objective/pinhole_objective.hpp"
-#include "conformal_pose/pipeline/pinhole_estimator.hpp"
 #include "conformal_pose/pipeline/pose_estimator.hpp"
 #include "conformal_pose/pnp/initializers.hpp"
 #include "conformal_pose/propagation/pose_region.hpp"

@@ -40,6 +40,8 @@
 #include "conformal_pose/keypoints/keypoint_gaussian.hpp"
 #include "conformal_pose/keypoints/keypoint_region.hpp"
 #include "conformal_pose/objective/linearization.hpp"
+#include "conformal_pose/objective/losses.hpp"
+#include "conformal_pose/objective/pinhole_objective.hpp"
 #include "conformal_pose/objective/pose_objective.hpp"
 #include "conformal_pose/pnp/initializers.hpp"
 #include "conformal_pose/pnp/pnp_status.hpp"
@@ -364,5 +366,23 @@ PoseRegion<Param> make_pose_region(const PoseSolution& solution, const KeypointR
   }
   return make_pose_region<Param>(solution.pose(), solution.ift, regions, options);
 }
+
+/// The estimator of a pinhole camera: the one DeterministicPoseRegion composes, the batches solve,
+/// and the CLI and Python run.
+/// @tparam Loss robust loss of the whitened residuals, e.g. HuberLoss.
+template <class Loss>
+using PinholePoseEstimator = PoseEstimator<PinholeObjective<Loss>, EpnpInitializer>;
+
+/// The compiled mode's pinhole estimator of one loss (core/common.hpp), defined by
+/// src/pinhole_estimator.cpp, built once per built-in loss: `prefix` is `extern` for the
+/// declarations a file linking conformal_pose::compiled sees, and empty for the definition.
+/// Declared here, with the class, so that every file that can name the type sees them.
+#define CONFORMAL_POSE_PINHOLE_ESTIMATOR_INSTANCE(prefix, Loss) \
+  prefix template class PoseEstimator<PinholeObjective<Loss>, EpnpInitializer>;
+#if CONFORMAL_POSE_EXTERN_INSTANCES
+#define CONFORMAL_POSE_EXTERN_LOSS(Loss) CONFORMAL_POSE_PINHOLE_ESTIMATOR_INSTANCE(extern, Loss)
+CONFORMAL_POSE_FOR_EACH_BUILTIN_LOSS(CONFORMAL_POSE_EXTERN_LOSS)
+#undef CONFORMAL_POSE_EXTERN_LOSS
+#endif
 
 }  // namespace conformal_pose
