@@ -4,15 +4,21 @@
 //   BM_SingleCall: one PoseEstimator::estimate + make_pose_region per item, the same B items in a loop
 //                  (what a user writes without the batch API); time per batch of B.
 //   BM_Batch/threads: estimate_batch over the B items; time per batch of B (real time: threads).
+//   BM_CorrespondenceBatch/N/J: estimate_correspondence_batch, what Python's pnp_batch and the torch
+//                  layer run: B = 32 items of N raw correspondences, each item its own object points
+//                  (as dense methods' coordinate maps are), Huber, one thread, no region; J = 1 also
+//                  forms the 6 x 2N J_pose_keypoints, J = 0 the pose and H_yy alone.
 // Goals (issue 12): BM_Batch/1 within 5 % of BM_SingleCall; BM_Batch/2 >= 1.7x faster than BM_Batch/1.
-// Counter us_per_instance is the time per item.
+// Counter us_per_instance is the time per item, ns_per_keypoint per item and correspondence.
 #include <benchmark/benchmark.h>
 
+#include <limits>
 #include <random>
 #include <vector>
 
 #include "conformal_pose/calibration/keypoint_calibrator.hpp"
 #include "conformal_pose/pipeline/batch.hpp"
+#include "conformal_pose/pipeline/correspondence_batch.hpp"
 #include "conformal_pose/pipeline/pose_estimator.hpp"
 
 using namespace conformal_pose;
@@ -123,6 +129,79 @@ void BM_Batch(benchmark::State& state) {
   set_counters(state, ok, runs);
 }
 BENCHMARK(BM_Batch)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+constexpr std::size_t kDenseB = 32;
+
+struct DenseScene {
+  std::vector<double> x2d, x3d, covs;  // [B][N][2], [B][N][3], [B][N][2][2]
+  double K[9] = {572.4114, 0.0, 325.2611, 0.0, 573.57043, 242.04899, 0.0, 0.0, 1.0};  // LINEMOD
+};
+
+// The bench_region scene drawn anew for every item: its own N object points in a 20 cm cube, the
+// same pose, 3 px / 2 px noise, one covariance for all.
+DenseScene make_dense_scene(std::size_t N) {
+  DenseScene s;
+  std::mt19937_64 rng(3000 + N);
+  std::uniform_real_distribution<double> u(-0.1, 0.1);
+  std::normal_distribution<double> g(0.0, 1.0);
+  const PinholeCamera<double> camera(s.K[0], s.K[4], s.K[2], s.K[5]);
+  Pose<double> truth;
+  truth.R = so3_exp(Eigen::Vector3d(0.4, -0.3, 0.2));
+  truth.t = Eigen::Vector3d(0.05, -0.03, 1.0);
+  for (std::size_t k = 0; k < kDenseB * N; ++k) {
+    const Eigen::Vector3d z(u(rng), u(rng), u(rng));
+    const Eigen::Vector2d x = camera(Eigen::Vector3d(truth.transform(z)));
+    s.x3d.insert(s.x3d.end(), {z(0), z(1), z(2)});
+    s.x2d.insert(s.x2d.end(), {x(0) + 3 * g(rng), x(1) + 2 * g(rng)});
+    s.covs.insert(s.covs.end(), {9.0, 1.0, 1.0, 4.0});
+  }
+  return s;
+}
+
+void BM_CorrespondenceBatch(benchmark::State& state) {
+  const std::size_t N = static_cast<std::size_t>(state.range(0));
+  const bool jacobian = state.range(1) != 0;
+  const DenseScene s = make_dense_scene(N);
+  CorrespondenceBatch in;
+  in.batch = kDenseB;
+  in.keypoints = N;
+  in.x2d = s.x2d.data();
+  in.x3d = s.x3d.data();
+  in.x3d_per_item = true;
+  in.K = s.K;
+  in.covs = s.covs.data();
+  std::vector<double> R(kDenseB * 9), t(kDenseB * 3), H(kDenseB * 36), J(jacobian ? kDenseB * 12 * N : 0);
+  std::vector<PipelineStatus> status(kDenseB);
+  PoseBatchOutput out;
+  out.R = R.data();
+  out.t = t.data();
+  out.H_yy = H.data();
+  out.J_pose_keypoints = jacobian ? J.data() : nullptr;
+  out.status = status.data();
+  EstimatorOptions estimator_options;
+  estimator_options.ift.jacobian = jacobian;  // J:0 skips forming J in the IFT too, not only its copy
+  std::size_t ok = 0, runs = 0;
+  for (auto _ : state) {
+    const BatchSummary sum = estimate_correspondence_batch<Tangent, MahalanobisScore>(
+        HuberLoss(1.345), in, std::numeric_limits<double>::infinity(), PoseRegionOptions{}, out, BatchOptions{1},
+        estimator_options);
+    benchmark::DoNotOptimize(t.data());
+    ok += sum.succeeded;
+    runs += sum.items;
+  }
+  state.counters["B"] = double(kDenseB);
+  state.counters["N"] = double(N);
+  state.counters["success"] = runs ? double(ok) / double(runs) : 0.0;
+  state.counters["us_per_instance"] =
+      benchmark::Counter(double(kDenseB) * 1e-6, benchmark::Counter::kIsIterationInvariantRate | benchmark::Counter::kInvert);
+  // Seconds per keypoint, as bench_region's: bench/report.py prints ns_per_* counters in ns.
+  state.counters["ns_per_keypoint"] = benchmark::Counter(
+      double(kDenseB * N), benchmark::Counter::kIsIterationInvariantRate | benchmark::Counter::kInvert);
+}
+BENCHMARK(BM_CorrespondenceBatch)
+    ->ArgsProduct({{64, 512, 4096}, {0, 1}})
+    ->ArgNames({"N", "J"})
+    ->Unit(benchmark::kMillisecond);
 
 }  // namespace
 

@@ -7,8 +7,12 @@ Measures, on the scene of bench/bench_batch.cpp (LINEMOD camera, 20 cm object 1 
     (BM_SingleCall of bench_batch, run here when its binary is given), and estimate() on B = 0;
   - per-instance cost of estimate() at B = 1, 64, 1024 (threads = 1 and 2);
   - the same regions through `conformal-pose region` from Python (subprocess + JSON), per instance;
-  - cv2.solvePnP (SQPNP and ITERATIVE, pose only) in a Python loop, per instance.
-Goals: fixed overhead <= 20 us per call; per instance at B = 1024 within 1.5x of C++ (BM_Batch).
+  - cv2.solvePnP (SQPNP and ITERATIVE, pose only) in a Python loop, per instance;
+  - pnp_batch on dense correspondences (B = 32 items of N = 512 and 4096, each item its own object
+    points, Huber, one thread), per keypoint, against bench_batch's BM_CorrespondenceBatch/N/J:1
+    on the same recipe (pnp_batch always returns J_pose_keypoints and H_yy).
+Goals: fixed overhead <= 20 us per call; per instance at B = 1024 within 1.5x of C++ (BM_Batch);
+pnp_batch per keypoint within 1.2x of C++ (issue 33).
 
   python3 bench/bench_python.py [--bench-batch build/bench/bench_batch] [--cli build/examples/conformal-pose]
 Prints a Markdown table; --json FILE writes the numbers.
@@ -46,6 +50,23 @@ def scene(B, seed=9):
     return P, means, covs
 
 
+def dense_scene(N, B=32, seed=33):
+    """bench_batch's BM_CorrespondenceBatch recipe: every item its own N points in a 20 cm cube,
+    one pose, 3 px / 2 px noise, one covariance."""
+    rng = np.random.default_rng(seed + N)
+    w = np.array([0.4, -0.3, 0.2])
+    th = np.linalg.norm(w)
+    k = w / th
+    Kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    R = np.eye(3) + np.sin(th) * Kx + (1 - np.cos(th)) * Kx @ Kx
+    t = np.array([0.05, -0.03, 1.0])
+    x3d = rng.uniform(-0.1, 0.1, size=(B, N, 3))
+    x = (x3d @ R.T + t) @ K.T
+    x2d = x[..., :2] / x[..., 2:] + rng.normal(size=(B, N, 2)) * [3.0, 2.0]
+    cov = np.broadcast_to(np.array([[9.0, 1.0], [1.0, 4.0]]), (B, N, 2, 2)).copy()
+    return x2d, x3d, cov
+
+
 def best_time(fn, repeat, number=1):
     """Least mean time per call over `repeat` rounds of `number` calls (seconds)."""
     best = float("inf")
@@ -65,6 +86,8 @@ def cpp_figures(binary):
     res = {}
     for b in json.loads(out)["benchmarks"]:
         res[b["name"]] = b["us_per_instance"]
+        if "ns_per_keypoint" in b:  # Google Benchmark writes this inverted rate in seconds
+            res[b["name"] + ":ns_per_keypoint"] = b["ns_per_keypoint"] * 1e9
     return res
 
 
@@ -99,8 +122,16 @@ def main():
                 continue
             fig[f"py_B{B}_t{threads}_us_per_instance"] = per_instance(B, threads)
 
+    dense_N = (512, 4096)
+    for n in dense_N:
+        x2d, x3d, cov = dense_scene(n)
+        fig[f"py_pnp_batch_N{n}_ns_per_keypoint"] = best_time(
+            lambda: cp.pnp_batch(x2d, x3d, K, cov=cov, threads=1), rep, 1) / x2d.shape[0] / n * 1e9
+
     cpp = cpp_figures(a.bench_batch)
-    fig.update({f"cpp_{k}_us_per_instance": v for k, v in cpp.items()})
+    fig.update({f"cpp_{k}_us_per_instance": v for k, v in cpp.items() if not k.endswith(":ns_per_keypoint")})
+    fig.update({f"cpp_{k[:-len(':ns_per_keypoint')]}_ns_per_keypoint": v for k, v in cpp.items()
+                if k.endswith(":ns_per_keypoint")})
     single = cpp.get("BM_SingleCall/real_time")
     if single:
         fig["py_fixed_overhead_us_per_call"] = fig["py_B1_t1_us_per_instance"] - single
@@ -149,6 +180,16 @@ def main():
         print(f"B = 1024, 2 threads: Python / C++ BM_Batch/2 = {fig['py_B1024_t2_us_per_instance'] / c2:.3f} (goal <= 1.5)")
     if c1 and single:
         print(f"C++: BM_Batch/1 / BM_SingleCall = {c1 / single:.3f} (goal <= 1.05); BM_Batch/1 / BM_Batch/2 = {c1 / c2:.2f} (goal >= 1.7)")
+    print("\nDense correspondences, B = 32, Huber, one thread (ns per keypoint):\n")
+    print("| N | Python pnp_batch | C++ BM_CorrespondenceBatch, J | C++, no J | Python / C++ (goal <= 1.2) |\n|---:|---:|---:|---:|---:|")
+    for n in dense_N:
+        py = fig[f"py_pnp_batch_N{n}_ns_per_keypoint"]
+        cj = cpp.get(f"BM_CorrespondenceBatch/N:{n}/J:1:ns_per_keypoint")
+        c0 = cpp.get(f"BM_CorrespondenceBatch/N:{n}/J:0:ns_per_keypoint")
+        ratio = f"{py / cj:.2f}" if cj else "n/a"
+        cjs = f"{cj:.1f}" if cj else "n/a"
+        c0s = f"{c0:.1f}" if c0 else "n/a"
+        print(f"| {n} | {py:.1f} | {cjs} | {c0s} | {ratio} |")
     if a.json:
         pathlib.Path(a.json).write_text(json.dumps(fig, indent=2))
     return 0

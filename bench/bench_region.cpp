@@ -72,14 +72,14 @@ void BM_DeterministicRegion(benchmark::State& state) {
 // The region without forming the 6 x 2N J (IftOptions::jacobian = false): Sigma_y from H_yx and
 // H_yy^-1 directly, what a dense-N caller that wants the region only should run.
 void BM_DeterministicRegion_NoJacobian(benchmark::State& state) { region_loop<EulerZYX>(state, false); }
-BENCHMARK(BM_DeterministicRegion_NoJacobian)->Arg(9)->Arg(16)->Arg(64)->Arg(256)->Arg(1024)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_DeterministicRegion_NoJacobian)->Arg(9)->Arg(16)->Arg(64)->Arg(256)->Arg(1024)->Arg(4096)->Unit(benchmark::kMicrosecond);
 // The region with the linearization kernel held to the build's own instruction set
 // (limit_kernel_isa(Baseline): SSE2 in a default build), against BM_DeterministicRegion, which
 // runs the AVX2 copy where the build carries one and the CPU has AVX2 (the label says which ran).
 void BM_DeterministicRegion_Baseline(benchmark::State& state) { region_loop<EulerZYX>(state, true, KernelIsa::Baseline); }
-BENCHMARK(BM_DeterministicRegion_Baseline)->Arg(9)->Arg(16)->Arg(64)->Arg(256)->Arg(1024)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_DeterministicRegion_Baseline)->Arg(9)->Arg(16)->Arg(64)->Arg(256)->Arg(1024)->Arg(4096)->Unit(benchmark::kMicrosecond);
 BENCHMARK_TEMPLATE(BM_DeterministicRegion, EulerZYX)
-    ->Arg(4)->Arg(8)->Arg(9)->Arg(11)->Arg(16)->Arg(32)->Arg(64)->Arg(128)->Arg(256)->Arg(1024)->Unit(benchmark::kMicrosecond);
+    ->Arg(4)->Arg(8)->Arg(9)->Arg(11)->Arg(16)->Arg(32)->Arg(64)->Arg(128)->Arg(256)->Arg(1024)->Arg(4096)->Unit(benchmark::kMicrosecond);
 BENCHMARK_TEMPLATE(BM_DeterministicRegion, Tangent)->Arg(9)->Unit(benchmark::kMicrosecond);
 
 // Tracking: LM + IFT + Sigma_y without EPnP, each frame started from the previous frame's
@@ -166,7 +166,7 @@ void opencv_solve(benchmark::State& state, int flags) {
 void BM_OpenCV_SolvePnP_SQPNP(benchmark::State& state) { opencv_solve(state, cv::SOLVEPNP_SQPNP); }
 void BM_OpenCV_SolvePnP_ITERATIVE(benchmark::State& state) { opencv_solve(state, cv::SOLVEPNP_ITERATIVE); }
 void BM_OpenCV_SolvePnP_EPNP(benchmark::State& state) { opencv_solve(state, cv::SOLVEPNP_EPNP); }
-BENCHMARK(BM_OpenCV_SolvePnP_SQPNP)->Arg(4)->Arg(9)->Arg(16)->Arg(64)->Arg(256)->Arg(1024)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_OpenCV_SolvePnP_SQPNP)->Arg(4)->Arg(9)->Arg(16)->Arg(64)->Arg(256)->Arg(1024)->Arg(4096)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_OpenCV_SolvePnP_ITERATIVE)->Arg(9)->Arg(64)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_OpenCV_SolvePnP_EPNP)->Arg(9)->Unit(benchmark::kMicrosecond);
 #endif
