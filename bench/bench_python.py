@@ -34,15 +34,19 @@ K = np.array([[572.4114, 0.0, 325.2611], [0.0, 573.57043, 242.04899], [0.0, 0.0,
 N = 9
 
 
-def scene(B, seed=9):
-    rng = np.random.default_rng(seed)
-    P = rng.uniform(-0.1, 0.1, size=(N, 3))
+def scene_pose():
+    """bench_batch's pose: R = exp([0.4, -0.3, 0.2]) (Rodrigues), t = (0.05, -0.03, 1.0) m."""
     w = np.array([0.4, -0.3, 0.2])
     th = np.linalg.norm(w)
     k = w / th
     Kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    R = np.eye(3) + np.sin(th) * Kx + (1 - np.cos(th)) * Kx @ Kx
-    t = np.array([0.05, -0.03, 1.0])
+    return np.eye(3) + np.sin(th) * Kx + (1 - np.cos(th)) * Kx @ Kx, np.array([0.05, -0.03, 1.0])
+
+
+def scene(B, seed=9):
+    rng = np.random.default_rng(seed)
+    P = rng.uniform(-0.1, 0.1, size=(N, 3))
+    R, t = scene_pose()
     x = (K @ (R @ P.T + t[:, None])).T
     x = x[:, :2] / x[:, 2:]
     means = x[None] + rng.normal(size=(B, N, 2)) * [3.0, 2.0]
@@ -50,20 +54,15 @@ def scene(B, seed=9):
     return P, means, covs
 
 
-def dense_scene(N, B=32, seed=33):
-    """bench_batch's BM_CorrespondenceBatch recipe: every item its own N points in a 20 cm cube,
-    one pose, 3 px / 2 px noise, one covariance."""
-    rng = np.random.default_rng(seed + N)
-    w = np.array([0.4, -0.3, 0.2])
-    th = np.linalg.norm(w)
-    k = w / th
-    Kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    R = np.eye(3) + np.sin(th) * Kx + (1 - np.cos(th)) * Kx @ Kx
-    t = np.array([0.05, -0.03, 1.0])
-    x3d = rng.uniform(-0.1, 0.1, size=(B, N, 3))
+def dense_scene(n, B=32, seed=33):
+    """bench_batch's BM_CorrespondenceBatch recipe (its own draws): every item its own n points in
+    a 20 cm cube, the pose of scene_pose(), 3 px / 2 px noise, one covariance."""
+    rng = np.random.default_rng(seed + n)
+    R, t = scene_pose()
+    x3d = rng.uniform(-0.1, 0.1, size=(B, n, 3))
     x = (x3d @ R.T + t) @ K.T
-    x2d = x[..., :2] / x[..., 2:] + rng.normal(size=(B, N, 2)) * [3.0, 2.0]
-    cov = np.broadcast_to(np.array([[9.0, 1.0], [1.0, 4.0]]), (B, N, 2, 2)).copy()
+    x2d = x[..., :2] / x[..., 2:] + rng.normal(size=(B, n, 2)) * [3.0, 2.0]
+    cov = np.broadcast_to(np.array([[9.0, 1.0], [1.0, 4.0]]), (B, n, 2, 2)).copy()
     return x2d, x3d, cov
 
 
