@@ -65,15 +65,15 @@ endif()
 # loss, read from the one list of them (objective/losses.hpp), one object each, so cores share them.
 if(CONFORMAL_POSE_BUILD_COMPILED)
   file(STRINGS ${CMAKE_CURRENT_SOURCE_DIR}/include/conformal_pose/objective/losses.hpp cp_loss_line
-       REGEX "^#define CONFORMAL_POSE_FOR_EACH_BUILTIN_LOSS\\(X\\) ")
-  string(REGEX MATCHALL "X\\([A-Za-z0-9_]+\\)" cp_losses "${cp_loss_line}")
+       REGEX "^#define CONFORMAL_POSE_FOR_EACH_BUILTIN_LOSS_WITH\\(M, prefix\\) ")
+  string(REGEX MATCHALL "M\\(prefix, [A-Za-z0-9_]+\\)" cp_losses "${cp_loss_line}")
   if(NOT cp_losses)
     message(FATAL_ERROR "include/conformal_pose/objective/losses.hpp: no one-line "
-                        "'#define CONFORMAL_POSE_FOR_EACH_BUILTIN_LOSS(X) X(...) ...' to read the built-in losses from")
+                        "'#define CONFORMAL_POSE_FOR_EACH_BUILTIN_LOSS_WITH(M, prefix) M(prefix, ...) ...' to read the built-in losses from")
   endif()
   set(cp_compiled_sources src/ift.cpp src/propagation.cpp src/calibration.cpp)
   foreach(x ${cp_losses})
-    string(REGEX REPLACE "X\\(([A-Za-z0-9_]+)\\)" "\\1" loss "${x}")
+    string(REGEX REPLACE "M\\(prefix, ([A-Za-z0-9_]+)\\)" "\\1" loss "${x}")
     set(cp_loss_source ${CMAKE_CURRENT_BINARY_DIR}/compiled/pinhole_estimator_${loss}.cpp)
     # Written through configure_file, which leaves an unchanged file (and its object) alone.
     file(WRITE ${cp_loss_source}.in

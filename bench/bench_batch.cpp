@@ -37,15 +37,21 @@ struct BatchScene {
   std::vector<double> means, covs;  // [B][N][2], [B][N][2][2]
 };
 
+// The pose of both scenes (bench_region's).
+Pose<double> scene_truth() {
+  Pose<double> truth;
+  truth.R = so3_exp(Eigen::Vector3d(0.4, -0.3, 0.2));
+  truth.t = Eigen::Vector3d(0.05, -0.03, 1.0);
+  return truth;
+}
+
 const BatchScene& scene() {
   static const BatchScene s = [] {
     BatchScene s;
     std::mt19937_64 rng(1000 + kN);
     std::uniform_real_distribution<double> u(-0.1, 0.1);
     std::normal_distribution<double> g(0.0, 1.0);
-    Pose<double> truth;
-    truth.R = so3_exp(Eigen::Vector3d(0.4, -0.3, 0.2));
-    truth.t = Eigen::Vector3d(0.05, -0.03, 1.0);
+    const Pose<double> truth = scene_truth();
     for (int n = 0; n < kN; ++n) s.points.emplace_back(u(rng), u(rng), u(rng));
     for (std::size_t b = 0; b < kB; ++b)
       for (int n = 0; n < kN; ++n) {
@@ -145,9 +151,7 @@ DenseScene make_dense_scene(std::size_t N) {
   std::uniform_real_distribution<double> u(-0.1, 0.1);
   std::normal_distribution<double> g(0.0, 1.0);
   const PinholeCamera<double> camera(s.K[0], s.K[4], s.K[2], s.K[5]);
-  Pose<double> truth;
-  truth.R = so3_exp(Eigen::Vector3d(0.4, -0.3, 0.2));
-  truth.t = Eigen::Vector3d(0.05, -0.03, 1.0);
+  const Pose<double> truth = scene_truth();
   for (std::size_t k = 0; k < kDenseB * N; ++k) {
     const Eigen::Vector3d z(u(rng), u(rng), u(rng));
     const Eigen::Vector2d x = camera(Eigen::Vector3d(truth.transform(z)));

@@ -78,16 +78,17 @@ def best_time(fn, repeat, number=1):
 
 
 def cpp_figures(binary):
+    """Two dicts keyed by benchmark name: us_per_instance, and ns_per_keypoint where it is counted."""
     if not binary or not pathlib.Path(binary).exists():
-        return {}
+        return {}, {}
     out = subprocess.run([str(binary), "--benchmark_format=json", "--benchmark_min_time=0.5"],
                          capture_output=True, text=True, check=True).stdout
-    res = {}
+    per_instance, per_keypoint = {}, {}
     for b in json.loads(out)["benchmarks"]:
-        res[b["name"]] = b["us_per_instance"]
+        per_instance[b["name"]] = b["us_per_instance"]
         if "ns_per_keypoint" in b:  # Google Benchmark writes this inverted rate in seconds
-            res[b["name"] + ":ns_per_keypoint"] = b["ns_per_keypoint"] * 1e9
-    return res
+            per_keypoint[b["name"]] = b["ns_per_keypoint"] * 1e9
+    return per_instance, per_keypoint
 
 
 def main():
@@ -127,10 +128,9 @@ def main():
         fig[f"py_pnp_batch_N{n}_ns_per_keypoint"] = best_time(
             lambda: cp.pnp_batch(x2d, x3d, K, cov=cov, threads=1), rep, 1) / x2d.shape[0] / n * 1e9
 
-    cpp = cpp_figures(a.bench_batch)
-    fig.update({f"cpp_{k}_us_per_instance": v for k, v in cpp.items() if not k.endswith(":ns_per_keypoint")})
-    fig.update({f"cpp_{k[:-len(':ns_per_keypoint')]}_ns_per_keypoint": v for k, v in cpp.items()
-                if k.endswith(":ns_per_keypoint")})
+    cpp, cpp_per_keypoint = cpp_figures(a.bench_batch)
+    fig.update({f"cpp_{k}_us_per_instance": v for k, v in cpp.items()})
+    fig.update({f"cpp_{k}_ns_per_keypoint": v for k, v in cpp_per_keypoint.items()})
     single = cpp.get("BM_SingleCall/real_time")
     if single:
         fig["py_fixed_overhead_us_per_call"] = fig["py_B1_t1_us_per_instance"] - single
@@ -183,8 +183,8 @@ def main():
     print("| N | Python pnp_batch | C++ BM_CorrespondenceBatch, J | C++, no J | Python / C++ (goal <= 1.2) |\n|---:|---:|---:|---:|---:|")
     for n in dense_N:
         py = fig[f"py_pnp_batch_N{n}_ns_per_keypoint"]
-        cj = cpp.get(f"BM_CorrespondenceBatch/N:{n}/J:1:ns_per_keypoint")
-        c0 = cpp.get(f"BM_CorrespondenceBatch/N:{n}/J:0:ns_per_keypoint")
+        cj = cpp_per_keypoint.get(f"BM_CorrespondenceBatch/N:{n}/J:1")
+        c0 = cpp_per_keypoint.get(f"BM_CorrespondenceBatch/N:{n}/J:0")
         ratio = f"{py / cj:.2f}" if cj else "n/a"
         cjs = f"{cj:.1f}" if cj else "n/a"
         c0s = f"{c0:.1f}" if c0 else "n/a"

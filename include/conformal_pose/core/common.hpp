@@ -44,6 +44,8 @@
 
 /// `, T`: the step that spells a list X-macro's types as template arguments (see BuiltinLosses).
 #define CONFORMAL_POSE_COMMA_THEN(T) , T
+/// `X(T)`: how a one-argument list X-macro is made from its two-argument form (see BuiltinLosses).
+#define CONFORMAL_POSE_APPLY(X, T) X(T)
 
 namespace conformal_pose {
 

@@ -549,9 +549,7 @@ IftResult ift_jacobian(const std::vector<Term>& terms, const std::vector<Eigen::
                                                                   const IftOptions&, HessianKind);
 #if CONFORMAL_POSE_EXTERN_INSTANCES
 CONFORMAL_POSE_IFT_INSTANCES(extern)
-#define CONFORMAL_POSE_EXTERN_LOSS(Loss) CONFORMAL_POSE_IFT_PINHOLE_INSTANCE(extern, Loss)
-CONFORMAL_POSE_FOR_EACH_BUILTIN_LOSS(CONFORMAL_POSE_EXTERN_LOSS)
-#undef CONFORMAL_POSE_EXTERN_LOSS
+CONFORMAL_POSE_FOR_EACH_BUILTIN_LOSS_WITH(CONFORMAL_POSE_IFT_PINHOLE_INSTANCE, extern)
 #endif
 
 }  // namespace conformal_pose

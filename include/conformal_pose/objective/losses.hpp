@@ -157,10 +157,12 @@ struct CauchyLoss {
   }
 };
 
-/// The built-in losses, the default first, as an X-macro (X(Loss) for each): the one list that
-/// BuiltinLosses and the compiled mode's instances (pipeline/pose_estimator.hpp, and
-/// CMakeLists.txt, which reads this line) are made from. Keep it on one line.
-#define CONFORMAL_POSE_FOR_EACH_BUILTIN_LOSS(X) X(HuberLoss) X(QuadraticLoss) X(CauchyLoss)
+/// The built-in losses, the default first, as an X-macro (M(prefix, Loss) for each): the one list
+/// that BuiltinLosses and the compiled mode's instances (`M` is an instance macro, `prefix` is
+/// `extern` or empty; CMakeLists.txt reads this line) are made from. Keep it on one line.
+#define CONFORMAL_POSE_FOR_EACH_BUILTIN_LOSS_WITH(M, prefix) M(prefix, HuberLoss) M(prefix, QuadraticLoss) M(prefix, CauchyLoss)
+/// The same list as X(Loss) for each.
+#define CONFORMAL_POSE_FOR_EACH_BUILTIN_LOSS(X) CONFORMAL_POSE_FOR_EACH_BUILTIN_LOSS_WITH(CONFORMAL_POSE_APPLY, X)
 
 /// The built-in losses, the default first: the list the front ends offer (pipeline/front_end.hpp:
 /// with_loss). `name` is the loss's front-end name; `parameter`, when not null, names its one

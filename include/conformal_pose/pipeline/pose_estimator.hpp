@@ -380,9 +380,7 @@ using PinholePoseEstimator = PoseEstimator<PinholeObjective<Loss>, EpnpInitializ
 #define CONFORMAL_POSE_PINHOLE_ESTIMATOR_INSTANCE(prefix, Loss) \
   prefix template class PoseEstimator<PinholeObjective<Loss>, EpnpInitializer>;
 #if CONFORMAL_POSE_EXTERN_INSTANCES
-#define CONFORMAL_POSE_EXTERN_LOSS(Loss) CONFORMAL_POSE_PINHOLE_ESTIMATOR_INSTANCE(extern, Loss)
-CONFORMAL_POSE_FOR_EACH_BUILTIN_LOSS(CONFORMAL_POSE_EXTERN_LOSS)
-#undef CONFORMAL_POSE_EXTERN_LOSS
+CONFORMAL_POSE_FOR_EACH_BUILTIN_LOSS_WITH(CONFORMAL_POSE_PINHOLE_ESTIMATOR_INSTANCE, extern)
 #endif
 
 }  // namespace conformal_pose

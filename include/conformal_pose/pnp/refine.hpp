@@ -540,9 +540,7 @@ RefineResult<double> refine_pose_generic(const std::vector<Term>& terms, const s
   prefix template RefineResult<double> refine_pose<PinholeObjective<Loss>, void>(                      \
       const PinholeObjective<Loss>&, const Pose<double>&, const RefineOptions&, RefineWorkspace&);
 #if CONFORMAL_POSE_EXTERN_INSTANCES
-#define CONFORMAL_POSE_EXTERN_LOSS(Loss) CONFORMAL_POSE_REFINE_PINHOLE_INSTANCE(extern, Loss)
-CONFORMAL_POSE_FOR_EACH_BUILTIN_LOSS(CONFORMAL_POSE_EXTERN_LOSS)
-#undef CONFORMAL_POSE_EXTERN_LOSS
+CONFORMAL_POSE_FOR_EACH_BUILTIN_LOSS_WITH(CONFORMAL_POSE_REFINE_PINHOLE_INSTANCE, extern)
 #endif
 
 }  // namespace conformal_pose

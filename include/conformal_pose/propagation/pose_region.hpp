@@ -543,9 +543,7 @@ EquivalentCoverage covers_equivalent(const PoseRegion<Param>& region, const Pose
                                                             const PoseRegionOptions&);
 #if CONFORMAL_POSE_EXTERN_INSTANCES
 CONFORMAL_POSE_POSE_REGION_INSTANCES(extern)
-#define CONFORMAL_POSE_EXTERN_CHART(Param) CONFORMAL_POSE_POSE_REGION_CHART_INSTANCES(extern, Param)
-CONFORMAL_POSE_FOR_EACH_BUILTIN_CHART(CONFORMAL_POSE_EXTERN_CHART)
-#undef CONFORMAL_POSE_EXTERN_CHART
+CONFORMAL_POSE_FOR_EACH_BUILTIN_CHART_WITH(CONFORMAL_POSE_POSE_REGION_CHART_INSTANCES, extern)
 #endif
 
 }  // namespace conformal_pose

@@ -212,9 +212,12 @@ struct AxisAngle {
   }
 };
 
-/// The built-in charts, the default first, as an X-macro (X(Chart) for each): the one list that
-/// BuiltinCharts and the compiled mode's region instances (propagation/pose_region.hpp) are made from.
-#define CONFORMAL_POSE_FOR_EACH_BUILTIN_CHART(X) X(Tangent) X(EulerZYX) X(AxisAngle)
+/// The built-in charts, the default first, as an X-macro (M(prefix, Chart) for each): the one list
+/// that BuiltinCharts and the compiled mode's region instances (propagation/pose_region.hpp) are
+/// made from.
+#define CONFORMAL_POSE_FOR_EACH_BUILTIN_CHART_WITH(M, prefix) M(prefix, Tangent) M(prefix, EulerZYX) M(prefix, AxisAngle)
+/// The same list as X(Chart) for each.
+#define CONFORMAL_POSE_FOR_EACH_BUILTIN_CHART(X) CONFORMAL_POSE_FOR_EACH_BUILTIN_CHART_WITH(CONFORMAL_POSE_APPLY, X)
 
 /// The built-in charts, the default first: the list the front ends offer (pipeline/front_end.hpp).
 using BuiltinCharts = detail::tuple_of_rest<void CONFORMAL_POSE_FOR_EACH_BUILTIN_CHART(CONFORMAL_POSE_COMMA_THEN)>::type;
