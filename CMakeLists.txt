@@ -71,7 +71,7 @@ if(CONFORMAL_POSE_BUILD_COMPILED)
     message(FATAL_ERROR "include/conformal_pose/objective/losses.hpp: no one-line "
                         "'#define CONFORMAL_POSE_FOR_EACH_BUILTIN_LOSS_WITH(M, prefix) M(prefix, ...) ...' to read the built-in losses from")
   endif()
-  set(cp_compiled_sources src/ift.cpp src/propagation.cpp src/calibration.cpp)
+  set(cp_compiled_sources src/ift.cpp src/propagation.cpp src/calibration.cpp src/pnp.cpp src/pnp_float.cpp)
   foreach(x ${cp_losses})
     string(REGEX REPLACE "M\\(prefix, ([A-Za-z0-9_]+)\\)" "\\1" loss "${x}")
     set(cp_loss_source ${CMAKE_CURRENT_BINARY_DIR}/compiled/pinhole_estimator_${loss}.cpp)

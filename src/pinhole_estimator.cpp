@@ -3,7 +3,16 @@
 // compiles this file once per loss of CONFORMAL_POSE_FOR_EACH_BUILTIN_LOSS, with
 // CONFORMAL_POSE_COMPILED_LOSS set, so that two cores build them side by side. Like every file of
 // src/, it is compiled without CONFORMAL_POSE_COMPILED: it instantiates what it calls as a
-// header-only user's file would, so both modes run the same code.
+// header-only user's file would, so both modes run the same code. The one exception is EPnP (and the
+// P3P inside it), compiled once in src/pnp.cpp for the estimators of all losses: it is called out of
+// line here either way, so run_stages' code is the same with and without the declarations below.
+#include "conformal_pose/pnp/epnp.hpp"
+
+namespace conformal_pose {
+CONFORMAL_POSE_EPNP_INSTANCES(extern)
+CONFORMAL_POSE_P3P_INSTANCES(extern)
+}  // namespace conformal_pose
+
 #include "conformal_pose/pipeline/pose_estimator.hpp"
 
 #ifndef CONFORMAL_POSE_COMPILED_LOSS

@@ -48,8 +48,11 @@ PROGRAMS = [
      False),
     ("once per build: the compiled mode's estimator of one loss (src/pinhole_estimator.cpp)",
      REPO / "src" / "pinhole_estimator.cpp", ["-O3", "-fPIC", "-DCONFORMAL_POSE_COMPILED_LOSS=HuberLoss"], [], True),
+    # The build compiles this file in the compiled mode (the second row); --syntax-only checks the first.
     ("`PoseEstimator` on a custom term (examples/custom_objective.cpp)", REPO / "examples" / "custom_objective.cpp",
-     ["-O2"], [], True),
+     ["-O2"], [], False),
+    ("the same, compiled mode (EPnP and the IFT from a linearization are the library's)",
+     REPO / "examples" / "custom_objective.cpp", ["-O2", "-DCONFORMAL_POSE_COMPILED=1"], [], True),
     ("the Python module's largest file (python/src/estimator.cpp), header-only", REPO / "python" / "src" / "estimator.cpp",
      ["-O3", "-fPIC", "-fvisibility=hidden"], ["pybind11", "python"], True),
     ("the same, compiled mode (as the module is built)", REPO / "python" / "src" / "estimator.cpp",

@@ -1,12 +1,13 @@
 // Compiled mode, checked by check_extern.cmake: a file that uses the pieces itself leaves them to
 // conformal_pose::compiled. It runs refine_pose and ift_jacobian on the pinhole objective of a
-// built-in loss (as the Monte Carlo baseline does, once per draw), and the pinhole estimator
-// through pipeline/pose_estimator.hpp alone.
+// built-in loss (as the Monte Carlo baseline does, once per draw), epnp() itself (as
+// bench_pnp_init does), and the pinhole estimator through pipeline/pose_estimator.hpp alone.
 #include <cstddef>
 #include <vector>
 
 #include <conformal_pose/ift/ift.hpp>
 #include <conformal_pose/pipeline/pose_estimator.hpp>
+#include <conformal_pose/pnp/epnp.hpp>
 #include <conformal_pose/pnp/initializers.hpp>
 #include <conformal_pose/pnp/refine.hpp>
 
@@ -30,6 +31,7 @@ bool direct_calls_user_file(const cp::PinholeCamera<double>& camera, const std::
   for (const auto& g : predictions) keypoints.push_back(g.mean());
   cp::PoseEstimator<cp::PinholeObjective<cp::QuadraticLoss>, cp::EpnpInitializer> estimator(
       cp::PinholeObjective<cp::QuadraticLoss>(camera, points, cp::QuadraticLoss()), cp::EpnpInitializer(camera, points));
-  return refine_then_differentiate<cp::HuberLoss>(camera, points, keypoints, start) &&
+  return cp::epnp(camera, points, keypoints).ok() &&
+         refine_then_differentiate<cp::HuberLoss>(camera, points, keypoints, start) &&
          refine_then_differentiate<cp::CauchyLoss>(camera, points, keypoints, start) && estimator.estimate(predictions).ok();
 }

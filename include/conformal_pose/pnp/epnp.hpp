@@ -820,4 +820,21 @@ EpnpResult<Scalar> epnp(const PinholeCamera<Scalar>& cam, const std::vector<Eige
   return epnp(cam, points.data(), pixels.data(), points.size(), row_scales ? row_scales->data() : nullptr, options);
 }
 
+/// The compiled mode's EPnP in double and float (core/common.hpp), defined in src/pnp.cpp and
+/// src/pnp_float.cpp: the object frame and the solve, which epnp() and the EPnP initializers call
+/// (the checks around them stay inline). `prefix` is `extern` or empty, as in
+/// CONFORMAL_POSE_P3P_INSTANCES.
+#define CONFORMAL_POSE_EPNP_INSTANCES(prefix) \
+  CONFORMAL_POSE_EPNP_INSTANCE(prefix, double) CONFORMAL_POSE_EPNP_INSTANCE(prefix, float)
+/// One scalar's EPnP instances (see CONFORMAL_POSE_EPNP_INSTANCES).
+#define CONFORMAL_POSE_EPNP_INSTANCE(prefix, Scalar)                                                              \
+  prefix template detail::EpnpObjectFrame<Scalar> detail::epnp_object_frame<Scalar>(const Eigen::Matrix<Scalar, 3, 1>*, \
+                                                                                    std::size_t);                    \
+  prefix template EpnpResult<Scalar> detail::epnp_in_frame<Scalar>(                                                \
+      const PinholeCamera<Scalar>&, const detail::EpnpObjectFrame<Scalar>&, const Eigen::Matrix<Scalar, 3, 1>*,       \
+      const Eigen::Matrix<Scalar, 2, 1>*, std::size_t, const Scalar*, std::size_t, const EpnpOptions<Scalar>&);
+#if CONFORMAL_POSE_EXTERN_INSTANCES
+CONFORMAL_POSE_EPNP_INSTANCES(extern)
+#endif
+
 }  // namespace conformal_pose

@@ -354,4 +354,17 @@ int solve_p3p(const PinholeCamera<Scalar>& cam, const std::array<Eigen::Matrix<S
   return solve_p3p(bearings, points, solutions);
 }
 
+/// The compiled mode's P3P in double and float (core/common.hpp), defined in src/pnp.cpp and
+/// src/pnp_float.cpp: `prefix` is `extern` for the declarations a file linking
+/// conformal_pose::compiled sees, and empty for the definition.
+#define CONFORMAL_POSE_P3P_INSTANCES(prefix) \
+  CONFORMAL_POSE_P3P_INSTANCE(prefix, double) CONFORMAL_POSE_P3P_INSTANCE(prefix, float)
+/// One scalar's P3P instance (see CONFORMAL_POSE_P3P_INSTANCES).
+#define CONFORMAL_POSE_P3P_INSTANCE(prefix, Scalar)                                                 \
+  prefix template int solve_p3p<Scalar>(const std::array<Eigen::Matrix<Scalar, 3, 1>, 3>&,           \
+                                        const std::array<Eigen::Matrix<Scalar, 3, 1>, 3>&, std::array<Pose<Scalar>, 4>&);
+#if CONFORMAL_POSE_EXTERN_INSTANCES
+CONFORMAL_POSE_P3P_INSTANCES(extern)
+#endif
+
 }  // namespace conformal_pose
