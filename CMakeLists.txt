@@ -61,7 +61,8 @@ endif()
 # The compiled mode (core/common.hpp): the same headers, with the default instantiations compiled
 # once into a static library. Linking it defines CONFORMAL_POSE_COMPILED, under which the headers
 # declare those instantiations extern. src/ itself is compiled without that define: it instantiates
-# what it calls as a header-only file would. src/pinhole_estimator.cpp is compiled once per built-in
+# what it calls as a header-only file would, except that the three estimator objects share EPnP from
+# src/pnp.cpp (see src/pinhole_estimator.cpp). src/pinhole_estimator.cpp is compiled once per built-in
 # loss, read from the one list of them (objective/losses.hpp), one object each, so cores share them.
 if(CONFORMAL_POSE_BUILD_COMPILED)
   file(STRINGS ${CMAKE_CURRENT_SOURCE_DIR}/include/conformal_pose/objective/losses.hpp cp_loss_line

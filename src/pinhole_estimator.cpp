@@ -1,16 +1,16 @@
 // The compiled mode (core/common.hpp), for one built-in loss: PoseEstimator<PinholeObjective<Loss>,
 // EpnpInitializer>, and refine_pose and ift_jacobian on PinholeObjective<Loss>. CMakeLists.txt
-// compiles this file once per loss of CONFORMAL_POSE_FOR_EACH_BUILTIN_LOSS, with
+// compiles this file once per loss of CONFORMAL_POSE_FOR_EACH_BUILTIN_LOSS_WITH, with
 // CONFORMAL_POSE_COMPILED_LOSS set, so that two cores build them side by side. Like every file of
 // src/, it is compiled without CONFORMAL_POSE_COMPILED: it instantiates what it calls as a
-// header-only user's file would, so both modes run the same code. The one exception is EPnP (and the
-// P3P inside it), compiled once in src/pnp.cpp for the estimators of all losses: it is called out of
-// line here either way, so run_stages' code is the same with and without the declarations below.
+// header-only user's file would, so both modes run the same code. The one exception is EPnP in
+// double (the P3P it calls comes with it), compiled once in src/pnp.cpp for the estimators of all
+// losses: it is called out of line here either way, so run_stages' code is the same with and
+// without the declaration below.
 #include "conformal_pose/pnp/epnp.hpp"
 
 namespace conformal_pose {
-CONFORMAL_POSE_EPNP_INSTANCES(extern)
-CONFORMAL_POSE_P3P_INSTANCES(extern)
+CONFORMAL_POSE_EPNP_INSTANCE(extern, double)
 }  // namespace conformal_pose
 
 #include "conformal_pose/pipeline/pose_estimator.hpp"

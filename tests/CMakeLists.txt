@@ -99,7 +99,7 @@ if(TARGET conformal_pose_compiled)
   target_link_libraries(compiled_mode_direct_calls PRIVATE conformal_pose::compiled conformal_pose_dev_flags)
   add_test(NAME compiled_mode_leaves_direct_calls_to_the_library
            COMMAND ${CMAKE_COMMAND} -DNM=${CMAKE_NM} -DOBJECT=$<TARGET_OBJECTS:compiled_mode_direct_calls>
-                   "-DNEEDED=${cp_ns}detail::epnp_in_frame<double>,refine_pose<${cp_huber_objective}, void>,ift_jacobian<${cp_huber_objective}, void>,refine_pose<${cp_ns}PinholeObjective<${cp_ns}CauchyLoss>, void>,PoseEstimator<${cp_ns}PinholeObjective<${cp_ns}QuadraticLoss>, ${cp_ns}BasicEpnpInitializer<double> >::run_stages"
+                   "-DNEEDED=${cp_ns}detail::epnp_in_frame<double>,${cp_ns}detail::epnp_in_frame<float>,${cp_ns}detail::epnp_object_frame<float>,refine_pose<${cp_huber_objective}, void>,ift_jacobian<${cp_huber_objective}, void>,refine_pose<${cp_ns}PinholeObjective<${cp_ns}CauchyLoss>, void>,PoseEstimator<${cp_ns}PinholeObjective<${cp_ns}QuadraticLoss>, ${cp_ns}BasicEpnpInitializer<double> >::run_stages"
                    -P ${CMAKE_CURRENT_SOURCE_DIR}/compiled_mode/check_extern.cmake)
 endif()
 

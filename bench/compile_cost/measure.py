@@ -4,7 +4,7 @@ per user program, printed as a Markdown table for docs/benchmarks.md.
 
 Each program is one translation unit a user's project would have: the umbrella header alone, one
 region (header-only and in the compiled mode, with the compiled mode's own largest file), an
-estimator on a custom term (examples/custom_objective.cpp), the Python module's largest TU
+estimator on a custom term (examples/custom_objective.cpp) in both modes, the Python module's largest TU
 (python/src/estimator.cpp) in both modes, and two references without the library (Eigen alone;
 OpenCV's SQPnP with a hand-made covariance). Each is compiled to an object file with g++ -std=c++17 and the flags
 of its row, one after the other (never two at once), `--runs` times; the table gives the median
@@ -43,7 +43,7 @@ PROGRAMS = [
     # The compiled mode: the same file in a project that links conformal_pose::compiled (the target
     # defines CONFORMAL_POSE_COMPILED); the instances it then calls are compiled once, in the row below.
     ("one `DeterministicPoseRegion::estimate` call, compiled mode", HERE / "one_region.cpp",
-     ["-O2", "-DCONFORMAL_POSE_COMPILED=1"], [], False),
+     ["-O2", "-DCONFORMAL_POSE_COMPILED=1"], [], True),  # tests/: compiled_mode_user_file
     ("the same, compiled mode, debug build", HERE / "one_region.cpp", ["-O0", "-g", "-DCONFORMAL_POSE_COMPILED=1"], [],
      False),
     ("once per build: the compiled mode's estimator of one loss (src/pinhole_estimator.cpp)",
@@ -51,7 +51,7 @@ PROGRAMS = [
     # The build compiles this file in the compiled mode (the second row); --syntax-only checks the first.
     ("`PoseEstimator` on a custom term (examples/custom_objective.cpp)", REPO / "examples" / "custom_objective.cpp",
      ["-O2"], [], False),
-    ("the same, compiled mode (EPnP and the IFT from a linearization are the library's)",
+    ("the same, compiled mode (EPnP, the IFT from a linearization and the region are the library's)",
      REPO / "examples" / "custom_objective.cpp", ["-O2", "-DCONFORMAL_POSE_COMPILED=1"], [], True),
     ("the Python module's largest file (python/src/estimator.cpp), header-only", REPO / "python" / "src" / "estimator.cpp",
      ["-O3", "-fPIC", "-fvisibility=hidden"], ["pybind11", "python"], True),

@@ -2,7 +2,7 @@
 # to it: each of NEEDED (comma-separated, nm -C spelling) is an undefined symbol there, and nothing
 # of the library (EPnP, the LM, the IFT, the kernel, the region rules) is defined in it. The objects:
 # bench/compile_cost/one_region.cpp, which calls DeterministicPoseRegion::estimate, and
-# direct_calls.cpp, which calls epnp, refine_pose, ift_jacobian and the estimator itself. Fails when a
+# direct_calls.cpp, which calls epnp (double and float), refine_pose, ift_jacobian and the estimator itself. Fails when a
 # header stops declaring an instance extern or an inline body brings a stage back into the file.
 foreach(v NM OBJECT NEEDED)
   if(NOT DEFINED ${v})
@@ -28,7 +28,7 @@ foreach(needed ${needed_symbols})
   endif()
 endforeach()
 foreach(line ${lines})
-  if(line MATCHES "^[0-9a-f]+ [TtWwVv] " AND line MATCHES "run_stages|refine_pose|ift_jacobian|ift_finish|ift_from_linearization|epnp_in_frame|epnp_with_control_points|solve_p3p|minkowski_outer|largest_eigenvalue|detail::pose_region<|PinholeObjective<conformal_pose::HuberLoss>::linearize")
+  if(line MATCHES "^[0-9a-f]+ [TtWwVv] " AND line MATCHES "run_stages|refine_pose|ift_jacobian|ift_finish|ift_from_linearization|epnp_object_frame|epnp_in_frame|epnp_with_control_points|solve_p3p|minkowski_outer|largest_eigenvalue|detail::pose_region<|PinholeObjective<conformal_pose::HuberLoss>::linearize")
     message(FATAL_ERROR "${OBJECT} defines what conformal_pose::compiled holds:\n${line}")
   endif()
 endforeach()

@@ -1,7 +1,8 @@
 // Compiled mode, checked by check_extern.cmake: a file that uses the pieces itself leaves them to
 // conformal_pose::compiled. It runs refine_pose and ift_jacobian on the pinhole objective of a
-// built-in loss (as the Monte Carlo baseline does, once per draw), epnp() itself (as
-// bench_pnp_init does), and the pinhole estimator through pipeline/pose_estimator.hpp alone.
+// built-in loss (as the Monte Carlo baseline does, once per draw), epnp() itself in double and
+// float (as bench_pnp_init and the float tests do), and the pinhole estimator through
+// pipeline/pose_estimator.hpp alone.
 #include <cstddef>
 #include <vector>
 
@@ -31,7 +32,14 @@ bool direct_calls_user_file(const cp::PinholeCamera<double>& camera, const std::
   for (const auto& g : predictions) keypoints.push_back(g.mean());
   cp::PoseEstimator<cp::PinholeObjective<cp::QuadraticLoss>, cp::EpnpInitializer> estimator(
       cp::PinholeObjective<cp::QuadraticLoss>(camera, points, cp::QuadraticLoss()), cp::EpnpInitializer(camera, points));
-  return cp::epnp(camera, points, keypoints).ok() &&
+  std::vector<Eigen::Vector3f> points_f;
+  std::vector<Eigen::Vector2f> keypoints_f;
+  for (std::size_t n = 0; n < points.size(); ++n) {
+    points_f.push_back(points[n].cast<float>());
+    keypoints_f.push_back(keypoints[n].cast<float>());
+  }
+  const cp::PinholeCamera<float> camera_f(camera.K().cast<float>());
+  return cp::epnp(camera, points, keypoints).ok() && cp::epnp(camera_f, points_f, keypoints_f).ok() &&
          refine_then_differentiate<cp::HuberLoss>(camera, points, keypoints, start) &&
          refine_then_differentiate<cp::CauchyLoss>(camera, points, keypoints, start) && estimator.estimate(predictions).ok();
 }
