@@ -9,6 +9,8 @@
 //                  (as dense methods' coordinate maps are), Huber, one thread, no region; J = 1 also
 //                  forms the 6 x 2N J_pose_keypoints, J = 0 the pose and H_yy alone.
 // Goals (issue 12): BM_Batch/1 within 5 % of BM_SingleCall; BM_Batch/2 >= 1.7x faster than BM_Batch/1.
+//   BM_CorrespondenceBackward/N: correspondence_batch_backward on BM_CorrespondenceBatch's items, from
+//                  their poses and H_yy: dL/dx2d and dL/dcov (the torch layer's backward, without J).
 // Counter us_per_instance is the time per item, ns_per_keypoint per item and correspondence.
 #include <benchmark/benchmark.h>
 
@@ -69,12 +71,16 @@ Estimator make_estimator(const BatchScene& s) {
   return Estimator(PinholeObjective<HuberLoss>(s.camera, s.points, HuberLoss(1.345)), EpnpInitializer(s.camera, s.points));
 }
 
-void set_counters(benchmark::State& state, std::size_t ok, std::size_t runs) {
-  state.counters["B"] = double(kB);
-  state.counters["N"] = double(kN);
+// The counters of every benchmark here: B items of N keypoints, the share that succeeded, and the
+// time per item and per keypoint (seconds, inverted rates: bench/report.py prints ns_per_* in ns).
+void set_counters(benchmark::State& state, std::size_t B, std::size_t N, std::size_t ok, std::size_t runs) {
+  state.counters["B"] = double(B);
+  state.counters["N"] = double(N);
   state.counters["success"] = runs ? double(ok) / double(runs) : 0.0;
   state.counters["us_per_instance"] =
-      benchmark::Counter(double(kB) * 1e-6, benchmark::Counter::kIsIterationInvariantRate | benchmark::Counter::kInvert);
+      benchmark::Counter(double(B) * 1e-6, benchmark::Counter::kIsIterationInvariantRate | benchmark::Counter::kInvert);
+  state.counters["ns_per_keypoint"] =
+      benchmark::Counter(double(B * N), benchmark::Counter::kIsIterationInvariantRate | benchmark::Counter::kInvert);
 }
 
 // The reference: the single-call API in a loop over the same items (KeypointGaussian construction,
@@ -103,7 +109,7 @@ void BM_SingleCall(benchmark::State& state) {
     }
     benchmark::DoNotOptimize(volumes.data());
   }
-  set_counters(state, ok, runs);
+  set_counters(state, kB, kN, ok, runs);
 }
 BENCHMARK(BM_SingleCall)->Unit(benchmark::kMillisecond)->UseRealTime();
 
@@ -132,7 +138,7 @@ void BM_Batch(benchmark::State& state) {
     runs += sum.items;
   }
   state.counters["threads"] = double(state.range(0));
-  set_counters(state, ok, runs);
+  set_counters(state, kB, kN, ok, runs);
 }
 BENCHMARK(BM_Batch)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 
@@ -162,10 +168,7 @@ DenseScene make_dense_scene(std::size_t N) {
   return s;
 }
 
-void BM_CorrespondenceBatch(benchmark::State& state) {
-  const std::size_t N = static_cast<std::size_t>(state.range(0));
-  const bool jacobian = state.range(1) != 0;
-  const DenseScene s = make_dense_scene(N);
+CorrespondenceBatch dense_batch(const DenseScene& s, std::size_t N) {
   CorrespondenceBatch in;
   in.batch = kDenseB;
   in.keypoints = N;
@@ -174,6 +177,14 @@ void BM_CorrespondenceBatch(benchmark::State& state) {
   in.x3d_per_item = true;
   in.K = s.K;
   in.covs = s.covs.data();
+  return in;
+}
+
+void BM_CorrespondenceBatch(benchmark::State& state) {
+  const std::size_t N = static_cast<std::size_t>(state.range(0));
+  const bool jacobian = state.range(1) != 0;
+  const DenseScene s = make_dense_scene(N);
+  const CorrespondenceBatch in = dense_batch(s, N);
   std::vector<double> R(kDenseB * 9), t(kDenseB * 3), H(kDenseB * 36), J(jacobian ? kDenseB * 12 * N : 0);
   std::vector<PipelineStatus> status(kDenseB);
   PoseBatchOutput out;
@@ -193,19 +204,53 @@ void BM_CorrespondenceBatch(benchmark::State& state) {
     ok += sum.succeeded;
     runs += sum.items;
   }
-  state.counters["B"] = double(kDenseB);
-  state.counters["N"] = double(N);
-  state.counters["success"] = runs ? double(ok) / double(runs) : 0.0;
-  state.counters["us_per_instance"] =
-      benchmark::Counter(double(kDenseB) * 1e-6, benchmark::Counter::kIsIterationInvariantRate | benchmark::Counter::kInvert);
-  // Seconds per keypoint, as bench_region's: bench/report.py prints ns_per_* counters in ns.
-  state.counters["ns_per_keypoint"] = benchmark::Counter(
-      double(kDenseB * N), benchmark::Counter::kIsIterationInvariantRate | benchmark::Counter::kInvert);
+  set_counters(state, kDenseB, N, ok, runs);
 }
 BENCHMARK(BM_CorrespondenceBatch)
     ->ArgsProduct({{64, 512, 4096}, {0, 1}})
     ->ArgNames({"N", "J"})
     ->Unit(benchmark::kMillisecond);
+
+// The backward of the same batch (what the torch layer's backward runs for x2d and cov): from the
+// forward's poses and H_yy and a unit upstream gradient, dL/dx2d and dL/dcov of every item.
+void BM_CorrespondenceBackward(benchmark::State& state) {
+  const std::size_t N = static_cast<std::size_t>(state.range(0));
+  const DenseScene s = make_dense_scene(N);
+  const CorrespondenceBatch in = dense_batch(s, N);
+  const HuberLoss loss(1.345);
+  std::vector<double> R(kDenseB * 9), t(kDenseB * 3), H(kDenseB * 36), g(kDenseB * 6, 1.0);
+  std::vector<PipelineStatus> status(kDenseB);
+  PoseBatchOutput fwd;
+  fwd.R = R.data();
+  fwd.t = t.data();
+  fwd.H_yy = H.data();
+  fwd.status = status.data();
+  EstimatorOptions estimator_options;
+  estimator_options.ift.jacobian = false;
+  const BatchSummary solved = estimate_correspondence_batch<Tangent, MahalanobisScore>(
+      loss, in, std::numeric_limits<double>::infinity(), PoseRegionOptions{}, fwd, BatchOptions{1}, estimator_options);
+  std::vector<unsigned char> ok(kDenseB);
+  for (std::size_t i = 0; i < kDenseB; ++i) ok[i] = status[i] == PipelineStatus::Success;
+  std::vector<double> gx(kDenseB * N * 2), gc(kDenseB * N * 4);
+  CorrespondenceBatchUpstream up;
+  up.R = R.data();
+  up.t = t.data();
+  up.H_yy = H.data();
+  up.grad_pose = g.data();
+  up.ok = ok.data();
+  CorrespondenceBatchGradients out;
+  out.x2d = gx.data();
+  out.covs = gc.data();
+  std::size_t runs = 0;
+  for (auto _ : state) {
+    correspondence_batch_backward(loss, in, up, out, BatchOptions{1});
+    benchmark::DoNotOptimize(gx.data());
+    benchmark::DoNotOptimize(gc.data());
+    runs += kDenseB;
+  }
+  set_counters(state, kDenseB, N, solved.succeeded * (runs / kDenseB), runs);
+}
+BENCHMARK(BM_CorrespondenceBackward)->Arg(512)->Arg(4096)->ArgName("N")->Unit(benchmark::kMillisecond);
 
 }  // namespace
 

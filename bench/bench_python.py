@@ -9,8 +9,8 @@ Measures, on the scene of bench/bench_batch.cpp (LINEMOD camera, 20 cm object 1 
   - the same regions through `conformal-pose region` from Python (subprocess + JSON), per instance;
   - cv2.solvePnP (SQPNP and ITERATIVE, pose only) in a Python loop, per instance;
   - pnp_batch on dense correspondences (B = 32 items of N = 512 and 4096, each item its own object
-    points, Huber, one thread), per keypoint, against bench_batch's BM_CorrespondenceBatch/N/J:1
-    on the same recipe (pnp_batch always returns J_pose_keypoints and H_yy).
+    points, Huber, one thread), per keypoint, against bench_batch's BM_CorrespondenceBatch on the
+    same recipe: J:0 for the default call (pose and H_yy), J:1 for pose_jacobian=True.
 Goals: fixed overhead <= 20 us per call; per instance at B = 1024 within 1.5x of C++ (BM_Batch);
 pnp_batch per keypoint within 1.2x of C++ (issue 33).
 
@@ -125,8 +125,9 @@ def main():
     dense_N = (512, 4096)
     for n in dense_N:
         x2d, x3d, cov = dense_scene(n)
-        fig[f"py_pnp_batch_N{n}_ns_per_keypoint"] = best_time(
-            lambda: cp.pnp_batch(x2d, x3d, K, cov=cov, threads=1), rep, 1) / x2d.shape[0] / n * 1e9
+        for jac in (False, True):
+            fig[f"py_pnp_batch_N{n}_J{int(jac)}_ns_per_keypoint"] = best_time(
+                lambda: cp.pnp_batch(x2d, x3d, K, cov=cov, threads=1, pose_jacobian=jac), rep, 1) / x2d.shape[0] / n * 1e9
 
     cpp, cpp_per_keypoint = cpp_figures(a.bench_batch)
     fig.update({f"cpp_{k}_us_per_instance": v for k, v in cpp.items()})
@@ -180,15 +181,14 @@ def main():
     if c1 and single:
         print(f"C++: BM_Batch/1 / BM_SingleCall = {c1 / single:.3f} (goal <= 1.05); BM_Batch/1 / BM_Batch/2 = {c1 / c2:.2f} (goal >= 1.7)")
     print("\nDense correspondences, B = 32, Huber, one thread (ns per keypoint):\n")
-    print("| N | Python pnp_batch | C++ BM_CorrespondenceBatch, J | C++, no J | Python / C++ (goal <= 1.2) |\n|---:|---:|---:|---:|---:|")
+    print("| N | J | Python pnp_batch | C++ BM_CorrespondenceBatch | Python / C++ (goal <= 1.2) |\n|---:|---:|---:|---:|---:|")
     for n in dense_N:
-        py = fig[f"py_pnp_batch_N{n}_ns_per_keypoint"]
-        cj = cpp_per_keypoint.get(f"BM_CorrespondenceBatch/N:{n}/J:1")
-        c0 = cpp_per_keypoint.get(f"BM_CorrespondenceBatch/N:{n}/J:0")
-        ratio = f"{py / cj:.2f}" if cj else "n/a"
-        cjs = f"{cj:.1f}" if cj else "n/a"
-        c0s = f"{c0:.1f}" if c0 else "n/a"
-        print(f"| {n} | {py:.1f} | {cjs} | {c0s} | {ratio} |")
+        for jac in (0, 1):
+            py = fig[f"py_pnp_batch_N{n}_J{jac}_ns_per_keypoint"]
+            c = cpp_per_keypoint.get(f"BM_CorrespondenceBatch/N:{n}/J:{jac}")
+            ratio = f"{py / c:.2f}" if c else "n/a"
+            cs = f"{c:.1f}" if c else "n/a"
+            print(f"| {n} | {jac} | {py:.1f} | {cs} | {ratio} |")
     if a.json:
         pathlib.Path(a.json).write_text(json.dumps(fig, indent=2))
     return 0

@@ -15,6 +15,11 @@ the least mean time per call over several rounds, all in this one run. Sanity ch
 our gradients of sum(t) with respect to x2d agree (the translation needs no rotation convention).
 Goal: forward+backward at B = 256 at least 100x faster than the recipe.
 
+Dense rows (issue 33): B = 32 items of N = 512 and 4096 correspondences, each item its own object
+points and a covariance (bench_python's dense scene), Huber, one thread: pnp_batch alone, the torch
+forward, and the torch forward + backward with x2d and cov requiring grad. Goals: forward + backward
+<= 1.5x the forward at N = 4096; the torch forward <= 1.15x pnp_batch.
+
   python3 bench/bench_torch.py [--json FILE]     (needs python3-opencv and python3-torch from Debian)
 """
 import argparse
@@ -25,7 +30,8 @@ import numpy as np
 import torch
 
 import conformal_pose.torch as cpt
-from bench_python import K, best_time  # the same camera and timer as the module's benchmark
+import conformal_pose as cp
+from bench_python import K, best_time, dense_scene  # the module benchmark's camera, timer and scene
 
 N = 9
 
@@ -102,6 +108,29 @@ def ours(P, x, loss, threads, backward):
     return xt
 
 
+def dense_rows(rep):
+    """pnp_batch, the torch forward and forward + backward on the dense scenes (ms per batch)."""
+    rows = []
+    for n in (512, 4096):
+        x2d, x3d, cov = dense_scene(n)
+        Kt = torch.from_numpy(K)
+
+        def fwd_bwd():
+            xt = torch.from_numpy(x2d).requires_grad_(True)
+            ct = torch.from_numpy(cov).requires_grad_(True)
+            R, t, _ = cpt.pnp(xt, torch.from_numpy(x3d), Kt, cov=ct, threads=1)
+            (R.sum() + t.sum()).backward()
+
+        rows.append({
+            "N": n,
+            "pnp_batch_ms": best_time(lambda: cp.pnp_batch(x2d, x3d, K, cov=cov, threads=1), rep) * 1e3,
+            "forward_ms": best_time(lambda: cpt.pnp(torch.from_numpy(x2d), torch.from_numpy(x3d), Kt,
+                                                    cov=torch.from_numpy(cov), threads=1), rep) * 1e3,
+            "fwd_bwd_ms": best_time(fwd_bwd, rep) * 1e3,
+        })
+    return rows
+
+
 def main():
     import cv2
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -146,6 +175,7 @@ def main():
         del ysB
         rows.append(row)
     fig["rows"] = rows
+    fig["dense_rows"] = dense_rows(7)
 
     print(f"Sanity on {fig['sanity_items']} items: recipe vs ours, d sum(t)/d x2d max relative difference "
           f"{fig['gradient_agreement_max_rel']:.2e}; |t_cv2 - t_ours| max {fig['pose_agreement_t_max_m']:.2e} m "
@@ -161,6 +191,12 @@ def main():
     print("\nQuadratic loss (the recipe's own objective), 1 thread, fwd+bwd: " +
           ", ".join(f"B={r['B']}: {r['ours_quadratic_t1_fwd_bwd_ms']:.3f} ms "
                     f"({r['recipe_fwd_bwd_ms'] / r['ours_quadratic_t1_fwd_bwd_ms']:.0f}x)" for r in rows))
+    print("\nDense correspondences, B = 32, Huber, x2d and cov requiring grad, one thread:\n")
+    print("| N | pnp_batch | torch fwd | torch fwd+bwd | fwd / pnp_batch (goal <= 1.15) | fwd+bwd / fwd (goal <= 1.5) |")
+    print("|---:|---:|---:|---:|---:|---:|")
+    for r in fig["dense_rows"]:
+        print(f"| {r['N']} | {r['pnp_batch_ms']:.2f} ms | {r['forward_ms']:.2f} ms | {r['fwd_bwd_ms']:.2f} ms "
+              f"| {r['forward_ms'] / r['pnp_batch_ms']:.3f} | {r['fwd_bwd_ms'] / r['forward_ms']:.3f} |")
     if a.json:
         with open(a.json, "w") as f:
             json.dump(fig, f, indent=2)

@@ -10,6 +10,7 @@
 #include <unsupported/Eigen/AutoDiff>
 
 #include "conformal_pose/ift/ift.hpp"
+#include "conformal_pose/ift/ift_adjoint.hpp"
 #include "conformal_pose/ift/ift_dynamic.hpp"
 #include "conformal_pose/rotation/tangent_chart.hpp"
 #include "conformal_pose/pnp/refine.hpp"
@@ -190,7 +191,7 @@ TEMPLATE_TEST_CASE("IFT Jacobian equals central differences of the solver", "[if
     // The residual is not zero, so the curvature term matters (checked in the GN test below).
     REQUIRE(whitened_norms(s.terms, s.pb.keypoints, s.pose)[0] > 1e-3);
 
-    const double h = 1e-3;  // px; truncation O(h^2), solver floor ~1e-15 / h; truncation O(h^2), solver floor ~1e-15 / h
+    const double h = 1e-3;  // px; truncation O(h^2), solver floor ~1e-15 / h
     Eigen::Matrix<double, 6, Eigen::Dynamic> J_fd(6, 2 * N);
     for (int j = 0; j < 2 * N; ++j) {
       auto xp = s.pb.keypoints, xm = s.pb.keypoints;
@@ -206,6 +207,65 @@ TEMPLATE_TEST_CASE("IFT Jacobian equals central differences of the solver", "[if
     CAPTURE(err);
     CHECK(err < 1e-5);
   }
+}
+
+TEMPLATE_TEST_CASE("IFT adjoint: dL/dx is J^T g, dL/dW matches central differences of the solver", "[ift]",
+                   cp::QuadraticLoss, cp::HuberLoss, cp::CauchyLoss) {
+  auto rng = cp_test::rng_for_test();
+  const TestType loss = make_loss<TestType>();
+  std::normal_distribution<double> n01(0.0, 1.0);
+  for (int N : {5, 16}) {
+    CAPTURE(N);
+    const auto s = solved_problem(rng, N, loss);
+    const auto ift = cp::ift_jacobian_fast(s.terms, s.pb.keypoints, s.pose);
+    REQUIRE(ift.ok());
+    cp::Vector6d g;
+    for (int k = 0; k < 6; ++k) g(k) = n01(rng) * (k < 3 ? 1.0 : 10.0);  // per rad, per m
+    cp::Vector6d v;
+    REQUIRE(cp::ift_adjoint_direction(ift.H_yy, g, v));
+    CHECK((ift.H_yy * v - g).norm() <= 1e-10 * g.norm());
+    const Eigen::VectorXd Jg = ift.J_pose_keypoints.transpose() * g;
+    const double h = 1e-4;  // relative to |W_n|: truncation O(h^2), solver floor ~1e-15 / h
+    for (int n = 0; n < N; ++n) {
+      CAPTURE(n);
+      const cp::PinholeTermAdjoint a = cp::pinhole_term_adjoint(s.terms[n], s.pose, s.pb.keypoints[n], v);
+      CHECK((a.x - Jg.segment<2>(2 * n)).norm() <= 1e-10 * Jg.norm());
+      CHECK(a.W(0, 1) == a.W(1, 0));
+      // A symmetric direction E of W_n: L(W + tE) = g . y*(W + tE), by re-solving.
+      Eigen::Matrix2d E;
+      E << n01(rng), n01(rng), 0.0, n01(rng);
+      E(1, 0) = E(0, 1);
+      E *= h * s.terms[n].W.norm();
+      double L[2];
+      for (int side = 0; side < 2; ++side) {
+        auto terms = s.terms;
+        terms[n].W += side == 0 ? E : Eigen::Matrix2d(-E);
+        const auto re = cp::refine_pose(terms, s.pb.keypoints, s.pose, tight());
+        REQUIRE(re.ok());
+        L[side] = g.dot(cp::tangent_difference(re.pose, s.pose));
+      }
+      const double fd = (L[0] - L[1]) / 2.0, exact = a.W.cwiseProduct(E).sum();
+      CAPTURE(fd, exact);
+      CHECK(std::abs(fd - exact) <= 1e-5 * std::abs(exact) + 1e-12 * g.norm());
+    }
+  }
+}
+
+TEST_CASE("IFT adjoint direction refuses what is not an SPD Hessian", "[ift]") {
+  cp::Matrix6d H = cp::Matrix6d::Identity();
+  const cp::Vector6d g = cp::Vector6d::Ones();
+  cp::Vector6d v = cp::Vector6d::Constant(7.0);
+  H(2, 2) = -1.0;
+  CHECK_FALSE(cp::ift_adjoint_direction(H, g, v));
+  H(2, 2) = 1.0;
+  H(0, 1) = H(1, 0) = 2.0;  // positive diagonal, indefinite
+  CHECK_FALSE(cp::ift_adjoint_direction(H, g, v));
+  H(0, 1) = H(1, 0) = std::numeric_limits<double>::quiet_NaN();
+  CHECK_FALSE(cp::ift_adjoint_direction(H, g, v));
+  CHECK(v == cp::Vector6d::Constant(7.0));  // unchanged on refusal
+  CHECK_FALSE(cp::ift_adjoint_direction(cp::Matrix6d::Identity(), cp::Vector6d::Constant(NAN), v));
+  REQUIRE(cp::ift_adjoint_direction(4.0 * cp::Matrix6d::Identity(), g, v));
+  CHECK((v - 0.25 * g).norm() <= 1e-15);
 }
 
 TEMPLATE_TEST_CASE("generic nested-autodiff IFT equals the exact fast path", "[ift]", cp::QuadraticLoss, cp::HuberLoss,

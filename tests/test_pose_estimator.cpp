@@ -85,6 +85,62 @@ void require_all_later_stages_not_run_after_refine(const Pipeline::Result& r) {
   CHECK_FALSE(r.region.joint.bounded());
 }
 
+/// B items of N correspondences, each with its own skewed camera and object, anisotropic correlated
+/// covariances and weights, different for every keypoint; the arrays of a CorrespondenceBatch.
+struct CorrespondenceItems {
+  std::vector<double> x2d, x3d, K, covs, weights;
+  std::vector<cp::PinholeCamera<double>> cams;
+  std::vector<std::vector<Eigen::Vector3d>> objects;
+  std::vector<cp::KeypointPrediction<double>> preds;
+  std::size_t B = 0, N = 0;
+
+  cp::CorrespondenceBatch batch() const {
+    cp::CorrespondenceBatch in;
+    in.batch = B;
+    in.keypoints = N;
+    in.x2d = x2d.data();
+    in.x3d = x3d.data();
+    in.x3d_per_item = true;
+    in.K = K.data();
+    in.K_per_item = true;
+    in.covs = covs.data();
+    in.weights = weights.data();
+    return in;
+  }
+};
+
+CorrespondenceItems correspondence_items(std::mt19937_64& rng, std::size_t B, std::size_t N) {
+  CorrespondenceItems c;
+  c.B = B;
+  c.N = N;
+  c.x2d.resize(B * N * 2);
+  c.x3d.resize(B * N * 3);
+  c.K.resize(B * 9);
+  c.covs.resize(B * N * 4);
+  c.weights.resize(B * N);
+  std::uniform_real_distribution<double> u(0.5, 2.0);
+  for (std::size_t i = 0; i < B; ++i) {
+    const cp::PinholeCamera<double> cam(500.0 + 20.0 * i, 510.0 + 10.0 * i, 320.0 + i, 240.0 - i, 0.1 * i);
+    const cp_test::Scene s = cp_test::random_scene(rng, static_cast<int>(N), cam);
+    c.cams.push_back(cam);
+    c.objects.push_back(s.points_obj);
+    c.preds.push_back(noisy_predictions(s, rng, 1.5));
+    const Eigen::Matrix3d Km = cam.K();
+    for (int k = 0; k < 9; ++k) c.K[9 * i + k] = Km(k / 3, k % 3);
+    for (std::size_t n = 0; n < N; ++n) {
+      const std::size_t o = N * i + n;
+      for (int e = 0; e < 3; ++e) c.x3d[3 * o + e] = s.points_obj[n](e);
+      Eigen::Matrix2d S;
+      S << u(rng) * 2.0, 0.3, 0.3, u(rng) * 2.0;
+      c.preds[i][n] = cp::KeypointGaussian<double>(c.preds[i][n].mean(), S);
+      for (int e = 0; e < 2; ++e) c.x2d[2 * o + e] = c.preds[i][n].mean()(e);
+      for (int e = 0; e < 4; ++e) c.covs[4 * o + e] = S(e / 2, e % 2);
+      c.weights[o] = u(rng);
+    }
+  }
+  return c;
+}
+
 }  // namespace
 
 TEST_CASE("estimator: after a good call, every failing stage leaves the later stages not run", "[estimator]") {
@@ -408,41 +464,12 @@ TEST_CASE("correspondence batch: per-item cameras, objects, covariances and weig
           "[estimator][batch]") {
   auto rng = cp_test::rng_for_test();
   constexpr std::size_t B = 6, N = 8;
-  std::vector<double> x2d(B * N * 2), x3d(B * N * 3), K(B * 9), covs(B * N * 4), weights(B * N);
-  std::vector<cp::PinholeCamera<double>> cams;
-  std::vector<std::vector<Eigen::Vector3d>> objects;
-  std::vector<cp::KeypointPrediction<double>> preds;
-  std::uniform_real_distribution<double> u(0.5, 2.0);
-  for (std::size_t i = 0; i < B; ++i) {
-    const cp::PinholeCamera<double> cam(500.0 + 20.0 * i, 510.0 + 10.0 * i, 320.0 + i, 240.0 - i, 0.1 * i);
-    const cp_test::Scene s = cp_test::random_scene(rng, static_cast<int>(N), cam);
-    cams.push_back(cam);
-    objects.push_back(s.points_obj);
-    preds.push_back(noisy_predictions(s, rng, 1.5));
-    const Eigen::Matrix3d Km = cam.K();
-    for (int k = 0; k < 9; ++k) K[9 * i + k] = Km(k / 3, k % 3);
-    for (std::size_t n = 0; n < N; ++n) {
-      const std::size_t o = N * i + n;
-      for (int c = 0; c < 3; ++c) x3d[3 * o + c] = s.points_obj[n](c);
-      // Anisotropic, correlated covariances and weights, different for every keypoint.
-      Eigen::Matrix2d S;
-      S << u(rng) * 2.0, 0.3, 0.3, u(rng) * 2.0;
-      preds[i][n] = cp::KeypointGaussian<double>(preds[i][n].mean(), S);
-      for (int c = 0; c < 2; ++c) x2d[2 * o + c] = preds[i][n].mean()(c);
-      for (int e = 0; e < 4; ++e) covs[4 * o + e] = S(e / 2, e % 2);
-      weights[o] = u(rng);
-    }
-  }
-  cp::CorrespondenceBatch in;
-  in.batch = B;
-  in.keypoints = N;
-  in.x2d = x2d.data();
-  in.x3d = x3d.data();
-  in.x3d_per_item = true;
-  in.K = K.data();
-  in.K_per_item = true;
-  in.covs = covs.data();
-  in.weights = weights.data();
+  CorrespondenceItems items = correspondence_items(rng, B, N);
+  const auto &x2d = items.x2d, &x3d = items.x3d, &K = items.K, &covs = items.covs, &weights = items.weights;
+  const auto& cams = items.cams;
+  const auto& objects = items.objects;
+  const auto& preds = items.preds;
+  const cp::CorrespondenceBatch in = items.batch();
   const double q = 9.0;
   cp::PoseRegionOptions options;
   options.rule = cp::RegionRule::Joint;
@@ -580,6 +607,151 @@ TEST_CASE("correspondence batch: per-item cameras, objects, covariances and weig
   };
   prediction_throws(x2d_bad, covs, "means[2][3]: not finite");
   prediction_throws(x2d, cov_bad, "covs[5][0]");
+}
+
+TEST_CASE("correspondence batch backward: J^T g for x2d, central differences for covariances and weights",
+          "[estimator][batch]") {
+  auto rng = cp_test::rng_for_test();
+  constexpr std::size_t B = 4, N = 10;
+  const CorrespondenceItems items = correspondence_items(rng, B, N);
+  const cp::CorrespondenceBatch in = items.batch();
+  const cp::HuberLoss loss(1.345);
+  cp::EstimatorOptions tight;
+  tight.refine.gradient_tolerance = 1e-13;  // the differences below re-solve: the floor is ~1e-13 / h
+  tight.refine.max_iterations = 200;
+  struct Forward {
+    std::vector<double> R, t, H, J;
+    std::vector<cp::PipelineStatus> status;
+  };
+  const auto forward = [&](const cp::CorrespondenceBatch& b) {
+    Forward f{std::vector<double>(B * 9), std::vector<double>(B * 3), std::vector<double>(B * 36),
+              std::vector<double>(B * 12 * N), std::vector<cp::PipelineStatus>(B)};
+    cp::PoseBatchOutput o;
+    o.R = f.R.data();
+    o.t = f.t.data();
+    o.H_yy = f.H.data();
+    o.J_pose_keypoints = f.J.data();
+    o.status = f.status.data();
+    cp::estimate_correspondence_batch<cp::Tangent, cp::MahalanobisScore>(loss, b, std::numeric_limits<double>::infinity(),
+                                                                         {}, o, {1}, tight);
+    return f;
+  };
+  const Forward f = forward(in);
+  REQUIRE(std::all_of(f.status.begin(), f.status.end(), [](cp::PipelineStatus st) { return st == cp::PipelineStatus::Success; }));
+  const auto pose = [&](const Forward& fw, std::size_t i) {
+    cp::Pose<double> p;
+    for (int r = 0; r < 3; ++r) {
+      for (int c = 0; c < 3; ++c) p.R(r, c) = fw.R[9 * i + 3 * r + c];
+      p.t(r) = fw.t[3 * i + r];
+    }
+    return p;
+  };
+  std::normal_distribution<double> n01(0.0, 1.0);
+  std::vector<double> g(B * 6);
+  for (double& x : g) x = n01(rng);
+  std::vector<unsigned char> ok(B, 1);
+  ok[2] = 0;  // a failed item: zero gradients, whatever its numbers
+  cp::CorrespondenceBatchUpstream up;
+  up.R = f.R.data();
+  up.t = f.t.data();
+  up.H_yy = f.H.data();
+  up.grad_pose = g.data();
+  up.ok = ok.data();
+  struct Grads {
+    std::vector<double> x2d, covs, weights;
+  };
+  const auto backward = [&](const cp::CorrespondenceBatchUpstream& u, unsigned threads) {
+    Grads gr{std::vector<double>(B * N * 2, 7.0), std::vector<double>(B * N * 4, 7.0), std::vector<double>(B * N, 7.0)};
+    cp::CorrespondenceBatchGradients out;
+    out.x2d = gr.x2d.data();
+    out.covs = gr.covs.data();
+    out.weights = gr.weights.data();
+    cp::correspondence_batch_backward(loss, in, u, out, cp::BatchOptions{threads});
+    return gr;
+  };
+  const Grads one = backward(up, 1), two = backward(up, 2);
+  CHECK(one.x2d == two.x2d);  // bit-identical for any thread count
+  CHECK(one.covs == two.covs);
+  CHECK(one.weights == two.weights);
+
+  const double h = 1e-4;  // relative to the entry
+  for (std::size_t i = 0; i < B; ++i) {
+    CAPTURE(i);
+    const Eigen::Map<const cp::Vector6d> gi(g.data() + 6 * i);
+    if (!ok[i]) {
+      CHECK(std::all_of(one.x2d.begin() + 2 * N * i, one.x2d.begin() + 2 * N * (i + 1), [](double v) { return v == 0.0; }));
+      CHECK(std::all_of(one.covs.begin() + 4 * N * i, one.covs.begin() + 4 * N * (i + 1), [](double v) { return v == 0.0; }));
+      CHECK(std::all_of(one.weights.begin() + N * i, one.weights.begin() + N * (i + 1), [](double v) { return v == 0.0; }));
+      continue;
+    }
+    const Eigen::Map<const Eigen::Matrix<double, 6, Eigen::Dynamic, Eigen::RowMajor>> J(f.J.data() + 12 * N * i, 6, 2 * N);
+    const Eigen::VectorXd Jg = J.transpose() * gi;
+    const Eigen::Map<const Eigen::VectorXd> gx(one.x2d.data() + 2 * N * i, 2 * N);
+    CHECK((gx - Jg).norm() <= 1e-10 * Jg.norm());
+    // One keypoint's covariance (a symmetric direction) and weight, by re-solving the whole batch.
+    const std::size_t n = 3 + i, k = N * i + n;
+    const auto L = [&](const std::vector<double>& cov, const std::vector<double>& w) {
+      cp::CorrespondenceBatch b = in;
+      b.covs = cov.data();
+      b.weights = w.data();
+      const Forward fw = forward(b);
+      REQUIRE(fw.status[i] == cp::PipelineStatus::Success);
+      return gi.dot(cp::tangent_difference(pose(fw, i), pose(f, i)));
+    };
+    const double E[4] = {0.7, -0.4, -0.4, 1.1};
+    std::vector<double> cp_ = items.covs, cm = items.covs;
+    double exact_cov = 0.0;
+    for (int e = 0; e < 4; ++e) {
+      cp_[4 * k + e] += h * E[e];
+      cm[4 * k + e] -= h * E[e];
+      exact_cov += one.covs[4 * k + e] * E[e];
+    }
+    const double fd_cov = (L(cp_, items.weights) - L(cm, items.weights)) / (2.0 * h);
+    CAPTURE(fd_cov, exact_cov);
+    CHECK(std::abs(fd_cov - exact_cov) <= 1e-5 * std::abs(exact_cov));
+    CHECK(one.covs[4 * k + 1] == one.covs[4 * k + 2]);
+    std::vector<double> wp = items.weights, wm = items.weights;
+    const double dw = h * items.weights[k];
+    wp[k] += dw;
+    wm[k] -= dw;
+    const double fd_w = (L(items.covs, wp) - L(items.covs, wm)) / (2.0 * dw);
+    CAPTURE(fd_w, one.weights[k]);
+    CHECK(std::abs(fd_w - one.weights[k]) <= 1e-5 * std::abs(one.weights[k]));
+  }
+
+  // Bad input: named, with the lowest bad item; an item not differentiated is not read.
+  const auto throws = [&](const cp::CorrespondenceBatchUpstream& u, const cp::CorrespondenceBatchGradients& out,
+                          const std::string& what) {
+    CHECK_THROWS_WITH(cp::correspondence_batch_backward(loss, in, u, out, cp::BatchOptions{2}), Catch::Contains(what));
+  };
+  std::vector<double> gx(B * N * 2);
+  cp::CorrespondenceBatchGradients only_x;
+  only_x.x2d = gx.data();
+  std::vector<double> H_bad = f.H, R_bad = f.R, g_bad = g;
+  H_bad[36 * 3 + 7] = std::numeric_limits<double>::quiet_NaN();
+  H_bad[36 * 2] = -1.0;  // item 2 is not differentiated
+  cp::CorrespondenceBatchUpstream u1 = up;
+  u1.H_yy = H_bad.data();
+  throws(u1, only_x, "H_yy[3]: not symmetric positive definite");
+  R_bad[9 * 1] = 2.0;
+  cp::CorrespondenceBatchUpstream u2 = up;
+  u2.R = R_bad.data();
+  throws(u2, only_x, "R[1]: not a rotation");
+  g_bad[6 * 0 + 4] = std::numeric_limits<double>::infinity();
+  cp::CorrespondenceBatchUpstream u3 = up;
+  u3.grad_pose = g_bad.data();
+  throws(u3, only_x, "grad_pose[0]: not finite");
+  cp::CorrespondenceBatch no_cov = in;
+  no_cov.covs = nullptr;
+  std::vector<double> gc(B * N * 4);
+  cp::CorrespondenceBatchGradients cov_out;
+  cov_out.covs = gc.data();
+  CHECK_THROWS_WITH(cp::correspondence_batch_backward(loss, no_cov, up, cov_out), Catch::Contains("needs covs"));
+  std::vector<double> w_bad = items.weights;
+  w_bad[N * 1 + 2] = 0.0;
+  cp::CorrespondenceBatch b_w = in;
+  b_w.weights = w_bad.data();
+  CHECK_THROWS_WITH(cp::correspondence_batch_backward(loss, b_w, up, only_x), Catch::Contains("weights[1][2]: must be positive"));
 }
 
 TEST_CASE("EPnP initializer on dense input: an evenly spaced subset, the same optimum, fallback to all points",

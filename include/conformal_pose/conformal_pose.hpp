@@ -52,6 +52,7 @@
 #include "conformal_pose/pnp/refine.hpp"
 #include "conformal_pose/ift/ift.hpp"
 #include "conformal_pose/ift/ift_dynamic.hpp"
+#include "conformal_pose/ift/ift_adjoint.hpp"
 
 // 5. pose regions
 #include "conformal_pose/propagation/ellipsoid.hpp"

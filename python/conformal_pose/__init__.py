@@ -35,6 +35,7 @@ from ._core import (  # noqa: F401
     mean_reprojection_error_px,
     method_metrics,
     pnp_batch,
+    pnp_batch_backward,
     pose_errors,
     pose_region_contains,
 )
@@ -45,6 +46,7 @@ from ._types import (  # noqa: F401
     PoseCalibrationDict,
     PoseContainsResult,
     PoseErrorsResult,
+    PnpGradients,
     PoseResult,
 )
 
@@ -53,9 +55,9 @@ __all__ = [
     "ROTATIONS", "SCORES", "__version__", "ConformalQuantile", "InvalidArgument", "PoseEstimator",
     "PoseScaleCalibration", "SymmetryGroup", "accurate", "binomial_interval", "calibrate_keypoints",
     "gaussians_from_heatmaps", "instance_svg", "keypoint_regions", "keypoints_covered", "keypoints_in_regions",
-    "mean_reprojection_error_px", "method_metrics", "pnp_batch", "pose_errors", "pose_region_contains",
-    "KeypointRegionsResult", "KeypointsInRegionsResult", "MethodMetricsResult", "PoseCalibrationDict",
-    "PoseContainsResult", "PoseErrorsResult", "PoseResult",
+    "mean_reprojection_error_px", "method_metrics", "pnp_batch", "pnp_batch_backward", "pose_errors",
+    "pose_region_contains", "KeypointRegionsResult", "KeypointsInRegionsResult", "MethodMetricsResult",
+    "PoseCalibrationDict", "PoseContainsResult", "PoseErrorsResult", "PnpGradients", "PoseResult",
 ]
 
 # The old names of two classes, kept for one release (CHANGELOG.md); each use warns. Type checkers

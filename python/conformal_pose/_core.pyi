@@ -1,6 +1,6 @@
 # Types of the compiled module conformal_pose._core (python/src/). tests/test_typing.py checks them
 # against the module with mypy's stubtest, and a typed user script with mypy --strict.
-from typing import Any, Dict, Mapping, Optional, Tuple, Union
+from typing import Any, Dict, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -122,7 +122,12 @@ def pnp_batch(x2d: ArrayLike, x3d: ArrayLike, K: ArrayLike, cov: Optional[ArrayL
               weights: Optional[ArrayLike] = None, loss: str = "huber", huber_delta: Optional[float] = None,
               cauchy_scale: Optional[float] = None, quantile: Optional[_Quantile] = None, score: Optional[str] = None,
               region: str = "unit", pose_calibration: _PoseCalibrationArg = None, rotation: str = "tangent",
-              threads: int = 0) -> _types.PoseResult: ...
+              threads: int = 0, pose_jacobian: bool = False) -> _types.PoseResult: ...
+def pnp_batch_backward(x2d: ArrayLike, x3d: ArrayLike, K: ArrayLike, R: ArrayLike, t: ArrayLike, H_yy: ArrayLike,
+                       grad_pose: ArrayLike, cov: Optional[ArrayLike] = None, weights: Optional[ArrayLike] = None,
+                       ok: Optional[ArrayLike] = None, loss: str = "huber", huber_delta: Optional[float] = None,
+                       cauchy_scale: Optional[float] = None, wrt: Optional[Sequence[str]] = None,
+                       threads: int = 0) -> _types.PnpGradients: ...
 def gaussians_from_heatmaps(heatmaps: ArrayLike, stride: float = 1.0, offset: float = 0.0,
                             pixel_variance: float = ...) -> Tuple[NDArray[np.float64], NDArray[np.float64]]: ...
 def keypoint_regions(means: ArrayLike, covs: ArrayLike, quantile: float,

@@ -7,7 +7,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = ["PoseResult", "KeypointRegionsResult", "KeypointsInRegionsResult", "PoseContainsResult",
-           "MethodMetricsResult", "PoseCalibrationDict", "PoseErrorsResult", "Float64Array"]
+           "MethodMetricsResult", "PoseCalibrationDict", "PoseErrorsResult", "PnpGradients", "Float64Array"]
 
 Float64Array = NDArray[np.float64]
 
@@ -25,7 +25,7 @@ class _PoseResultAlways(TypedDict):
 
 class PoseResult(_PoseResultAlways, total=False):
     """PoseEstimator.estimate / estimate_balls and pnp_batch: the regions' keys when regions were made,
-    J_pose_keypoints and H_yy with pose_jacobian=True (always from pnp_batch), the joint_* keys for
+    J_pose_keypoints and H_yy with pose_jacobian=True (pnp_batch: H_yy always), the joint_* keys for
     region="joint"."""
     euler_zyx_deg: Float64Array          # [B,3] (yaw, pitch, roll)
     jacobian: Float64Array               # [B,6,2N] dy/dx, rotation chart (deg) then t (m)
@@ -99,3 +99,10 @@ class PoseCalibrationDict(TypedDict):
     failed_instances: int
     rotation: str
     score: str
+
+
+class PnpGradients(TypedDict, total=False):
+    """pnp_batch_backward: the gradients named by its wrt, each of its input's shape."""
+    x2d: Float64Array       # [B,N,2] dL/dx2d, per px
+    cov: Float64Array       # [B,N,2,2] dL/dcov on symmetric changes (symmetric), per px^2
+    weights: Float64Array   # [B,N] dL/dweights

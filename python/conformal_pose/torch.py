@@ -12,11 +12,12 @@ threshold ``huber_delta`` on the Mahalanobis distance, quadratic, or Cauchy with
 a parameter left None takes the core's default, ``conformal_pose.LOSS_PARAMETER_DEFAULTS``).
 
 Backward (the implicit function theorem at the returned pose, y = (delta, t), R = Exp(delta) R_hat):
-  - x2d: J^T g with J = dy/dx2d = -H_yy^-1 H_yx, the C++ core's exact Jacobian (full Hessian of the
-    same robust objective at the returned pose, no Gauss-Newton approximation);
-  - x3d, K, cov and weights: -d/dtheta (grad_y O . v) with v = H_yy^-1 g, H_yy the core's exact
-    Hessian, the mixed derivative taken by torch autograd through the same objective written in torch.
-    Exact as well (no finite differences); computed only for the inputs that require grad.
+with v = H_yy^-1 g, H_yy the core's exact Hessian (full Hessian of the same robust objective at the
+returned pose, no Gauss-Newton approximation), each input's gradient is -d/dtheta (grad_y O . v):
+  - x2d, cov and weights: in closed form by the C++ core (``conformal_pose.pnp_batch_backward``), one
+    pass over the correspondences per item; J = dy/dx2d is never formed (x2d's gradient is J^T g);
+  - x3d and K: the mixed derivative taken by torch autograd through the same objective written in torch.
+Exact (no finite differences); computed only for the inputs that require grad.
 ``cov`` is symmetrised, (cov + cov^T)/2, before use, so its gradient is symmetric. K's gradient is in
 its five intrinsics (fx, skew, cx, fy, cy); its constant entries (the zeros and the 1) get zero.
 
@@ -57,8 +58,8 @@ class PnpInfo(TypedDict):
     status: List[str]                # "success" or the failing stage
     message: List[str]
     gradient_norm: _torch.Tensor     # [B]
-    J_pose_keypoints: _torch.Tensor  # [B,6,2N]: tangent delta (rad) then t (m); columns u1,v1,u2,..
-    jacobian: _torch.Tensor          # deprecated key of J_pose_keypoints (one release)
+    J_pose_keypoints: Optional[_torch.Tensor]  # [B,6,2N] with pose_jacobian=True: tangent delta (rad) then t (m)
+    jacobian: Optional[_torch.Tensor]          # deprecated key of J_pose_keypoints (one release)
     H_yy: _torch.Tensor              # [B,6,6]
     regions: Optional[Dict[str, Any]]  # None without quantile; else tensors under the estimate()'s region keys
 
@@ -75,6 +76,18 @@ def _numpy64(x):
     if x is None:
         return None
     return _np.ascontiguousarray(x.detach().to("cpu", _torch.float64).numpy())
+
+
+def _symmetrised(cov):
+    """(cov + cov^T) / 2 for cov[..., 2, 2], a new array. Its gradient is the symmetric part of the
+    gradient with respect to the result, and the core's cov gradient is symmetric already, so the
+    Function takes the raw cov and returns that gradient as it is (no autograd node of its own:
+    torch's strided (cov + cov^T) / 2 and its backward cost half the dense solve)."""
+    out = cov.copy()
+    off = 0.5 * (cov[..., 0, 1] + cov[..., 1, 0])
+    out[..., 0, 1] = off
+    out[..., 1, 0] = off
+    return out
 
 
 def _skew(v):
@@ -140,9 +153,11 @@ def _repair_region_failures(res, x2d, x3d, K, cov, weights, config):
     pick = lambda a, per_item: None if a is None else (_numpy64(a)[failed] if per_item else _numpy64(a))
     again = _core.pnp_batch(pick(x2d, True), pick(x3d, x3d.dim() == 3), pick(K, K.dim() == 3), cov=pick(cov, True),
                             weights=pick(weights, True), loss=config["loss"], **config["loss_parameters"],
-                            rotation=config["rotation"], threads=config["threads"])
+                            rotation=config["rotation"], threads=config["threads"],
+                            pose_jacobian=config["pose_jacobian"])
     for key in ("R", "t_m", "J_pose_keypoints", "H_yy", "gradient_norm"):
-        res[key][failed] = again[key]
+        if key in res:
+            res[key][failed] = again[key]
     res["ok"][failed] = again["ok"]
     res["status"][failed] = again["status"]
     for j, i in enumerate(failed):
@@ -158,11 +173,14 @@ def _per_item(i, x):
 class _PnPFunction(_torch.autograd.Function):
     @staticmethod
     def forward(ctx, x2d, x3d, K, cov, weights, config):
-        res = _core.pnp_batch(_numpy64(x2d), _numpy64(x3d), _numpy64(K), cov=_numpy64(cov), weights=_numpy64(weights),
-                              loss=config["loss"], **config["loss_parameters"], quantile=config["quantile"],
-                              score=config["score"], region=config["region"],
-                              pose_calibration=config["pose_calibration"], rotation=config["rotation"],
-                              threads=config["threads"])
+        arrays = tuple(_numpy64(x) for x in (x2d, x3d, K, cov, weights))
+        if cov is not None:
+            arrays = arrays[:3] + (_symmetrised(arrays[3]),) + arrays[4:]
+        res = _core.pnp_batch(arrays[0], arrays[1], arrays[2], cov=arrays[3], weights=arrays[4], loss=config["loss"],
+                              **config["loss_parameters"], quantile=config["quantile"], score=config["score"],
+                              region=config["region"], pose_calibration=config["pose_calibration"],
+                              rotation=config["rotation"], threads=config["threads"],
+                              pose_jacobian=config["pose_jacobian"])
         _repair_region_failures(res, x2d, x3d, K, cov, weights, config)
         config["result"] = res
         ok = _torch.from_numpy(res["ok"].copy())
@@ -171,23 +189,24 @@ class _PnPFunction(_torch.autograd.Function):
         # (these arrays are what info returns), and nothing that could carry a NaN into backward.
         R = _torch.from_numpy(res["R"])
         t = _torch.from_numpy(res["t_m"])
-        J = _torch.from_numpy(res["J_pose_keypoints"])
         R[bad] = _torch.eye(3, dtype=R.dtype)
         t[bad] = 0.0
-        J[bad] = 0.0
+        if "J_pose_keypoints" in res:
+            _torch.from_numpy(res["J_pose_keypoints"])[bad] = 0.0
         _torch.from_numpy(res["H_yy"])[bad] = 0.0
-        H = _torch.from_numpy(res["H_yy"]).clone()
-        H[bad] = _torch.eye(6, dtype=H.dtype)  # solved against a zero gradient only
-        ctx.config = {k: config[k] for k in ("loss", "parameter")}
-        ctx.save_for_backward(x2d, x3d, K, cov, weights, R, t, J, H, ok)
+        H = _torch.from_numpy(res["H_yy"]).clone()  # info's H_yy is the caller's to change
+        # The float64 arrays the core read, for the backward's pass (no second conversion).
+        ctx.arrays = arrays
+        ctx.config = {k: config[k] for k in ("loss", "loss_parameters", "parameter", "threads")}
+        ctx.save_for_backward(x2d, x3d, K, cov, weights, R, t, H, ok)
         ctx.mark_non_differentiable(ok)
         out_dtype = x2d.dtype if x2d.is_floating_point() else _torch.float64
         return R.to(x2d.device, out_dtype), t.to(x2d.device, out_dtype), ok.to(x2d.device)
 
     @staticmethod
     def backward(ctx, gR, gt, _gok):
-        x2d, x3d, K, cov, weights, R, t, J, H, ok = ctx.saved_tensors
-        B, N = x2d.shape[0], x2d.shape[1]
+        x2d, x3d, K, cov, weights, R, t, H, ok = ctx.saved_tensors
+        B = x2d.shape[0]
         f64 = _torch.float64
         gR = _torch.zeros(B, 3, 3, dtype=f64) if gR is None else gR.detach().to("cpu", f64)
         gt = _torch.zeros(B, 3, dtype=f64) if gt is None else gt.detach().to("cpu", f64)
@@ -198,10 +217,19 @@ class _PnPFunction(_torch.autograd.Function):
         # must not survive as NaN * 0.
         g_y = _torch.where(ok[:, None], _torch.cat([g_delta, gt], -1), _torch.zeros((), dtype=f64))  # [B,6]
         grads = [None] * 6
-        if ctx.needs_input_grad[0]:
-            gx = _torch.bmm(J.transpose(1, 2), g_y[:, :, None]).reshape(B, N, 2)
-            grads[0] = gx.to(x2d.device, x2d.dtype)
-        wanted = [i for i in (1, 2, 3, 4) if ctx.needs_input_grad[i]]
+        # x2d, cov and weights: the core's closed-form pass (no J), zero for a failed item.
+        core = [(i, name) for i, name in ((0, "x2d"), (3, "cov"), (4, "weights")) if ctx.needs_input_grad[i]]
+        if core:
+            a = ctx.arrays
+            out = _core.pnp_batch_backward(a[0], a[1], a[2], R.numpy(), t.numpy(), H.numpy(), g_y.numpy(), cov=a[3],
+                                           weights=a[4], ok=ok.numpy(), loss=ctx.config["loss"],
+                                           **ctx.config["loss_parameters"], wrt=[name for _, name in core],
+                                           threads=ctx.config["threads"])
+            for i, name in core:
+                x = (x2d, x3d, K, cov, weights)[i]
+                grads[i] = _torch.from_numpy(out[name]).to(x.device, x.dtype)
+        # x3d and K: -d/dtheta (grad_y O . v), v = H^-1 g, by torch autograd through the objective.
+        wanted = [i for i in (1, 2) if ctx.needs_input_grad[i]]
         if wanted and bool(ok.any()):
             idx = ok.nonzero().flatten()
             v = _torch.linalg.solve(H[idx], g_y[idx][:, :, None])[..., 0]                       # H^-1 g
@@ -210,7 +238,7 @@ class _PnPFunction(_torch.autograd.Function):
                 if x is None:
                     inputs[i] = None
                     continue
-                xi = x.detach().to("cpu", f64)
+                xi = _torch.from_numpy(ctx.arrays[i])
                 inputs[i] = (xi[idx] if _per_item(i, x) else xi).requires_grad_(i in wanted)
             with _torch.enable_grad():
                 y = _torch.zeros(len(idx), 6, dtype=f64, requires_grad=True)
@@ -218,9 +246,9 @@ class _PnPFunction(_torch.autograd.Function):
                                         inputs[3], inputs[4], ctx.config["loss"], ctx.config["parameter"])
                 L = -(g * v).sum()
                 diff = [inputs[i] for i in wanted]
-                out = _torch.autograd.grad(L, diff, allow_unused=True)
-            for i, gi in zip(wanted, out):
-                x = (x3d, K, cov, weights)[i - 1]
+                partial = _torch.autograd.grad(L, diff, allow_unused=True)
+            for i, gi in zip(wanted, partial):
+                x = (x3d, K)[i - 1]
                 full = _torch.zeros(x.shape, dtype=f64)
                 if gi is not None:
                     if _per_item(i, x):
@@ -230,8 +258,7 @@ class _PnPFunction(_torch.autograd.Function):
                 grads[i] = full.to(x.device, x.dtype)
         elif wanted:
             for i in wanted:
-                x = (x3d, K, cov, weights)[i - 1]
-                grads[i] = _torch.zeros_like(x)
+                grads[i] = _torch.zeros_like((x3d, K)[i - 1])
         return tuple(grads)
 
 
@@ -257,17 +284,17 @@ def pnp(x2d: _TensorLike, x3d: _TensorLike, K: _TensorLike, cov: Optional[_Tenso
         weights: Optional[_TensorLike] = None, loss: str = "huber", huber_delta: Optional[float] = None,
         cauchy_scale: Optional[float] = None, quantile: Union[float, _core.ConformalQuantile, None] = None,
         region: str = "unit", pose_calibration: Union[_core.PoseScaleCalibration, Dict[str, Any], None] = None,
-        score: Optional[str] = None, rotation: str = "tangent",
-        threads: int = 0) -> Tuple[_torch.Tensor, _torch.Tensor, PnpInfo]:
+        score: Optional[str] = None, rotation: str = "tangent", threads: int = 0,
+        pose_jacobian: bool = False) -> Tuple[_torch.Tensor, _torch.Tensor, PnpInfo]:
     """Differentiable batched PnP. See the module docstring.
 
     x2d[B,N,2] (px), x3d[N,3] or [B,N,3] (m), K[3,3] or [B,3,3], cov None|[B,N,2,2] (px^2),
     weights None|[B,N] (> 0). Returns (R[B,3,3], t[B,3], info) with info = {"ok"[B] (bool tensor),
     "status" (list of str: "success" or the failing stage), "message" (list of str),
-    "gradient_norm"[B], "J_pose_keypoints"[B,6,2N] (dy/dx2d, rows: tangent delta in rad then t in m;
-    columns u1,v1,u2,v2,..; also under its deprecated key "jacobian" for one release), "H_yy"[B,6,6]
-    (both zero for a failed item), "regions" (dict of tensors, or None without quantile; NaN for a
-    failed item, whose ok is False)}.
+    "gradient_norm"[B], "J_pose_keypoints"[B,6,2N] with pose_jacobian=True, else None (dy/dx2d, rows:
+    tangent delta in rad then t in m; columns u1,v1,u2,v2,..; also under its deprecated key "jacobian"
+    for one release), "H_yy"[B,6,6] (both zero for a failed item), "regions" (dict of tensors, or None
+    without quantile; NaN for a failed item, whose ok is False)}.
     Differentiable in x2d, x3d, K, cov and weights.
     """
     x2d_t = _required_tensor(x2d, "x2d")
@@ -277,10 +304,8 @@ def pnp(x2d: _TensorLike, x3d: _TensorLike, K: _TensorLike, cov: Optional[_Tenso
     weights_t = _as_tensor(weights, "weights")
     if x2d_t.dim() != 3 or x2d_t.shape[-1] != 2:
         raise ValueError(f"x2d: expected shape [B, N, 2], got {tuple(x2d_t.shape)}")
-    if cov_t is not None:
-        if cov_t.dim() != 4 or tuple(cov_t.shape[-2:]) != (2, 2):
-            raise ValueError(f"cov: expected shape [B, N, 2, 2], got {tuple(cov_t.shape)}")
-        cov_t = 0.5 * (cov_t + cov_t.transpose(-1, -2))
+    if cov_t is not None and (cov_t.dim() != 4 or tuple(cov_t.shape[-2:]) != (2, 2)):
+        raise ValueError(f"cov: expected shape [B, N, 2, 2], got {tuple(cov_t.shape)}")
     given = {"huber_delta": huber_delta, "cauchy_scale": cauchy_scale}
     parameters: Dict[str, Optional[float]] = {k: None if v is None else float(v) for k, v in given.items()}
     # The parameter the core uses (its default when None): the torch objective of backward must be the same.
@@ -288,10 +313,10 @@ def pnp(x2d: _TensorLike, x3d: _TensorLike, K: _TensorLike, cov: Optional[_Tenso
     parameter = None if key is None else (parameters[key] if parameters[key] is not None else _core.LOSS_PARAMETER_DEFAULTS[key])
     config: Dict[str, Any] = {"loss": loss, "loss_parameters": parameters, "parameter": parameter, "quantile": quantile,
                               "score": score, "region": region, "pose_calibration": pose_calibration,
-                              "rotation": rotation, "threads": int(threads)}
+                              "rotation": rotation, "threads": int(threads), "pose_jacobian": bool(pose_jacobian)}
     R, t, ok = _PnPFunction.apply(x2d_t, x3d_t, K_t, cov_t, weights_t, config)
     res: Dict[str, Any] = config["result"]
-    J = _torch.from_numpy(res["J_pose_keypoints"]).clone()  # not the storage backward uses
+    J = _torch.from_numpy(res["J_pose_keypoints"]) if pose_jacobian else None
     regions: Optional[Dict[str, Any]] = None
     if quantile is not None:
         regions = {k: _torch.from_numpy(res[k]) for k in _REGION_KEYS if k in res}

@@ -21,6 +21,7 @@ struct BatchOutputs {
   bool regions = true;           ///< the chart Jacobian, Sigma_y, the blocks, Euler angles, region_status
   bool pose_jacobian = false;    ///< J_pose_keypoints [B,6,2N] and H_yy [B,6,6]
   bool joint_region = false;     ///< the Joint rule's 6-D region
+  bool hessian = false;          ///< H_yy [B,6,6] without J (pnp_batch: what its backward reads)
 };
 
 class BatchArrays {
@@ -29,7 +30,7 @@ class BatchArrays {
       : batch_(batch), want_(want), near_(std::vector<py::ssize_t>{batch}), ok_(std::vector<py::ssize_t>{batch}),
         status_(static_cast<std::size_t>(batch)), region_status_(static_cast<std::size_t>(batch)),
         message_(static_cast<std::size_t>(batch)), near_flags_(static_cast<std::size_t>(batch)) {
-    enum Group { Always, Regions, Tangent, Joint };
+    enum Group { Always, Regions, Jacobian, Hessian, Joint };
     struct Slot {
       const char* key;
       double* cp::PoseBatchOutput::*pointer;
@@ -56,12 +57,14 @@ class BatchArrays {
         {"joint_shape", &cp::PoseBatchOutput::joint_shape, {6, 6}, Joint},
         {"joint_scale", &cp::PoseBatchOutput::joint_scale, {}, Joint},
         {"joint_volume_deg3_m3", &cp::PoseBatchOutput::joint_volume_deg3_m3, {}, Joint},
-        {"J_pose_keypoints", &cp::PoseBatchOutput::J_pose_keypoints, {6, columns}, Tangent},
-        {"H_yy", &cp::PoseBatchOutput::H_yy, {6, 6}, Tangent},
+        {"J_pose_keypoints", &cp::PoseBatchOutput::J_pose_keypoints, {6, columns}, Jacobian},
+        {"H_yy", &cp::PoseBatchOutput::H_yy, {6, 6}, Hessian},
     };
     for (const Slot& s : slots) {
       const bool wanted = s.group == Always || (s.group == Regions && want_.regions) ||
-                          (s.group == Tangent && want_.pose_jacobian) || (s.group == Joint && want_.joint_region);
+                          (s.group == Jacobian && want_.pose_jacobian) ||
+                          (s.group == Hessian && (want_.pose_jacobian || want_.hessian)) ||
+                          (s.group == Joint && want_.joint_region);
       if (!wanted) continue;
       std::vector<py::ssize_t> shape{batch_};
       shape.insert(shape.end(), s.tail.begin(), s.tail.end());

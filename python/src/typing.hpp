@@ -34,6 +34,7 @@ CP_PY_TYPED_OBJECT(QuantileArg);
 CP_PY_TYPED_OBJECT(OptionalQuantileArg);
 CP_PY_TYPED_OBJECT(PoseCalibrationArg);
 CP_PY_TYPED_OBJECT(OptionalSymmetryGroup);
+CP_PY_TYPED_OBJECT(OptionalStrList);
 CP_PY_TYPED_DICT(PoseResult);
 CP_PY_TYPED_DICT(KeypointRegionsResult);
 CP_PY_TYPED_DICT(KeypointsInRegionsResult);
@@ -41,6 +42,7 @@ CP_PY_TYPED_DICT(PoseContainsResult);
 CP_PY_TYPED_DICT(MethodMetricsResult);
 CP_PY_TYPED_DICT(PoseCalibrationDict);
 CP_PY_TYPED_DICT(PoseErrorsResult);
+CP_PY_TYPED_DICT(PnpGradients);
 
 #undef CP_PY_TYPED_OBJECT
 #undef CP_PY_TYPED_DICT
@@ -63,6 +65,7 @@ CP_PY_TYPE_NAME(QuantileArg, "Union[float, conformal_pose.ConformalQuantile]");
 CP_PY_TYPE_NAME(OptionalQuantileArg, "Optional[Union[float, conformal_pose.ConformalQuantile]]");
 CP_PY_TYPE_NAME(PoseCalibrationArg, "Optional[Union[conformal_pose.PoseScaleCalibration, Mapping[str, Any]]]");
 CP_PY_TYPE_NAME(OptionalSymmetryGroup, "Optional[conformal_pose.SymmetryGroup]");
+CP_PY_TYPE_NAME(OptionalStrList, "Optional[Sequence[str]]");
 CP_PY_TYPE_NAME(PoseResult, "conformal_pose.PoseResult");
 CP_PY_TYPE_NAME(KeypointRegionsResult, "conformal_pose.KeypointRegionsResult");
 CP_PY_TYPE_NAME(KeypointsInRegionsResult, "conformal_pose.KeypointsInRegionsResult");
@@ -70,6 +73,7 @@ CP_PY_TYPE_NAME(PoseContainsResult, "conformal_pose.PoseContainsResult");
 CP_PY_TYPE_NAME(MethodMetricsResult, "conformal_pose.MethodMetricsResult");
 CP_PY_TYPE_NAME(PoseCalibrationDict, "conformal_pose.PoseCalibrationDict");
 CP_PY_TYPE_NAME(PoseErrorsResult, "conformal_pose.PoseErrorsResult");
+CP_PY_TYPE_NAME(PnpGradients, "conformal_pose.PnpGradients");
 #undef CP_PY_TYPE_NAME
 
 }  // namespace pybind11::detail

@@ -100,7 +100,7 @@ def test_jacobian_matches_central_differences_of_the_solver():
     """info["J_pose_keypoints"] (the core's IFT J, tangent chart) against central differences of the forward pose."""
     P, x, _, _ = scene(1, 9, seed=11)
     K = torch.tensor(K_LM)
-    R0, t0, info = cpt.pnp(x, P, K)
+    R0, t0, info = cpt.pnp(x, P, K, pose_jacobian=True)
     J = info["J_pose_keypoints"][0].numpy()
     h = 1e-5
     Jn = np.zeros_like(J)
@@ -118,23 +118,86 @@ def test_jacobian_matches_central_differences_of_the_solver():
     assert_rel(J, Jn, rtol=1e-6, what="J vs central differences")
 
 
-def test_x2d_gradient_by_both_routes_agrees():
-    """J^T g (the core's J) equals the autograd route used for the other inputs (same objective in torch)."""
+@pytest.mark.parametrize("loss", cp.LOSSES)
+def test_closed_form_gradients_equal_the_autograd_route(loss):
+    """The core's closed-form backward (x2d, cov, weights) against torch autograd through the same objective
+    written in torch (the route x3d and K take), and x2d's against J^T g with the core's J."""
     from conformal_pose.torch import _objective_gradient
     P, x, _, _ = scene(3, 9, seed=5)
     K = torch.tensor(K_LM)
+    rng = np.random.default_rng(6)
+    A = rng.normal(size=(3, 9, 2, 2)) * 0.4
+    cov = torch.tensor(A @ A.transpose(0, 1, 3, 2) + np.eye(2)).requires_grad_(True)
+    w = torch.tensor(rng.uniform(0.5, 1.5, (3, 9))).requires_grad_(True)
     x.requires_grad_(True)
-    R, t, info = cpt.pnp(x, P, K)
+    R, t, info = cpt.pnp(x, P, K, cov=cov, weights=w, loss=loss, pose_jacobian=True)
+    assert info["status"] == ["success"] * 3
     gR, gt = torch.randn(3, 3, 3, dtype=torch.float64), torch.randn(3, 3, dtype=torch.float64)
-    (gx,) = torch.autograd.grad((R * gR).sum() + (t * gt).sum(), x)
+    gx, gc, gw = torch.autograd.grad((R * gR).sum() + (t * gt).sum(), (x, cov, w))
     M = gR @ R.detach().transpose(1, 2)
     g_y = torch.cat([torch.stack([M[:, 2, 1] - M[:, 1, 2], M[:, 0, 2] - M[:, 2, 0], M[:, 1, 0] - M[:, 0, 1]], -1), gt], -1)
+    Jg = torch.bmm(info["J_pose_keypoints"].transpose(1, 2), g_y[:, :, None]).reshape(3, 9, 2)
+    assert_rel(gx.numpy(), Jg.numpy(), rtol=1e-10, what="x2d gradient vs J^T g")
     v = torch.linalg.solve(info["H_yy"], g_y[..., None])[..., 0]
     xx = x.detach().clone().requires_grad_(True)
+    cc = (0.5 * (cov + cov.transpose(-1, -2))).detach().requires_grad_(True)
+    ww = w.detach().clone().requires_grad_(True)
     y = torch.zeros(3, 6, dtype=torch.float64, requires_grad=True)
-    g = _objective_gradient(y, R.detach(), t.detach(), xx, P, K, None, None, "huber", 1.345)
-    (gx2,) = torch.autograd.grad(-(g * v).sum(), xx)
+    key = cp.LOSS_PARAMETERS.get(loss)
+    g = _objective_gradient(y, R.detach(), t.detach(), xx, P, K, cc, ww, loss,
+                            None if key is None else cp.LOSS_PARAMETER_DEFAULTS[key])
+    gx2, gc2, gw2 = torch.autograd.grad(-(g * v).sum(), (xx, cc, ww))
     assert_rel(gx.numpy(), gx2.numpy(), rtol=1e-8, what="x2d gradient, two routes")
+    assert_rel(gc.numpy(), gc2.numpy(), rtol=1e-8, what="cov gradient, two routes")
+    assert_rel(gw.numpy(), gw2.numpy(), rtol=1e-8, what="weights gradient, two routes")
+
+
+def test_pnp_batch_forms_J_only_when_asked_and_its_backward_names_bad_input():
+    P, x, _, _ = scene(4, 9, seed=13)
+    x2d, x3d = x.numpy(), P.numpy()
+    cov = np.broadcast_to(np.array([[4.0, 0.5], [0.5, 2.0]]), (4, 9, 2, 2)).copy()
+    lazy = cp.pnp_batch(x2d, x3d, K_LM, cov=cov)
+    full = cp.pnp_batch(x2d, x3d, K_LM, cov=cov, pose_jacobian=True)
+    assert "J_pose_keypoints" not in lazy and "J_tangent" not in lazy and lazy["H_yy"].shape == (4, 6, 6)
+    for k in ("R", "t_m", "H_yy"):
+        assert np.array_equal(lazy[k], full[k]), k
+    g = np.random.default_rng(1).normal(size=(4, 6))
+    args = (x2d, x3d, K_LM, lazy["R"], lazy["t_m"], lazy["H_yy"], g)
+    out = cp.pnp_batch_backward(*args, cov=cov)
+    assert sorted(out) == ["cov", "x2d"] and out["cov"].shape == (4, 9, 2, 2)
+    assert_rel(out["x2d"], np.einsum("bkn,bk->bn", full["J_pose_keypoints"], g).reshape(4, 9, 2), rtol=1e-10,
+               what="x2d gradient vs J^T g")
+    assert np.array_equal(cp.pnp_batch_backward(*args, cov=cov, wrt=["x2d"], threads=1)["x2d"], out["x2d"])
+    ok = np.array([True, False, True, True])
+    H, R, t = lazy["H_yy"].copy(), lazy["R"].copy(), lazy["t_m"].copy()
+    H[1], R[1], t[1] = np.nan, np.nan, np.nan       # a failed item's numbers: not read, ok is False
+    masked = cp.pnp_batch_backward(x2d, x3d, K_LM, R, t, H, g, cov=cov, ok=ok)
+    assert (masked["x2d"][1] == 0).all() and (masked["cov"][1] == 0).all()
+    assert np.array_equal(masked["x2d"][[0, 2, 3]], out["x2d"][[0, 2, 3]])
+    with pytest.raises(ValueError, match=r"H_yy\[1\]: not symmetric positive definite"):
+        cp.pnp_batch_backward(x2d, x3d, K_LM, lazy["R"], lazy["t_m"], H, g, cov=cov)
+    with pytest.raises(ValueError, match=r"R\[1\]: not a rotation"):
+        cp.pnp_batch_backward(x2d, x3d, K_LM, R, t, lazy["H_yy"], g, cov=cov)
+    bad_x = x2d.copy()
+    bad_x[3, 7, 0] = np.inf
+    with pytest.raises(ValueError, match=r"x2d\[3\]\[7\]: not finite"):
+        cp.pnp_batch_backward(bad_x, *args[1:], cov=cov)
+    with pytest.raises(ValueError, match="wrt: 'weights' needs weights"):
+        cp.pnp_batch_backward(*args, wrt=["weights"])
+    with pytest.raises(ValueError, match="wrt: 'x3d' is not one of x2d, cov, weights"):
+        cp.pnp_batch_backward(*args, wrt=["x3d"])
+    with pytest.raises(ValueError, match="wrt: expected a sequence of names"):
+        cp.pnp_batch_backward(*args, wrt="x2d")
+    with pytest.raises(ValueError, match="wrt: 'x2d' is named twice"):
+        cp.pnp_batch_backward(*args, wrt=["x2d", "x2d"])
+    with pytest.raises(ValueError, match=r"ok: expected a bool array of shape \[B\] = \[4\]"):
+        cp.pnp_batch_backward(*args, ok=np.ones(3, bool))
+    with pytest.raises(ValueError, match=r"grad_pose: expected shape"):
+        cp.pnp_batch_backward(*args[:6], g[:, :5])
+    bad_R = lazy["R"].copy()
+    bad_R[2, 0, 0] = 3.0
+    with pytest.raises(ValueError, match=r"R\[2\]: not a rotation"):
+        cp.pnp_batch_backward(x2d, x3d, K_LM, bad_R, lazy["t_m"], lazy["H_yy"], g)
 
 
 def test_degenerate_items_get_zero_gradients_and_statuses():
@@ -145,7 +208,7 @@ def test_degenerate_items_get_zero_gradients_and_statuses():
     Pb = P.expand(4, 9, 3).clone()
     x[2] = torch.tensor([320.0, 240.0]) + torch.randn(9, 2, dtype=torch.float64) * 1e-9  # image collapses
     x.requires_grad_(True)
-    R, t, info = cpt.pnp(x, Pb, K)
+    R, t, info = cpt.pnp(x, Pb, K, pose_jacobian=True)
     ok = info["ok"]
     assert ok[0] and ok[3] and not ok[1] and not ok[2], info["status"]
     for i in (1, 2):
@@ -214,8 +277,8 @@ def test_dtype_device_and_bad_input():
 def test_shared_and_per_item_geometry_and_threads_agree():
     P, x, _, _ = scene(16, 9, seed=9)
     K = torch.tensor(K_LM)
-    R1, t1, i1 = cpt.pnp(x, P, K, threads=1)
-    R2, t2, i2 = cpt.pnp(x, P.expand(16, 9, 3), K.expand(16, 3, 3), threads=2)
+    R1, t1, i1 = cpt.pnp(x, P, K, threads=1, pose_jacobian=True)
+    R2, t2, i2 = cpt.pnp(x, P.expand(16, 9, 3), K.expand(16, 3, 3), threads=2, pose_jacobian=True)
     assert torch.equal(R1, R2) and torch.equal(t1, t2) and torch.equal(i1["J_pose_keypoints"], i2["J_pose_keypoints"])
     assert i1["jacobian"] is i1["J_pose_keypoints"]  # the deprecated key, for one release
 
@@ -229,13 +292,13 @@ def test_regions_match_the_estimator(duck):
     est = cp.PoseEstimator(K, P)
     ref = est.estimate(means, covs, quantile=3.0, region="linearized", pose_jacobian=True)
     R, t, info = cpt.pnp(torch.tensor(means), torch.tensor(P), torch.tensor(K), cov=torch.tensor(covs), quantile=3.0,
-                         region="linearized")
+                         region="linearized", pose_jacobian=True)
     assert_rel(R.numpy(), ref["R"], what="R")
     assert_rel(info["J_pose_keypoints"].numpy(), ref["J_pose_keypoints"], what="J")
     for k in ("rotation_shape", "rotation_volume_deg3", "translation_shape", "translation_volume_m3", "pose_covariance"):
         assert_rel(info["regions"][k].numpy(), ref[k], what=k)
     R, t, info = cpt.pnp(torch.tensor(means), torch.tensor(P), torch.tensor(K))
-    assert info["regions"] is None
+    assert info["regions"] is None and info["J_pose_keypoints"] is None and info["jacobian"] is None
     with pytest.raises(ValueError, match="no regions"):
         cpt.region_contains(R, t, info, ref["R"], ref["t_m"])
 

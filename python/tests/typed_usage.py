@@ -1,7 +1,7 @@
 """A typed user script that calls the whole public API: test_typing.py runs mypy --strict on it
 (so the stubs must say what each call takes and returns) and then runs it."""
 import math
-from typing import Dict, List, Tuple
+from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 import torch
@@ -87,10 +87,15 @@ def main() -> None:
     assert len(group) == 2 and q_sym.n == 4 and errors["rotation_deg"].shape == (4,) and svg.startswith("<?xml")
     assert some["pose"].shape == (4,)
 
-    R, t, info = cpt.pnp(torch.tensor(means[:4]), torch.tensor(P), torch.tensor(K), quantile=q)
+    R, t, info = cpt.pnp(torch.tensor(means[:4]), torch.tensor(P), torch.tensor(K), quantile=q, pose_jacobian=True)
     pose_in: Dict[str, torch.Tensor] = cpt.region_contains(R, t, info, R_gt[:4], t_gt[:4])
-    info_J: torch.Tensor = info["J_pose_keypoints"]
-    assert info_J.shape == (4, 6, 16) and pose_in["pose"].shape == (4,) and info["status"][0] == "success"
+    info_J: Optional[torch.Tensor] = info["J_pose_keypoints"]
+    assert info_J is not None and info_J.shape == (4, 6, 16)
+    assert pose_in["pose"].shape == (4,) and info["status"][0] == "success"
+    grads: cp.PnpGradients = cp.pnp_batch_backward(means[:4], P, K, raw["R"], raw["t_m"], raw["H_yy"],
+                                                   np.ones((4, 6)), cov=covs[:4], loss="cauchy", cauchy_scale=2.0)
+    gx: Array = grads["x2d"]
+    assert gx.shape == (4, 8, 2) and grads["cov"].shape == (4, 8, 2, 2)
 
 
 if __name__ == "__main__":

@@ -22,22 +22,24 @@ namespace detail {
 
 /// Throws unless `cov` is finite, symmetric (relative tolerance) and positive definite.
 template <class Scalar>
-void check_spd2(const Eigen::Matrix<Scalar, 2, 2>& cov, const std::string& what) {
-  if (!all_finite(cov)) throw_invalid(what + " has a non-finite entry");
+void check_spd2(const Eigen::Matrix<Scalar, 2, 2>& cov, const char* what_text) {
+  // The name becomes a std::string on failure only: this runs once per keypoint of every batch.
+  const auto what = [what_text] { return std::string(what_text); };
+  if (!all_finite(cov)) throw_invalid(what() + " has a non-finite entry");
   const Scalar scale = cov.cwiseAbs().maxCoeff();
-  if (!(scale > Scalar(0))) throw_invalid(what + " is zero, not positive definite");
+  if (!(scale > Scalar(0))) throw_invalid(what() + " is zero, not positive definite");
   using std::abs;
   if (abs(cov(0, 1) - cov(1, 0)) > Constants<Scalar>::spd_tolerance() * scale)
-    throw_invalid(what + " is not symmetric", cov(0, 1) - cov(1, 0));
+    throw_invalid(what() + " is not symmetric", cov(0, 1) - cov(1, 0));
   const Scalar det = cov(0, 0) * cov(1, 1) - cov(0, 1) * cov(1, 0);
   if (!(cov(0, 0) > Scalar(0)) || !(det > Scalar(0)))
-    throw_invalid(what + " is not positive definite (determinant " + to_string(det) + ")", cov(0, 0));
+    throw_invalid(what() + " is not positive definite (determinant " + to_string(det) + ")", cov(0, 0));
   // Downstream code divides by det (W = Sigma^-1, Mahalanobis forms) and takes its roots (radii):
   // a determinant that overflowed, or underflowed below the normal range, or an inverse with
   // an infinite entry, would turn into silent infinities, zeros and NaNs there.
   if (!std::isfinite(static_cast<double>(det)) || !(det >= std::numeric_limits<Scalar>::min()) ||
       !std::isfinite(static_cast<double>(scale / det)))
-    throw_invalid(what + " is outside the floating-point range (determinant " + to_string(det) +
+    throw_invalid(what() + " is outside the floating-point range (determinant " + to_string(det) +
                       ", largest entry " + to_string(scale) + ")",
                   det);
 }

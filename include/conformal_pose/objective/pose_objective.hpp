@@ -66,6 +66,18 @@ struct gauss_newton_flag<O, std::void_t<decltype(O::has_gauss_newton)>> : std::i
 template <class O>
 inline constexpr bool has_gauss_newton_v = detail::gauss_newton_flag<O>::value;
 
+/// W = S^-1 of a covariance or region shape S by the 2x2 adjugate: the weight every objective and
+/// the IFT's backward take from S. Nothing is checked: S must be SPD.
+/// @param S covariance or region shape (px^2), 2x2 SPD.
+/// @return S^-1 (1/px^2).
+inline Eigen::Matrix2d weight_of_covariance(const Eigen::Matrix2d& S) {
+  const double det = S(0, 0) * S(1, 1) - S(0, 1) * S(1, 0);
+  Eigen::Matrix2d W;
+  W << S(1, 1), -S(0, 1), -S(1, 0), S(0, 0);
+  W /= det;
+  return W;
+}
+
 /// Weight of a prediction or region with covariance / shape S: W = S^-1, and EPnP's row scale
 /// 1 / (equivalent std) = det(S)^(-1/4). Closed form (2x2 adjugate).
 /// Nothing is checked: S must be SPD. Otherwise the outputs mean nothing: row_scale is NaN for
@@ -75,10 +87,8 @@ inline constexpr bool has_gauss_newton_v = detail::gauss_newton_flag<O>::value;
 /// @param W output: S^-1 (1/px^2).
 /// @param row_scale output: det(S)^(-1/4) (1/px).
 inline void weight_from_covariance(const Eigen::Matrix2d& S, Eigen::Matrix2d& W, double& row_scale) {
-  const double det = S(0, 0) * S(1, 1) - S(0, 1) * S(1, 0);
-  W << S(1, 1), -S(0, 1), -S(1, 0), S(0, 0);
-  W /= det;
-  row_scale = 1.0 / std::sqrt(std::sqrt(det));
+  W = weight_of_covariance(S);
+  row_scale = 1.0 / std::sqrt(std::sqrt(S(0, 0) * S(1, 1) - S(0, 1) * S(1, 0)));
 }
 
 /// Whether objective O takes observations (keypoint and weight) through observe(n, x, W).

@@ -277,18 +277,16 @@ inline void load_balls(const BallBatch& in, std::size_t i, KeypointRegions<doubl
 }
 
 /// Runs the pool with `item(worker, i)`; bad input (BatchInputError) of the lowest item becomes
-/// invalid_argument, any other exception of item i its status Error.
+/// invalid_argument once every worker has stopped. Returns the other exceptions, one per item.
 template <class Worker, class Item>
-BatchSummary run_pose_batch(std::size_t B, std::size_t N, const Worker& prototype, const PoseBatchOutput& out,
-                            const BatchOptions& options, Item&& item) {
+std::vector<BatchError> run_checked_items(std::size_t B, const Worker& prototype, const BatchOptions& options, Item&& item) {
   std::vector<std::pair<std::size_t, std::string>> bad;
   std::mutex bad_mutex;
-  std::atomic<std::size_t> succeeded{0};
-  const auto errors = for_each_item(
+  auto errors = for_each_item(
       B, prototype,
       [&](Worker& w, std::size_t i) {
         try {
-          if (item(w, i)) succeeded.fetch_add(1, std::memory_order_relaxed);
+          item(w, i);
         } catch (const BatchInputError& e) {
           std::lock_guard<std::mutex> lock(bad_mutex);
           bad.emplace_back(i, e.message);
@@ -299,6 +297,18 @@ BatchSummary run_pose_batch(std::size_t B, std::size_t N, const Worker& prototyp
     const auto first = std::min_element(bad.begin(), bad.end(), [](const auto& a, const auto& b) { return a.first < b.first; });
     throw_invalid(first->second);
   }
+  return errors;
+}
+
+/// run_checked_items for the pose batches: `item(worker, i)` returns whether item i succeeded, and
+/// an exception of item i other than bad input becomes its status Error.
+template <class Worker, class Item>
+BatchSummary run_pose_batch(std::size_t B, std::size_t N, const Worker& prototype, const PoseBatchOutput& out,
+                            const BatchOptions& options, Item&& item) {
+  std::atomic<std::size_t> succeeded{0};
+  const auto errors = run_checked_items(B, prototype, options, [&](Worker& w, std::size_t i) {
+    if (item(w, i)) succeeded.fetch_add(1, std::memory_order_relaxed);
+  });
   for (const BatchError& e : errors) {
     if (out.status) out.status[e.index] = PipelineStatus::Error;
     if (out.region_status) out.region_status[e.index] = PoseRegionStatus::NotRun;

@@ -27,10 +27,15 @@
 ///   estimate_correspondence_batch<Tangent, MahalanobisScore>(HuberLoss(1.345), in, kInf, {}, out);
 /// \endcode
 ///
+/// The backward, correspondence_batch_backward(): from an upstream gradient of the poses, the
+/// gradients of x2d, the covariances and the weights, in one O(N) pass per item and without J
+/// (ift/ift_adjoint.hpp).
+///
 /// Read next: `pipeline/batch.hpp` (PoseBatchOutput), `pipeline/thread_pool.hpp` (BatchOptions, the
 /// pool) and `objective/pinhole_objective.hpp` (the objective each item solves).
 #pragma once
 
+#include <algorithm>
 #include <cmath>
 #include <cstddef>
 #include <limits>
@@ -42,6 +47,7 @@
 
 #include "conformal_pose/camera/pinhole.hpp"
 #include "conformal_pose/core/common.hpp"
+#include "conformal_pose/ift/ift_adjoint.hpp"
 #include "conformal_pose/keypoints/keypoint_gaussian.hpp"
 #include "conformal_pose/keypoints/keypoint_region.hpp"
 #include "conformal_pose/objective/pinhole_objective.hpp"
@@ -49,6 +55,7 @@
 #include "conformal_pose/pipeline/pose_estimator.hpp"
 #include "conformal_pose/pipeline/thread_pool.hpp"
 #include "conformal_pose/pnp/initializers.hpp"
+#include "conformal_pose/rotation/so3.hpp"
 #include "conformal_pose/scores/nonconformity_scores.hpp"
 
 namespace conformal_pose {
@@ -105,6 +112,15 @@ inline void load_points(const double* x3d, std::size_t i, std::size_t N, bool pe
   }
 }
 
+/// Item i's weight (1 without weights), checked; throws BatchInputError.
+inline double load_weight(const double* weights, std::size_t i, std::size_t n, std::size_t N) {
+  if (!weights) return 1.0;
+  const double weight = weights[N * i + n];
+  if (!(weight > 0.0) || !std::isfinite(weight))
+    throw BatchInputError{item_name("weights", i, n) + ": must be positive and finite, got " + to_string(weight)};
+  return weight;
+}
+
 }  // namespace detail
 
 /// The pipeline on every item of `in` (see the file comment), its pose region in chart Param under
@@ -159,19 +175,132 @@ BatchSummary estimate_correspondence_batch(const Loss& loss, const Correspondenc
       const std::size_t k = N * i + n;
       const KeypointGaussian<double> g =
           detail::load_gaussian(in.x2d + 2 * k, in.covs ? in.covs + 4 * k : nullptr, "x2d", i, n);
-      double weight = 1.0;
-      if (in.weights) {
-        weight = in.weights[k];
-        if (!(weight > 0.0) || !std::isfinite(weight))
-          throw detail::BatchInputError{detail::item_name("weights", i, n) + ": must be positive and finite, got " +
-                                        detail::to_string(weight)};
-      }
+      const double weight = detail::load_weight(in.weights, i, n, N);
       w.regions[n] = score_region<Score>(g, q);
       w.estimator->observe(n, g.mean(), weight == 1.0 ? g.cov() : Eigen::Matrix2d(g.cov() / weight));
     }
     w.estimator->solve_into(w.solution);
     return detail::finish_item<Param>(out, i, N, w.solution, w.regions, region_options);
   });
+}
+
+/// What correspondence_batch_backward reads besides the batch: the forward's results and the
+/// upstream gradient of the poses, row-major.
+struct CorrespondenceBatchUpstream {
+  const double* R = nullptr;          ///< [B][3][3] the forward's rotations (PoseBatchOutput::R)
+  const double* t = nullptr;          ///< [B][3] the forward's translations, m
+  const double* H_yy = nullptr;       ///< [B][6][6] the forward's Hessians (PoseBatchOutput::H_yy)
+  /// [B][6] dL/dy in the tangent chart R = Exp(delta) R_hat: per rad of delta, then per m of t.
+  const double* grad_pose = nullptr;
+  /// [B] zero: item i is not differentiated and gets zero gradients (a failed item); null: all are.
+  const unsigned char* ok = nullptr;
+};
+
+/// Where correspondence_batch_backward writes, row-major; a null pointer is a gradient not wanted.
+struct CorrespondenceBatchGradients {
+  double* x2d = nullptr;      ///< [B][N][2] dL/dx2d, per px
+  double* covs = nullptr;     ///< [B][N][2][2] dL/dcov on symmetric changes (symmetric); needs in.covs
+  double* weights = nullptr;  ///< [B][N] dL/dweights; needs in.weights
+};
+
+/// The backward of estimate_correspondence_batch: dL/dx2d, dL/dcov and dL/dweights of every item
+/// from the upstream gradient dL/dy of its pose, by the IFT at the forward's pose (the same
+/// objective: W_n = w_n Sigma_n^-1, the same Loss), one pass over the correspondences per item
+/// (ift/ift_adjoint.hpp). dL/dx2d equals J^T dL/dy with J the forward's J_pose_keypoints, without
+/// forming J. Results are bit-identical for any thread count.
+/// @tparam Loss the forward's loss.
+/// @param loss the forward's loss, with its parameter.
+/// @param in the forward's batch (the same arrays; checked again, errors named as the forward's).
+/// @param up the forward's R, t and H_yy of every item to differentiate, the upstream gradient,
+///   and which items to differentiate.
+/// @param out the gradients to write (null members are skipped), each sized for B items.
+/// @param options thread count and chunk size.
+/// @throws invalid_argument for bad input naming the lowest bad item: the forward's checks, and
+///   "R[i]" not a rotation, "t[i]" or "grad_pose[i]" not finite, "H_yy[i]" not positive definite
+///   (for an item differentiated); a gradient asked for an input the batch does not have.
+template <class Loss>
+void correspondence_batch_backward(const Loss& loss, const CorrespondenceBatch& in, const CorrespondenceBatchUpstream& up,
+                                   const CorrespondenceBatchGradients& out, const BatchOptions& options = {}) {
+  const std::size_t B = in.batch, N = in.keypoints;
+  if (N < 4) detail::throw_invalid("correspondence batch: at least 4 correspondences per item are needed", N);
+  if (B > 0 && (in.x2d == nullptr || in.x3d == nullptr || in.K == nullptr || up.R == nullptr || up.t == nullptr ||
+                up.H_yy == nullptr || up.grad_pose == nullptr))
+    detail::throw_invalid("correspondence batch backward: x2d, x3d, K, R, t, H_yy or grad_pose is null");
+  if (out.covs && !in.covs) detail::throw_invalid("correspondence batch backward: a covariance gradient needs covs");
+  if (out.weights && !in.weights) detail::throw_invalid("correspondence batch backward: a weight gradient needs weights");
+  struct Worker {
+    std::optional<PinholeCamera<double>> camera;
+    std::vector<Eigen::Vector3d> points;
+  };
+  const bool shared = !in.x3d_per_item && !in.K_per_item;
+  Worker proto{std::nullopt, std::vector<Eigen::Vector3d>(N)};
+  if (shared && B > 0) {
+    try {
+      proto.camera.emplace(detail::batch_camera(in.K, 0, false));
+      detail::load_points(in.x3d, 0, N, false, proto.points);
+    } catch (const detail::BatchInputError& e) {
+      detail::throw_invalid(e.message);
+    }
+  }
+  const auto zero_item = [&](std::size_t i) {
+    if (out.x2d) std::fill(out.x2d + 2 * N * i, out.x2d + 2 * N * (i + 1), 0.0);
+    if (out.covs) std::fill(out.covs + 4 * N * i, out.covs + 4 * N * (i + 1), 0.0);
+    if (out.weights) std::fill(out.weights + N * i, out.weights + N * (i + 1), 0.0);
+  };
+  const auto errors = detail::run_checked_items(B, proto, options, [&](Worker& w, std::size_t i) {
+    if (!shared) {
+      w.camera.emplace(detail::batch_camera(in.K + (in.K_per_item ? 9 * i : 0), i, in.K_per_item));
+      detail::load_points(in.x3d, i, N, in.x3d_per_item, w.points);
+    }
+    if (up.ok && up.ok[i] == 0) {
+      zero_item(i);
+      return;
+    }
+    const std::string item = "[" + detail::to_string(i) + "]";
+    Pose<double> pose;
+    Matrix6d H;
+    Vector6d g, v;
+    for (int r = 0; r < 3; ++r) {
+      for (int c = 0; c < 3; ++c) pose.R(r, c) = up.R[9 * i + 3 * r + c];
+      pose.t(r) = up.t[3 * i + r];
+    }
+    for (int r = 0; r < 6; ++r) {
+      for (int c = 0; c < 6; ++c) H(r, c) = up.H_yy[36 * i + 6 * r + c];
+      g(r) = up.grad_pose[6 * i + r];
+    }
+    if (!all_finite(pose.R) || !is_rotation(pose.R)) throw detail::BatchInputError{"R" + item + ": not a rotation"};
+    if (!all_finite(pose.t)) throw detail::BatchInputError{"t" + item + ": not finite"};
+    if (!all_finite(g)) throw detail::BatchInputError{"grad_pose" + item + ": not finite"};
+    if (!ift_adjoint_direction(H, g, v))
+      throw detail::BatchInputError{"H_yy" + item + ": not symmetric positive definite (not a successful item's Hessian)"};
+    PinholeReprojectionTerm<Loss> term;
+    term.camera = *w.camera;
+    term.loss = loss;
+    for (std::size_t n = 0; n < N; ++n) {
+      const std::size_t k = N * i + n;
+      const KeypointGaussian<double> kg =
+          detail::load_gaussian(in.x2d + 2 * k, in.covs ? in.covs + 4 * k : nullptr, "x2d", i, n);
+      const double weight = detail::load_weight(in.weights, i, n, N);
+      // The forward's weight, from the same expression (estimate_correspondence_batch's observe).
+      term.W = weight_of_covariance(weight == 1.0 ? kg.cov() : Eigen::Matrix2d(kg.cov() / weight));
+      term.z = w.points[n];
+      const PinholeTermAdjoint a = pinhole_term_adjoint(term, pose, kg.mean(), v);
+      if (out.x2d) {
+        out.x2d[2 * k] = a.x(0);
+        out.x2d[2 * k + 1] = a.x(1);
+      }
+      // W = w Sigma^-1: dW = -W dSigma W / w and dW = Sigma^-1 dw = W dw / w.
+      if (out.covs) {
+        const Eigen::Matrix2d M = term.W * a.W * term.W.transpose() / -weight;
+        const Eigen::Matrix2d S = 0.5 * (M + M.transpose());
+        for (int e = 0; e < 4; ++e) out.covs[4 * k + e] = S(e / 2, e % 2);
+      }
+      if (out.weights) out.weights[k] = a.W.cwiseProduct(term.W.transpose()).sum() / weight;
+    }
+  });
+  if (!errors.empty())
+    detail::throw_invalid("correspondence batch backward: item " + detail::to_string(errors.front().index) + ": " +
+                          errors.front().message);
 }
 
 }  // namespace conformal_pose

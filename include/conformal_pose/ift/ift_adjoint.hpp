@@ -1,0 +1,96 @@
+/// @file
+/// The backward of the IFT without J: for a loss L(y*) with upstream gradient g = dL/dy at the
+/// solution, the gradient of L w.r.t. each pinhole term's keypoint x_n and weight W_n, in closed
+/// form and one pass over the terms. What a training loop needs, at O(N) and without the 6 x 2N J.
+///
+/// Derivation. The IFT (ift/ift.hpp) gives dy* = -H_yy^-1 d(grad_y O) for any change of the data,
+/// so dL = g . dy* = -v . d(grad_y O) with v = H_yy^-1 g, solved once per item. For the pinhole
+/// objective grad_y O = sum_n 2 rho'(s_n) J_n^T W_n r_n, with r_n = pi(R z_n + t) - x_n,
+/// s_n = r_n^T W_n r_n and J_n = dr_n/dy. With a_n = J_n v (the change of the residual along v)
+/// and c_n = a_n^T W_n r_n, each term contributes L_n = -2 rho'(s_n) c_n, whose derivatives are
+///   dL/dx_n = 2 rho' W a + 4 rho'' c W r                 (= J^T g restricted to x_n),
+///   dL/dW_n = -2 rho' sym(a r^T) - 2 rho'' c r r^T      (on symmetric changes of W).
+/// J_n depends on the pose, z_n and the camera only, which is why x_n and W_n need no second
+/// derivative of the projection. Chart: y = (delta, t), R = Exp(delta) R_hat, so the point moves by
+/// delta x (R_hat z) + dt.
+///
+/// Usage:
+/// \code
+///   Vector6d v;
+///   if (!ift_adjoint_direction(H_yy, g, v)) { /* H_yy not positive definite */ }
+///   for (n...) { const PinholeTermAdjoint a = pinhole_term_adjoint(terms[n], pose, x[n], v); }
+/// \endcode
+///
+/// Read next: `pipeline/correspondence_batch.hpp` (correspondence_batch_backward: this over a
+/// batch, with the gradients of the covariances and weights), `ift/ift.hpp` (the forward).
+#pragma once
+
+#include <cmath>
+
+#include <Eigen/Core>
+
+#include "conformal_pose/core/common.hpp"
+#include "conformal_pose/core/pose.hpp"
+#include "conformal_pose/core/types.hpp"
+#include "conformal_pose/ift/ift.hpp"
+#include "conformal_pose/objective/reprojection_term.hpp"
+
+namespace conformal_pose {
+
+/// v = H_yy^-1 g for the adjoint, by the Cholesky factor of the equilibrated H_yy, as the IFT
+/// inverts it (detail::spd_inverse6), so that v is the forward's H_inv g to rounding.
+/// @param H_yy the objective's Hessian at the solution (symmetric; the IFT's IftResult::H_yy).
+/// @param g upstream gradient dL/dy, rows delta (rad) then t (m).
+/// @param v output: H_yy^-1 g; unchanged when false is returned.
+/// @return false when H_yy is not positive definite or anything is non-finite.
+inline bool ift_adjoint_direction(const Matrix6d& H_yy, const Vector6d& g, Vector6d& v) {
+  if (!all_finite(H_yy) || !all_finite(g)) return false;
+  Vector6d dinv;
+  for (int i = 0; i < 6; ++i) {
+    if (!(H_yy(i, i) > 0.0)) return false;
+    dinv(i) = 1.0 / std::sqrt(H_yy(i, i));
+  }
+  const Matrix6d S = dinv.asDiagonal() * (0.5 * (H_yy + H_yy.transpose())) * dinv.asDiagonal();
+  Matrix6d S_inv;
+  if (!detail::spd_inverse6(S, S_inv)) return false;
+  const Vector6d out = dinv.asDiagonal() * (S_inv * dinv.asDiagonal() * g);
+  if (!all_finite(out)) return false;
+  v = out;
+  return true;
+}
+
+/// One term's share of the adjoint: dL/dx_n and dL/dW_n (symmetric) for v = H_yy^-1 dL/dy.
+struct PinholeTermAdjoint {
+  Eigen::Vector2d x = Eigen::Vector2d::Zero();  ///< dL/dx_n (per px)
+  Eigen::Matrix2d W = Eigen::Matrix2d::Zero();  ///< dL/dW_n on symmetric changes of W (per 1/px^2), symmetric
+};
+
+/// The adjoint of one pinhole term at the solution (see the file comment).
+/// @tparam Loss the term's loss (d1 and d2 of the losses.hpp contract).
+/// @param term the term as the objective held it (object point, W, camera, loss).
+/// @param pose the solution (R_hat, t_hat) the IFT was taken at.
+/// @param x the term's keypoint (px).
+/// @param v H_yy^-1 dL/dy (ift_adjoint_direction).
+/// @return dL/dx_n and dL/dW_n.
+template <class Loss>
+CONFORMAL_POSE_ALWAYS_INLINE PinholeTermAdjoint pinhole_term_adjoint(const PinholeReprojectionTerm<Loss>& term, const Pose<double>& pose,
+                                        const Eigen::Vector2d& x, const Vector6d& v) {
+  const Eigen::Vector3d q = pose.R * term.z;  // the rotated point; p = q + t
+  const Eigen::Vector3d p = q + pose.t;
+  const Eigen::Vector3d dp = v.head<3>().cross(q) + v.tail<3>();
+  const Eigen::Vector2d a = term.camera.jacobian(p) * dp;
+  const Eigen::Vector2d r = term.camera(p) - x;
+  const Eigen::Vector2d Wr = term.W * r;
+  const double s = r.dot(Wr), c = a.dot(Wr);
+  const double d1 = term.loss.d1(s), d2 = term.loss.d2(s);
+  PinholeTermAdjoint out;
+  out.x = 2.0 * d1 * (term.W * a) + 4.0 * d2 * c * Wr;
+  // sym(a r^T) entry by entry, so that W is symmetric to the bit.
+  const double e = 2.0 * d2 * c;
+  out.W(0, 0) = -2.0 * d1 * a(0) * r(0) - e * r(0) * r(0);
+  out.W(1, 1) = -2.0 * d1 * a(1) * r(1) - e * r(1) * r(1);
+  out.W(0, 1) = out.W(1, 0) = -d1 * (a(0) * r(1) + a(1) * r(0)) - e * r(0) * r(1);
+  return out;
+}
+
+}  // namespace conformal_pose
