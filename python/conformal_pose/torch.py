@@ -82,7 +82,7 @@ def _symmetrised(cov):
     """(cov + cov^T) / 2 for cov[..., 2, 2], a new array. Its gradient is the symmetric part of the
     gradient with respect to the result, and the core's cov gradient is symmetric already, so the
     Function takes the raw cov and returns that gradient as it is (no autograd node of its own:
-    torch's strided (cov + cov^T) / 2 and its backward cost half the dense solve)."""
+    torch's strided (cov + cov^T) / 2 and its backward were slow next to a dense solve)."""
     out = cov.copy()
     off = 0.5 * (cov[..., 0, 1] + cov[..., 1, 0])
     out[..., 0, 1] = off
