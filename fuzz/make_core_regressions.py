@@ -71,6 +71,8 @@ def score_case(op, n_kp, cov_value, offset_value, q_writer, s01=None):
     return e.data(op)
 
 
+ONE_MINUS_ULP = 1.0 - 2.0**-53
+
 cases = {
     "fuzz_core_calibration": {
         # Euclidean ball of radius 1e300: r^2 I = inf, membership NaN (the centre was "outside").
@@ -86,6 +88,11 @@ cases = {
         # the score, 1.4, came out 0.
         "paper_det_cov_determinant_overflows": score_case(2, 1, lambda e: e.raw(1e200), lambda e: e.raw(1e200),
                                                           lambda e: e.typical(0.0)),
+        # Mahalanobis, covariance [a a; a 1] with a = 1 - 2^-53: det 1.1e-16 > 0 was accepted, but the
+        # Cholesky pivot rounds to 0, so the region's equal-area radius was 0 and its centre "outside".
+        "mahalanobis_cov_cholesky_pivot_zero": score_case(4, 1, lambda e, v=iter([ONE_MINUS_ULP, 1.0]): e.raw(next(v)),
+                                                          lambda e: e.typical(0.0),
+                                                          lambda e: e.typical(0.0), s01=lambda e: e.raw(ONE_MINUS_ULP)),
         # conformal_rank with n > 2^53 returned a rank above n + 1.
         "rank_n_above_2pow53": None,
     },

@@ -366,6 +366,41 @@ TEST_CASE("fuzz: a covariance whose determinant over/underflows is refused", "[k
   CHECK_NOTHROW(KeypointGaussian<double>(m, S));
 }
 
+TEST_CASE("fuzz: a covariance singular to working precision is refused, not a region of radius 0", "[keypoints][fuzz]") {
+  const Eigen::Vector2d m(320.0, 240.0);
+  const double a = std::nextafter(1.0, 0.0);
+  Eigen::Matrix2d S;
+  S << a, a, a, 1.0;  // det = a (1 - a) = 1.1e-16 > 0, but S11 - S01^2 / S00 rounds to 0
+  REQUIRE(S(0, 0) * S(1, 1) - S(0, 1) * S(1, 0) > 0.0);
+  // It was accepted, and its region's centre was "outside" (0 / 0) with equivalent radius 0.
+  CHECK_THROWS_WITH((KeypointGaussian<double>(m, S)), Contains("keypoint covariance is singular to working precision"));
+  CHECK_THROWS_WITH(KeypointRegion<double>::ellipse(m, 3.0 * S), Contains("keypoint region shape"));
+  const float af = std::nextafter(1.0f, 0.0f);
+  Eigen::Matrix2f Sf;
+  Sf << af, af, af, 1.0f;
+  CHECK_THROWS_AS((KeypointGaussian<float>(Eigen::Vector2f::Zero(), Sf)), conformal_pose::invalid_argument);
+  // Correlations 1 - k 2^-53 for k = 1..4096 and scales 1e-60..1e60: whatever is accepted factors,
+  // so its region holds its centre, has a positive finite radius and a finite score for a near point.
+  std::size_t accepted = 0;
+  for (double scale : {1e-60, 1e-3, 1.0, 1e4, 1e60})
+    for (int k = 1; k <= 4096; k *= 2) {
+      const double c = 1.0 - k * std::ldexp(1.0, -53);
+      Eigen::Matrix2d T;
+      T << scale, c * scale, c * scale, scale;
+      try {
+        const KeypointGaussian<double> g(m, T);
+        const auto r = MahalanobisScore::region(g, 2.0);
+        ++accepted;
+        CHECK(r.contains(m));
+        CHECK((r.equivalent_radius() > 0.0 && std::isfinite(r.equivalent_radius())));
+        CHECK(std::isfinite(MahalanobisScore::score(g, Eigen::Vector2d(m + Eigen::Vector2d(1e-3, -1e-3) * std::sqrt(scale)))));
+      } catch (const conformal_pose::invalid_argument& e) {
+        CHECK_THAT(e.what(), Contains("singular to working precision") || Contains("not positive definite"));
+      }
+    }
+  CHECK(accepted >= 5 * 6);  // k >= 128 (pivot >= 2.8e-14) factors at every scale
+}
+
 TEST_CASE("fuzz: Mahalanobis score of a distant keypoint is large, not NaN read as 0", "[scores][fuzz]") {
   Eigen::Matrix2d S;
   S << 1.0, 0.5, 0.5, 1.0;

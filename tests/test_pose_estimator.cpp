@@ -699,14 +699,14 @@ TEST_CASE("correspondence batch backward: J^T g for x2d, central differences for
       return gi.dot(cp::tangent_difference(pose(fw, i), pose(f, i)));
     };
     const double E[4] = {0.7, -0.4, -0.4, 1.1};
-    std::vector<double> cp_ = items.covs, cm = items.covs;
+    std::vector<double> cov_plus = items.covs, cov_minus = items.covs;
     double exact_cov = 0.0;
     for (int e = 0; e < 4; ++e) {
-      cp_[4 * k + e] += h * E[e];
-      cm[4 * k + e] -= h * E[e];
+      cov_plus[4 * k + e] += h * E[e];
+      cov_minus[4 * k + e] -= h * E[e];
       exact_cov += one.covs[4 * k + e] * E[e];
     }
-    const double fd_cov = (L(cp_, items.weights) - L(cm, items.weights)) / (2.0 * h);
+    const double fd_cov = (L(cov_plus, items.weights) - L(cov_minus, items.weights)) / (2.0 * h);
     CAPTURE(fd_cov, exact_cov);
     CHECK(std::abs(fd_cov - exact_cov) <= 1e-5 * std::abs(exact_cov));
     CHECK(one.covs[4 * k + 1] == one.covs[4 * k + 2]);
@@ -741,6 +741,26 @@ TEST_CASE("correspondence batch backward: J^T g for x2d, central differences for
   cp::CorrespondenceBatchUpstream u3 = up;
   u3.grad_pose = g_bad.data();
   throws(u3, only_x, "grad_pose[0]: not finite");
+  // A caller's pose that puts the object behind the camera: named, not mirrored gradients.
+  std::vector<double> t_bad = f.t;
+  t_bad[3 * 1 + 2] = -t_bad[3 * 1 + 2];
+  cp::CorrespondenceBatchUpstream u4 = up;
+  u4.t = t_bad.data();
+  throws(u4, only_x, "R[1], t[1]: object point 0 is at depth -");
+  // A masked item is not read at all: its object points may be anything.
+  REQUIRE(in.x3d_per_item);
+  std::vector<double> x3d_bad(in.x3d, in.x3d + B * N * 3);
+  x3d_bad[3 * N * 2 + 1] = std::numeric_limits<double>::quiet_NaN();
+  cp::CorrespondenceBatch b_x3d = in;
+  b_x3d.x3d = x3d_bad.data();
+  cp::CorrespondenceBatchGradients x_again;
+  std::vector<double> gx_again(B * N * 2, 7.0);
+  x_again.x2d = gx_again.data();
+  cp::correspondence_batch_backward(loss, b_x3d, up, x_again, cp::BatchOptions{2});
+  CHECK(gx_again == one.x2d);
+  ok[2] = 1;
+  CHECK_THROWS_WITH(cp::correspondence_batch_backward(loss, b_x3d, up, only_x), Catch::Contains("x3d[2][0]: not finite"));
+  ok[2] = 0;
   cp::CorrespondenceBatch no_cov = in;
   no_cov.covs = nullptr;
   std::vector<double> gc(B * N * 4);

@@ -234,7 +234,7 @@ void bind_pnp_batch(py::module_& m) {
         "(tangent chart R = Exp(delta) R, per rad then per m) and pnp_batch's R, t_m and H_yy, the gradients "
         "dL/dx2d[B,N,2], dL/dcov[B,N,2,2] (symmetric) and dL/dweights[B,N], one O(N) pass per item. wrt names "
         "which (default: x2d and those of cov and weights that are given); ok[B] (bool) False gives an item zero "
-        "gradients (a failed item). Same inputs and loss as the forward. The GIL is released.");
+        "gradients and nothing of it is read (a failed item). Same inputs and loss as the forward. The GIL is released.");
 }
 
 }  // namespace cp_py

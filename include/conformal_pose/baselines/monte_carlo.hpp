@@ -147,8 +147,8 @@ MonteCarloResult monte_carlo_pose(const PinholeCamera<double>& camera, const std
     const Eigen::Matrix2d& S = gaussians[n].cov();
     double unused_row_scale = 0.0;
     weight_from_covariance(S, W[n], unused_row_scale);
-    const double l00 = std::sqrt(S(0, 0)), l10 = S(0, 1) / l00;
-    L[n] << l00, 0.0, l10, std::sqrt(S(1, 1) - l10 * l10);
+    const detail::Cholesky2<double> C = detail::cholesky2(S);  // l11 > 0: KeypointGaussian's check
+    L[n] << C.l00, 0.0, C.l10, C.l11;
   }
   RefineWorkspace workspace;
   std::vector<Eigen::Vector2d> x(N);

@@ -73,11 +73,9 @@ class RegionSampler {
     if (!region.bounded()) detail::throw_invalid("RANSAG needs bounded keypoint regions (the quantile is infinite)");
     center_ = region.center();
     const Eigen::Matrix2d& S = region.shape();
-    // Cholesky S = L L^T by hand (2x2, SPD guaranteed by KeypointRegion's invariant).
-    const double l00 = std::sqrt(S(0, 0));
-    const double l10 = S(0, 1) / l00;
-    const double l11 = std::sqrt(S(1, 1) - l10 * l10);
-    L_ << l00, 0.0, l10, l11;
+    // KeypointRegion's invariant (check_spd2) guarantees l11 > 0 for this factor.
+    const detail::Cholesky2<double> L = detail::cholesky2(S);
+    L_ << L.l00, 0.0, L.l10, L.l11;
     const double det = S(0, 0) * S(1, 1) - S(0, 1) * S(0, 1);
     i00_ = S(1, 1) / det;
     i01_ = -S(0, 1) / det;

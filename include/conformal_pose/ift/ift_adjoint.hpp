@@ -73,8 +73,9 @@ struct PinholeTermAdjoint {
 /// @param v H_yy^-1 dL/dy (ift_adjoint_direction).
 /// @return dL/dx_n and dL/dW_n.
 template <class Loss>
-CONFORMAL_POSE_ALWAYS_INLINE PinholeTermAdjoint pinhole_term_adjoint(const PinholeReprojectionTerm<Loss>& term, const Pose<double>& pose,
-                                        const Eigen::Vector2d& x, const Vector6d& v) {
+CONFORMAL_POSE_ALWAYS_INLINE PinholeTermAdjoint pinhole_term_adjoint(const PinholeReprojectionTerm<Loss>& term,
+                                                                     const Pose<double>& pose, const Eigen::Vector2d& x,
+                                                                     const Vector6d& v) {
   const Eigen::Vector3d q = pose.R * term.z;  // the rotated point; p = q + t
   const Eigen::Vector3d p = q + pose.t;
   const Eigen::Vector3d dp = v.head<3>().cross(q) + v.tail<3>();

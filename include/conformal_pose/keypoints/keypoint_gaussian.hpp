@@ -20,7 +20,28 @@ namespace conformal_pose {
 
 namespace detail {
 
-/// Throws unless `cov` is finite, symmetric (relative tolerance) and positive definite.
+/// The Cholesky factor S = L L^T of a 2x2 S, L = [l00 0; l10 l11]: the one factorization that
+/// check_spd2 accepts S by, and whiten2, KeypointRegion's radii and the baselines' samplers use.
+template <class Scalar>
+struct Cholesky2 {
+  Scalar l00;  ///< sqrt(S00)
+  Scalar l10;  ///< S01 / l00
+  Scalar l11;  ///< sqrt(S11 - l10^2), 0 when that pivot rounds to <= 0
+};
+
+/// @param S symmetric 2x2 with S00 > 0 (only S(0,1) of the off-diagonal is read).
+/// @return its Cholesky factor; l11 == 0 flags a matrix that is singular to working precision.
+template <class Scalar>
+Cholesky2<Scalar> cholesky2(const Eigen::Matrix<Scalar, 2, 2>& S) {
+  using std::sqrt;
+  const Scalar l00 = sqrt(S(0, 0));
+  const Scalar l10 = S(0, 1) / l00;
+  const Scalar pivot = S(1, 1) - l10 * l10;
+  return {l00, l10, sqrt(pivot > Scalar(0) ? pivot : Scalar(0))};
+}
+
+/// Throws unless `cov` is finite, symmetric (relative tolerance) and positive definite, both by its
+/// determinant and by the Cholesky factor the regions and scores whiten with.
 template <class Scalar>
 void check_spd2(const Eigen::Matrix<Scalar, 2, 2>& cov, const char* what_text) {
   // The name becomes a std::string on failure only: this runs once per keypoint of every batch.
@@ -42,6 +63,18 @@ void check_spd2(const Eigen::Matrix<Scalar, 2, 2>& cov, const char* what_text) {
     throw_invalid(what() + " is outside the floating-point range (determinant " + to_string(det) +
                       ", largest entry " + to_string(scale) + ")",
                   det);
+  // det > 0 does not imply a positive Cholesky pivot: for S = [a a; a 1] with a = 1 - 2^-53 the
+  // determinant is 1.1e-16 but S11 - (S01 / sqrt(S00))^2 rounds to 0, and every membership test
+  // and radius of that region was NaN or 0 (found by fuzz_core_calibration). Accept only what the
+  // factor downstream can whiten with: l00 l11 > 0 is the equal-area radius squared. The usual,
+  // well-conditioned matrix skips the roots: det > tol S00 S11 (tol 1e-9, 1e-5 in float: far above
+  // the ~16 ulp by which det and the pivot can round) implies a positive pivot, and S00 / det
+  // finite (above) keeps it, det / S00, above 0.
+  if (det > Constants<Scalar>::spd_tolerance() * (cov(0, 0) * cov(1, 1))) return;
+  const Cholesky2<Scalar> L = cholesky2(cov);
+  if (!(L.l00 * L.l11 > Scalar(0)))
+    throw_invalid(what() + " is singular to working precision: determinant " + to_string(det) +
+                  ", but its Cholesky pivot S11 - S01^2 / S00 rounds to 0");
 }
 
 /// L^-1 d for the Cholesky factor S = L L^T of an SPD 2x2 S: |L^-1 d|^2 = d^T S^-1 d without the
@@ -49,13 +82,9 @@ void check_spd2(const Eigen::Matrix<Scalar, 2, 2>& cov, const char* what_text) {
 /// for a distant d) and without dividing by det.
 template <class Scalar>
 Eigen::Matrix<Scalar, 2, 1> whiten2(const Eigen::Matrix<Scalar, 2, 2>& S, const Eigen::Matrix<Scalar, 2, 1>& d) {
-  using std::sqrt;
-  const Scalar l00 = sqrt(S(0, 0));
-  const Scalar l10 = S(0, 1) / l00;
-  const Scalar r = S(1, 1) - l10 * l10;
-  const Scalar l11 = sqrt(r > Scalar(0) ? r : Scalar(0));
-  const Scalar y0 = d(0) / l00;
-  return Eigen::Matrix<Scalar, 2, 1>(y0, (d(1) - l10 * y0) / l11);
+  const Cholesky2<Scalar> L = cholesky2(S);
+  const Scalar y0 = d(0) / L.l00;
+  return Eigen::Matrix<Scalar, 2, 1>(y0, (d(1) - L.l10 * y0) / L.l11);
 }
 
 /// sqrt(a^2 + b^2) without overflow or underflow of the squares (std::hypot for double and float,

@@ -114,11 +114,10 @@ class KeypointRegion {
   Scalar equivalent_radius() const {
     if (!bounded_) return std::numeric_limits<Scalar>::infinity();
     using std::sqrt;
-    // det(S)^(1/4) = sqrt(l00 l11) with S = L L^T: no overflow of the determinant.
-    const Scalar l00 = sqrt(shape_(0, 0));
-    const Scalar l10 = shape_(0, 1) / l00;
-    const Scalar r = shape_(1, 1) - l10 * l10;
-    return sqrt(l00 * sqrt(r > Scalar(0) ? r : Scalar(0)));
+    // det(S)^(1/4) = sqrt(l00 l11) with S = L L^T: no overflow of the determinant, and positive for
+    // every shape check_spd2 accepts.
+    const detail::Cholesky2<Scalar> L = detail::cholesky2(shape_);
+    return sqrt(L.l00 * L.l11);
   }
   /// Largest semi-axis sqrt(lambda_max(S)).
   /// @return the semi-axis, px; +inf when unbounded.

@@ -253,6 +253,21 @@ inline KeypointGaussian<double> load_gaussian(const double* mean, const double* 
   }
 }
 
+/// Item i's pose from row-major R [B][3][3] and t [B][3], checked; throws BatchInputError naming
+/// `R_array`[i] (not a rotation, with its orthonormality error) or `t_array`[i] (not finite).
+inline Pose<double> load_pose(const double* R, const double* t, std::size_t i, const char* R_array, const char* t_array) {
+  Pose<double> pose;
+  for (int r = 0; r < 3; ++r) {
+    for (int c = 0; c < 3; ++c) pose.R(r, c) = R[9 * i + 3 * r + c];
+    pose.t(r) = t[3 * i + r];
+  }
+  if (!all_finite(pose.R) || !is_rotation(pose.R))
+    throw BatchInputError{std::string(R_array) + "[" + to_string(i) + "]: not a rotation (max |R^T R - I| = " +
+                          to_string(orthonormality_error(pose.R)) + ")"};
+  if (!all_finite(pose.t)) throw BatchInputError{std::string(t_array) + "[" + to_string(i) + "]: not finite"};
+  return pose;
+}
+
 /// Item i of a prediction batch into `out`; throws BatchInputError.
 inline void load_predictions(const PredictionBatch& in, std::size_t i, KeypointPrediction<double>& out) {
   const std::size_t N = in.keypoints;
@@ -441,15 +456,7 @@ std::vector<PoseCalibrationRecord> pose_calibration_records_batch(const PoseEsti
   const Worker proto(prototype);
   PoseBatchOutput none;
   detail::run_pose_batch(in.batch, N, proto, none, options, [&](Worker& w, std::size_t i) {
-    Pose<double> gt;
-    for (int r = 0; r < 3; ++r) {
-      for (int c = 0; c < 3; ++c) gt.R(r, c) = R_gt[9 * i + 3 * r + c];
-      gt.t(r) = t_gt[3 * i + r];
-    }
-    if (!is_rotation(gt.R))
-      throw detail::BatchInputError{"R_gt[" + detail::to_string(i) + "]: not a rotation (max |R^T R - I| = " +
-                                    detail::to_string(orthonormality_error(gt.R)) + ")"};
-    if (!all_finite(gt.t)) throw detail::BatchInputError{"t_gt[" + detail::to_string(i) + "]: not finite"};
+    const Pose<double> gt = detail::load_pose(R_gt, t_gt, i, "R_gt", "t_gt");
     detail::load_predictions(in, i, w.predictions);
     for (std::size_t n = 0; n < N; ++n) w.regions[n] = score_region<Score>(w.predictions[n], q);
     w.estimator.observe(w.predictions);

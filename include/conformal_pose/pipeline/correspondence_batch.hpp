@@ -112,6 +112,14 @@ inline void load_points(const double* x3d, std::size_t i, std::size_t N, bool pe
   }
 }
 
+/// Item i's camera and object points (item 0's for an array that is not per item), checked; throws
+/// BatchInputError. The forward and the backward load the same geometry by it.
+inline PinholeCamera<double> load_geometry(const CorrespondenceBatch& in, std::size_t i, std::vector<Eigen::Vector3d>& points) {
+  PinholeCamera<double> camera = batch_camera(in.K + (in.K_per_item ? 9 * i : 0), i, in.K_per_item);
+  load_points(in.x3d, i, in.keypoints, in.x3d_per_item, points);
+  return camera;
+}
+
 /// Item i's weight (1 without weights), checked; throws BatchInputError.
 inline double load_weight(const double* weights, std::size_t i, std::size_t n, std::size_t N) {
   if (!weights) return 1.0;
@@ -119,6 +127,12 @@ inline double load_weight(const double* weights, std::size_t i, std::size_t n, s
   if (!(weight > 0.0) || !std::isfinite(weight))
     throw BatchInputError{item_name("weights", i, n) + ": must be positive and finite, got " + to_string(weight)};
   return weight;
+}
+
+/// Sigma / w, the covariance the objective weights by (W = w Sigma^-1): the forward observes it
+/// and the backward differentiates the W of it, so both have the same W by construction.
+inline Eigen::Matrix2d weighted_covariance(const KeypointGaussian<double>& g, double weight) {
+  return weight == 1.0 ? g.cov() : Eigen::Matrix2d(g.cov() / weight);
 }
 
 }  // namespace detail
@@ -157,8 +171,7 @@ BatchSummary estimate_correspondence_batch(const Loss& loss, const Correspondenc
   if (shared && B > 0) {
     // One geometry for all: checked and built once, copied to every worker.
     try {
-      const PinholeCamera<double> cam = detail::batch_camera(in.K, 0, false);
-      detail::load_points(in.x3d, 0, N, false, proto.points);
+      const PinholeCamera<double> cam = detail::load_geometry(in, 0, proto.points);
       proto.estimator.emplace(PinholeObjective<Loss>(cam, proto.points, loss), EpnpInitializer(cam, proto.points),
                               estimator_options);
     } catch (const detail::BatchInputError& e) {
@@ -167,8 +180,7 @@ BatchSummary estimate_correspondence_batch(const Loss& loss, const Correspondenc
   }
   return detail::run_pose_batch(B, N, proto, out, options, [&](Worker& w, std::size_t i) {
     if (!shared) {
-      const PinholeCamera<double> cam = detail::batch_camera(in.K + (in.K_per_item ? 9 * i : 0), i, in.K_per_item);
-      detail::load_points(in.x3d, i, N, in.x3d_per_item, w.points);
+      const PinholeCamera<double> cam = detail::load_geometry(in, i, w.points);
       w.estimator.emplace(PinholeObjective<Loss>(cam, w.points, w.loss), EpnpInitializer(cam, w.points), w.options);
     }
     for (std::size_t n = 0; n < N; ++n) {
@@ -177,7 +189,7 @@ BatchSummary estimate_correspondence_batch(const Loss& loss, const Correspondenc
           detail::load_gaussian(in.x2d + 2 * k, in.covs ? in.covs + 4 * k : nullptr, "x2d", i, n);
       const double weight = detail::load_weight(in.weights, i, n, N);
       w.regions[n] = score_region<Score>(g, q);
-      w.estimator->observe(n, g.mean(), weight == 1.0 ? g.cov() : Eigen::Matrix2d(g.cov() / weight));
+      w.estimator->observe(n, g.mean(), detail::weighted_covariance(g, weight));
     }
     w.estimator->solve_into(w.solution);
     return detail::finish_item<Param>(out, i, N, w.solution, w.regions, region_options);
@@ -210,14 +222,16 @@ struct CorrespondenceBatchGradients {
 /// forming J. Results are bit-identical for any thread count.
 /// @tparam Loss the forward's loss.
 /// @param loss the forward's loss, with its parameter.
-/// @param in the forward's batch (the same arrays; checked again, errors named as the forward's).
+/// @param in the forward's batch (the same arrays; checked again for the items differentiated,
+///   errors named as the forward's).
 /// @param up the forward's R, t and H_yy of every item to differentiate, the upstream gradient,
 ///   and which items to differentiate.
 /// @param out the gradients to write (null members are skipped), each sized for B items.
 /// @param options thread count and chunk size.
 /// @throws invalid_argument for bad input naming the lowest bad item: the forward's checks, and
-///   "R[i]" not a rotation, "t[i]" or "grad_pose[i]" not finite, "H_yy[i]" not positive definite
-///   (for an item differentiated); a gradient asked for an input the batch does not have.
+///   "R[i]" not a rotation, "t[i]" or "grad_pose[i]" not finite, "H_yy[i]" not positive definite,
+///   an object point at depth <= 0 under (R[i], t[i]) (for an item differentiated); a gradient
+///   asked for an input the batch does not have.
 template <class Loss>
 void correspondence_batch_backward(const Loss& loss, const CorrespondenceBatch& in, const CorrespondenceBatchUpstream& up,
                                    const CorrespondenceBatchGradients& out, const BatchOptions& options = {}) {
@@ -236,8 +250,7 @@ void correspondence_batch_backward(const Loss& loss, const CorrespondenceBatch& 
   Worker proto{std::nullopt, std::vector<Eigen::Vector3d>(N)};
   if (shared && B > 0) {
     try {
-      proto.camera.emplace(detail::batch_camera(in.K, 0, false));
-      detail::load_points(in.x3d, 0, N, false, proto.points);
+      proto.camera.emplace(detail::load_geometry(in, 0, proto.points));
     } catch (const detail::BatchInputError& e) {
       detail::throw_invalid(e.message);
     }
@@ -248,42 +261,39 @@ void correspondence_batch_backward(const Loss& loss, const CorrespondenceBatch& 
     if (out.weights) std::fill(out.weights + N * i, out.weights + N * (i + 1), 0.0);
   };
   const auto errors = detail::run_checked_items(B, proto, options, [&](Worker& w, std::size_t i) {
-    if (!shared) {
-      w.camera.emplace(detail::batch_camera(in.K + (in.K_per_item ? 9 * i : 0), i, in.K_per_item));
-      detail::load_points(in.x3d, i, N, in.x3d_per_item, w.points);
-    }
-    if (up.ok && up.ok[i] == 0) {
+    if (up.ok && up.ok[i] == 0) {  // not differentiated: nothing of the item is read
       zero_item(i);
       return;
     }
-    const std::string item = "[" + detail::to_string(i) + "]";
-    Pose<double> pose;
+    if (!shared) w.camera.emplace(detail::load_geometry(in, i, w.points));
+    const Pose<double> pose = detail::load_pose(up.R, up.t, i, "R", "t");
     Matrix6d H;
     Vector6d g, v;
-    for (int r = 0; r < 3; ++r) {
-      for (int c = 0; c < 3; ++c) pose.R(r, c) = up.R[9 * i + 3 * r + c];
-      pose.t(r) = up.t[3 * i + r];
-    }
     for (int r = 0; r < 6; ++r) {
       for (int c = 0; c < 6; ++c) H(r, c) = up.H_yy[36 * i + 6 * r + c];
       g(r) = up.grad_pose[6 * i + r];
     }
-    if (!all_finite(pose.R) || !is_rotation(pose.R)) throw detail::BatchInputError{"R" + item + ": not a rotation"};
-    if (!all_finite(pose.t)) throw detail::BatchInputError{"t" + item + ": not finite"};
-    if (!all_finite(g)) throw detail::BatchInputError{"grad_pose" + item + ": not finite"};
+    if (!all_finite(g)) throw detail::BatchInputError{"grad_pose[" + detail::to_string(i) + "]: not finite"};
     if (!ift_adjoint_direction(H, g, v))
-      throw detail::BatchInputError{"H_yy" + item + ": not symmetric positive definite (not a successful item's Hessian)"};
+      throw detail::BatchInputError{"H_yy[" + detail::to_string(i) +
+                                    "]: not symmetric positive definite (not a successful item's Hessian)"};
     PinholeReprojectionTerm<Loss> term;
     term.camera = *w.camera;
     term.loss = loss;
     for (std::size_t n = 0; n < N; ++n) {
       const std::size_t k = N * i + n;
+      term.z = w.points[n];
+      // The forward fails such an item (PointBehindCamera); under a caller's pose the projection
+      // would be mirrored or infinite, and so would the gradients.
+      const double depth = pose.R.row(2).dot(term.z) + pose.t(2);
+      if (!(depth > 0.0))
+        throw detail::BatchInputError{"R[" + detail::to_string(i) + "], t[" + detail::to_string(i) + "]: object point " +
+                                      detail::to_string(n) + " is at depth " + detail::to_string(depth) +
+                                      ", not in front of the camera"};
       const KeypointGaussian<double> kg =
           detail::load_gaussian(in.x2d + 2 * k, in.covs ? in.covs + 4 * k : nullptr, "x2d", i, n);
       const double weight = detail::load_weight(in.weights, i, n, N);
-      // The forward's weight, from the same expression (estimate_correspondence_batch's observe).
-      term.W = weight_of_covariance(weight == 1.0 ? kg.cov() : Eigen::Matrix2d(kg.cov() / weight));
-      term.z = w.points[n];
+      term.W = weight_of_covariance(detail::weighted_covariance(kg, weight));
       const PinholeTermAdjoint a = pinhole_term_adjoint(term, pose, kg.mean(), v);
       if (out.x2d) {
         out.x2d[2 * k] = a.x(0);
