@@ -100,6 +100,7 @@ cmake --build build-tsan --target test_batch_threads -j"$jobs"
 (cd build-tsan && TSAN_OPTIONS=halt_on_error=1:second_deadlock_stack=1 ctest --output-on-failure -R '^test_batch_threads:')
 stage "TSan build + ctest"
 
-# libFuzzer targets (clang-14, ASan + UBSan): the regression corpus, then 45 s of fuzzing each.
-bash tools/run-fuzz.sh 45
+# libFuzzer targets (clang-14, ASan + UBSan): the regression corpus, then a fixed number of inputs
+# each (about 45 s), the same inputs on every machine.
+bash tools/run-fuzz.sh fixed
 stage "fuzzers"
