@@ -229,6 +229,8 @@ TEMPLATE_TEST_CASE("IFT adjoint: dL/dx is J^T g, dL/dW matches central differenc
     for (int n = 0; n < N; ++n) {
       CAPTURE(n);
       const cp::PinholeTermAdjoint a = cp::pinhole_term_adjoint(s.terms[n], s.pose, s.pb.keypoints[n], v);
+      REQUIRE(a.in_front);
+      CHECK(a.depth == (s.pose.R * s.terms[n].z + s.pose.t)(2));
       CHECK((a.x - Jg.segment<2>(2 * n)).norm() <= 1e-10 * Jg.norm());
       CHECK(a.W(0, 1) == a.W(1, 0));
       // A symmetric direction E of W_n: L(W + tE) = g . y*(W + tE), by re-solving.
@@ -247,6 +249,17 @@ TEMPLATE_TEST_CASE("IFT adjoint: dL/dx is J^T g, dL/dW matches central differenc
       const double fd = (L[0] - L[1]) / 2.0, exact = a.W.cwiseProduct(E).sum();
       CAPTURE(fd, exact);
       CHECK(std::abs(fd - exact) <= 1e-5 * std::abs(exact) + 1e-12 * g.norm());
+    }
+    // The same term mirrored behind the camera (and at depth 0): no gradient, its depth reported.
+    for (const double depth : {-1.0, 0.0}) {
+      CAPTURE(depth);
+      auto mirrored = s.pose;
+      mirrored.t(2) = depth - (mirrored.R * s.terms[0].z)(2);
+      const cp::PinholeTermAdjoint b = cp::pinhole_term_adjoint(s.terms[0], mirrored, s.pb.keypoints[0], v);
+      CHECK_FALSE(b.in_front);
+      CHECK(b.depth == (mirrored.R * s.terms[0].z + mirrored.t)(2));
+      CHECK(b.x.isZero(0.0));
+      CHECK(b.W.isZero(0.0));
     }
   }
 }

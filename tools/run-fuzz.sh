@@ -9,8 +9,8 @@
 #     (runs_for below, about 45 s each here) from seed 1 and a fresh copy of the regression corpus
 #     in build-fuzz/corpus-fixed/, without address randomization (setarch -R) and without corpus
 #     reloads (-reload=0, a timer). The core targets then explore the same inputs on every machine
-#     and commit, so their pass here is their pass in CI (a time budget let a faster CI machine
-#     reach an input, after 167103 runs, that no local run had). fuzz_cli stays close but not
+#     and commit, so their pass here is their pass in CI (under a time budget a faster machine
+#     runs inputs that a slower one never reaches). fuzz_cli stays close but not
 #     exact: the tool's output holds a run time and a temporary path, which the comparison
 #     tracing feeds back. A cap of 240 s per target stops a much slower machine early; the line
 #     printed says so.

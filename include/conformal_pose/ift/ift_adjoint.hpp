@@ -29,6 +29,7 @@
 
 #include <Eigen/Core>
 
+#include "conformal_pose/camera/pinhole.hpp"
 #include "conformal_pose/core/common.hpp"
 #include "conformal_pose/core/pose.hpp"
 #include "conformal_pose/core/types.hpp"
@@ -61,6 +62,10 @@ inline bool ift_adjoint_direction(const Matrix6d& H_yy, const Vector6d& g, Vecto
 
 /// One term's share of the adjoint: dL/dx_n and dL/dW_n (symmetric) for v = H_yy^-1 dL/dy.
 struct PinholeTermAdjoint {
+  /// The object point is in front of the camera under the pose (PinholeCamera::in_front). When
+  /// false, x and W are zero and not gradients: the forward fails such an item.
+  bool in_front = false;
+  double depth = 0.0;                           ///< the point's depth under the pose (m)
   Eigen::Vector2d x = Eigen::Vector2d::Zero();  ///< dL/dx_n (per px)
   Eigen::Matrix2d W = Eigen::Matrix2d::Zero();  ///< dL/dW_n on symmetric changes of W (per 1/px^2), symmetric
 };
@@ -71,20 +76,24 @@ struct PinholeTermAdjoint {
 /// @param pose the solution (R_hat, t_hat) the IFT was taken at.
 /// @param x the term's keypoint (px).
 /// @param v H_yy^-1 dL/dy (ift_adjoint_direction).
-/// @return dL/dx_n and dL/dW_n.
+/// @return dL/dx_n and dL/dW_n, or in_front false (and zeros) for a point at depth <= 0.
 template <class Loss>
 CONFORMAL_POSE_ALWAYS_INLINE PinholeTermAdjoint pinhole_term_adjoint(const PinholeReprojectionTerm<Loss>& term,
                                                                      const Pose<double>& pose, const Eigen::Vector2d& x,
                                                                      const Vector6d& v) {
   const Eigen::Vector3d q = pose.R * term.z;  // the rotated point; p = q + t
   const Eigen::Vector3d p = q + pose.t;
+  PinholeTermAdjoint out;
+  out.depth = p(2);
+  // Behind the camera the projection is mirrored or infinite, and so would the gradients be.
+  if (!term.camera.in_front(p)) return out;
+  out.in_front = true;
   const Eigen::Vector3d dp = v.head<3>().cross(q) + v.tail<3>();
   const Eigen::Vector2d a = term.camera.jacobian(p) * dp;
   const Eigen::Vector2d r = term.camera(p) - x;
   const Eigen::Vector2d Wr = term.W * r;
   const double s = r.dot(Wr), c = a.dot(Wr);
   const double d1 = term.loss.d1(s), d2 = term.loss.d2(s);
-  PinholeTermAdjoint out;
   out.x = 2.0 * d1 * (term.W * a) + 4.0 * d2 * c * Wr;
   // sym(a r^T) entry by entry, so that W is symmetric to the bit.
   const double e = 2.0 * d2 * c;

@@ -120,6 +120,16 @@ inline PinholeCamera<double> load_geometry(const CorrespondenceBatch& in, std::s
   return camera;
 }
 
+/// The geometry of a batch whose x3d and K are shared by all items, loaded once before the items
+/// run; bad input there is the batch's, not an item's, so it throws invalid_argument.
+inline PinholeCamera<double> load_shared_geometry(const CorrespondenceBatch& in, std::vector<Eigen::Vector3d>& points) {
+  try {
+    return load_geometry(in, 0, points);
+  } catch (const BatchInputError& e) {
+    throw_invalid(e.message);
+  }
+}
+
 /// Item i's weight (1 without weights), checked; throws BatchInputError.
 inline double load_weight(const double* weights, std::size_t i, std::size_t n, std::size_t N) {
   if (!weights) return 1.0;
@@ -170,13 +180,9 @@ BatchSummary estimate_correspondence_batch(const Loss& loss, const Correspondenc
   Worker proto(loss, estimator_options, N);
   if (shared && B > 0) {
     // One geometry for all: checked and built once, copied to every worker.
-    try {
-      const PinholeCamera<double> cam = detail::load_geometry(in, 0, proto.points);
-      proto.estimator.emplace(PinholeObjective<Loss>(cam, proto.points, loss), EpnpInitializer(cam, proto.points),
-                              estimator_options);
-    } catch (const detail::BatchInputError& e) {
-      detail::throw_invalid(e.message);
-    }
+    const PinholeCamera<double> cam = detail::load_shared_geometry(in, proto.points);
+    proto.estimator.emplace(PinholeObjective<Loss>(cam, proto.points, loss), EpnpInitializer(cam, proto.points),
+                            estimator_options);
   }
   return detail::run_pose_batch(B, N, proto, out, options, [&](Worker& w, std::size_t i) {
     if (!shared) {
@@ -248,13 +254,7 @@ void correspondence_batch_backward(const Loss& loss, const CorrespondenceBatch& 
   };
   const bool shared = !in.x3d_per_item && !in.K_per_item;
   Worker proto{std::nullopt, std::vector<Eigen::Vector3d>(N)};
-  if (shared && B > 0) {
-    try {
-      proto.camera.emplace(detail::load_geometry(in, 0, proto.points));
-    } catch (const detail::BatchInputError& e) {
-      detail::throw_invalid(e.message);
-    }
-  }
+  if (shared && B > 0) proto.camera.emplace(detail::load_shared_geometry(in, proto.points));
   const auto zero_item = [&](std::size_t i) {
     if (out.x2d) std::fill(out.x2d + 2 * N * i, out.x2d + 2 * N * (i + 1), 0.0);
     if (out.covs) std::fill(out.covs + 4 * N * i, out.covs + 4 * N * (i + 1), 0.0);
@@ -283,18 +283,16 @@ void correspondence_batch_backward(const Loss& loss, const CorrespondenceBatch& 
     for (std::size_t n = 0; n < N; ++n) {
       const std::size_t k = N * i + n;
       term.z = w.points[n];
-      // The forward fails such an item (PointBehindCamera); under a caller's pose the projection
-      // would be mirrored or infinite, and so would the gradients.
-      const double depth = pose.R.row(2).dot(term.z) + pose.t(2);
-      if (!(depth > 0.0))
-        throw detail::BatchInputError{"R[" + detail::to_string(i) + "], t[" + detail::to_string(i) + "]: object point " +
-                                      detail::to_string(n) + " is at depth " + detail::to_string(depth) +
-                                      ", not in front of the camera"};
       const KeypointGaussian<double> kg =
           detail::load_gaussian(in.x2d + 2 * k, in.covs ? in.covs + 4 * k : nullptr, "x2d", i, n);
       const double weight = detail::load_weight(in.weights, i, n, N);
       term.W = weight_of_covariance(detail::weighted_covariance(kg, weight));
       const PinholeTermAdjoint a = pinhole_term_adjoint(term, pose, kg.mean(), v);
+      // The forward fails such an item (PointBehindCamera).
+      if (!a.in_front)
+        throw detail::BatchInputError{"R[" + detail::to_string(i) + "], t[" + detail::to_string(i) + "]: object point " +
+                                      detail::to_string(n) + " is at depth " + detail::to_string(a.depth) +
+                                      ", not in front of the camera"};
       if (out.x2d) {
         out.x2d[2 * k] = a.x(0);
         out.x2d[2 * k + 1] = a.x(1);
