@@ -9,8 +9,9 @@
 //                  (as dense methods' coordinate maps are), Huber, one thread, no region; J = 1 also
 //                  forms the 6 x 2N J_pose_keypoints, J = 0 the pose and H_yy alone.
 // Goals (issue 12): BM_Batch/1 within 5 % of BM_SingleCall; BM_Batch/2 >= 1.7x faster than BM_Batch/1.
-//   BM_CorrespondenceBackward/N: correspondence_batch_backward on BM_CorrespondenceBatch's items, from
-//                  their poses and H_yy: dL/dx2d and dL/dcov (the torch layer's backward, without J).
+//   BM_CorrespondenceBackward/N/geometry: correspondence_batch_backward on BM_CorrespondenceBatch's
+//                  items, from their poses and H_yy: dL/dx2d and dL/dcov (the torch layer's backward,
+//                  without J); geometry = 1 also dL/dx3d and dL/dK.
 // Counter us_per_instance is the time per item, ns_per_keypoint per item and correspondence.
 #include <benchmark/benchmark.h>
 
@@ -212,7 +213,8 @@ BENCHMARK(BM_CorrespondenceBatch)
     ->Unit(benchmark::kMillisecond);
 
 // The backward of the same batch (what the torch layer's backward runs for x2d and cov): from the
-// forward's poses and H_yy and a unit upstream gradient, dL/dx2d and dL/dcov of every item.
+// forward's poses and H_yy and a unit upstream gradient, dL/dx2d and dL/dcov of every item, and
+// with geometry = 1 dL/dx3d and dL/dK too (x3d and K requiring grad as well).
 void BM_CorrespondenceBackward(benchmark::State& state) {
   const std::size_t N = static_cast<std::size_t>(state.range(0));
   const DenseScene s = make_dense_scene(N);
@@ -231,7 +233,8 @@ void BM_CorrespondenceBackward(benchmark::State& state) {
       loss, in, std::numeric_limits<double>::infinity(), PoseRegionOptions{}, fwd, BatchOptions{1}, estimator_options);
   std::vector<unsigned char> ok(kDenseB);
   for (std::size_t i = 0; i < kDenseB; ++i) ok[i] = status[i] == PipelineStatus::Success;
-  std::vector<double> gx(kDenseB * N * 2), gc(kDenseB * N * 4);
+  const bool geometry = state.range(1) != 0;
+  std::vector<double> gx(kDenseB * N * 2), gc(kDenseB * N * 4), gz(geometry ? kDenseB * N * 3 : 0), gK(9);
   CorrespondenceBatchUpstream up;
   up.R = R.data();
   up.t = t.data();
@@ -241,6 +244,10 @@ void BM_CorrespondenceBackward(benchmark::State& state) {
   CorrespondenceBatchGradients out;
   out.x2d = gx.data();
   out.covs = gc.data();
+  if (geometry) {
+    out.x3d = gz.data();  // [B][N][3]: the dense scene's object points are per item
+    out.K = gK.data();    // [3][3]: one camera, the sum over the items
+  }
   std::size_t runs = 0;
   for (auto _ : state) {
     correspondence_batch_backward(loss, in, up, out, BatchOptions{1});
@@ -250,7 +257,10 @@ void BM_CorrespondenceBackward(benchmark::State& state) {
   }
   set_counters(state, kDenseB, N, solved.succeeded * (runs / kDenseB), runs);
 }
-BENCHMARK(BM_CorrespondenceBackward)->Arg(512)->Arg(4096)->ArgName("N")->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_CorrespondenceBackward)
+    ->ArgsProduct({{512, 4096}, {0, 1}})
+    ->ArgNames({"N", "geometry"})
+    ->Unit(benchmark::kMillisecond);
 
 }  // namespace
 

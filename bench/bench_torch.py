@@ -17,8 +17,9 @@ Goal: forward+backward at B = 256 at least 100x faster than the recipe.
 
 Dense rows (issue 33): B = 32 items of N = 512 and 4096 correspondences, each item its own object
 points and a covariance (bench_python's dense scene), Huber, one thread: pnp_batch alone, the torch
-forward, and the torch forward + backward with x2d and cov requiring grad. Goals: forward + backward
-<= 1.5x the forward at N = 4096; the torch forward <= 1.15x pnp_batch.
+forward, and the torch forward + backward with x2d and cov requiring grad, then with x3d and K too.
+Goals: forward + backward (x2d and cov) <= 1.5x the forward at N = 4096; the torch forward <= 1.15x
+pnp_batch.
 
   python3 bench/bench_torch.py [--json FILE]     (needs python3-opencv and python3-torch from Debian)
 """
@@ -115,10 +116,12 @@ def dense_rows(rep):
         x2d, x3d, cov = dense_scene(n)
         Kt = torch.from_numpy(K)
 
-        def fwd_bwd():
+        def fwd_bwd(geometry=False):
             xt = torch.from_numpy(x2d).requires_grad_(True)
             ct = torch.from_numpy(cov).requires_grad_(True)
-            R, t, _ = cpt.pnp(xt, torch.from_numpy(x3d), Kt, cov=ct, threads=1)
+            Pt = torch.from_numpy(x3d).requires_grad_(geometry)
+            Kg = torch.from_numpy(K.copy()).requires_grad_(geometry)
+            R, t, _ = cpt.pnp(xt, Pt, Kg, cov=ct, threads=1)
             (R.sum() + t.sum()).backward()
 
         rows.append({
@@ -127,6 +130,7 @@ def dense_rows(rep):
             "forward_ms": best_time(lambda: cpt.pnp(torch.from_numpy(x2d), torch.from_numpy(x3d), Kt,
                                                     cov=torch.from_numpy(cov), threads=1), rep) * 1e3,
             "fwd_bwd_ms": best_time(fwd_bwd, rep) * 1e3,
+            "fwd_bwd_geometry_ms": best_time(lambda: fwd_bwd(True), rep) * 1e3,
         })
     return rows
 
@@ -191,12 +195,15 @@ def main():
     print("\nQuadratic loss (the recipe's own objective), 1 thread, fwd+bwd: " +
           ", ".join(f"B={r['B']}: {r['ours_quadratic_t1_fwd_bwd_ms']:.3f} ms "
                     f"({r['recipe_fwd_bwd_ms'] / r['ours_quadratic_t1_fwd_bwd_ms']:.0f}x)" for r in rows))
-    print("\nDense correspondences, B = 32, Huber, x2d and cov requiring grad, one thread:\n")
-    print("| N | pnp_batch | torch fwd | torch fwd+bwd | fwd / pnp_batch (goal <= 1.15) | fwd+bwd / fwd (goal <= 1.5) |")
-    print("|---:|---:|---:|---:|---:|---:|")
+    print("\nDense correspondences, B = 32, Huber, one thread; fwd+bwd with x2d and cov requiring grad, then with "
+          "x3d and K too:\n")
+    print("| N | pnp_batch | torch fwd | torch fwd+bwd | fwd+bwd, x3d and K too | fwd / pnp_batch (goal <= 1.15) "
+          "| fwd+bwd / fwd (goal <= 1.5) | with x3d and K / fwd |")
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in fig["dense_rows"]:
         print(f"| {r['N']} | {r['pnp_batch_ms']:.2f} ms | {r['forward_ms']:.2f} ms | {r['fwd_bwd_ms']:.2f} ms "
-              f"| {r['forward_ms'] / r['pnp_batch_ms']:.3f} | {r['fwd_bwd_ms'] / r['forward_ms']:.3f} |")
+              f"| {r['fwd_bwd_geometry_ms']:.2f} ms | {r['forward_ms'] / r['pnp_batch_ms']:.3f} "
+              f"| {r['fwd_bwd_ms'] / r['forward_ms']:.3f} | {r['fwd_bwd_geometry_ms'] / r['forward_ms']:.3f} |")
     if a.json:
         with open(a.json, "w") as f:
             json.dump(fig, f, indent=2)

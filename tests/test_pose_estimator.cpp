@@ -141,6 +141,92 @@ CorrespondenceItems correspondence_items(std::mt19937_64& rng, std::size_t B, st
   return c;
 }
 
+/// The forward's outputs a backward test reads, for B items of N correspondences.
+struct BatchForward {
+  std::vector<double> R, t, H, J;
+  std::vector<cp::PipelineStatus> status;
+};
+
+BatchForward solve_correspondence_batch(const cp::CorrespondenceBatch& b, const cp::HuberLoss& loss,
+                                        const cp::EstimatorOptions& options) {
+  const std::size_t B = b.batch, N = b.keypoints;
+  BatchForward f{std::vector<double>(B * 9), std::vector<double>(B * 3), std::vector<double>(B * 36),
+                 std::vector<double>(B * 12 * N), std::vector<cp::PipelineStatus>(B)};
+  cp::PoseBatchOutput o;
+  o.R = f.R.data();
+  o.t = f.t.data();
+  o.H_yy = f.H.data();
+  o.J_pose_keypoints = f.J.data();
+  o.status = f.status.data();
+  cp::estimate_correspondence_batch<cp::Tangent, cp::MahalanobisScore>(loss, b, std::numeric_limits<double>::infinity(),
+                                                                       {}, o, {1}, options);
+  return f;
+}
+
+cp::Pose<double> batch_pose(const BatchForward& f, std::size_t i) {
+  cp::Pose<double> p;
+  for (int r = 0; r < 3; ++r) {
+    for (int c = 0; c < 3; ++c) p.R(r, c) = f.R[9 * i + 3 * r + c];
+    p.t(r) = f.t[3 * i + r];
+  }
+  return p;
+}
+
+/// The backward's view of a forward's results, with upstream gradient g and item mask ok (kept
+/// alive by the caller).
+cp::CorrespondenceBatchUpstream upstream_of(const BatchForward& f, const std::vector<double>& g,
+                                            const std::vector<unsigned char>& ok) {
+  cp::CorrespondenceBatchUpstream up;
+  up.R = f.R.data();
+  up.t = f.t.data();
+  up.H_yy = f.H.data();
+  up.grad_pose = g.data();
+  up.ok = ok.data();
+  return up;
+}
+
+/// An upstream gradient dL/dy of B poses, N(0, 1) entries.
+std::vector<double> random_upstream(std::mt19937_64& rng, std::size_t B) {
+  std::normal_distribution<double> n01(0.0, 1.0);
+  std::vector<double> g(B * 6);
+  for (double& x : g) x = n01(rng);
+  return g;
+}
+
+/// Every gradient correspondence_batch_backward gives, sized for b's layout and filled with 7
+/// first (so that a zero is seen written); without `geometry` x3d and K are not asked for.
+struct BackwardGradients {
+  std::vector<double> x2d, covs, weights, x3d, K;
+};
+
+BackwardGradients backward_gradients(const cp::HuberLoss& loss, const cp::CorrespondenceBatch& b,
+                                     const cp::CorrespondenceBatchUpstream& up, unsigned threads, bool geometry) {
+  const std::size_t B = b.batch, N = b.keypoints;
+  BackwardGradients gr{std::vector<double>(B * N * 2, 7.0), std::vector<double>(B * N * 4, 7.0),
+                       std::vector<double>(B * N, 7.0),
+                       std::vector<double>(geometry ? (b.x3d_per_item ? B : 1) * N * 3 : 0, 7.0),
+                       std::vector<double>(geometry ? (b.K_per_item ? B : 1) * 9 : 0, 7.0)};
+  cp::CorrespondenceBatchGradients out;
+  out.x2d = gr.x2d.data();
+  out.covs = gr.covs.data();
+  out.weights = gr.weights.data();
+  if (geometry) {
+    out.x3d = gr.x3d.data();
+    out.K = gr.K.data();
+  }
+  cp::correspondence_batch_backward(loss, b, up, out, cp::BatchOptions{threads});
+  return gr;
+}
+
+/// The refinement tolerance of the central differences of the backward tests, which re-solve: the
+/// floor of a difference is ~1e-13 / h.
+cp::EstimatorOptions tight_estimator() {
+  cp::EstimatorOptions tight;
+  tight.refine.gradient_tolerance = 1e-13;
+  tight.refine.max_iterations = 200;
+  return tight;
+}
+
 }  // namespace
 
 TEST_CASE("estimator: after a good call, every failing stage leaves the later stages not run", "[estimator]") {
@@ -616,60 +702,15 @@ TEST_CASE("correspondence batch backward: J^T g for x2d, central differences for
   const CorrespondenceItems items = correspondence_items(rng, B, N);
   const cp::CorrespondenceBatch in = items.batch();
   const cp::HuberLoss loss(1.345);
-  cp::EstimatorOptions tight;
-  tight.refine.gradient_tolerance = 1e-13;  // the differences below re-solve: the floor is ~1e-13 / h
-  tight.refine.max_iterations = 200;
-  struct Forward {
-    std::vector<double> R, t, H, J;
-    std::vector<cp::PipelineStatus> status;
-  };
-  const auto forward = [&](const cp::CorrespondenceBatch& b) {
-    Forward f{std::vector<double>(B * 9), std::vector<double>(B * 3), std::vector<double>(B * 36),
-              std::vector<double>(B * 12 * N), std::vector<cp::PipelineStatus>(B)};
-    cp::PoseBatchOutput o;
-    o.R = f.R.data();
-    o.t = f.t.data();
-    o.H_yy = f.H.data();
-    o.J_pose_keypoints = f.J.data();
-    o.status = f.status.data();
-    cp::estimate_correspondence_batch<cp::Tangent, cp::MahalanobisScore>(loss, b, std::numeric_limits<double>::infinity(),
-                                                                         {}, o, {1}, tight);
-    return f;
-  };
-  const Forward f = forward(in);
+  const cp::EstimatorOptions tight = tight_estimator();
+  const auto forward = [&](const cp::CorrespondenceBatch& b) { return solve_correspondence_batch(b, loss, tight); };
+  const BatchForward f = forward(in);
   REQUIRE(std::all_of(f.status.begin(), f.status.end(), [](cp::PipelineStatus st) { return st == cp::PipelineStatus::Success; }));
-  const auto pose = [&](const Forward& fw, std::size_t i) {
-    cp::Pose<double> p;
-    for (int r = 0; r < 3; ++r) {
-      for (int c = 0; c < 3; ++c) p.R(r, c) = fw.R[9 * i + 3 * r + c];
-      p.t(r) = fw.t[3 * i + r];
-    }
-    return p;
-  };
-  std::normal_distribution<double> n01(0.0, 1.0);
-  std::vector<double> g(B * 6);
-  for (double& x : g) x = n01(rng);
+  const std::vector<double> g = random_upstream(rng, B);
   std::vector<unsigned char> ok(B, 1);
   ok[2] = 0;  // a failed item: zero gradients, whatever its numbers
-  cp::CorrespondenceBatchUpstream up;
-  up.R = f.R.data();
-  up.t = f.t.data();
-  up.H_yy = f.H.data();
-  up.grad_pose = g.data();
-  up.ok = ok.data();
-  struct Grads {
-    std::vector<double> x2d, covs, weights;
-  };
-  const auto backward = [&](const cp::CorrespondenceBatchUpstream& u, unsigned threads) {
-    Grads gr{std::vector<double>(B * N * 2, 7.0), std::vector<double>(B * N * 4, 7.0), std::vector<double>(B * N, 7.0)};
-    cp::CorrespondenceBatchGradients out;
-    out.x2d = gr.x2d.data();
-    out.covs = gr.covs.data();
-    out.weights = gr.weights.data();
-    cp::correspondence_batch_backward(loss, in, u, out, cp::BatchOptions{threads});
-    return gr;
-  };
-  const Grads one = backward(up, 1), two = backward(up, 2);
+  const cp::CorrespondenceBatchUpstream up = upstream_of(f, g, ok);
+  const BackwardGradients one = backward_gradients(loss, in, up, 1, false), two = backward_gradients(loss, in, up, 2, false);
   CHECK(one.x2d == two.x2d);  // bit-identical for any thread count
   CHECK(one.covs == two.covs);
   CHECK(one.weights == two.weights);
@@ -694,9 +735,9 @@ TEST_CASE("correspondence batch backward: J^T g for x2d, central differences for
       cp::CorrespondenceBatch b = in;
       b.covs = cov.data();
       b.weights = w.data();
-      const Forward fw = forward(b);
+      const BatchForward fw = forward(b);
       REQUIRE(fw.status[i] == cp::PipelineStatus::Success);
-      return gi.dot(cp::tangent_difference(pose(fw, i), pose(f, i)));
+      return gi.dot(cp::tangent_difference(batch_pose(fw, i), batch_pose(f, i)));
     };
     const double E[4] = {0.7, -0.4, -0.4, 1.1};
     std::vector<double> cov_plus = items.covs, cov_minus = items.covs;
@@ -772,6 +813,110 @@ TEST_CASE("correspondence batch backward: J^T g for x2d, central differences for
   cp::CorrespondenceBatch b_w = in;
   b_w.weights = w_bad.data();
   CHECK_THROWS_WITH(cp::correspondence_batch_backward(loss, b_w, up, only_x), Catch::Contains("weights[1][2]: must be positive"));
+}
+
+TEST_CASE("correspondence batch backward: x3d and K by central differences, per item and summed when shared",
+          "[estimator][batch]") {
+  auto rng = cp_test::rng_for_test();
+  constexpr std::size_t B = 4, N = 10;
+  const CorrespondenceItems items = correspondence_items(rng, B, N);  // skew 0.1 i: every intrinsic moves
+  const cp::CorrespondenceBatch in = items.batch();
+  const cp::HuberLoss loss(1.345);
+  const cp::EstimatorOptions tight = tight_estimator();
+  const BatchForward f = solve_correspondence_batch(in, loss, tight);
+  REQUIRE(std::all_of(f.status.begin(), f.status.end(), [](cp::PipelineStatus st) { return st == cp::PipelineStatus::Success; }));
+  const std::vector<double> g = random_upstream(rng, B);
+  std::vector<unsigned char> ok(B, 1);
+  ok[1] = 0;
+  cp::CorrespondenceBatchUpstream up = upstream_of(f, g, ok);
+  const auto backward = [&](const cp::CorrespondenceBatch& b, unsigned threads) {
+    return backward_gradients(loss, b, up, threads, true);
+  };
+  const BackwardGradients one = backward(in, 1), two = backward(in, 2);
+  CHECK(one.x3d == two.x3d);
+  CHECK(one.K == two.K);
+  // Asking for the geometry changes none of the other gradients.
+  const BackwardGradients plain = backward_gradients(loss, in, up, 2, false);
+  CHECK(plain.x2d == one.x2d);
+  CHECK(plain.covs == one.covs);
+  CHECK(plain.weights == one.weights);
+
+  const auto L = [&](std::size_t i, const std::vector<double>& x3d, const std::vector<double>& K) {
+    cp::CorrespondenceBatch b = in;
+    b.x3d = x3d.data();
+    b.K = K.data();
+    const BatchForward fw = solve_correspondence_batch(b, loss, tight);
+    REQUIRE(fw.status[i] == cp::PipelineStatus::Success);
+    return Eigen::Map<const cp::Vector6d>(g.data() + 6 * i).dot(cp::tangent_difference(batch_pose(fw, i), batch_pose(f, i)));
+  };
+  for (std::size_t i = 0; i < B; ++i) {
+    CAPTURE(i);
+    if (!ok[i]) {
+      CHECK(std::all_of(one.x3d.begin() + 3 * N * i, one.x3d.begin() + 3 * N * (i + 1), [](double v) { return v == 0.0; }));
+      CHECK(std::all_of(one.K.begin() + 9 * i, one.K.begin() + 9 * (i + 1), [](double v) { return v == 0.0; }));
+      continue;
+    }
+    // Every coordinate of two object points (m; h = 1e-5 m on a 0.2 m object).
+    for (const std::size_t n : {std::size_t(2 + i), std::size_t(N - 1)}) {
+      for (int e = 0; e < 3; ++e) {
+        CAPTURE(n, e);
+        const std::size_t k = 3 * (N * i + n) + e;
+        const double h = 1e-5;
+        std::vector<double> xp = items.x3d, xm = items.x3d;
+        xp[k] += h;
+        xm[k] -= h;
+        const double fd = (L(i, xp, items.K) - L(i, xm, items.K)) / (2.0 * h);
+        CAPTURE(fd, one.x3d[k]);
+        CHECK(std::abs(fd - one.x3d[k]) <= 1e-5 * std::abs(one.x3d[k]) + 1e-9 * std::abs(fd) + 1e-10);
+      }
+    }
+    // The five intrinsics (h relative to the focal length), and zero for K's constant entries.
+    for (const int e : {0, 1, 2, 4, 5}) {
+      CAPTURE(e);
+      const std::size_t k = 9 * i + static_cast<std::size_t>(e);
+      const double h = 1e-5 * items.K[9 * i];
+      std::vector<double> Kp = items.K, Km = items.K;
+      Kp[k] += h;
+      Km[k] -= h;
+      const double fd = (L(i, items.x3d, Kp) - L(i, items.x3d, Km)) / (2.0 * h);
+      CAPTURE(fd, one.K[k]);
+      CHECK(std::abs(fd - one.K[k]) <= 1e-5 * std::abs(one.K[k]) + 1e-12);
+    }
+    for (const int e : {3, 6, 7, 8}) CHECK(one.K[9 * i + static_cast<std::size_t>(e)] == 0.0);
+  }
+
+  // Shared x3d and K (item 0's, every item observed through them): the per-item gradients summed
+  // in item order, to the bit.
+  CorrespondenceItems shared_items = items;
+  std::normal_distribution<double> n01(0.0, 1.0);
+  for (std::size_t i = 1; i < B; ++i) {
+    const cp::Pose<double> pose{cp_test::random_rotation(rng), Eigen::Vector3d(0.02 * double(i), -0.01, 1.0)};
+    for (std::size_t n = 0; n < N; ++n) {
+      const Eigen::Vector3d z(items.x3d.data() + 3 * n);
+      const Eigen::Vector2d x = items.cams[0](Eigen::Vector3d(pose.transform(z)));
+      for (int e = 0; e < 2; ++e) shared_items.x2d[2 * (N * i + n) + e] = x(e) + n01(rng);
+      for (int e = 0; e < 3; ++e) shared_items.x3d[3 * (N * i + n) + e] = z(e);
+    }
+    for (int e = 0; e < 9; ++e) shared_items.K[9 * i + e] = items.K[e];
+  }
+  const cp::CorrespondenceBatch per_item = shared_items.batch();
+  const BatchForward fs = solve_correspondence_batch(per_item, loss, tight);
+  REQUIRE(std::all_of(fs.status.begin(), fs.status.end(), [](cp::PipelineStatus st) { return st == cp::PipelineStatus::Success; }));
+  up.R = fs.R.data();
+  up.t = fs.t.data();
+  up.H_yy = fs.H.data();
+  cp::CorrespondenceBatch shared = per_item;
+  shared.x3d_per_item = shared.K_per_item = false;  // item 0's arrays
+  const BackwardGradients each = backward(per_item, 2), summed = backward(shared, 2);
+  std::vector<double> x3d_sum(N * 3, 0.0), K_sum(9, 0.0);
+  for (std::size_t i = 0; i < B; ++i) {
+    for (std::size_t e = 0; e < 3 * N; ++e) x3d_sum[e] += each.x3d[3 * N * i + e];
+    for (std::size_t e = 0; e < 9; ++e) K_sum[e] += each.K[9 * i + e];
+  }
+  CHECK(summed.x3d == x3d_sum);
+  CHECK(summed.K == K_sum);
+  CHECK(summed.x2d == each.x2d);
+  CHECK(backward(shared, 1).x3d == summed.x3d);
 }
 
 TEST_CASE("EPnP initializer on dense input: an evenly spaced subset, the same optimum, fallback to all points",

@@ -106,3 +106,5 @@ class PnpGradients(TypedDict, total=False):
     x2d: Float64Array       # [B,N,2] dL/dx2d, per px
     cov: Float64Array       # [B,N,2,2] dL/dcov on symmetric changes (symmetric), per px^2
     weights: Float64Array   # [B,N] dL/dweights
+    x3d: Float64Array       # [N,3] or [B,N,3] dL/dx3d, per m (shared: summed over the items)
+    K: Float64Array         # [3,3] or [B,3,3] dL/dK, per px: fx, skew, cx, fy, cy (constant entries 0)

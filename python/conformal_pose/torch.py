@@ -14,10 +14,10 @@ a parameter left None takes the core's default, ``conformal_pose.LOSS_PARAMETER_
 Backward (the implicit function theorem at the returned pose, y = (delta, t), R = Exp(delta) R_hat):
 with v = H_yy^-1 g, H_yy the core's exact Hessian (full Hessian of the same robust objective at the
 returned pose, no Gauss-Newton approximation), each input's gradient is -d/dtheta (grad_y O . v):
-  - x2d, cov and weights: in closed form by the C++ core (``conformal_pose.pnp_batch_backward``), one
-    pass over the correspondences per item; J = dy/dx2d is never formed (x2d's gradient is J^T g);
-  - x3d and K: the mixed derivative taken by torch autograd through the same objective written in torch.
-Exact (no finite differences); computed only for the inputs that require grad.
+all five inputs in closed form by the C++ core (``conformal_pose.pnp_batch_backward``), in one pass over
+the correspondences per item; J = dy/dx2d is never formed (x2d's gradient is J^T g). A shared x3d or K
+gets the sum of its items' gradients. Exact (no finite differences, no torch graph of the objective);
+computed only for the inputs that require grad.
 ``cov`` is symmetrised, (cov + cov^T)/2, before use, so its gradient is symmetric. K's gradient is in
 its five intrinsics (fx, skew, cx, fy, cy); its constant entries (the zeros and the 1) get zero.
 
@@ -90,58 +90,6 @@ def _symmetrised(cov):
     return out
 
 
-def _skew(v):
-    """[v]x for v[..., 3]."""
-    z = _torch.zeros_like(v[..., 0])
-    return _torch.stack([
-        _torch.stack([z, -v[..., 2], v[..., 1]], -1),
-        _torch.stack([v[..., 2], z, -v[..., 0]], -1),
-        _torch.stack([-v[..., 1], v[..., 0], z], -1)], -2)
-
-
-def _rho(s, loss, parameter):
-    """The core's losses (objective/losses.hpp) on the squared whitened residual s, in torch: one
-    branch per name of conformal_pose.LOSSES (a test checks that none is missing)."""
-    if loss == "huber":
-        d2 = parameter * parameter
-        # The linear branch's sqrt is taken on s clamped into it, so the unused branch stays finite.
-        return _torch.where(s <= d2, 0.5 * s, parameter * (_torch.sqrt(_torch.clamp(s, min=d2)) - 0.5 * parameter))
-    if loss == "quadratic":
-        return 0.5 * s
-    if loss == "cauchy":
-        c2 = parameter * parameter
-        return 0.5 * c2 * _torch.log1p(s / c2)
-    raise ValueError(f"loss: '{loss}' has no torch expression in conformal_pose.torch")
-
-
-def _objective_gradient(y, R_hat, t_hat, x2d, x3d, K, cov, weights, loss, parameter):
-    """grad_y O at y = 0, per item [B, 6], as a differentiable function of (x2d, x3d, K, cov, weights).
-
-    The same objective as the C++ core (objective/pinhole_objective.hpp): R = (I + [delta]x) R_hat to first
-    order (all the mixed derivative needs), pinhole with skew, W = weights * cov^-1."""
-    B, N = x2d.shape[0], x2d.shape[1]
-    R = (_torch.eye(3, dtype=y.dtype) + _skew(y[:, :3])) @ R_hat                      # [B,3,3]
-    t = t_hat + y[:, 3:]
-    X = x3d if x3d.dim() == 3 else x3d.unsqueeze(0).expand(B, N, 3)
-    Kb = K if K.dim() == 3 else K.unsqueeze(0).expand(B, 3, 3)
-    p = _torch.einsum("bij,bnj->bni", R, X) + t[:, None, :]                            # [B,N,3]
-    Z = p[..., 2]
-    u = (Kb[:, 0, 0, None] * p[..., 0] + Kb[:, 0, 1, None] * p[..., 1]) / Z + Kb[:, 0, 2, None]
-    v = Kb[:, 1, 1, None] * p[..., 1] / Z + Kb[:, 1, 2, None]
-    r = _torch.stack([u, v], -1) - x2d                                                  # [B,N,2]
-    if cov is None:
-        s = (r * r).sum(-1)
-    else:
-        a, b, c, d = cov[..., 0, 0], cov[..., 0, 1], cov[..., 1, 0], cov[..., 1, 1]
-        det = a * d - b * c
-        s = (d * r[..., 0] ** 2 - (b + c) * r[..., 0] * r[..., 1] + a * r[..., 1] ** 2) / det
-    if weights is not None:
-        s = s * weights
-    O = _rho(s, loss, parameter).sum()
-    (g,) = _torch.autograd.grad(O, y, create_graph=True)
-    return g
-
-
 def _repair_region_failures(res, x2d, x3d, K, cov, weights, config):
     """Items whose pose solved but whose region did not (status "region failed": a singular chart or
     a degenerate covariance) get their pose, J and H_yy back by a pose-only solve of those items, so
@@ -162,12 +110,6 @@ def _repair_region_failures(res, x2d, x3d, K, cov, weights, config):
     res["status"][failed] = again["status"]
     for j, i in enumerate(failed):
         res["message"][i] = again["message"][j] or res["message"][i]
-
-
-def _per_item(i, x):
-    """Whether Function input i (1 x3d, 2 K, 3 cov, 4 weights) has a leading batch dimension: x3d
-    and K may be shared ([N,3], [3,3]); cov and weights are always per item."""
-    return i in (3, 4) or x.dim() == 3
 
 
 class _PnPFunction(_torch.autograd.Function):
@@ -197,7 +139,7 @@ class _PnPFunction(_torch.autograd.Function):
         H = _torch.from_numpy(res["H_yy"]).clone()  # info's H_yy is the caller's to change
         # The float64 arrays the core read, for the backward's pass (no second conversion).
         ctx.arrays = arrays
-        ctx.config = {k: config[k] for k in ("loss", "loss_parameters", "parameter", "threads")}
+        ctx.config = {k: config[k] for k in ("loss", "loss_parameters", "threads")}
         ctx.save_for_backward(x2d, x3d, K, cov, weights, R, t, H, ok)
         ctx.mark_non_differentiable(ok)
         out_dtype = x2d.dtype if x2d.is_floating_point() else _torch.float64
@@ -217,48 +159,18 @@ class _PnPFunction(_torch.autograd.Function):
         # must not survive as NaN * 0.
         g_y = _torch.where(ok[:, None], _torch.cat([g_delta, gt], -1), _torch.zeros((), dtype=f64))  # [B,6]
         grads = [None] * 6
-        # x2d, cov and weights: the core's closed-form pass (no J), zero for a failed item.
-        core = [(i, name) for i, name in ((0, "x2d"), (3, "cov"), (4, "weights")) if ctx.needs_input_grad[i]]
-        if core:
+        # Every input by the core's closed-form pass (no J), zero for a failed item.
+        names = ("x2d", "x3d", "K", "cov", "weights")
+        wanted = [i for i in range(5) if ctx.needs_input_grad[i]]
+        if wanted:
             a = ctx.arrays
             out = _core.pnp_batch_backward(a[0], a[1], a[2], R.numpy(), t.numpy(), H.numpy(), g_y.numpy(), cov=a[3],
                                            weights=a[4], ok=ok.numpy(), loss=ctx.config["loss"],
-                                           **ctx.config["loss_parameters"], wrt=[name for _, name in core],
+                                           **ctx.config["loss_parameters"], wrt=[names[i] for i in wanted],
                                            threads=ctx.config["threads"])
-            for i, name in core:
-                x = (x2d, x3d, K, cov, weights)[i]
-                grads[i] = _torch.from_numpy(out[name]).to(x.device, x.dtype)
-        # x3d and K: -d/dtheta (grad_y O . v), v = H^-1 g, by torch autograd through the objective.
-        wanted = [i for i in (1, 2) if ctx.needs_input_grad[i]]
-        if wanted and bool(ok.any()):
-            idx = ok.nonzero().flatten()
-            v = _torch.linalg.solve(H[idx], g_y[idx][:, :, None])[..., 0]                       # H^-1 g
-            inputs = {}
-            for i, x in ((1, x3d), (2, K), (3, cov), (4, weights)):
-                if x is None:
-                    inputs[i] = None
-                    continue
-                xi = _torch.from_numpy(ctx.arrays[i])
-                inputs[i] = (xi[idx] if _per_item(i, x) else xi).requires_grad_(i in wanted)
-            with _torch.enable_grad():
-                y = _torch.zeros(len(idx), 6, dtype=f64, requires_grad=True)
-                g = _objective_gradient(y, R[idx], t[idx], x2d.detach().to("cpu", f64)[idx], inputs[1], inputs[2],
-                                        inputs[3], inputs[4], ctx.config["loss"], ctx.config["parameter"])
-                L = -(g * v).sum()
-                diff = [inputs[i] for i in wanted]
-                partial = _torch.autograd.grad(L, diff, allow_unused=True)
-            for i, gi in zip(wanted, partial):
-                x = (x3d, K)[i - 1]
-                full = _torch.zeros(x.shape, dtype=f64)
-                if gi is not None:
-                    if _per_item(i, x):
-                        full[idx] = gi
-                    else:
-                        full = gi
-                grads[i] = full.to(x.device, x.dtype)
-        elif wanted:
             for i in wanted:
-                grads[i] = _torch.zeros_like((x3d, K)[i - 1])
+                x = (x2d, x3d, K, cov, weights)[i]
+                grads[i] = _torch.from_numpy(out[names[i]]).to(x.device, x.dtype)
         return tuple(grads)
 
 
@@ -308,10 +220,7 @@ def pnp(x2d: _TensorLike, x3d: _TensorLike, K: _TensorLike, cov: Optional[_Tenso
         raise ValueError(f"cov: expected shape [B, N, 2, 2], got {tuple(cov_t.shape)}")
     given = {"huber_delta": huber_delta, "cauchy_scale": cauchy_scale}
     parameters: Dict[str, Optional[float]] = {k: None if v is None else float(v) for k, v in given.items()}
-    # The parameter the core uses (its default when None): the torch objective of backward must be the same.
-    key = _core.LOSS_PARAMETERS.get(loss)
-    parameter = None if key is None else (parameters[key] if parameters[key] is not None else _core.LOSS_PARAMETER_DEFAULTS[key])
-    config: Dict[str, Any] = {"loss": loss, "loss_parameters": parameters, "parameter": parameter, "quantile": quantile,
+    config: Dict[str, Any] = {"loss": loss, "loss_parameters": parameters, "quantile": quantile,
                               "score": score, "region": region, "pose_calibration": pose_calibration,
                               "rotation": rotation, "threads": int(threads), "pose_jacobian": bool(pose_jacobian)}
     R, t, ok = _PnPFunction.apply(x2d_t, x3d_t, K_t, cov_t, weights_t, config)

@@ -179,8 +179,16 @@ PnpGradients pnp_batch_backward(const Correspondences& c, const py::handle& R_h,
       auto a = new_array({B, N});
       out.weights = a.mutable_data();
       d["weights"] = a;
+    } else if (name == "x3d") {
+      auto a = c.in.x3d_per_item ? new_array({B, N, 3}) : new_array({N, 3});
+      out.x3d = a.mutable_data();
+      d["x3d"] = a;
+    } else if (name == "K") {
+      auto a = c.in.K_per_item ? new_array({B, 3, 3}) : new_array({3, 3});
+      out.K = a.mutable_data();
+      d["K"] = a;
     } else {
-      value_error("wrt: '" + name + "' is not one of x2d, cov, weights (x3d and K: conformal_pose.torch)");
+      value_error("wrt: '" + name + "' is not one of x2d, cov, weights, x3d, K");
     }
   }
   cp::CorrespondenceBatchUpstream up;
@@ -232,8 +240,10 @@ void bind_pnp_batch(py::module_& m) {
         py::arg("wrt") = py::none(), py::arg("threads") = 0u,
         "The backward of pnp_batch by the IFT at its poses, without J: from grad_pose[B,6] = dL/d(delta, t) "
         "(tangent chart R = Exp(delta) R, per rad then per m) and pnp_batch's R, t_m and H_yy, the gradients "
-        "dL/dx2d[B,N,2], dL/dcov[B,N,2,2] (symmetric) and dL/dweights[B,N], one O(N) pass per item. wrt names "
-        "which (default: x2d and those of cov and weights that are given); ok[B] (bool) False gives an item zero "
+        "dL/dx2d[B,N,2], dL/dcov[B,N,2,2] (symmetric), dL/dweights[B,N], dL/dx3d and dL/dK (shaped as x3d and K; "
+        "a shared one gets the sum over the items; K's in its five intrinsics, the constant entries 0), one O(N) "
+        "pass per item. wrt names which (default: x2d and those of cov and weights that are given); ok[B] (bool) "
+        "False gives an item zero "
         "gradients and nothing of it is read (a failed item). Same inputs and loss as the forward. The GIL is released.");
 }
 

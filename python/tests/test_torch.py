@@ -6,6 +6,7 @@ import torch
 import conformal_pose as cp
 import conformal_pose.torch as cpt
 from conftest import assert_rel, duck_arrays
+from torch_oracle import objective_gradient, rho
 
 K_LM = np.array([[572.4114, 0.0, 325.2611], [0.0, 573.57043, 242.04899], [0.0, 0.0, 1.0]])
 # gradcheck's central differences against the analytic backward. The forward pose is an LM solution,
@@ -83,15 +84,15 @@ def test_gradcheck_x3d_K_cov_weights():
 
 
 def test_every_loss_has_a_torch_objective():
-    """The backward's objective knows every core loss, at the core's default parameter."""
+    """The oracle's objective knows every core loss, at the core's default parameter."""
     s = torch.tensor([0.5, 4.0, 30.0], dtype=torch.float64)
     for loss in cp.LOSSES:
         key = cp.LOSS_PARAMETERS.get(loss)
-        rho = cpt._rho(s, loss, None if key is None else cp.LOSS_PARAMETER_DEFAULTS[key])
-        assert rho.shape == s.shape and torch.isfinite(rho).all(), loss
+        rho_s = rho(s, loss, None if key is None else cp.LOSS_PARAMETER_DEFAULTS[key])
+        assert rho_s.shape == s.shape and torch.isfinite(rho_s).all(), loss
     assert cp.LOSS_PARAMETER_DEFAULTS == {"huber_delta": 1.345, "cauchy_scale": 2.0}
     c2 = 4.0
-    assert torch.allclose(cpt._rho(s, "cauchy", 2.0), 0.5 * c2 * torch.log(1 + s / c2))
+    assert torch.allclose(rho(s, "cauchy", 2.0), 0.5 * c2 * torch.log(1 + s / c2))
     with pytest.raises(ValueError, match="huber_delta: only with loss huber"):
         cpt.pnp(torch.zeros(1, 9, 2), np.zeros((9, 3)), np.eye(3), loss="quadratic", huber_delta=2.0)
 
@@ -119,37 +120,52 @@ def test_jacobian_matches_central_differences_of_the_solver():
 
 
 @pytest.mark.parametrize("loss", cp.LOSSES)
-def test_closed_form_gradients_equal_the_autograd_route(loss):
-    """The core's closed-form backward (x2d, cov, weights) against torch autograd through the same objective
-    written in torch (the route x3d and K take), and x2d's against J^T g with the core's J."""
-    from conformal_pose.torch import _objective_gradient
-    P, x, _, _ = scene(3, 9, seed=5)
-    K = torch.tensor(K_LM)
+@pytest.mark.parametrize("per_item", [False, True])
+def test_closed_form_gradients_equal_the_autograd_route(loss, per_item):
+    """The core's closed-form backward of all five inputs against torch autograd through the same objective
+    written in torch (tests/torch_oracle.py), with x3d and K shared (gradients summed over the items) or
+    per item, and x2d's against J^T g with the core's J."""
+    B, N = 3, 9
+    P0, x, _, _ = scene(B, N, seed=5)
     rng = np.random.default_rng(6)
-    A = rng.normal(size=(3, 9, 2, 2)) * 0.4
+    K0 = K_LM.copy()
+    K0[0, 1] = 0.8  # a skew, so that its gradient is exercised
+    if per_item:
+        P = (P0[None] + torch.tensor(rng.normal(size=(B, N, 3)) * 1e-3)).requires_grad_(True)
+        K = torch.tensor(np.stack([K0 + np.diag([2.0 * i, -1.0 * i, 0.0]) for i in range(B)])).requires_grad_(True)
+    else:
+        P = P0.clone().requires_grad_(True)
+        K = torch.tensor(K0).requires_grad_(True)
+    A = rng.normal(size=(B, N, 2, 2)) * 0.4
     cov = torch.tensor(A @ A.transpose(0, 1, 3, 2) + np.eye(2)).requires_grad_(True)
-    w = torch.tensor(rng.uniform(0.5, 1.5, (3, 9))).requires_grad_(True)
+    w = torch.tensor(rng.uniform(0.5, 1.5, (B, N))).requires_grad_(True)
     x.requires_grad_(True)
     R, t, info = cpt.pnp(x, P, K, cov=cov, weights=w, loss=loss, pose_jacobian=True)
-    assert info["status"] == ["success"] * 3
-    gR, gt = torch.randn(3, 3, 3, dtype=torch.float64), torch.randn(3, 3, dtype=torch.float64)
-    gx, gc, gw = torch.autograd.grad((R * gR).sum() + (t * gt).sum(), (x, cov, w))
+    assert info["status"] == ["success"] * B
+    gR, gt = torch.randn(B, 3, 3, dtype=torch.float64), torch.randn(B, 3, dtype=torch.float64)
+    gx, gP, gK, gc, gw = torch.autograd.grad((R * gR).sum() + (t * gt).sum(), (x, P, K, cov, w))
     M = gR @ R.detach().transpose(1, 2)
     g_y = torch.cat([torch.stack([M[:, 2, 1] - M[:, 1, 2], M[:, 0, 2] - M[:, 2, 0], M[:, 1, 0] - M[:, 0, 1]], -1), gt], -1)
-    Jg = torch.bmm(info["J_pose_keypoints"].transpose(1, 2), g_y[:, :, None]).reshape(3, 9, 2)
+    Jg = torch.bmm(info["J_pose_keypoints"].transpose(1, 2), g_y[:, :, None]).reshape(B, N, 2)
     assert_rel(gx.numpy(), Jg.numpy(), rtol=1e-10, what="x2d gradient vs J^T g")
     v = torch.linalg.solve(info["H_yy"], g_y[..., None])[..., 0]
     xx = x.detach().clone().requires_grad_(True)
+    PP = P.detach().clone().requires_grad_(True)
+    KK = K.detach().clone().requires_grad_(True)
     cc = (0.5 * (cov + cov.transpose(-1, -2))).detach().requires_grad_(True)
     ww = w.detach().clone().requires_grad_(True)
-    y = torch.zeros(3, 6, dtype=torch.float64, requires_grad=True)
+    y = torch.zeros(B, 6, dtype=torch.float64, requires_grad=True)
     key = cp.LOSS_PARAMETERS.get(loss)
-    g = _objective_gradient(y, R.detach(), t.detach(), xx, P, K, cc, ww, loss,
-                            None if key is None else cp.LOSS_PARAMETER_DEFAULTS[key])
-    gx2, gc2, gw2 = torch.autograd.grad(-(g * v).sum(), (xx, cc, ww))
-    assert_rel(gx.numpy(), gx2.numpy(), rtol=1e-8, what="x2d gradient, two routes")
-    assert_rel(gc.numpy(), gc2.numpy(), rtol=1e-8, what="cov gradient, two routes")
-    assert_rel(gw.numpy(), gw2.numpy(), rtol=1e-8, what="weights gradient, two routes")
+    g = objective_gradient(y, R.detach(), t.detach(), xx, PP, KK, cc, ww, loss,
+                           None if key is None else cp.LOSS_PARAMETER_DEFAULTS[key])
+    oracle = torch.autograd.grad(-(g * v).sum(), (xx, PP, KK, cc, ww))
+    for name, core, other in zip(("x2d", "x3d", "K", "cov", "weights"), (gx, gP, gK, gc, gw), oracle):
+        assert core.shape == other.shape, name
+        assert_rel(core.numpy(), other.numpy(), rtol=1e-8, what=f"{name} gradient, two routes")
+    constant = np.zeros((3, 3), dtype=bool)  # K's entries that are not intrinsics get zero
+    constant[1, 0] = True
+    constant[2, :] = True
+    assert (gK.numpy()[..., constant] == 0.0).all()
 
 
 def test_pnp_batch_forms_J_only_when_asked_and_its_backward_names_bad_input():
@@ -184,8 +200,18 @@ def test_pnp_batch_forms_J_only_when_asked_and_its_backward_names_bad_input():
         cp.pnp_batch_backward(bad_x, *args[1:], cov=cov)
     with pytest.raises(ValueError, match="wrt: 'weights' needs weights"):
         cp.pnp_batch_backward(*args, wrt=["weights"])
-    with pytest.raises(ValueError, match="wrt: 'x3d' is not one of x2d, cov, weights"):
-        cp.pnp_batch_backward(*args, wrt=["x3d"])
+    with pytest.raises(ValueError, match="wrt: 'R' is not one of x2d, cov, weights, x3d, K"):
+        cp.pnp_batch_backward(*args, wrt=["R"])
+    # The geometry: shaped as given, a shared one the sum of the per-item ones (in item order).
+    geo = cp.pnp_batch_backward(*args, cov=cov, wrt=["x3d", "K"])
+    assert sorted(geo) == ["K", "x3d"] and geo["x3d"].shape == (9, 3) and geo["K"].shape == (3, 3)
+    each = cp.pnp_batch_backward(x2d, np.broadcast_to(x3d, (4, 9, 3)).copy(), np.broadcast_to(K_LM, (4, 3, 3)).copy(),
+                                 *args[3:], cov=cov, wrt=["x3d", "K"], threads=2)
+    assert each["x3d"].shape == (4, 9, 3) and each["K"].shape == (4, 3, 3)
+    assert_rel(geo["x3d"], each["x3d"].sum(0), rtol=1e-12, what="shared x3d gradient vs the per-item sum")
+    assert_rel(geo["K"], each["K"].sum(0), rtol=1e-12, what="shared K gradient vs the per-item sum")
+    masked_geo = cp.pnp_batch_backward(x2d, x3d, K_LM, R, t, H, g, cov=cov, ok=ok, wrt=["x3d"])
+    assert_rel(masked_geo["x3d"], each["x3d"][[0, 2, 3]].sum(0), rtol=1e-12, what="x3d gradient without item 1")
     with pytest.raises(ValueError, match="wrt: expected a sequence of names"):
         cp.pnp_batch_backward(*args, wrt="x2d")
     with pytest.raises(ValueError, match="wrt: 'x2d' is named twice"):

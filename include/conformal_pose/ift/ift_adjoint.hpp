@@ -13,6 +13,15 @@
 /// J_n depends on the pose, z_n and the camera only, which is why x_n and W_n need no second
 /// derivative of the projection. Chart: y = (delta, t), R = Exp(delta) R_hat, so the point moves by
 /// delta x (R_hat z) + dt.
+/// The geometry (pinhole_term_adjoint<true>) moves r and a both. With v = (omega, tau), q = R z,
+/// p = q + t, u = omega x q + tau (so a = J_pi(p) u), w = W r and alpha = dL/dx_n / 2:
+///   dL = -2 alpha . dr - 2 rho' w . da,
+/// and for the object point (dp = dq = R dz; da = d2pi(p)[R dz, u] + J_pi(p) (omega x R dz))
+///   dL/dz_n = R^T (-2 J_pi^T alpha - 2 rho' (h + (J_pi^T w) x omega)),  h = d2(w . pi)/dp2 u,
+/// the one second derivative of the projection these need (pinhole: d2/dX dZ, dY dZ, dZ2 only).
+/// For the intrinsics, r = (fx x + s y + cx, fy y + cy) - x_n and a = (fx e_x + s e_y, fy e_y) with
+/// (x, y) = (X, Y) / Z and e = (u_xy - (x, y) u_Z) / Z are linear in them, so each gradient is
+/// -2 alpha_k times r's coefficient minus 2 rho' w_k times a's.
 ///
 /// Usage:
 /// \code
@@ -68,16 +77,23 @@ struct PinholeTermAdjoint {
   double depth = 0.0;                           ///< the point's depth under the pose (m)
   Eigen::Vector2d x = Eigen::Vector2d::Zero();  ///< dL/dx_n (per px)
   Eigen::Matrix2d W = Eigen::Matrix2d::Zero();  ///< dL/dW_n on symmetric changes of W (per 1/px^2), symmetric
+  /// dL/dz_n, the object point (per m, object frame); filled by pinhole_term_adjoint<true> only.
+  Eigen::Vector3d z = Eigen::Vector3d::Zero();
+  /// dL/dK of the term's camera (per px) in K's five intrinsics (0,0) fx, (0,1) skew, (0,2) cx,
+  /// (1,1) fy, (1,2) cy; its constant entries are 0. Filled by pinhole_term_adjoint<true> only.
+  Eigen::Matrix3d K = Eigen::Matrix3d::Zero();
 };
 
 /// The adjoint of one pinhole term at the solution (see the file comment).
+/// @tparam kGeometry also dL/dz_n and dL/dK (z and K of the result), for x3d and K requiring grad.
 /// @tparam Loss the term's loss (d1 and d2 of the losses.hpp contract).
 /// @param term the term as the objective held it (object point, W, camera, loss).
 /// @param pose the solution (R_hat, t_hat) the IFT was taken at.
 /// @param x the term's keypoint (px).
 /// @param v H_yy^-1 dL/dy (ift_adjoint_direction).
-/// @return dL/dx_n and dL/dW_n, or in_front false (and zeros) for a point at depth <= 0.
-template <class Loss>
+/// @return dL/dx_n and dL/dW_n (and the geometry's), or in_front false (and zeros) for a point at
+///   depth <= 0.
+template <bool kGeometry = false, class Loss>
 CONFORMAL_POSE_ALWAYS_INLINE PinholeTermAdjoint pinhole_term_adjoint(const PinholeReprojectionTerm<Loss>& term,
                                                                      const Pose<double>& pose, const Eigen::Vector2d& x,
                                                                      const Vector6d& v) {
@@ -100,6 +116,26 @@ CONFORMAL_POSE_ALWAYS_INLINE PinholeTermAdjoint pinhole_term_adjoint(const Pinho
   out.W(0, 0) = -2.0 * d1 * a(0) * r(0) - e * r(0) * r(0);
   out.W(1, 1) = -2.0 * d1 * a(1) * r(1) - e * r(1) * r(1);
   out.W(0, 1) = out.W(1, 0) = -d1 * (a(0) * r(1) + a(1) * r(0)) - e * r(0) * r(1);
+  if constexpr (kGeometry) {
+    const PinholeCamera<double>& cam = term.camera;
+    const Eigen::Vector2d alpha = 0.5 * out.x;
+    const double iz = 1.0 / p(2), nx = p(0) * iz, ny = p(1) * iz;
+    const Eigen::Matrix<double, 2, 3> Jp = cam.jacobian(p);
+    const Eigen::Vector3d Jw = Jp.transpose() * Wr;
+    // h = d2(w . pi)/dp2 u: w . pi = (c0 X + c1 Y) / Z + const, c = (w0 fx, w0 skew + w1 fy).
+    const double c0 = Wr(0) * cam.fx(), c1 = Wr(0) * cam.skew() + Wr(1) * cam.fy();
+    const double iz2 = iz * iz, num = c0 * nx + c1 * ny;  // (c0 X + c1 Y) / Z
+    const Eigen::Vector3d h(-c0 * dp(2) * iz2, -c1 * dp(2) * iz2,
+                            -(c0 * dp(0) + c1 * dp(1)) * iz2 + 2.0 * num * dp(2) * iz2);
+    const Eigen::Vector3d omega = v.head<3>();
+    out.z = pose.R.transpose() * (-2.0 * (Jp.transpose() * alpha) - 2.0 * d1 * (h + Jw.cross(omega)));
+    const double ex = (dp(0) - nx * dp(2)) * iz, ey = (dp(1) - ny * dp(2)) * iz;
+    out.K(0, 0) = -2.0 * (alpha(0) * nx + d1 * Wr(0) * ex);
+    out.K(0, 1) = -2.0 * (alpha(0) * ny + d1 * Wr(0) * ey);
+    out.K(0, 2) = -2.0 * alpha(0);
+    out.K(1, 1) = -2.0 * (alpha(1) * ny + d1 * Wr(1) * ey);
+    out.K(1, 2) = -2.0 * alpha(1);
+  }
   return out;
 }
 

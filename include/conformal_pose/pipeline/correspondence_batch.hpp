@@ -28,8 +28,8 @@
 /// \endcode
 ///
 /// The backward, correspondence_batch_backward(): from an upstream gradient of the poses, the
-/// gradients of x2d, the covariances and the weights, in one O(N) pass per item and without J
-/// (ift/ift_adjoint.hpp).
+/// gradients of x2d, the covariances, the weights, the object points and the intrinsics, in one
+/// O(N) pass per item and without J (ift/ift_adjoint.hpp).
 ///
 /// Read next: `pipeline/batch.hpp` (PoseBatchOutput), `pipeline/thread_pool.hpp` (BatchOptions, the
 /// pool) and `objective/pinhole_objective.hpp` (the objective each item solves).
@@ -219,20 +219,26 @@ struct CorrespondenceBatchGradients {
   double* x2d = nullptr;      ///< [B][N][2] dL/dx2d, per px
   double* covs = nullptr;     ///< [B][N][2][2] dL/dcov on symmetric changes (symmetric); needs in.covs
   double* weights = nullptr;  ///< [B][N] dL/dweights; needs in.weights
+  /// dL/dx3d, per m: [B][N][3] when in.x3d_per_item, else [N][3], the sum over the items.
+  double* x3d = nullptr;
+  /// dL/dK, per px: [B][3][3] when in.K_per_item, else [3][3], the sum over the items; the five
+  /// intrinsics fx (0,0), skew (0,1), cx (0,2), fy (1,1), cy (1,2), the constant entries 0.
+  double* K = nullptr;
 };
 
-/// The backward of estimate_correspondence_batch: dL/dx2d, dL/dcov and dL/dweights of every item
-/// from the upstream gradient dL/dy of its pose, by the IFT at the forward's pose (the same
-/// objective: W_n = w_n Sigma_n^-1, the same Loss), one pass over the correspondences per item
-/// (ift/ift_adjoint.hpp). dL/dx2d equals J^T dL/dy with J the forward's J_pose_keypoints, without
-/// forming J. Results are bit-identical for any thread count.
+/// The backward of estimate_correspondence_batch: dL/dx2d, dL/dcov, dL/dweights, dL/dx3d and dL/dK
+/// of every item from the upstream gradient dL/dy of its pose, by the IFT at the forward's pose
+/// (the same objective: W_n = w_n Sigma_n^-1, the same Loss), one pass over the correspondences
+/// per item (ift/ift_adjoint.hpp). dL/dx2d equals J^T dL/dy with J the forward's J_pose_keypoints,
+/// without forming J. A shared x3d or K gets the sum over the items, added in item order after
+/// the pass, so results are bit-identical for any thread count.
 /// @tparam Loss the forward's loss.
 /// @param loss the forward's loss, with its parameter.
 /// @param in the forward's batch (the same arrays; checked again for the items differentiated,
 ///   errors named as the forward's).
 /// @param up the forward's R, t and H_yy of every item to differentiate, the upstream gradient,
 ///   and which items to differentiate.
-/// @param out the gradients to write (null members are skipped), each sized for B items.
+/// @param out the gradients to write (null members are skipped), each sized as its member says.
 /// @param options thread count and chunk size.
 /// @throws invalid_argument for bad input naming the lowest bad item: the forward's checks, and
 ///   "R[i]" not a rotation, "t[i]" or "grad_pose[i]" not finite, "H_yy[i]" not positive definite,
@@ -252,6 +258,12 @@ void correspondence_batch_backward(const Loss& loss, const CorrespondenceBatch& 
     std::optional<PinholeCamera<double>> camera;
     std::vector<Eigen::Vector3d> points;
   };
+  // A shared x3d or K: each item's share first, summed in item order at the end.
+  const bool geometry = out.x3d || out.K;
+  std::vector<double> x3d_items(out.x3d && !in.x3d_per_item ? 3 * N * B : 0);
+  std::vector<double> K_items(out.K && !in.K_per_item ? 9 * B : 0);
+  double* const x3d_out = out.x3d ? (in.x3d_per_item ? out.x3d : x3d_items.data()) : nullptr;
+  double* const K_out = out.K ? (in.K_per_item ? out.K : K_items.data()) : nullptr;
   const bool shared = !in.x3d_per_item && !in.K_per_item;
   Worker proto{std::nullopt, std::vector<Eigen::Vector3d>(N)};
   if (shared && B > 0) proto.camera.emplace(detail::load_shared_geometry(in, proto.points));
@@ -259,6 +271,8 @@ void correspondence_batch_backward(const Loss& loss, const CorrespondenceBatch& 
     if (out.x2d) std::fill(out.x2d + 2 * N * i, out.x2d + 2 * N * (i + 1), 0.0);
     if (out.covs) std::fill(out.covs + 4 * N * i, out.covs + 4 * N * (i + 1), 0.0);
     if (out.weights) std::fill(out.weights + N * i, out.weights + N * (i + 1), 0.0);
+    if (x3d_out) std::fill(x3d_out + 3 * N * i, x3d_out + 3 * N * (i + 1), 0.0);
+    if (K_out) std::fill(K_out + 9 * i, K_out + 9 * (i + 1), 0.0);
   };
   const auto errors = detail::run_checked_items(B, proto, options, [&](Worker& w, std::size_t i) {
     if (up.ok && up.ok[i] == 0) {  // not differentiated: nothing of the item is read
@@ -280,6 +294,7 @@ void correspondence_batch_backward(const Loss& loss, const CorrespondenceBatch& 
     PinholeReprojectionTerm<Loss> term;
     term.camera = *w.camera;
     term.loss = loss;
+    Eigen::Matrix3d dK = Eigen::Matrix3d::Zero();
     for (std::size_t n = 0; n < N; ++n) {
       const std::size_t k = N * i + n;
       term.z = w.points[n];
@@ -287,7 +302,8 @@ void correspondence_batch_backward(const Loss& loss, const CorrespondenceBatch& 
           detail::load_gaussian(in.x2d + 2 * k, in.covs ? in.covs + 4 * k : nullptr, "x2d", i, n);
       const double weight = detail::load_weight(in.weights, i, n, N);
       term.W = weight_of_covariance(detail::weighted_covariance(kg, weight));
-      const PinholeTermAdjoint a = pinhole_term_adjoint(term, pose, kg.mean(), v);
+      const PinholeTermAdjoint a =
+          geometry ? pinhole_term_adjoint<true>(term, pose, kg.mean(), v) : pinhole_term_adjoint(term, pose, kg.mean(), v);
       // The forward fails such an item (PointBehindCamera).
       if (!a.in_front)
         throw detail::BatchInputError{"R[" + detail::to_string(i) + "], t[" + detail::to_string(i) + "]: object point " +
@@ -304,11 +320,26 @@ void correspondence_batch_backward(const Loss& loss, const CorrespondenceBatch& 
         for (int e = 0; e < 4; ++e) out.covs[4 * k + e] = S(e / 2, e % 2);
       }
       if (out.weights) out.weights[k] = a.W.cwiseProduct(term.W.transpose()).sum() / weight;
+      if (x3d_out)
+        for (int e = 0; e < 3; ++e) x3d_out[3 * k + e] = a.z(e);
+      dK += a.K;
     }
+    if (K_out)
+      for (int e = 0; e < 9; ++e) K_out[9 * i + e] = dK(e / 3, e % 3);
   });
   if (!errors.empty())
     detail::throw_invalid("correspondence batch backward: item " + detail::to_string(errors.front().index) + ": " +
                           errors.front().message);
+  if (!x3d_items.empty()) {
+    std::fill(out.x3d, out.x3d + 3 * N, 0.0);
+    for (std::size_t i = 0; i < B; ++i)
+      for (std::size_t e = 0; e < 3 * N; ++e) out.x3d[e] += x3d_items[3 * N * i + e];
+  }
+  if (!K_items.empty()) {
+    std::fill(out.K, out.K + 9, 0.0);
+    for (std::size_t i = 0; i < B; ++i)
+      for (std::size_t e = 0; e < 9; ++e) out.K[e] += K_items[9 * i + e];
+  }
 }
 
 }  // namespace conformal_pose
