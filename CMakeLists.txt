@@ -20,6 +20,7 @@ option(CONFORMAL_POSE_BUILD_BENCHMARKS "Build the Google Benchmark programs" ${C
 option(CONFORMAL_POSE_BUILD_EXAMPLES "Build the examples and the conformal-pose tool" ${CONFORMAL_POSE_IS_TOP_LEVEL})
 option(CONFORMAL_POSE_INSTALL "Generate the install target" ${CONFORMAL_POSE_IS_TOP_LEVEL})
 option(CONFORMAL_POSE_BUILD_COMPILED "Build conformal_pose::compiled, the default instantiations compiled once" ON)
+option(CONFORMAL_POSE_FAST_MATH "Also compile the per-keypoint kernel for AVX2 with FMA, chosen at run time: faster, not bit-reproducible across CPUs (core/kernel_isa.hpp)" OFF)
 option(CONFORMAL_POSE_SANITIZE "Build tests and tools with AddressSanitizer + UBSan" OFF)
 option(CONFORMAL_POSE_SANITIZE_THREAD "Build tests and tools with ThreadSanitizer" OFF)
 # The Python module (python/: pybind11 + numpy) defaults ON when this is the top-level project and
@@ -44,6 +45,11 @@ target_include_directories(conformal_pose INTERFACE
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
   $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_link_libraries(conformal_pose INTERFACE Eigen3::Eigen)
+# Every translation unit that includes the headers must agree on it (the kernel's inline functions
+# differ), so it travels with the target, to the compiled mode and to installed consumers.
+if(CONFORMAL_POSE_FAST_MATH)
+  target_compile_definitions(conformal_pose INTERFACE CONFORMAL_POSE_FAST_MATH=1)
+endif()
 
 # Project-internal flags for our own programs only; nothing here reaches consumers.
 add_library(conformal_pose_dev_flags INTERFACE)

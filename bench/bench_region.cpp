@@ -1,5 +1,6 @@
 // The deterministic pose region end to end (EPnP + LM + IFT + Sigma_y + ellipsoids) against N, with
-// OpenCV's solvePnP (pose only, no region) on the same scenes as the peer users know.
+// OpenCV's solvePnP (pose only, no region) on the same scenes as the peer users know. Built twice:
+// bench_region, and bench_region_fast_math with CONFORMAL_POSE_FAST_MATH (bench/CMakeLists.txt).
 #include <benchmark/benchmark.h>
 
 #include <cmath>
@@ -45,9 +46,9 @@ Scene make_scene(int N) {
 }
 
 template <class Param>
-void region_loop(benchmark::State& state, bool jacobian, KernelIsa isa = KernelIsa::Avx2) {
+void region_loop(benchmark::State& state, bool jacobian, KernelIsa isa = KernelIsa::Avx2Fma) {
   const Scene s = make_scene(static_cast<int>(state.range(0)));
-  const KernelIsa old = limit_kernel_isa(isa);  // Avx2: whatever this build and CPU can run
+  const KernelIsa old = limit_kernel_isa(isa);  // Avx2Fma: whatever this build and CPU can run
   typename DeterministicPoseRegion<Param, HuberLoss>::Options options;
   options.ift.jacobian = jacobian;
   DeterministicPoseRegion<Param, HuberLoss> est(s.camera, s.points, options);
@@ -78,6 +79,12 @@ BENCHMARK(BM_DeterministicRegion_NoJacobian)->Arg(9)->Arg(16)->Arg(64)->Arg(256)
 // runs the AVX2 copy where the build carries one and the CPU has AVX2 (the label says which ran).
 void BM_DeterministicRegion_Baseline(benchmark::State& state) { region_loop<EulerZYX>(state, true, KernelIsa::Baseline); }
 BENCHMARK(BM_DeterministicRegion_Baseline)->Arg(9)->Arg(16)->Arg(64)->Arg(256)->Arg(1024)->Arg(4096)->Unit(benchmark::kMicrosecond);
+#if CONFORMAL_POSE_DISPATCH_AVX2_FMA
+// bench_region_fast_math: the exact AVX2 kernel in the fast-math build (limit_kernel_isa(Avx2)),
+// against BM_DeterministicRegion, which runs the AVX2 and FMA copy on CPUs that have FMA.
+void BM_DeterministicRegion_Exact(benchmark::State& state) { region_loop<EulerZYX>(state, true, KernelIsa::Avx2); }
+BENCHMARK(BM_DeterministicRegion_Exact)->Arg(9)->Arg(16)->Arg(64)->Arg(256)->Arg(1024)->Arg(4096)->Unit(benchmark::kMicrosecond);
+#endif
 BENCHMARK_TEMPLATE(BM_DeterministicRegion, EulerZYX)
     ->Arg(4)->Arg(8)->Arg(9)->Arg(11)->Arg(16)->Arg(32)->Arg(64)->Arg(128)->Arg(256)->Arg(1024)->Arg(4096)->Unit(benchmark::kMicrosecond);
 BENCHMARK_TEMPLATE(BM_DeterministicRegion, Tangent)->Arg(9)->Unit(benchmark::kMicrosecond);

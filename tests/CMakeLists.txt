@@ -33,12 +33,21 @@ foreach(src ${CONFORMAL_POSE_TEST_SOURCES})
   if(name MATCHES "^test_cli" AND NOT TARGET conformal-pose)
     continue()  # the tool is built with the examples
   endif()
+  if(name STREQUAL "test_fast_math")
+    continue()  # below: header-only, with its own define
+  endif()
   conformal_pose_add_test(${name} ${src})
   if(name MATCHES "^test_cli")
     target_compile_definitions(${name} PRIVATE CONFORMAL_POSE_CLI="$<TARGET_FILE:conformal-pose>")
     add_dependencies(${name} conformal-pose)
   endif()
 endforeach()
+
+# The fast-math kernel (CONFORMAL_POSE_FAST_MATH) against the exact ones in one process. Header-only:
+# the define changes the headers' inline functions, which the compiled mode of a default build
+# holds without it.
+conformal_pose_add_test(test_fast_math test_fast_math.cpp HEADER_ONLY)
+target_compile_definitions(test_fast_math PRIVATE CONFORMAL_POSE_FAST_MATH=1)
 
 # With AVX the kernels take other code paths (PinholeObjective's single precision in eight float
 # lanes, Eigen's four-double packets, FMA contraction): the kernel and refiner tests again, built

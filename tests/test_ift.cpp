@@ -755,8 +755,8 @@ TEMPLATE_TEST_CASE("the AVX2 kernel gives the baseline kernel's bits in double, 
   // register instead of two. limit_kernel_isa(Baseline) holds one process to the SSE2 copy.
   CP_TEST_NEED_AVX2_KERNEL(restore);
   // A cap that is no KernelIsa is refused, and the cap stays as it was.
-  CHECK_THROWS_WITH(cp::limit_kernel_isa(static_cast<cp::KernelIsa>(2)),
-                    "kernel ISA cap must be KernelIsa::Baseline or KernelIsa::Avx2 (got 2)");
+  CHECK_THROWS_WITH(cp::limit_kernel_isa(static_cast<cp::KernelIsa>(3)),
+                    "kernel ISA cap must be KernelIsa::Baseline, KernelIsa::Avx2 or KernelIsa::Avx2Fma (got 3)");
   CHECK(cp::kernel_isa() == cp::KernelIsa::Avx2);
   auto rng = cp_test::rng_for_test();
   const TestType loss = make_loss<TestType>();
@@ -770,16 +770,8 @@ TEMPLATE_TEST_CASE("the AVX2 kernel gives the baseline kernel's bits in double, 
     for (cp::HessianKind kind : {cp::HessianKind::Exact, cp::HessianKind::GaussNewton, cp::HessianKind::RobustGaussNewton}) {
       for (int precision = 0; precision < 3; ++precision) {
         CAPTURE(N, cp::to_string(kind), precision);
-        cp::Linearization lin[2];
-        for (int isa = 0; isa < 2; ++isa) {
-          cp::limit_kernel_isa(isa ? cp::KernelIsa::Avx2 : cp::KernelIsa::Baseline);
-          REQUIRE(cp::kernel_isa() == (isa ? cp::KernelIsa::Avx2 : cp::KernelIsa::Baseline));
-          lin[isa].with_H_yx = true;
-          lin[isa].allow_single_precision = precision == 1;
-          lin[isa].allow_single_precision_hessian = precision == 2;
-          REQUIRE(objective.linearize(off, kind, lin[isa]));
-        }
-        const cp::Linearization &base = lin[0], &avx = lin[1];
+        const cp::Linearization base = cp_test::linearize_under(cp::KernelIsa::Baseline, objective, off, kind, precision);
+        const cp::Linearization avx = cp_test::linearize_under(cp::KernelIsa::Avx2, objective, off, kind, precision);
         CHECK(avx.single_precision == base.single_precision);
         CHECK(avx.single_precision_hessian == base.single_precision_hessian);
         CHECK(avx.with_H_yx == base.with_H_yx);

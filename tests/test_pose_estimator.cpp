@@ -40,15 +40,6 @@ cp::KeypointPrediction<double> noisy_predictions(const cp_test::Scene& s, std::m
   return p;
 }
 
-/// max over rows of |A_row - B_row|_inf / |B_row|_inf.
-template <class A, class B>
-double row_relative_error_of(const Eigen::MatrixBase<A>& a, const Eigen::MatrixBase<B>& b) {
-  double worst = 0.0;
-  for (Eigen::Index i = 0; i < a.rows(); ++i)
-    worst = std::max(worst, (a.row(i) - b.row(i)).cwiseAbs().maxCoeff() / b.row(i).cwiseAbs().maxCoeff());
-  return worst;
-}
-
 cp::KeypointRegions<double> balls(const cp::KeypointPrediction<double>& p, double r) {
   cp::KeypointRegions<double> out;
   for (const auto& g : p) out.push_back(cp::KeypointRegion<double>::ball(g.mean(), r));
@@ -965,7 +956,7 @@ TEST_CASE("EPnP initializer on dense input: an evenly spaced subset, the same op
   // the pose and 1.0e-9 in J (J moves faster with the pose than the pose with its start).
   CHECK(cp_test::max_abs_diff(a.pose().R, b.pose().R) <= 1e-10);
   CHECK(cp_test::max_abs_diff(a.pose().t, b.pose().t) <= 1e-10 * b.pose().t.norm());
-  CHECK(row_relative_error_of(a.J_pose_keypoints(), b.J_pose_keypoints()) <= 1e-8);
+  CHECK(cp_test::row_relative_error_of(a.J_pose_keypoints(), b.J_pose_keypoints()) <= 1e-8);
 
   // A subset that cannot solve (all its weights zero) falls back to every point.
   std::vector<double> w0 = w;
@@ -997,25 +988,14 @@ TEST_CASE("region pipeline: the AVX2 kernel gives the baseline kernel's pose, J 
   // the minimum by the refiner's tolerance. Below 32 every pass is double and the bits are equal.
   CP_TEST_NEED_AVX2_KERNEL(restore);
   const cp::PinholeCamera<double> cam = cp_test::linemod_camera();
-  double worst_pose = 0.0, worst_J = 0.0, worst_region = 0.0;
+  cp_test::ResultDifference worst;
   for (int N : {9, 16, 31, 32, 64, 256, 1024}) {
     for (bool outliers : {false, true}) {
       CAPTURE(N, outliers);
-      std::mt19937_64 rng(1000 + N + (outliers ? 7 : 0));
-      std::uniform_real_distribution<double> u(-0.1, 0.1);
-      std::normal_distribution<double> g(0.0, 1.0);
-      const cp::Pose<double> truth{cp::so3_exp(Eigen::Vector3d(0.4, -0.3, 0.2)), Eigen::Vector3d(0.05, -0.03, 1.0)};
-      std::vector<Eigen::Vector3d> points;
-      cp::KeypointPrediction<double> predictions;
-      const Eigen::Matrix2d cov = (Eigen::Matrix2d() << 9.0, 1.0, 1.0, 4.0).finished();
-      for (int n = 0; n < N; ++n) {
-        points.emplace_back(u(rng), u(rng), u(rng));
-        Eigen::Vector2d x = cam(Eigen::Vector3d(truth.transform(points.back()))) + Eigen::Vector2d(3 * g(rng), 2 * g(rng));
-        if (outliers && n % 5 == 0) x += Eigen::Vector2d(40.0, -40.0);
-        predictions.emplace_back(x, cov);
-      }
-      cp::KeypointRegions<double> regions;
-      for (const auto& p : predictions) regions.push_back(cp::score_region<cp::MahalanobisScore>(p, 3.0));
+      const cp_test::DenseScene d = cp_test::dense_scene(N, outliers);
+      const std::vector<Eigen::Vector3d>& points = d.points;
+      const cp::KeypointPrediction<double>& predictions = d.predictions;
+      const cp::KeypointRegions<double>& regions = d.regions;
       Pipeline est[2] = {Pipeline(cam, points), Pipeline(cam, points)};
       const Pipeline::Result* r[2];
       for (int isa = 0; isa < 2; ++isa) {
@@ -1024,30 +1004,20 @@ TEST_CASE("region pipeline: the AVX2 kernel gives the baseline kernel's pose, J 
         REQUIRE(r[isa]->ok());
       }
       const Pipeline::Result &base = *r[0], &avx = *r[1];
-      const double dR = cp_test::max_abs_diff(avx.pose().R, base.pose().R);
-      const double dt = cp_test::max_abs_diff(avx.pose().t, base.pose().t) / base.pose().t.norm();
-      const double dJ = row_relative_error_of(avx.J_pose_keypoints(), base.J_pose_keypoints());
-      const double dQ =
-          std::max(cp_test::max_abs_diff(avx.region.rotation.shape, base.region.rotation.shape) /
-                       base.region.rotation.shape.cwiseAbs().maxCoeff(),
-                   cp_test::max_abs_diff(avx.region.translation.shape, base.region.translation.shape) /
-                       base.region.translation.shape.cwiseAbs().maxCoeff());
+      const cp_test::ResultDifference diff = cp_test::result_difference(avx, base);
       if (N < 32) {
-        CHECK(dR == 0.0);
-        CHECK(dt == 0.0);
-        CHECK(dJ == 0.0);
-        CHECK(dQ == 0.0);
+        CHECK(diff.pose == 0.0);
+        CHECK(diff.J == 0.0);
+        CHECK(diff.region == 0.0);
         CHECK(avx.refine.iterations == base.refine.iterations);
       }
       // The issue's bound for "the same answers" (issue 16): 1e-9 relative.
-      CHECK(std::max(dR, dt) <= 1e-9);
-      CHECK(dJ <= 1e-9);
-      CHECK(dQ <= 1e-9);
-      worst_pose = std::max({worst_pose, dR, dt});
-      worst_J = std::max(worst_J, dJ);
-      worst_region = std::max(worst_region, dQ);
+      CHECK(diff.pose <= 1e-9);
+      CHECK(diff.J <= 1e-9);
+      CHECK(diff.region <= 1e-9);
+      worst.keep_worst(diff);
     }
   }
-  WARN("AVX2 against baseline kernel, worst relative difference: pose " << worst_pose << ", J " << worst_J << ", region "
-                                                                        << worst_region);
+  WARN("AVX2 against baseline kernel, worst relative difference: pose " << worst.pose << ", J " << worst.J << ", region "
+                                                                        << worst.region);
 }

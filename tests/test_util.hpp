@@ -1,6 +1,7 @@
 // Shared helpers for the tests: name-derived seeds, random scenes, matrix comparison.
 #pragma once
 
+#include <algorithm>
 #include <cstdint>
 #include <random>
 #include <string>
@@ -13,23 +14,28 @@
 #include "conformal_pose/camera/pinhole.hpp"
 #include "conformal_pose/core/kernel_isa.hpp"
 #include "conformal_pose/core/pose.hpp"
+#include "conformal_pose/objective/linearization.hpp"
 #include "conformal_pose/rotation/so3.hpp"
+#include "conformal_pose/scores/nonconformity_scores.hpp"
 
 namespace cp_test {
 
-/// For a test that compares the AVX2 kernel with the baseline one (core/kernel_isa.hpp): returns from
-/// the test, with a warning, when this build or CPU has no AVX2 kernel; otherwise declares `name`,
-/// which lifts the kernel cap again when the test ends (or fails).
+/// For a test that compares the AVX2 kernel with the baseline one (core/kernel_isa.hpp): declares
+/// `name`, which restores the default kernel cap when the test ends (or fails), caps the kernel at
+/// Avx2 (the exact copies, in a fast-math build too), and returns from the test, with a warning,
+/// when this build or CPU has no AVX2 kernel.
 struct KernelIsaRestore {
-  ~KernelIsaRestore() { conformal_pose::limit_kernel_isa(conformal_pose::KernelIsa::Avx2); }
+  ~KernelIsaRestore() { conformal_pose::limit_kernel_isa(conformal_pose::KernelIsa::Avx2Fma); }
 };
 #define CP_TEST_NEED_AVX2_KERNEL(name)                                                                            \
+  const cp_test::KernelIsaRestore name{};                                                                         \
+  conformal_pose::limit_kernel_isa(conformal_pose::KernelIsa::Avx2);                                              \
   if (conformal_pose::kernel_isa() != conformal_pose::KernelIsa::Avx2) {                                          \
     WARN("no AVX2 kernel to compare in this build or on this CPU (kernel: "                                      \
          << conformal_pose::to_string(conformal_pose::kernel_isa()) << ")");                                      \
     return;                                                                                                       \
   }                                                                                                               \
-  const cp_test::KernelIsaRestore name {}
+  static_assert(true, "")
 
 /// FNV-1a of the running test case's name: deterministic, different per test, no clock.
 inline std::uint64_t seed_from_test_name(const std::string& salt = "") {
@@ -94,6 +100,86 @@ inline Scene random_scene(std::mt19937_64& rng, int N, const conformal_pose::Pin
     s.keypoints.push_back(cam(Eigen::Vector3d(s.pose.transform(p))));
   }
   return s;
+}
+
+/// max over rows of |A_row - B_row|_inf / |B_row|_inf.
+template <class A, class B>
+double row_relative_error_of(const Eigen::MatrixBase<A>& a, const Eigen::MatrixBase<B>& b) {
+  double worst = 0.0;
+  for (Eigen::Index i = 0; i < a.rows(); ++i)
+    worst = std::max(worst, (a.row(i) - b.row(i)).cwiseAbs().maxCoeff() / b.row(i).cwiseAbs().maxCoeff());
+  return worst;
+}
+
+/// max |a - b| / max |b| (max-norms): how far a is from b, relative to b's largest entry.
+template <class A, class B>
+double relative_max_diff(const Eigen::MatrixBase<A>& a, const Eigen::MatrixBase<B>& b) {
+  return max_abs_diff(a, b) / std::max(b.cwiseAbs().maxCoeff(), 1e-300);
+}
+
+/// One linearization of `objective` at `pose` with H_yx asked for, under the kernel cap `isa`, which
+/// must be the kernel that then runs. precision: 0 double, 1 allow_single_precision, 2
+/// allow_single_precision_hessian.
+template <class Objective>
+conformal_pose::Linearization linearize_under(conformal_pose::KernelIsa isa, const Objective& objective,
+                                              const conformal_pose::Pose<double>& pose,
+                                              conformal_pose::HessianKind kind, int precision) {
+  conformal_pose::limit_kernel_isa(isa);
+  REQUIRE(conformal_pose::kernel_isa() == isa);
+  conformal_pose::Linearization lin;
+  lin.with_H_yx = true;
+  lin.allow_single_precision = precision == 1;
+  lin.allow_single_precision_hessian = precision == 2;
+  REQUIRE(objective.linearize(pose, kind, lin));
+  return lin;
+}
+
+/// How far two region-pipeline results are apart, relative: pose (rotation entries, translation
+/// over |t|), J (worst row), region (both ellipsoid shapes, over their largest entry).
+struct ResultDifference {
+  double pose = 0.0, J = 0.0, region = 0.0;
+  void keep_worst(const ResultDifference& d) {
+    pose = std::max(pose, d.pose);
+    J = std::max(J, d.J);
+    region = std::max(region, d.region);
+  }
+};
+template <class Result>
+ResultDifference result_difference(const Result& a, const Result& b) {
+  ResultDifference d;
+  d.pose = std::max(max_abs_diff(a.pose().R, b.pose().R), max_abs_diff(a.pose().t, b.pose().t) / b.pose().t.norm());
+  d.J = row_relative_error_of(a.J_pose_keypoints(), b.J_pose_keypoints());
+  d.region = std::max(relative_max_diff(a.region.rotation.shape, b.region.rotation.shape),
+                      relative_max_diff(a.region.translation.shape, b.region.translation.shape));
+  return d;
+}
+
+/// bench_region's scene of N keypoints on the LINEMOD camera: a 20 cm object 1 m away, 3 px by 2 px
+/// anisotropic noise, Mahalanobis regions at q = 3; with `outliers`, every fifth keypoint 40 px off.
+struct DenseScene {
+  conformal_pose::PinholeCamera<double> camera = linemod_camera();
+  std::vector<Eigen::Vector3d> points;
+  conformal_pose::KeypointPrediction<double> predictions;
+  conformal_pose::KeypointRegions<double> regions;
+};
+inline DenseScene dense_scene(int N, bool outliers) {
+  std::mt19937_64 rng(1000 + N + (outliers ? 7 : 0));
+  std::uniform_real_distribution<double> u(-0.1, 0.1);
+  std::normal_distribution<double> g(0.0, 1.0);
+  const conformal_pose::Pose<double> truth{conformal_pose::so3_exp(Eigen::Vector3d(0.4, -0.3, 0.2)),
+                                           Eigen::Vector3d(0.05, -0.03, 1.0)};
+  const Eigen::Matrix2d cov = (Eigen::Matrix2d() << 9.0, 1.0, 1.0, 4.0).finished();
+  DenseScene d;
+  for (int n = 0; n < N; ++n) {
+    d.points.emplace_back(u(rng), u(rng), u(rng));
+    Eigen::Vector2d x = d.camera(Eigen::Vector3d(truth.transform(d.points.back())));
+    x += Eigen::Vector2d(3 * g(rng), 2 * g(rng));
+    if (outliers && n % 5 == 0) x += Eigen::Vector2d(40.0, -40.0);
+    d.predictions.emplace_back(x, cov);
+  }
+  for (const auto& p : d.predictions)
+    d.regions.push_back(conformal_pose::score_region<conformal_pose::MahalanobisScore>(p, 3.0));
+  return d;
 }
 
 }  // namespace cp_test

@@ -10,7 +10,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 out=build/bench-results
 python=${CONFORMAL_POSE_BENCH_PYTHON:-build/venv/bin/python}
-programs=(bench_region bench_sampling bench_ift bench_kernel bench_pnp_init bench_calibrate bench_batch bench_projection)
+programs=(bench_region bench_region_fast_math bench_sampling bench_ift bench_kernel bench_pnp_init bench_calibrate bench_batch bench_projection)
 [ -x "$python" ] || { echo "make-benchmarks-doc: $python missing: run tools/run-tests.sh first, or set CONFORMAL_POSE_BENCH_PYTHON" >&2; exit 1; }
 "$python" -c "import cv2, conformal_pose.torch" || { echo "make-benchmarks-doc: $python needs cv2 (python3-opencv) and conformal_pose" >&2; exit 1; }
 cmake -S . -B build -DCMAKE_BUILD_TYPE=Release > /dev/null
@@ -19,9 +19,11 @@ rm -rf "$out.tmp" && mkdir -p "$out.tmp"
 load_before=$(cut -d' ' -f1-3 /proc/loadavg)
 for p in "${programs[@]}"; do
   echo "make-benchmarks-doc: $p" >&2
+  only=()  # the fast-math build runs the rows its table shows
+  [ "$p" = bench_region_fast_math ] && only=("--benchmark_filter=^(BM_DeterministicRegion<EulerZYX>|BM_DeterministicRegion_Exact|BM_OpenCV_SolvePnP_SQPNP)/")
   # Interleaved repetitions in random order: a burst of load on the shared machine then spreads over
   # all benchmarks instead of biasing the ones that happened to run during it.
-  "build/bench/$p" --benchmark_repetitions=3 --benchmark_report_aggregates_only=true --benchmark_enable_random_interleaving=true \
+  "build/bench/$p" "${only[@]}" --benchmark_repetitions=3 --benchmark_report_aggregates_only=true --benchmark_enable_random_interleaving=true \
     --benchmark_out="$out.tmp/$p.json" --benchmark_out_format=json > /dev/null
 done
 echo "make-benchmarks-doc: bench/compile_cost/measure.py" >&2

@@ -13,6 +13,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ._core import (  # noqa: F401
     ACCURACY_THRESHOLD_PX,
+    KERNEL_ISAS,
     LOSS_PARAMETER_DEFAULTS,
     LOSS_PARAMETERS,
     LOSSES,
@@ -30,8 +31,10 @@ from ._core import (  # noqa: F401
     calibrate_keypoints,
     gaussians_from_heatmaps,
     instance_svg,
+    kernel_isa,
     keypoint_regions,
     keypoints_in_regions,
+    limit_kernel_isa,
     mean_reprojection_error_px,
     method_metrics,
     pnp_batch,
@@ -51,13 +54,13 @@ from ._types import (  # noqa: F401
 )
 
 __all__ = [
-    "ACCURACY_THRESHOLD_PX", "LOSS_PARAMETERS", "LOSS_PARAMETER_DEFAULTS", "LOSSES", "QUANTILE_RULES", "REGION_RULES",
-    "ROTATIONS", "SCORES", "__version__", "ConformalQuantile", "InvalidArgument", "PoseEstimator",
+    "ACCURACY_THRESHOLD_PX", "KERNEL_ISAS", "LOSS_PARAMETERS", "LOSS_PARAMETER_DEFAULTS", "LOSSES", "QUANTILE_RULES",
+    "REGION_RULES", "ROTATIONS", "SCORES", "__version__", "ConformalQuantile", "InvalidArgument", "PoseEstimator",
     "PoseScaleCalibration", "SymmetryGroup", "accurate", "binomial_interval", "calibrate_keypoints",
-    "gaussians_from_heatmaps", "instance_svg", "keypoint_regions", "keypoints_covered", "keypoints_in_regions",
-    "mean_reprojection_error_px", "method_metrics", "pnp_batch", "pnp_batch_backward", "pose_errors",
-    "pose_region_contains", "KeypointRegionsResult", "KeypointsInRegionsResult", "MethodMetricsResult",
-    "PoseCalibrationDict", "PoseContainsResult", "PoseErrorsResult", "PnpGradients", "PoseResult",
+    "gaussians_from_heatmaps", "instance_svg", "kernel_isa", "keypoint_regions", "keypoints_covered",
+    "keypoints_in_regions", "limit_kernel_isa", "mean_reprojection_error_px", "method_metrics", "pnp_batch",
+    "pnp_batch_backward", "pose_errors", "pose_region_contains", "KeypointRegionsResult", "KeypointsInRegionsResult",
+    "MethodMetricsResult", "PoseCalibrationDict", "PoseContainsResult", "PoseErrorsResult", "PnpGradients", "PoseResult",
 ]
 
 # The old names of two classes, kept for one release (CHANGELOG.md); each use warns. Type checkers

@@ -9,6 +9,7 @@ from . import _types
 
 ACCURACY_THRESHOLD_PX: float
 REGION_RULES: Tuple[str, ...]
+KERNEL_ISAS: Tuple[str, ...]
 QUANTILE_RULES: Tuple[str, ...]
 SCORES: Tuple[str, ...]
 ROTATIONS: Tuple[str, ...]
@@ -151,3 +152,5 @@ def method_metrics(accurate: ArrayLike, kpt_covered: ArrayLike, mean_radius_px: 
                    rot_inside_tangent: Optional[ArrayLike] = None, microseconds: Optional[ArrayLike] = None,
                    tau_R: float = ..., tau_t: float = ...) -> _types.MethodMetricsResult: ...
 def binomial_interval(successes: int, n: int, confidence: float = 0.95) -> Tuple[float, float]: ...
+def kernel_isa() -> str: ...
+def limit_kernel_isa(cap: str) -> str: ...

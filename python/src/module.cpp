@@ -9,6 +9,7 @@
 #include <tuple>
 
 #include <conformal_pose/core/common.hpp>
+#include <conformal_pose/core/kernel_isa.hpp>
 #include <conformal_pose/core/names.hpp>
 #include <conformal_pose/core/version.hpp>
 #include <conformal_pose/metrics/metrics.hpp>
@@ -40,6 +41,19 @@ PYBIND11_MODULE(_core, m) {
   m.attr("SCORES") = py::tuple(py::cast(cp::type_name_list<cp::BuiltinScores>()));
   m.attr("ROTATIONS") = py::tuple(py::cast(cp::type_name_list<cp::BuiltinCharts>()));
   m.attr("LOSSES") = py::tuple(py::cast(cp::type_name_list<cp::BuiltinLosses>()));
+  m.attr("KERNEL_ISAS") = py::tuple(py::cast(cp::enum_name_list<cp::KernelIsa>()));
+  m.def("kernel_isa", [] { return std::string(cp::to_string(cp::kernel_isa())); },
+        "The per-keypoint kernel the next linearization runs, one of KERNEL_ISAS: 'avx2' (the AVX2 copy,\n"
+        "on CPUs with AVX2), 'avx2+fma' (a build with CONFORMAL_POSE_FAST_MATH on CPUs with FMA) or\n"
+        "'baseline' (the build's own).");
+  m.def("limit_kernel_isa",
+        [](const std::string& cap) {
+          return std::string(cp::to_string(cp::limit_kernel_isa(cp::from_string<cp::KernelIsa>(cap, "cap"))));
+        },
+        py::arg("cap"),
+        "Caps the kernel for the whole process, all threads: 'baseline' gives the bits of any x86-64 CPU,\n"
+        "'avx2' the exact copies of a fast-math build, 'avx2+fma' (the default cap) whatever the build\n"
+        "and CPU run. Returns the previous cap; a name not in KERNEL_ISAS raises ValueError.");
   m.attr("__version__") = cp::kVersion;
   {
     py::dict parameter_of, defaults;  // loss -> its keyword argument; keyword argument -> the loss's default

@@ -188,6 +188,29 @@ def test_bad_input_raises_value_error_naming_the_argument(duck):
     assert issubclass(cp.InvalidArgument, ValueError)
 
 
+def test_the_kernel_cap_names_the_kernel_and_keeps_the_bits(duck):
+    # The duck's nine keypoints: every pass is double, where the AVX2 copy gives the baseline's bits.
+    K, P, means, covs = scene(duck, 8)
+    assert cp.KERNEL_ISAS == ("baseline", "avx2", "avx2+fma")
+    chosen = cp.kernel_isa()
+    assert chosen in cp.KERNEL_ISAS
+    free = cp.pnp_batch(means, P, K, cov=covs)
+    old = cp.limit_kernel_isa("baseline")
+    try:
+        assert old == "avx2+fma"  # the default cap: whatever the build and CPU run
+        assert cp.kernel_isa() == "baseline"
+        with pytest.raises(ValueError, match=r"cap: 'sse9' is not one of baseline\|avx2\|avx2\+fma"):
+            cp.limit_kernel_isa("sse9")
+        assert cp.kernel_isa() == "baseline"
+        held = cp.pnp_batch(means, P, K, cov=covs)
+    finally:
+        assert cp.limit_kernel_isa(old) == "baseline"
+    assert cp.kernel_isa() == chosen
+    if chosen != "avx2+fma":
+        for key in ("R", "t_m", "H_yy"):
+            assert same(free[key], held[key]), key
+
+
 def test_joint_rules_need_their_calibration(duck):
     K, P, means, covs = scene(duck, 2)
     est = cp.PoseEstimator(K, P)

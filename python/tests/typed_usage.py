@@ -40,7 +40,10 @@ def scene(M: int, seed: int) -> Tuple[Array, ...]:
 
 def main() -> None:
     means, covs, truth, R_gt, t_gt, K, P = scene(60, 1)
-    names: List[Tuple[str, ...]] = [cp.REGION_RULES, cp.QUANTILE_RULES, cp.SCORES, cp.ROTATIONS, cp.LOSSES]
+    names: List[Tuple[str, ...]] = [cp.REGION_RULES, cp.QUANTILE_RULES, cp.SCORES, cp.ROTATIONS, cp.LOSSES,
+                                    cp.KERNEL_ISAS]
+    isa: str = cp.kernel_isa()
+    assert isa in cp.KERNEL_ISAS and cp.limit_kernel_isa(cp.limit_kernel_isa("baseline")) == "baseline"
     defaults: Dict[str, float] = cp.LOSS_PARAMETER_DEFAULTS
     assert all(names) and cp.LOSS_PARAMETERS["huber"] in defaults and cp.__version__
 

@@ -21,7 +21,8 @@
 /// per-term kernel called out of line it ran at half the speed. A default GCC x86-64 build also
 /// carries a copy of the blocked loop compiled for AVX2, which PinholeObjective::linearize runs on
 /// CPUs that have it (core/kernel_isa.hpp: kernel_isa, limit_kernel_isa): the same double arithmetic,
-/// so the same bits, at 1.4x the SSE2 rate at N = 1024 (bench_kernel).
+/// so the same bits, at 1.4x the SSE2 rate at N = 1024 (bench_kernel). A CONFORMAL_POSE_FAST_MATH
+/// build also carries one compiled for AVX2 and FMA, to rounding (core/kernel_isa.hpp).
 ///
 /// Usage:
 /// \code
@@ -171,29 +172,26 @@ class PinholeObjective {
  private:
   template <detail::KernelPrecision kPrecision>
   bool run(const Pose<double>& pose, HessianKind kind, Linearization& out) const {
-#if CONFORMAL_POSE_DISPATCH_AVX2
-    if (kernel_isa() == KernelIsa::Avx2) {
-      switch (kind) {
-        case HessianKind::Exact:
-          return detail::linearize_pinhole_blocks_avx2<HessianKind::Exact, kPrecision>(blocks_, camera_, loss_, pose, out);
-        case HessianKind::GaussNewton:
-          return detail::linearize_pinhole_blocks_avx2<HessianKind::GaussNewton, kPrecision>(blocks_, camera_, loss_,
-                                                                                             pose, out);
-        case HessianKind::RobustGaussNewton:
-          return detail::linearize_pinhole_blocks_avx2<HessianKind::RobustGaussNewton, kPrecision>(blocks_, camera_,
-                                                                                                   loss_, pose, out);
-      }
-      return false;
-    }
+    const KernelIsa isa = kernel_isa();
+    (void)isa;  // unused in a build without the copies
+#if CONFORMAL_POSE_DISPATCH_AVX2_FMA
+    if (isa == KernelIsa::Avx2Fma) return run_in<KernelIsa::Avx2Fma, kPrecision>(pose, kind, out);
 #endif
+#if CONFORMAL_POSE_DISPATCH_AVX2
+    if (isa == KernelIsa::Avx2) return run_in<KernelIsa::Avx2, kPrecision>(pose, kind, out);
+#endif
+    return run_in<KernelIsa::Baseline, kPrecision>(pose, kind, out);
+  }
+  template <KernelIsa kIsa, detail::KernelPrecision kPrecision>
+  bool run_in(const Pose<double>& pose, HessianKind kind, Linearization& out) const {
+    using Copy = detail::KernelCopy<kIsa>;
     switch (kind) {
       case HessianKind::Exact:
-        return detail::linearize_pinhole_blocks<HessianKind::Exact, kPrecision>(blocks_, camera_, loss_, pose, out);
+        return Copy::template run<HessianKind::Exact, kPrecision>(blocks_, camera_, loss_, pose, out);
       case HessianKind::GaussNewton:
-        return detail::linearize_pinhole_blocks<HessianKind::GaussNewton, kPrecision>(blocks_, camera_, loss_, pose, out);
+        return Copy::template run<HessianKind::GaussNewton, kPrecision>(blocks_, camera_, loss_, pose, out);
       case HessianKind::RobustGaussNewton:
-        return detail::linearize_pinhole_blocks<HessianKind::RobustGaussNewton, kPrecision>(blocks_, camera_, loss_,
-                                                                                            pose, out);
+        return Copy::template run<HessianKind::RobustGaussNewton, kPrecision>(blocks_, camera_, loss_, pose, out);
     }
     return false;
   }

@@ -1,9 +1,9 @@
 /// @file
 /// Not public API. The blocked per-keypoint kernel of PinholeObjective (objective/pinhole_objective.hpp):
 /// the terms in blocks of four, linearized in Eigen packets four keypoints at a time with the loss's
-/// branch-free evaluate4, every HessianKind, the single-precision passes, and the AVX2 copy that
-/// core/kernel_isa.hpp chooses at run time. One flattened function per (mode, precision, lanes):
-/// with the per-term kernel called out of line it ran at half the speed.
+/// branch-free evaluate4, every HessianKind, the single-precision passes, and the AVX2 (and, opted
+/// in, AVX2 and FMA) copies that core/kernel_isa.hpp chooses at run time. One flattened function
+/// per (mode, precision, lanes): with the per-term kernel called out of line it ran at half the speed.
 #pragma once
 
 #include <cmath>
@@ -685,6 +685,38 @@ __attribute__((target("avx2"), flatten)) bool linearize_pinhole_blocks_avx2(cons
   return linearize_blocks_in<kMode, kPrecision, AvxLanes>(blocks, cam, loss, pose, out);
 }
 #endif
+#if CONFORMAL_POSE_DISPATCH_AVX2_FMA
+/// The same again with FMA allowed (CONFORMAL_POSE_FAST_MATH): the compiler contracts a * b + c into
+/// one instruction, rounded once, wherever it likes, so the bits differ from the copies above.
+template <HessianKind kMode, KernelPrecision kPrecision, class Loss>
+__attribute__((target("avx2,fma"), flatten)) bool linearize_pinhole_blocks_avx2_fma(const PinholeTermBlocks& blocks,
+                                                                                    const PinholeCamera<double>& cam,
+                                                                                    const Loss& loss,
+                                                                                    const Pose<double>& pose,
+                                                                                    Linearization& out) {
+  return linearize_blocks_in<kMode, kPrecision, AvxLanes>(blocks, cam, loss, pose, out);
+}
+#endif
+
+/// The kernel copy of instruction set kIsa as a type, so PinholeObjective picks the HessianKind
+/// in one place for all copies. A copy this build lacks is never asked for (kernel_isa() does not
+/// return it); it falls through to the baseline so every instance compiles.
+template <KernelIsa kIsa>
+struct KernelCopy {
+  template <HessianKind kMode, KernelPrecision kPrecision, class Loss>
+  static bool run(const PinholeTermBlocks& blocks, const PinholeCamera<double>& cam, const Loss& loss,
+                  const Pose<double>& pose, Linearization& out) {
+#if CONFORMAL_POSE_DISPATCH_AVX2_FMA
+    if constexpr (kIsa == KernelIsa::Avx2Fma)
+      return linearize_pinhole_blocks_avx2_fma<kMode, kPrecision>(blocks, cam, loss, pose, out);
+#endif
+#if CONFORMAL_POSE_DISPATCH_AVX2
+    if constexpr (kIsa == KernelIsa::Avx2)
+      return linearize_pinhole_blocks_avx2<kMode, kPrecision>(blocks, cam, loss, pose, out);
+#endif
+    return linearize_pinhole_blocks<kMode, kPrecision>(blocks, cam, loss, pose, out);
+  }
+};
 
 }  // namespace detail
 
