@@ -3,6 +3,8 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include <algorithm>
+#include <array>
 #include <string>
 #include <tuple>
 #include <utility>
@@ -163,33 +165,42 @@ PnpGradients pnp_batch_backward(const Correspondences& c, const py::handle& R_h,
   }
   py::dict d;
   cp::CorrespondenceBatchGradients out;
+  // The names wrt accepts, once: the switch below and the error text both read this list.
+  static constexpr std::array<const char*, 5> kWrtNames{"x2d", "cov", "weights", "x3d", "K"};
   for (const std::string& name : wrt) {
     if (d.contains(name.c_str())) value_error("wrt: '" + name + "' is named twice");
-    if (name == "x2d") {
-      auto a = new_array({B, N, 2});
-      out.x2d = a.mutable_data();
-      d["x2d"] = a;
-    } else if (name == "cov") {
-      if (!c.in.covs) value_error("wrt: 'cov' needs cov (no covariance was given)");
-      auto a = new_array({B, N, 2, 2});
-      out.covs = a.mutable_data();
-      d["cov"] = a;
-    } else if (name == "weights") {
-      if (!c.in.weights) value_error("wrt: 'weights' needs weights (no weights were given)");
-      auto a = new_array({B, N});
-      out.weights = a.mutable_data();
-      d["weights"] = a;
-    } else if (name == "x3d") {
-      auto a = c.in.x3d_per_item ? new_array({B, N, 3}) : new_array({N, 3});
-      out.x3d = a.mutable_data();
-      d["x3d"] = a;
-    } else if (name == "K") {
-      auto a = c.in.K_per_item ? new_array({B, 3, 3}) : new_array({3, 3});
-      out.K = a.mutable_data();
-      d["K"] = a;
-    } else {
-      value_error("wrt: '" + name + "' is not one of x2d, cov, weights, x3d, K");
+    const auto it = std::find(kWrtNames.begin(), kWrtNames.end(), name);
+    if (it == kWrtNames.end()) {
+      std::string known;
+      for (const char* n : kWrtNames) known += (known.empty() ? "" : ", ") + std::string(n);
+      value_error("wrt: '" + name + "' is not one of " + known);
     }
+    py::array_t<double> a;
+    switch (it - kWrtNames.begin()) {
+      case 0:
+        a = new_array({B, N, 2});
+        out.x2d = a.mutable_data();
+        break;
+      case 1:
+        if (!c.in.covs) value_error("wrt: 'cov' needs cov (no covariance was given)");
+        a = new_array({B, N, 2, 2});
+        out.covs = a.mutable_data();
+        break;
+      case 2:
+        if (!c.in.weights) value_error("wrt: 'weights' needs weights (no weights were given)");
+        a = new_array({B, N});
+        out.weights = a.mutable_data();
+        break;
+      case 3:
+        a = c.in.x3d_per_item ? new_array({B, N, 3}) : new_array({N, 3});
+        out.x3d = a.mutable_data();
+        break;
+      default:
+        a = c.in.K_per_item ? new_array({B, 3, 3}) : new_array({3, 3});
+        out.K = a.mutable_data();
+        break;
+    }
+    d[name.c_str()] = a;
   }
   cp::CorrespondenceBatchUpstream up;
   up.R = R.data();

@@ -105,7 +105,8 @@ CONFORMAL_POSE_ALWAYS_INLINE PinholeTermAdjoint pinhole_term_adjoint(const Pinho
   if (!term.camera.in_front(p)) return out;
   out.in_front = true;
   const Eigen::Vector3d dp = v.head<3>().cross(q) + v.tail<3>();
-  const Eigen::Vector2d a = term.camera.jacobian(p) * dp;
+  const Eigen::Matrix<double, 2, 3> Jp = term.camera.jacobian(p);
+  const Eigen::Vector2d a = Jp * dp;
   const Eigen::Vector2d r = term.camera(p) - x;
   const Eigen::Vector2d Wr = term.W * r;
   const double s = r.dot(Wr), c = a.dot(Wr);
@@ -120,7 +121,6 @@ CONFORMAL_POSE_ALWAYS_INLINE PinholeTermAdjoint pinhole_term_adjoint(const Pinho
     const PinholeCamera<double>& cam = term.camera;
     const Eigen::Vector2d alpha = 0.5 * out.x;
     const double iz = 1.0 / p(2), nx = p(0) * iz, ny = p(1) * iz;
-    const Eigen::Matrix<double, 2, 3> Jp = cam.jacobian(p);
     const Eigen::Vector3d Jw = Jp.transpose() * Wr;
     // h = d2(w . pi)/dp2 u: w . pi = (c0 X + c1 Y) / Z + const, c = (w0 fx, w0 skew + w1 fy).
     const double c0 = Wr(0) * cam.fx(), c1 = Wr(0) * cam.skew() + Wr(1) * cam.fy();

@@ -322,7 +322,7 @@ void correspondence_batch_backward(const Loss& loss, const CorrespondenceBatch& 
       if (out.weights) out.weights[k] = a.W.cwiseProduct(term.W.transpose()).sum() / weight;
       if (x3d_out)
         for (int e = 0; e < 3; ++e) x3d_out[3 * k + e] = a.z(e);
-      dK += a.K;
+      if (K_out) dK += a.K;
     }
     if (K_out)
       for (int e = 0; e < 9; ++e) K_out[9 * i + e] = dK(e / 3, e % 3);
