@@ -6,11 +6,13 @@
 /// Numerical failures (degenerate geometry, no convergence, a singular chart) are not exceptions
 /// but status values (PnpStatus, IftStatus, PoseRegionStatus, PipelineStatus).
 ///
-/// Why some functions of doubles are written `template <class = void>`, and some classes of fixed
+/// Why some functions of doubles are written `template <class U = void>`, and some classes of fixed
 /// types as a template on the scalar with a double alias (BasicEllipsoid3 / Ellipsoid3,
 /// BasicEpnpInitializer / EpnpInitializer): a non-template inline body is compiled, with every
 /// Eigen solver it calls, in each file that includes its header; a template's body only in a file
-/// that uses it. A call reads the same either way.
+/// that uses it. A call reads the same either way. A template body is still checked where it is
+/// written, though, and so are the Eigen expression types of its fixed-type code: such a body
+/// spells its types `detail::Deferred<U, Matrix6d>` (below), which defers them to the call too.
 ///
 /// The compiled mode (CMake target conformal_pose::compiled, option CONFORMAL_POSE_BUILD_COMPILED)
 /// compiles the default instantiations once (src/). A file that links it gets CONFORMAL_POSE_COMPILED
@@ -56,6 +58,17 @@ template <class First, class... Rest>
 struct tuple_of_rest {
   using type = std::tuple<Rest...>;  ///< std::tuple<Rest...>
 };
+
+/// T, as a type that depends on U (see the file comment): in a `template <class U = void>` body, code
+/// on `Deferred<U, T>` values is dependent, so its Eigen expression types are built only in a file
+/// that calls the function, not in every file that includes its header.
+template <class U, class T>
+struct DeferredType {
+  using type = T;  ///< T
+};
+/// T, spelled to depend on U (DeferredType).
+template <class U, class T>
+using Deferred = typename DeferredType<U, T>::type;
 }  // namespace detail
 
 /// Misuse of the API (a value outside its domain, sizes that do not match, NaN input).

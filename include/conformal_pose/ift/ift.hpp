@@ -275,8 +275,10 @@ inline void extreme_eigenvalues_spd(const Matrix6d& S, const Matrix6d& S_inv, do
 /// Shared tail of every path: `out.H_yy` and `out.H_yx` set on entry; on exit either Success with
 /// H_inv = H_yy^-1 (and J = -H_inv H_yx when options.jacobian), or a refusal status with NaN in J
 /// and H_yx.
-template <class = void>
-void ift_finish(IftResult& out, const Vector6d& gradient, double gradient_scale, const IftOptions& options) {
+template <class U = void>
+void ift_finish(Deferred<U, IftResult>& out, const Deferred<U, Vector6d>& gradient, double gradient_scale,
+                const IftOptions& options) {
+  using M6 = Deferred<U, Matrix6d>;  // deferred to the call (core/common.hpp)
   auto refuse = [&out](IftStatus s, std::string msg) {
     out.status = s;
     out.message = std::move(msg);
@@ -305,7 +307,7 @@ void ift_finish(IftResult& out, const Vector6d& gradient, double gradient_scale,
   // Symmetrise against rounding in the accumulation, then equilibrate so that the condition
   // number does not depend on the units of delta and t.
   out.H_yy = (0.5 * (out.H_yy + out.H_yy.transpose())).eval();
-  Vector6d dinv;
+  Deferred<U, Vector6d> dinv;
   for (int i = 0; i < 6; ++i) {
     const double h = out.H_yy(i, i);
     if (!(h > 0.0)) {
@@ -315,14 +317,14 @@ void ift_finish(IftResult& out, const Vector6d& gradient, double gradient_scale,
     }
     dinv(i) = 1.0 / std::sqrt(h);
   }
-  const Matrix6d S = dinv.asDiagonal() * out.H_yy * dinv.asDiagonal();
+  const M6 S = dinv.asDiagonal() * out.H_yy * dinv.asDiagonal();
   double lmin = 0.0, lmax = 0.0;
-  Matrix6d S_inv;
+  M6 S_inv;
   const bool pd = spd_inverse6(S, S_inv);
   if (pd && !options.exact_condition_number) {
     extreme_eigenvalues_spd(S, S_inv, lmin, lmax);
   } else {
-    const Eigen::SelfAdjointEigenSolver<Matrix6d> eig(S, Eigen::EigenvaluesOnly);
+    const Eigen::SelfAdjointEigenSolver<M6> eig(S, Eigen::EigenvaluesOnly);
     lmin = eig.eigenvalues()(0);
     lmax = eig.eigenvalues()(5);
   }

@@ -53,17 +53,21 @@ namespace conformal_pose {
 /// @param g upstream gradient dL/dy, rows delta (rad) then t (m).
 /// @param v output: H_yy^-1 g; unchanged when false is returned.
 /// @return false when H_yy is not positive definite or anything is non-finite.
-inline bool ift_adjoint_direction(const Matrix6d& H_yy, const Vector6d& g, Vector6d& v) {
+template <class U = void>
+bool ift_adjoint_direction(const detail::Deferred<U, Matrix6d>& H_yy, const detail::Deferred<U, Vector6d>& g,
+                           detail::Deferred<U, Vector6d>& v) {
+  using M6 = detail::Deferred<U, Matrix6d>;  // deferred to the call (core/common.hpp)
+  using V6 = detail::Deferred<U, Vector6d>;
   if (!all_finite(H_yy) || !all_finite(g)) return false;
-  Vector6d dinv;
+  V6 dinv;
   for (int i = 0; i < 6; ++i) {
     if (!(H_yy(i, i) > 0.0)) return false;
     dinv(i) = 1.0 / std::sqrt(H_yy(i, i));
   }
-  const Matrix6d S = dinv.asDiagonal() * (0.5 * (H_yy + H_yy.transpose())) * dinv.asDiagonal();
-  Matrix6d S_inv;
+  const M6 S = dinv.asDiagonal() * (0.5 * (H_yy + H_yy.transpose())) * dinv.asDiagonal();
+  M6 S_inv;
   if (!detail::spd_inverse6(S, S_inv)) return false;
-  const Vector6d out = dinv.asDiagonal() * (S_inv * dinv.asDiagonal() * g);
+  const V6 out = dinv.asDiagonal() * (S_inv * dinv.asDiagonal() * g);
   if (!all_finite(out)) return false;
   v = out;
   return true;
@@ -95,20 +99,25 @@ struct PinholeTermAdjoint {
 ///   depth <= 0.
 template <bool kGeometry = false, class Loss>
 CONFORMAL_POSE_ALWAYS_INLINE PinholeTermAdjoint pinhole_term_adjoint(const PinholeReprojectionTerm<Loss>& term,
-                                                                     const Pose<double>& pose, const Eigen::Vector2d& x,
-                                                                     const Vector6d& v) {
-  const Eigen::Vector3d q = pose.R * term.z;  // the rotated point; p = q + t
-  const Eigen::Vector3d p = q + pose.t;
+                                                                     const detail::Deferred<Loss, Pose<double>>& pose,
+                                                                     const detail::Deferred<Loss, Eigen::Vector2d>& x,
+                                                                     const detail::Deferred<Loss, Vector6d>& v) {
+  // The fixed types deferred to the call (core/common.hpp): this header is in the umbrella.
+  using Vec2 = detail::Deferred<Loss, Eigen::Vector2d>;
+  using Vec3 = detail::Deferred<Loss, Eigen::Vector3d>;
+  using Mat23 = detail::Deferred<Loss, Eigen::Matrix<double, 2, 3>>;
+  const Vec3 q = pose.R * term.z;  // the rotated point; p = q + t
+  const Vec3 p = q + pose.t;
   PinholeTermAdjoint out;
   out.depth = p(2);
   // Behind the camera the projection is mirrored or infinite, and so would the gradients be.
   if (!term.camera.in_front(p)) return out;
   out.in_front = true;
-  const Eigen::Vector3d dp = v.head<3>().cross(q) + v.tail<3>();
-  const Eigen::Matrix<double, 2, 3> Jp = term.camera.jacobian(p);
-  const Eigen::Vector2d a = Jp * dp;
-  const Eigen::Vector2d r = term.camera(p) - x;
-  const Eigen::Vector2d Wr = term.W * r;
+  const Vec3 dp = v.template head<3>().cross(q) + v.template tail<3>();
+  const Mat23 Jp = term.camera.jacobian(p);
+  const Vec2 a = Jp * dp;
+  const Vec2 r = term.camera(p) - x;
+  const Vec2 Wr = term.W * r;
   const double s = r.dot(Wr), c = a.dot(Wr);
   const double d1 = term.loss.d1(s), d2 = term.loss.d2(s);
   out.x = 2.0 * d1 * (term.W * a) + 4.0 * d2 * c * Wr;
@@ -119,15 +128,15 @@ CONFORMAL_POSE_ALWAYS_INLINE PinholeTermAdjoint pinhole_term_adjoint(const Pinho
   out.W(0, 1) = out.W(1, 0) = -d1 * (a(0) * r(1) + a(1) * r(0)) - e * r(0) * r(1);
   if constexpr (kGeometry) {
     const PinholeCamera<double>& cam = term.camera;
-    const Eigen::Vector2d alpha = 0.5 * out.x;
+    const Vec2 alpha = 0.5 * out.x;
     const double iz = 1.0 / p(2), nx = p(0) * iz, ny = p(1) * iz;
-    const Eigen::Vector3d Jw = Jp.transpose() * Wr;
+    const Vec3 Jw = Jp.transpose() * Wr;
     // h = d2(w . pi)/dp2 u: w . pi = (c0 X + c1 Y) / Z + const, c = (w0 fx, w0 skew + w1 fy).
     const double c0 = Wr(0) * cam.fx(), c1 = Wr(0) * cam.skew() + Wr(1) * cam.fy();
     const double iz2 = iz * iz, num = c0 * nx + c1 * ny;  // (c0 X + c1 Y) / Z
-    const Eigen::Vector3d h(-c0 * dp(2) * iz2, -c1 * dp(2) * iz2,
-                            -(c0 * dp(0) + c1 * dp(1)) * iz2 + 2.0 * num * dp(2) * iz2);
-    const Eigen::Vector3d omega = v.head<3>();
+    const Vec3 h(-c0 * dp(2) * iz2, -c1 * dp(2) * iz2,
+                 -(c0 * dp(0) + c1 * dp(1)) * iz2 + 2.0 * num * dp(2) * iz2);
+    const Vec3 omega = v.template head<3>();
     out.z = pose.R.transpose() * (-2.0 * (Jp.transpose() * alpha) - 2.0 * d1 * (h + Jw.cross(omega)));
     const double ex = (dp(0) - nx * dp(2)) * iz, ey = (dp(1) - ny * dp(2)) * iz;
     out.K(0, 0) = -2.0 * (alpha(0) * nx + d1 * Wr(0) * ex);

@@ -79,8 +79,10 @@ void ift_jacobian_dynamic(const Objective& objective, const std::vector<Eigen::V
                           const IftOptions& options = {}) {
   CONFORMAL_POSE_CHECK_WHOLE_OBJECTIVE(Objective, double);
   CONFORMAL_POSE_CHECK_WHOLE_OBJECTIVE(Objective, detail::IftDynOuter);
-  using Outer = detail::IftDynOuter;
-  using Inner = detail::IftDynInner;
+  // Deferred: the nested autodiff types are built only in a file that calls this (core/common.hpp).
+  using Outer = detail::Deferred<Objective, detail::IftDynOuter>;
+  using Inner = detail::Deferred<Objective, detail::IftDynInner>;
+  using VectorXd = detail::Deferred<Objective, Eigen::VectorXd>;
   const std::size_t n = keypoints.size();
   if (!detail::pose_and_keypoints_finite(pose_hat, keypoints.data(), n)) {
     detail::ift_refuse_non_finite_input(out, n, options);
@@ -94,29 +96,29 @@ void ift_jacobian_dynamic(const Objective& objective, const std::vector<Eigen::V
   Eigen::Matrix<Outer, 3, 1> t;
   for (int i = 0; i < 3; ++i) {
     t(i).value() = Inner(pose_hat.t(i), nv, 3 + i);
-    for (int k = 0; k < 6; ++k) t(i).derivatives()(k) = Inner(k == 3 + i ? 1.0 : 0.0, Eigen::VectorXd::Zero(nv));
+    for (int k = 0; k < 6; ++k) t(i).derivatives()(k) = Inner(k == 3 + i ? 1.0 : 0.0, VectorXd::Zero(nv));
   }
   Eigen::Matrix<Outer, Eigen::Dynamic, 1> x_all(static_cast<Eigen::Index>(2 * n));
   for (std::size_t j = 0; j < 2 * n; ++j) {
     Outer v;
     v.value() = Inner(keypoints[j / 2](static_cast<Eigen::Index>(j % 2)), nv, static_cast<int>(6 + j));
-    for (int k = 0; k < 6; ++k) v.derivatives()(k) = Inner(0.0, Eigen::VectorXd::Zero(nv));
+    for (int k = 0; k < 6; ++k) v.derivatives()(k) = Inner(0.0, VectorXd::Zero(nv));
     x_all(static_cast<Eigen::Index>(j)) = v;
   }
   const Eigen::Matrix<Outer, 3, 3> R = detail::seed_chart_rotation<Outer>(pose_hat.R, nv);
   const Outer o = objective(R, t, x_all);
-  Vector6d gradient;
-  const Eigen::VectorXd& g = o.value().derivatives();
+  detail::Deferred<Objective, Vector6d> gradient;
+  const VectorXd& g = o.value().derivatives();
   if (g.size() != nv) {
     // The objective ignored every variable (a constant): derivatives are all zero.
     gradient.setZero();
   } else {
-    gradient = g.head<6>();
+    gradient = g.template head<6>();
   }
   for (int i = 0; i < 6; ++i) {
-    const Eigen::VectorXd& row = o.derivatives()(i).derivatives();
+    const VectorXd& row = o.derivatives()(i).derivatives();
     if (row.size() != nv) continue;  // zero row
-    out.H_yy.row(i) = row.head<6>().transpose();
+    out.H_yy.row(i) = row.template head<6>().transpose();
     out.H_yx.row(i) = row.tail(nv - 6).transpose();
   }
   const double scale = gradient.cwiseAbs().sum() + out.H_yx.cwiseAbs().sum();

@@ -33,6 +33,13 @@
 
 namespace conformal_pose {
 
+namespace detail {
+/// Four lanes of a built-in loss's evaluate4: Eigen::Array4d, spelled to depend on U so that the
+/// three evaluate4 are built only in a file that runs the kernel (core/common.hpp: Deferred).
+template <class U>
+using LossLanes = Deferred<U, Eigen::Array4d>;
+}  // namespace detail
+
 /// rho(s) = s / 2: the classical weighted least squares (scaled to match Huber's quadratic zone).
 struct QuadraticLoss {
   static constexpr const char* name = "quadratic";  ///< front-end name (see BuiltinLosses)
@@ -55,7 +62,9 @@ struct QuadraticLoss {
   /// @param rho output: s / 2.
   /// @param d1 output: 0.5 in every lane.
   /// @param d2 output: 0 in every lane.
-  CONFORMAL_POSE_ALWAYS_INLINE void evaluate4(const Eigen::Array4d& s, Eigen::Array4d& rho, Eigen::Array4d& d1, Eigen::Array4d& d2) const {
+  template <class U = void>
+  CONFORMAL_POSE_ALWAYS_INLINE void evaluate4(const detail::LossLanes<U>& s, detail::LossLanes<U>& rho,
+                                              detail::LossLanes<U>& d1, detail::LossLanes<U>& d2) const {
     rho = s * 0.5;
     d1.setConstant(0.5);
     d2.setZero();
@@ -101,12 +110,14 @@ struct HuberLoss {
   /// @param rho output: rho(s) per lane.
   /// @param d1 output: rho'(s) per lane.
   /// @param d2 output: rho''(s) per lane.
-  CONFORMAL_POSE_ALWAYS_INLINE void evaluate4(const Eigen::Array4d& s, Eigen::Array4d& rho, Eigen::Array4d& d1, Eigen::Array4d& d2) const {
+  template <class U = void>
+  CONFORMAL_POSE_ALWAYS_INLINE void evaluate4(const detail::LossLanes<U>& s, detail::LossLanes<U>& rho,
+                                              detail::LossLanes<U>& d1, detail::LossLanes<U>& d2) const {
     const auto inner = s <= delta * delta;
-    const Eigen::Array4d e = s.sqrt();
+    const detail::LossLanes<U> e = s.sqrt();
     rho = inner.select(s * 0.5, (e - delta / 2) * delta);
-    d1 = inner.select(Eigen::Array4d::Constant(0.5), delta / (2.0 * e));
-    d2 = inner.select(Eigen::Array4d::Zero(), -delta / (4.0 * s * e));
+    d1 = inner.select(detail::LossLanes<U>::Constant(0.5), delta / (2.0 * e));
+    d2 = inner.select(detail::LossLanes<U>::Zero(), -delta / (4.0 * s * e));
   }
 };
 
@@ -149,8 +160,10 @@ struct CauchyLoss {
   /// @param rho output: rho(s) per lane.
   /// @param d1 output: rho'(s) per lane.
   /// @param d2 output: rho''(s) per lane.
-  CONFORMAL_POSE_ALWAYS_INLINE void evaluate4(const Eigen::Array4d& s, Eigen::Array4d& rho, Eigen::Array4d& d1, Eigen::Array4d& d2) const {
-    const Eigen::Array4d a = 1.0 + s / (c * c);
+  template <class U = void>
+  CONFORMAL_POSE_ALWAYS_INLINE void evaluate4(const detail::LossLanes<U>& s, detail::LossLanes<U>& rho,
+                                              detail::LossLanes<U>& d1, detail::LossLanes<U>& d2) const {
+    const detail::LossLanes<U> a = 1.0 + s / (c * c);
     d1 = 0.5 / a;
     d2 = -0.5 / (c * c * a * a);
     for (int l = 0; l < 4; ++l) rho(l) = (*this)(s(l));

@@ -46,8 +46,9 @@ CONFORMAL_POSE_FLATTEN void term_second_derivatives(const Term& term, const Eige
                              const Eigen::Vector2d& x, double& value, Eigen::Matrix<double, 8, 1>& grad,
                              Eigen::Matrix<double, 6, 8>& hess_rows) {
   CONFORMAL_POSE_CHECK_OBJECTIVE_TERM(Term, JetOuter);
-  using Outer = JetOuter;
-  using Inner = JetInner;
+  // Deferred: the nested autodiff types are built only in a file that calls this (core/common.hpp).
+  using Outer = Deferred<Term, JetOuter>;
+  using Inner = Deferred<Term, JetInner>;
   Eigen::Matrix<Outer, 3, 1> t;
   Eigen::Matrix<Outer, 2, 1> xv;
   for (int i = 0; i < 3; ++i) {
@@ -73,17 +74,18 @@ bool linearize_terms_autodiff(const Term* terms, const Eigen::Vector2d* keypoint
                               Linearization& out) {
   out.prepare(n, HessianKind::Exact);
   double value = 0.0;
-  Eigen::Matrix<double, 8, 1> g;
-  Eigen::Matrix<double, 6, 8> h;
+  Deferred<Term, Eigen::Matrix<double, 8, 1>> g;  // deferred to the call (core/common.hpp)
+  Deferred<Term, Eigen::Matrix<double, 6, 8>> h;
+  Deferred<Term, Linearization>& lin = out;
   for (std::size_t i = 0; i < n; ++i) {
     term_second_derivatives(terms[i], pose.R, pose.t, keypoints[i], value, g, h);
-    out.cost += value;
-    out.gradient += g.head<6>();
-    out.gradient_scale += g.head<6>().cwiseAbs().sum() + h.rightCols<2>().cwiseAbs().sum();
-    out.H_yy += h.leftCols<6>();
-    if (out.with_H_yx) out.H_yx.middleCols<2>(static_cast<Eigen::Index>(2 * i)) = h.rightCols<2>();
+    lin.cost += value;
+    lin.gradient += g.template head<6>();
+    lin.gradient_scale += g.template head<6>().cwiseAbs().sum() + h.template rightCols<2>().cwiseAbs().sum();
+    lin.H_yy += h.template leftCols<6>();
+    if (lin.with_H_yx) lin.H_yx.template middleCols<2>(static_cast<Eigen::Index>(2 * i)) = h.template rightCols<2>();
   }
-  out.H_yy = (0.5 * (out.H_yy + out.H_yy.transpose())).eval();
+  lin.H_yy = (0.5 * (lin.H_yy + lin.H_yy.transpose())).eval();
   return out.finish();
 }
 

@@ -255,8 +255,9 @@ inline KeypointGaussian<double> load_gaussian(const double* mean, const double* 
 
 /// Item i's pose from row-major R [B][3][3] and t [B][3], checked; throws BatchInputError naming
 /// `R_array`[i] (not a rotation, with its orthonormality error) or `t_array`[i] (not finite).
-inline Pose<double> load_pose(const double* R, const double* t, std::size_t i, const char* R_array, const char* t_array) {
-  Pose<double> pose;
+template <class U = void>
+Pose<double> load_pose(const double* R, const double* t, std::size_t i, const char* R_array, const char* t_array) {
+  Deferred<U, Pose<double>> pose;  // deferred to the call (core/common.hpp)
   for (int r = 0; r < 3; ++r) {
     for (int c = 0; c < 3; ++c) pose.R(r, c) = R[9 * i + 3 * r + c];
     pose.t(r) = t[3 * i + r];

@@ -204,12 +204,14 @@ class GivenPoseInitializer {
   GivenPoseInitializer() = default;
   /// Starts with `pose` set (same checks as set_pose()).
   /// @param pose start pose; R must be a rotation (is_rotation) and t finite, else invalid_argument.
-  template <class = void>
-  explicit GivenPoseInitializer(const Pose<double>& pose) { set_pose(pose); }
+  template <class U = void>
+  explicit GivenPoseInitializer(const detail::Deferred<U, Pose<double>>& pose) {
+    set_pose(pose);
+  }
   /// Throws invalid_argument unless pose.R is a rotation and t is finite.
   /// @param pose the start pose for every following initialize() call.
-  template <class = void>
-  void set_pose(const Pose<double>& pose) {
+  template <class U = void>
+  void set_pose(const detail::Deferred<U, Pose<double>>& pose) {
     if (!is_rotation(pose.R) || !all_finite(pose.t))
       detail::throw_invalid("GivenPoseInitializer: pose.R is not a rotation or t is not finite; max |R^T R - I|",
                             orthonormality_error(pose.R));

@@ -135,8 +135,8 @@ struct RefineWorkspace {
 
 namespace detail {
 
-template <class = void>
-void check_initial_rotation(const Eigen::Matrix3d& R) {
+template <class U = void>
+void check_initial_rotation(const Deferred<U, Eigen::Matrix3d>& R) {
   if (!is_rotation(R)) throw_invalid("refine_pose: initial.R is not a rotation; max |R^T R - I|", orthonormality_error(R));
 }
 

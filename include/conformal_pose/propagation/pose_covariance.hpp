@@ -55,17 +55,20 @@ Matrix6Xd to_parameterization(const Matrix6Xd& J_pose_keypoints, const Eigen::Ma
 /// @param regions N calibrated keypoint regions (px); a count other than J.cols() / 2 or an
 ///   unbounded region throws invalid_argument.
 /// @return the symmetrised 6x6 Sigma_y, in the squared row units of J.
-inline Matrix6d propagate_covariance(const Matrix6Xd& J, const KeypointRegions<double>& regions) {
+template <class U = void>
+Matrix6d propagate_covariance(const detail::Deferred<U, Matrix6Xd>& J, const KeypointRegions<double>& regions) {
+  using M6 = detail::Deferred<U, Matrix6d>;  // deferred to the call (core/common.hpp)
   if (J.cols() != 2 * static_cast<Eigen::Index>(regions.size()))
     detail::throw_invalid("Jacobian has " + detail::to_string(J.cols()) + " columns, expected 2 x regions =",
                           2 * regions.size());
-  Matrix6d S = Matrix6d::Zero();
+  M6 S = M6::Zero();
   for (std::size_t n = 0; n < regions.size(); ++n) {
     if (!regions[n].bounded()) detail::throw_invalid("keypoint region is unbounded (infinite quantile)", n);
-    const Eigen::Matrix<double, 6, 2> Jn = J.middleCols<2>(2 * static_cast<Eigen::Index>(n));
+    const detail::Deferred<U, Eigen::Matrix<double, 6, 2>> Jn =
+        J.template middleCols<2>(2 * static_cast<Eigen::Index>(n));
     S.noalias() += Jn * regions[n].shape() * Jn.transpose();
   }
-  return Matrix6d(0.5 * (S + S.transpose()));
+  return M6(0.5 * (S + S.transpose()));
 }
 
 }  // namespace conformal_pose

@@ -246,30 +246,31 @@ PoseRegion<Param> stored_pose_region(RegionRule rule, const Pose<double>& estima
 namespace detail {
 
 /// Outer ellipsoid of the Minkowski sum of flat ellipsoids {Q_n} (3x3 PSD).
-template <class = void>
-Eigen::Matrix3d minkowski_outer(const std::vector<Eigen::Matrix3d>& Q, bool min_volume) {
+template <class U = void>
+Eigen::Matrix3d minkowski_outer(const std::vector<Deferred<U, Eigen::Matrix3d>>& Q, bool min_volume) {
+  using M3 = Deferred<U, Eigen::Matrix3d>;  // deferred to the call (core/common.hpp)
   const std::size_t N = Q.size();
   std::vector<double> p(N, 0.0);
   auto assemble = [&](const std::vector<double>& w) {
     double sum_p = 0.0;
-    Eigen::Matrix3d S = Eigen::Matrix3d::Zero();
+    M3 S = M3::Zero();
     for (std::size_t n = 0; n < N; ++n)
       if (w[n] > 0.0) {
         sum_p += w[n];
         S += Q[n] / w[n];
       }
-    return Eigen::Matrix3d(sum_p * S);
+    return M3(sum_p * S);
   };
   for (std::size_t n = 0; n < N; ++n) p[n] = std::sqrt(std::max(0.0, Q[n].trace()));
-  Eigen::Matrix3d best = assemble(p);
+  M3 best = assemble(p);
   if (!min_volume) return best;
   // Fixed point of the volume's stationarity condition p_n = sqrt(tr(Q^-1 Q_n)); every iterate is a
   // valid outer ellipsoid, so keep the one of least determinant.
   double best_det = best.determinant();
   for (int it = 0; it < 20 && best_det > 0.0; ++it) {
-    const Eigen::Matrix3d Qi = best.inverse();
+    const M3 Qi = best.inverse();
     for (std::size_t n = 0; n < N; ++n) p[n] = std::sqrt(std::max(0.0, (Qi * Q[n]).trace()));
-    const Eigen::Matrix3d cand = assemble(p);
+    const M3 cand = assemble(p);
     const double det = cand.determinant();
     if (!(det > 0.0) || !(det < best_det * (1.0 - 1e-12))) break;
     best = cand;
@@ -283,9 +284,9 @@ Eigen::Matrix3d minkowski_outer(const std::vector<Eigen::Matrix3d>& Q, bool min_
 namespace detail {
 
 /// Largest eigenvalue of a symmetric 3x3 (closed form: the near-singularity reach needs no more).
-template <class = void>
-double largest_eigenvalue(const Eigen::Matrix3d& m) {
-  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es;
+template <class U = void>
+double largest_eigenvalue(const Deferred<U, Eigen::Matrix3d>& m) {
+  Eigen::SelfAdjointEigenSolver<Deferred<U, Eigen::Matrix3d>> es;
   es.computeDirect(m, Eigen::EigenvaluesOnly);
   return es.eigenvalues()(2);
 }
@@ -336,9 +337,9 @@ PoseRegion<Param> pose_region(const Pose<double>& pose_hat, const Covariance& ta
   if (options.rule == RegionRule::Linearized) {
     std::vector<Eigen::Matrix3d> QR(regions.size()), Qt(regions.size());
     for (std::size_t n = 0; n < regions.size(); ++n) {
-      const Eigen::Matrix<double, 6, 2> Jn = A * J_block(n);
-      QR[n] = Jn.topRows<3>() * regions[n].shape() * Jn.topRows<3>().transpose();
-      Qt[n] = Jn.bottomRows<3>() * regions[n].shape() * Jn.bottomRows<3>().transpose();
+      const Deferred<Param, Eigen::Matrix<double, 6, 2>> Jn = A * J_block(n);
+      QR[n] = Jn.template topRows<3>() * regions[n].shape() * Jn.template topRows<3>().transpose();
+      Qt[n] = Jn.template bottomRows<3>() * regions[n].shape() * Jn.template bottomRows<3>().transpose();
     }
     out.rotation.shape = detail::minkowski_outer(QR, options.linearized_min_volume);
     out.translation.shape = detail::minkowski_outer(Qt, options.linearized_min_volume);
@@ -353,7 +354,7 @@ PoseRegion<Param> pose_region(const Pose<double>& pose_hat, const Covariance& ta
     }
   } else if (options.rule == RegionRule::Joint) {
     const JointScale& j = options.joint_scale;
-    Vector6d root_w;
+    Deferred<Param, Vector6d> root_w;
     root_w << Eigen::Vector3d::Constant(std::sqrt(j.rotation_weight)),
         Eigen::Vector3d::Constant(std::sqrt(j.translation_weight));
     out.joint.shape = root_w.asDiagonal() * out.covariance * root_w.asDiagonal();
@@ -531,8 +532,8 @@ EquivalentCoverage covers_equivalent(const PoseRegion<Param>& region, const Pose
 /// CONFORMAL_POSE_FOR_EACH_BUILTIN_CHART). `prefix` is `extern` or empty, as in
 /// CONFORMAL_POSE_IFT_INSTANCES.
 #define CONFORMAL_POSE_POSE_REGION_INSTANCES(prefix)                                                       \
-  prefix template Eigen::Matrix3d detail::minkowski_outer<>(const std::vector<Eigen::Matrix3d>&, bool); \
-  prefix template double detail::largest_eigenvalue<>(const Eigen::Matrix3d&);
+  prefix template Eigen::Matrix3d detail::minkowski_outer<void>(const std::vector<Eigen::Matrix3d>&, bool); \
+  prefix template double detail::largest_eigenvalue<void>(const Eigen::Matrix3d&);
 /// One chart's make_pose_region instances (see CONFORMAL_POSE_POSE_REGION_INSTANCES).
 #define CONFORMAL_POSE_POSE_REGION_CHART_INSTANCES(prefix, Param)                                             \
   prefix template PoseRegion<Param> make_pose_region<Param>(const Pose<double>&, const Matrix6Xd&,          \

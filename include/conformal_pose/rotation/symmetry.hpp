@@ -65,21 +65,23 @@ class SymmetryGroup {
   /// @param options the step of the continuous symmetries.
   /// @throws conformal_pose::invalid_argument for a discrete R_S that is not a rotation, a non-finite
   ///   t_S, an axis that is zero or not finite, a non-finite offset, or max_step outside (0, 1].
-  template <class = void>
-  SymmetryGroup(const std::vector<Pose<double>>& discrete, const std::vector<ContinuousSymmetry>& continuous,
+  template <class U = void>
+  SymmetryGroup(const std::vector<detail::Deferred<U, Pose<double>>>& discrete,
+                const std::vector<detail::Deferred<U, ContinuousSymmetry>>& continuous,
                 const SymmetryOptions& options = {}) {
+    using P = detail::Deferred<U, Pose<double>>;  // deferred to the call (core/common.hpp)
     if (!(options.max_step > 0.0 && options.max_step <= 1.0))
       detail::throw_invalid("symmetry: max_step must lie in (0, 1]", options.max_step);
-    std::vector<Pose<double>> discrete_all(1);  // the identity, then the given ones
+    std::vector<P> discrete_all(1);  // the identity, then the given ones
     for (std::size_t k = 0; k < discrete.size(); ++k) {
       const std::string which = "symmetry: discrete transform " + detail::to_string(k);
       if (!is_rotation(discrete[k].R)) detail::throw_invalid(which + ": the 3x3 part is not a rotation");
       if (!all_finite(discrete[k].t)) detail::throw_invalid(which + ": the translation is not finite");
       discrete_all.push_back(discrete[k]);
     }
-    std::vector<Pose<double>> steps(1);  // the identity, then every step of every continuous axis
+    std::vector<P> steps(1);  // the identity, then every step of every continuous axis
     for (std::size_t a = 0; a < continuous.size(); ++a) {
-      const ContinuousSymmetry& c = continuous[a];
+      const detail::Deferred<U, ContinuousSymmetry>& c = continuous[a];
       const std::string which = "symmetry: continuous symmetry " + detail::to_string(a);
       const double norm = c.axis.norm();
       if (!all_finite(c.axis) || !(norm > 0.0) || !std::isfinite(norm))
@@ -88,7 +90,7 @@ class SymmetryGroup {
       const std::size_t K = continuous_steps(options.max_step);
       const Eigen::Vector3d u = c.axis / norm;
       for (std::size_t i = 1; i < K; ++i) {
-        Pose<double> s;
+        P s;
         s.R = so3_exp(Eigen::Vector3d(u * (2.0 * Constants<double>::pi() * double(i) / double(K))));
         s.t = c.offset_m - s.R * c.offset_m;  // rotation about the axis through offset_m
         steps.push_back(s);
@@ -97,8 +99,8 @@ class SymmetryGroup {
     // C * D for every step C and discrete D, identity (C = D = I) first.
     transforms_.clear();
     transforms_.reserve(steps.size() * discrete_all.size());
-    for (const Pose<double>& C : steps)
-      for (const Pose<double>& D : discrete_all) transforms_.push_back(Pose<double>{C.R * D.R, C.R * D.t + C.t});
+    for (const P& C : steps)
+      for (const P& D : discrete_all) transforms_.push_back(P{C.R * D.R, C.R * D.t + C.t});
   }
 
   /// Steps of one continuous symmetry: K = ceil(pi / max_step), the BOP toolkit's rule.
@@ -121,10 +123,12 @@ class SymmetryGroup {
   /// The poses a detector cannot tell apart from `pose`: pose * S for every S, pose itself first.
   /// @param pose a pose (p_cam = R p_obj + t, m).
   /// @return size() poses: rotation R R_S, translation R t_S + t.
-  std::vector<Pose<double>> equivalent_poses(const Pose<double>& pose) const {
+  template <class U = void>
+  std::vector<Pose<double>> equivalent_poses(const detail::Deferred<U, Pose<double>>& pose) const {
+    using P = detail::Deferred<U, Pose<double>>;  // deferred to the call (core/common.hpp)
     std::vector<Pose<double>> out;
     out.reserve(transforms_.size());
-    for (const Pose<double>& s : transforms_) out.push_back(Pose<double>{pose.R * s.R, pose.R * s.t + pose.t});
+    for (const P& s : transforms_) out.push_back(P{pose.R * s.R, pose.R * s.t + pose.t});
     return out;
   }
 
@@ -144,11 +148,12 @@ struct SymmetricPoseError {
 /// @param truth the annotated pose.
 /// @param symmetries the object's symmetry group (trivial: the plain errors).
 /// @return both minima.
-template <class = void>
-SymmetricPoseError symmetric_pose_error(const Pose<double>& estimate, const Pose<double>& truth,
+template <class U = void>
+SymmetricPoseError symmetric_pose_error(const detail::Deferred<U, Pose<double>>& estimate,
+                                        const detail::Deferred<U, Pose<double>>& truth,
                                         const SymmetryGroup& symmetries) {
   SymmetricPoseError e{std::numeric_limits<double>::infinity(), std::numeric_limits<double>::infinity()};
-  for (const Pose<double>& p : symmetries.equivalent_poses(truth)) {
+  for (const detail::Deferred<U, Pose<double>>& p : symmetries.equivalent_poses(truth)) {
     e.rotation_deg = std::min(e.rotation_deg, rotation_angle(estimate.R, p.R) * 180.0 / Constants<double>::pi());
     e.translation_m = std::min(e.translation_m, (estimate.t - p.t).norm());
   }
@@ -195,22 +200,22 @@ std::vector<std::vector<Eigen::Vector2d>> equivalent_keypoints(const Camera& cam
 /// @return the transform (R, t).
 /// @throws conformal_pose::invalid_argument when the last row is not 0 0 0 1, the 3x3 part is not a
 ///   rotation (to 1e-6), or an entry is not finite.
-template <class = void>
-Pose<double> symmetry_from_matrix(const Eigen::Matrix4d& M, const std::string& what = "symmetry") {
+template <class U = void>
+Pose<double> symmetry_from_matrix(const detail::Deferred<U, Eigen::Matrix4d>& M, const std::string& what = "symmetry") {
   if (!all_finite(M)) detail::throw_invalid(what + ": an entry is not finite");
   if (!(M(3, 0) == 0.0 && M(3, 1) == 0.0 && M(3, 2) == 0.0 && M(3, 3) == 1.0))
     detail::throw_invalid(what + ": the last row must be 0 0 0 1");
-  const Eigen::Matrix3d R = M.topLeftCorner<3, 3>();
+  const detail::Deferred<U, Eigen::Matrix3d> R = M.template topLeftCorner<3, 3>();
   if (!is_rotation(R)) detail::throw_invalid(what + ": the 3x3 part is not a rotation");
-  return Pose<double>{R, M.topRightCorner<3, 1>()};
+  return Pose<double>{R, M.template topRightCorner<3, 1>()};
 }
 
 /// The compiled mode's instances of this header (core/common.hpp), defined in src/calibration.cpp.
 /// `prefix` is `extern` or empty, as in CONFORMAL_POSE_IFT_INSTANCES (ift/ift.hpp).
 #define CONFORMAL_POSE_SYMMETRY_INSTANCES(prefix)                                                            \
-  prefix template SymmetricPoseError symmetric_pose_error<>(const Pose<double>&, const Pose<double>&,     \
+  prefix template SymmetricPoseError symmetric_pose_error<void>(const Pose<double>&, const Pose<double>&,     \
                                                             const SymmetryGroup&);                        \
-  prefix template Pose<double> symmetry_from_matrix<>(const Eigen::Matrix4d&, const std::string&);
+  prefix template Pose<double> symmetry_from_matrix<void>(const Eigen::Matrix4d&, const std::string&);
 #if CONFORMAL_POSE_EXTERN_INSTANCES
 CONFORMAL_POSE_SYMMETRY_INSTANCES(extern)
 #endif
