@@ -122,7 +122,7 @@ inline KernelIsa kernel_isa() {
 ///   carries and the CPU runs. Any other value throws invalid_argument and leaves the cap unchanged.
 /// @return the cap in force before this call.
 inline KernelIsa limit_kernel_isa(KernelIsa cap) {
-  if (cap != KernelIsa::Baseline && cap != KernelIsa::Avx2 && cap != KernelIsa::Avx2Fma)
+  if (!is_enumerator(cap))
     detail::throw_invalid("kernel ISA cap must be KernelIsa::Baseline, KernelIsa::Avx2 or KernelIsa::Avx2Fma",
                           static_cast<int>(cap));
   return static_cast<KernelIsa>(detail::kernel_isa_limit().exchange(static_cast<int>(cap)));

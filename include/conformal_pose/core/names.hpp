@@ -43,6 +43,17 @@ constexpr const char* name_in(const std::array<EnumName<E>, K>& table, E v) {
   return "unknown";
 }
 
+/// Whether `v` is one of enum E's enumerators, by its name table: false for an integer cast to E.
+/// @tparam E an enum with an `enum_names(E)` table found by argument-dependent lookup.
+/// @param v the value to check.
+/// @return true when some table entry has value `v`.
+template <class E>
+constexpr bool is_enumerator(E v) {
+  for (const auto& e : enum_names(E{}))
+    if (e.value == v) return true;
+  return false;
+}
+
 /// The names of enum E, in table order.
 /// @tparam E an enum with an `enum_names(E)` table found by argument-dependent lookup.
 /// @return one string per table entry.

@@ -71,21 +71,20 @@ CONFORMAL_POSE_FLATTEN void term_second_derivatives(const Term& term, const Eige
 /// All terms, exact Hessian; H_yx column pair n from the term's mixed block.
 template <class Term>
 bool linearize_terms_autodiff(const Term* terms, const Eigen::Vector2d* keypoints, std::size_t n, const Pose<double>& pose,
-                              Linearization& out) {
+                              Deferred<Term, Linearization>& out) {
   out.prepare(n, HessianKind::Exact);
   double value = 0.0;
   Deferred<Term, Eigen::Matrix<double, 8, 1>> g;  // deferred to the call (core/common.hpp)
   Deferred<Term, Eigen::Matrix<double, 6, 8>> h;
-  Deferred<Term, Linearization>& lin = out;
   for (std::size_t i = 0; i < n; ++i) {
     term_second_derivatives(terms[i], pose.R, pose.t, keypoints[i], value, g, h);
-    lin.cost += value;
-    lin.gradient += g.template head<6>();
-    lin.gradient_scale += g.template head<6>().cwiseAbs().sum() + h.template rightCols<2>().cwiseAbs().sum();
-    lin.H_yy += h.template leftCols<6>();
-    if (lin.with_H_yx) lin.H_yx.template middleCols<2>(static_cast<Eigen::Index>(2 * i)) = h.template rightCols<2>();
+    out.cost += value;
+    out.gradient += g.template head<6>();
+    out.gradient_scale += g.template head<6>().cwiseAbs().sum() + h.template rightCols<2>().cwiseAbs().sum();
+    out.H_yy += h.template leftCols<6>();
+    if (out.with_H_yx) out.H_yx.template middleCols<2>(static_cast<Eigen::Index>(2 * i)) = h.template rightCols<2>();
   }
-  lin.H_yy = (0.5 * (lin.H_yy + lin.H_yy.transpose())).eval();
+  out.H_yy = (0.5 * (out.H_yy + out.H_yy.transpose())).eval();
   return out.finish();
 }
 
