@@ -6,11 +6,15 @@
 #include <random>
 #include <vector>
 
-#include <Eigen/Geometry>  // test_util.hpp uses Eigen::Quaterniond without including it
+#include <Eigen/Cholesky>     // the oracles of the small solves: Eigen's LLT and LDLT,
+#include <Eigen/Eigenvalues>  // its symmetric eigen-solver,
+#include <Eigen/Geometry>     // (test_util.hpp uses Eigen::Quaterniond without including it)
+#include <Eigen/SVD>          // and its SVD
 #include <catch2/catch.hpp>
 
 #include "conformal_pose/pnp/epnp.hpp"
 #include "conformal_pose/pnp/initializers.hpp"
+#include "conformal_pose/propagation/ellipsoid.hpp"
 #include "test_util.hpp"
 
 #ifdef CONFORMAL_POSE_HAVE_OPENCV
@@ -318,9 +322,97 @@ TEST_CASE("epnp float instantiation recovers the pose at float precision, and so
   CHECK(errors.back() < 1e-3);
 }
 
+namespace {
+// The closest proper rotation by Eigen's SVD: U diag(1, 1, det(U V^T)) V^T.
+Eigen::Matrix3d closest_rotation_by_svd(const Eigen::Matrix3d& M) {
+  const Eigen::JacobiSVD<Eigen::Matrix3d> svd(M, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  Eigen::Matrix3d D = Eigen::Matrix3d::Identity();
+  if ((svd.matrixU() * svd.matrixV().transpose()).determinant() < 0.0) D(2, 2) = -1.0;
+  return svd.matrixU() * D * svd.matrixV().transpose();
+}
+template <int D>
+Eigen::Matrix<double, D, D> random_spd(std::mt19937_64& rng, int rank = D) {
+  std::normal_distribution<double> g(0.0, 1.0);
+  Eigen::Matrix<double, D, D> M = Eigen::Matrix<double, D, D>::Zero();
+  for (int c = 0; c < rank; ++c)
+    for (int r = 0; r < D; ++r) M(r, c) = g(rng);
+  return M * M.transpose();
+}
+}  // namespace
+
+TEST_CASE("small symmetric helpers against Eigen: Jacobi eigenvalues, Cholesky, pivoted LDL^T", "[epnp]") {
+  auto rng = cp_test::rng_for_test();
+  std::normal_distribution<double> g(0.0, 1.0);
+  for (int s = 0; s < 100; ++s) {
+    // Jacobi at D = 3 and 6 (the ellipsoids, the IFT's exact condition number, the joint region),
+    // reading the lower triangle only, as Eigen's solver does.
+    Eigen::Matrix<double, 6, 6> A6 = random_spd<6>(rng);
+    A6.diagonal() *= 1.0 + s;  // some spread of scales
+    Eigen::Matrix<double, 6, 6> garbage = A6;
+    garbage.triangularView<Eigen::StrictlyUpper>().setConstant(1e300);
+    Eigen::Matrix<double, 6, 1> v6;
+    Eigen::Matrix<double, 6, 6> q6;
+    cp::detail::symmetric_eigen_jacobi<double, 6>(garbage, v6, q6);
+    const Eigen::SelfAdjointEigenSolver<Eigen::Matrix<double, 6, 6>> es6(A6, Eigen::EigenvaluesOnly);
+    CHECK(cp_test::max_abs_diff(v6, es6.eigenvalues()) <= 1e-12 * es6.eigenvalues()(5));
+    const Eigen::Matrix3d A3 = random_spd<3>(rng);
+    Eigen::Vector3d v3;
+    Eigen::Matrix3d q3;
+    cp::detail::symmetric_eigen_jacobi<double, 3>(A3, v3, q3);
+    const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es3(A3, Eigen::EigenvaluesOnly);
+    CHECK(cp_test::max_abs_diff(v3, es3.eigenvalues()) <= 1e-13 * es3.eigenvalues()(2));
+
+    // Cholesky with its inverse factor, against Eigen's LLT; a matrix that is not positive
+    // definite is refused.
+    Eigen::Matrix<double, 6, 6> L, L_inv;
+    REQUIRE(cp::detail::cholesky_lower<double, 6>(A6, L, L_inv));
+    const Eigen::LLT<Eigen::Matrix<double, 6, 6>> llt(A6);
+    const Eigen::Matrix<double, 6, 6> L_eigen = llt.matrixL();
+    CHECK(cp_test::max_abs_diff(L, L_eigen) <= 1e-12 * L_eigen.cwiseAbs().maxCoeff());
+    CHECK(cp_test::near(L * L_inv, Eigen::Matrix<double, 6, 6>::Identity(), 1e-10));
+    const Eigen::Matrix<double, 6, 6> singular = random_spd<6>(rng, 5) - 1e-3 * Eigen::Matrix<double, 6, 6>::Identity();
+    CHECK_FALSE(cp::detail::cholesky_lower<double, 6>(singular, L, L_inv));
+
+    // Pivoted LDL^T: Eigen's LDLT answer on a definite system; on a semi-definite one (rank 4 of
+    // 6, the right-hand side in the range) an exact solution, finite, as Eigen's LDLT also gives.
+    Eigen::Matrix<double, 6, 1> b, x;
+    for (int i = 0; i < 6; ++i) b(i) = g(rng);
+    cp::detail::solve_symmetric_pivoted<double, 6>(A6, b, x);
+    const Eigen::Matrix<double, 6, 1> x_eigen = A6.ldlt().solve(b);
+    CHECK(cp_test::max_abs_diff(x, x_eigen) <= 1e-9 * x_eigen.cwiseAbs().maxCoeff());
+    const Eigen::Matrix<double, 6, 6> psd = random_spd<6>(rng, 4);
+    const Eigen::Matrix<double, 6, 1> in_range = psd * b;
+    cp::detail::solve_symmetric_pivoted<double, 6>(psd, in_range, x);
+    REQUIRE(cp::all_finite(x));
+    CHECK((psd * x - in_range).norm() <= 1e-9 * in_range.norm());
+    CHECK((psd * psd.ldlt().solve(in_range) - in_range).norm() <= 1e-9 * in_range.norm());
+  }
+  // The null space gets 0: diag(2, 0, 5) x = (2, 7, 5) gives (1, 0, 1), as Eigen's LDLT does.
+  Eigen::Vector3d x;
+  cp::detail::solve_symmetric_pivoted<double, 3>(Eigen::Vector3d(2.0, 0.0, 5.0).asDiagonal().toDenseMatrix(),
+                                                 Eigen::Vector3d(2.0, 7.0, 5.0), x);
+  CHECK(x == Eigen::Vector3d(1.0, 0.0, 1.0));
+  CHECK(Eigen::Matrix3d(Eigen::Vector3d(2.0, 0.0, 5.0).asDiagonal()).ldlt().solve(Eigen::Vector3d(2.0, 7.0, 5.0)) ==
+        Eigen::Vector3d(1.0, 0.0, 1.0));
+  // A NaN is not a zero pivot: it reaches x, and an ellipsoid of that shape contains nothing.
+  Eigen::Matrix3d with_nan = Eigen::Matrix3d::Identity();
+  with_nan(2, 2) = std::numeric_limits<double>::quiet_NaN();
+  cp::detail::solve_symmetric_pivoted<double, 3>(with_nan, Eigen::Vector3d(1.0, 1.0, 1.0), x);
+  CHECK(x.array().isNaN().all());
+  cp::Ellipsoid3 e;
+  e.shape = with_nan;
+  CHECK(std::isnan(e.mahalanobis_squared(Eigen::Vector3d(0.1, 0.0, 0.0))));
+  CHECK_FALSE(e.contains_offset(Eigen::Vector3d(0.1, 0.0, 0.0)));
+}
+
 TEST_CASE("epnp helpers: Jacobi eigen-decomposition and the det-corrected rigid-fit rotation", "[epnp]") {
   auto rng = cp_test::rng_for_test();
   std::normal_distribution<double> g(0.0, 1.0);
+  // The closest rotation of 0 is taken as the identity; of a non-finite matrix, NaN.
+  CHECK(cp::project_to_so3(Eigen::Matrix3d::Zero().eval()) == Eigen::Matrix3d::Identity());
+  Eigen::Matrix3d with_nan = Eigen::Matrix3d::Identity();
+  with_nan(1, 2) = std::numeric_limits<double>::quiet_NaN();
+  CHECK(cp::project_to_so3(with_nan).array().isNaN().all());
   for (int s = 0; s < 200; ++s) {
     Eigen::Matrix4d M;
     for (int i = 0; i < 16; ++i) M(i) = g(rng);
@@ -333,15 +425,19 @@ TEST_CASE("epnp helpers: Jacobi eigen-decomposition and the det-corrected rigid-
     for (int i = 0; i < 3; ++i) CHECK(values(i) <= values(i + 1));
 
     // Full rank with either determinant sign, and rank 2 (coplanar points): Horn's quaternion
-    // path must give the SVD's det-corrected answer (so3.hpp's project_to_so3).
+    // path (closed form, and project_to_so3's Jacobi) must give the SVD's det-corrected answer.
     Eigen::Matrix3d H;
     for (int i = 0; i < 9; ++i) H(i) = g(rng);
     const Eigen::Matrix3d H2 = H * Eigen::Vector3d(1.0, 0.5, 0.0).asDiagonal();  // rank 2
     for (const Eigen::Matrix3d& X : {H, Eigen::Matrix3d(-H), H2, Eigen::Matrix3d(-H2)}) {
       const Eigen::Matrix3d R = cp::detail::rotation_from_cross_covariance(X);
-      const Eigen::Matrix3d R_svd = cp::project_to_so3(X);
+      const Eigen::Matrix3d R_svd = closest_rotation_by_svd(X);
       CHECK(cp_test::max_abs_diff(R, R_svd) < 1e-9);
       CHECK(R.determinant() == Approx(1.0).margin(1e-12));
+      const Eigen::Matrix3d P = cp::project_to_so3(X);
+      CHECK(cp_test::max_abs_diff(P, R_svd) < 1e-9);
+      CHECK(cp_test::near(P.transpose() * P, Eigen::Matrix3d::Identity(), 1e-13));
+      CHECK(P.determinant() == Approx(1.0).margin(1e-12));
     }
   }
 }
@@ -393,6 +489,22 @@ TEST_CASE("EpnpInitializer, with the object frame computed once, gives epnp()'s 
   std::vector<Vec2> bad = sc.keypoints;
   bad[2](1) = std::numeric_limits<double>::quiet_NaN();
   CHECK(init.initialize(bad.data(), nullptr, 6, pose, msg) == cp::PnpStatus::NonFiniteInput);
+  // Every weighted keypoint on one pixel gives no depth: refused, also when a keypoint of weight 0
+  // lies elsewhere, and through the initializer's subset too (N > 64). Two pixels apart is a solve.
+  std::vector<Vec2> one_pixel(6, sc.keypoints[0]);
+  const cp::EpnpResult<double> same = cp::epnp(cam, sc.points_obj, one_pixel);
+  CHECK(same.status == cp::PnpStatus::DegenerateGeometry);
+  CHECK(std::string(same.message) == "all keypoints are on one pixel: no depth can be recovered");
+  one_pixel[5] = sc.keypoints[5];
+  const std::vector<double> zero_last = {1.0, 1.0, 1.0, 1.0, 1.0, 0.0};
+  CHECK(init.initialize(one_pixel.data(), zero_last.data(), 6, pose, msg) == cp::PnpStatus::DegenerateGeometry);
+  CHECK(std::string(msg) == same.message);
+  CHECK(init.initialize(one_pixel.data(), nullptr, 6, pose, msg) != cp::PnpStatus::DegenerateGeometry);
+  const cp_test::Scene dense = cp_test::random_scene(rng, 100, cam);
+  cp::EpnpInitializer dense_init(cam, dense.points_obj);
+  const std::vector<Vec2> dense_one(100, dense.keypoints[0]);
+  CHECK(dense_init.initialize(dense_one.data(), nullptr, 100, pose, msg) == cp::PnpStatus::DegenerateGeometry);
+  CHECK(std::string(msg) == same.message);
   // A frame of another point count is refused (the kept frame must be the object's).
   const auto frame = cp::detail::epnp_object_frame(sc.points_obj.data(), 5);
   CHECK_THROWS_WITH(cp::detail::epnp_in_frame(cam, frame, sc.points_obj.data(), sc.keypoints.data(), 6,

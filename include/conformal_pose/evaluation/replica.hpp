@@ -189,7 +189,7 @@ struct FittedImageErrors {
 //   eggbox: eta_t 98.35 % (paper 98.36), eta_R 1.24 % (paper 1.46)
 //   glue: eta_t 79.98 % (paper 79.73), eta_R 87.73 % (paper 87.76)
 //   holepuncher: eta_t 72.57 % (paper 69.01), eta_R 86.99 % (paper 86.94)
-//   LM-O mean Acc 65.03 % (paper 74.45), V_t 6.73 1e-3 m^3 (paper 8.6), V_R 99.6 1e3 deg^3 (paper 91.3)
+//   LM-O mean Acc 65.03 % (paper 74.45), V_t 6.81 1e-3 m^3 (paper 8.6), V_R 99.6 1e3 deg^3 (paper 91.3)
 //   SPEED: eta_t 86.75 % (paper 86.69), eta_R 88.85 % (paper 88.81)
 inline constexpr double kLmoSigmaMedianPx = 1.0;
 inline constexpr double kLmoSigmaLogSpread = 0.1;

@@ -38,12 +38,11 @@
 #include <utility>
 #include <vector>
 
-#include <Eigen/Cholesky>
 #include <Eigen/Core>
-#include <Eigen/Eigenvalues>
 
 #include "conformal_pose/core/common.hpp"
 #include "conformal_pose/core/pose.hpp"
+#include "conformal_pose/core/symmetric_eigen.hpp"
 #include "conformal_pose/core/types.hpp"
 #include "conformal_pose/objective/linearization.hpp"
 #include "conformal_pose/objective/pinhole_objective.hpp"
@@ -64,8 +63,9 @@ struct IftOptions {
   bool relative_gradient_test = true;
   /// Refuse (IllConditioned) above this condition number of the equilibrated H_yy (see IftResult).
   double max_condition_number = 1e12;
-  /// Full symmetric eigen-decomposition for the condition number instead of the power-iteration
-  /// estimate (see detail::extreme_eigenvalues_spd); slower, same decision in practice.
+  /// Full symmetric eigen-decomposition (Jacobi rotations, core/symmetric_eigen.hpp) for the
+  /// condition number instead of the power-iteration estimate (see
+  /// detail::extreme_eigenvalues_spd); slower, same decision in practice.
   bool exact_condition_number = false;
   /// Form J = -H_yy^-1 H_yx (6 x 2N, 144 flops per keypoint). With false, IftResult keeps H_yx and
   /// H_inv only, which is all that the pose covariance (propagation/pose_region.hpp) and a backward
@@ -218,7 +218,7 @@ inline bool spd_inverse6(const Matrix6d& S, Matrix6d& S_inv) {
 /// estimate lmax / lmin is a lower bound of the condition number; S has unit diagonal here, so
 /// 1 <= lmax <= 6 and even the start is within 6x. For degenerate geometry lambda_min is far
 /// below lambda_2 and inverse iteration converges in one or two steps. About 0.1 us, against
-/// several for SelfAdjointEigenSolver (IftOptions::exact_condition_number).
+/// several for the full decomposition (IftOptions::exact_condition_number).
 inline void extreme_eigenvalues_spd(const Matrix6d& S, const Matrix6d& S_inv, double& lmin, double& lmax) {
   // Both iterations run in one loop: two independent dependency chains, so the latency of one
   // matrix-vector product hides the other's. No rescaling per step: S^-1 is first divided by its
@@ -324,9 +324,11 @@ void ift_finish(Deferred<U, IftResult>& out, const Deferred<U, Vector6d>& gradie
   if (pd && !options.exact_condition_number) {
     extreme_eigenvalues_spd(S, S_inv, lmin, lmax);
   } else {
-    const Eigen::SelfAdjointEigenSolver<M6> eig(S, Eigen::EigenvaluesOnly);
-    lmin = eig.eigenvalues()(0);
-    lmax = eig.eigenvalues()(5);
+    Vector6d values;
+    Matrix6d vectors;
+    symmetric_eigen_jacobi<double, 6>(S, values, vectors);
+    lmin = values(0);
+    lmax = values(5);
   }
   out.condition_number = lmin > 0.0 ? lmax / lmin : std::numeric_limits<double>::infinity();
   if (!pd) out.condition_number = std::numeric_limits<double>::infinity();

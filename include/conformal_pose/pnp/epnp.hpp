@@ -42,14 +42,13 @@
 #include <type_traits>
 #include <vector>
 
-#include <Eigen/Cholesky>
 #include <Eigen/Core>
-#include <Eigen/Eigenvalues>
 #include <Eigen/LU>
 
 #include "conformal_pose/camera/pinhole.hpp"
 #include "conformal_pose/core/common.hpp"
 #include "conformal_pose/core/spd_solve.hpp"
+#include "conformal_pose/core/symmetric_eigen.hpp"
 #include "conformal_pose/core/pose.hpp"
 #include "conformal_pose/pnp/p3p.hpp"
 #include "conformal_pose/pnp/pnp_status.hpp"
@@ -107,68 +106,6 @@ struct non_deduced {
   using type = T;
 };
 
-/// Cyclic Jacobi eigen-decomposition of a small symmetric matrix (Golub & Van Loan, Alg. 8.5.2,
-/// with Rutishauser's update of the rotated entries). Eigenvalues ascending, eigenvectors in the
-/// columns. Accurate small eigenvectors of the PSD matrices here, and faster than Eigen's
-/// tridiagonal QR at D = 3, 4.
-template <class Scalar, int D>
-void symmetric_eigen_jacobi(const Eigen::Matrix<Scalar, D, D>& A_in, Eigen::Matrix<Scalar, D, 1>& values,
-                            Eigen::Matrix<Scalar, D, D>& vectors) {
-  using std::abs;
-  using std::sqrt;
-  Scalar a[D][D];
-  CONFORMAL_POSE_UNROLL for (int i = 0; i < D; ++i)
-    CONFORMAL_POSE_UNROLL for (int j = 0; j < D; ++j) a[i][j] = A_in(i, j);
-  Scalar v[D][D];
-  CONFORMAL_POSE_UNROLL for (int i = 0; i < D; ++i)
-    CONFORMAL_POSE_UNROLL for (int j = 0; j < D; ++j) v[i][j] = i == j ? Scalar(1) : Scalar(0);
-  const Scalar eps = std::numeric_limits<Scalar>::epsilon();
-  for (int sweep = 0; sweep < 30; ++sweep) {
-    bool rotated = false;
-    CONFORMAL_POSE_UNROLL for (int p = 0; p < D - 1; ++p) {
-      CONFORMAL_POSE_UNROLL for (int q = p + 1; q < D; ++q) {
-        const Scalar apq = a[p][q];
-        // Negligible against the diagonal (the relative criterion of Demmel & Veselic 1992).
-        if (abs(apq) <= eps * sqrt(abs(a[p][p] * a[q][q])) || apq == Scalar(0)) {
-          a[p][q] = a[q][p] = Scalar(0);
-          continue;
-        }
-        rotated = true;
-        // t = tan of the rotation angle = sign(th) / (|th| + sqrt(1 + th^2)), th = (a_qq - a_pp) / (2 a_pq),
-        // multiplied through by |2 a_pq|: one division and one root fewer on the critical path.
-        const Scalar diff = a[q][q] - a[p][p];
-        const Scalar t = (diff >= Scalar(0) ? Scalar(2) : Scalar(-2)) * apq /
-                         (abs(diff) + sqrt(diff * diff + Scalar(4) * apq * apq));
-        const Scalar c = Scalar(1) / sqrt(Scalar(1) + t * t), s = t * c;
-        a[p][p] -= t * apq;
-        a[q][q] += t * apq;
-        a[p][q] = a[q][p] = Scalar(0);
-        CONFORMAL_POSE_UNROLL for (int r = 0; r < D; ++r) {
-          if (r == p || r == q) continue;
-          const Scalar arp = a[r][p], arq = a[r][q];
-          a[r][p] = a[p][r] = c * arp - s * arq;
-          a[r][q] = a[q][r] = s * arp + c * arq;
-        }
-        CONFORMAL_POSE_UNROLL for (int r = 0; r < D; ++r) {
-          const Scalar vrp = v[r][p], vrq = v[r][q];
-          v[r][p] = c * vrp - s * vrq;
-          v[r][q] = s * vrp + c * vrq;
-        }
-      }
-    }
-    if (!rotated) break;
-  }
-  int order[D];
-  CONFORMAL_POSE_UNROLL for (int i = 0; i < D; ++i) order[i] = i;
-  CONFORMAL_POSE_UNROLL for (int i = 1; i < D; ++i)  // insertion sort of the indices, ascending eigenvalue
-    for (int j = i; j > 0 && a[order[j]][order[j]] < a[order[j - 1]][order[j - 1]]; --j) std::swap(order[j], order[j - 1]);
-  CONFORMAL_POSE_UNROLL for (int k = 0; k < D; ++k) {
-    values(k) = a[order[k]][order[k]];
-    CONFORMAL_POSE_UNROLL for (int r = 0; r < D; ++r) vectors(r, k) = v[r][order[k]];
-  }
-}
-
-
 /// The rotation R maximising tr(R^T H), H = sum a_i b_i^T, i.e. the best rigid fit R b_i ~ a_i
 /// with det R = +1 (Kabsch with reflection correction). Horn's (1987) quaternion form:
 /// sum a_i . R b_i = q^T N q with N the traceless symmetric 4x4 built from S = H^T, so q is the
@@ -176,7 +113,8 @@ void symmetric_eigen_jacobi(const Eigen::Matrix<Scalar, D, D>& A_in, Eigen::Matr
 /// det(N - l I) = l^4 + c2 l^2 + c1 l + c0, c2 = -2 |S|_F^2, c1 = -8 det S, c0 = det N
 /// (Theobald 2005), found by Newton from the upper bound sqrt(3) |S|_F where the quartic is
 /// convex; q is the largest row of adj(N - l I). About 5x cheaper than a 3x3 SVD; falls back to
-/// it (so3.hpp) when the top eigenvalue is not isolated.
+/// project_to_so3 (rotation/so3.hpp: Jacobi rotations on the same N) when the top eigenvalue is not
+/// isolated.
 template <class Scalar>
 Eigen::Matrix<Scalar, 3, 3> rotation_from_cross_covariance(const Eigen::Matrix<Scalar, 3, 3>& H) {
   using Mat3 = Eigen::Matrix<Scalar, 3, 3>;
@@ -186,14 +124,10 @@ Eigen::Matrix<Scalar, 3, 3> rotation_from_cross_covariance(const Eigen::Matrix<S
   const Scalar eps = std::numeric_limits<Scalar>::epsilon();
   const Scalar h = H.norm();
   if (!(h > Scalar(0))) return Mat3::Identity();
-  const Mat3 S = H.transpose() / h;  // unit Frobenius norm
-  const Scalar sxx = S(0, 0), sxy = S(0, 1), sxz = S(0, 2), syx = S(1, 0), syy = S(1, 1), syz = S(1, 2), szx = S(2, 0),
-               szy = S(2, 1), szz = S(2, 2);
-  Mat4 N;
-  N << sxx + syy + szz, syz - szy, szx - sxz, sxy - syx,  //
-      syz - szy, sxx - syy - szz, sxy + syx, szx + sxz,   //
-      szx - sxz, sxy + syx, -sxx + syy - szz, syz + szy,  //
-      sxy - syx, szx + sxz, syz + szy, -sxx - syy + szz;
+  Mat3 S;  // H^T / h (unit Frobenius norm) entrywise, as in project_to_so3 (g++ 12 -O1 warned otherwise)
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) S(r, c) = H(c, r) / h;
+  const Mat4 N = horn_matrix(S);
   const Scalar c2 = Scalar(-2), c1 = Scalar(-8) * S.determinant(), c0 = N.determinant();
   Scalar l = sqrt(Scalar(3));
   for (int it = 0; it < 50; ++it) {
@@ -231,15 +165,10 @@ Eigen::Matrix<Scalar, 3, 3> rotation_from_cross_covariance(const Eigen::Matrix<S
     }
   }
   // An isolated top eigenvalue leaves adj(A) of order gap^3; below that the top is (nearly)
-  // degenerate and the SVD decides.
+  // degenerate and project_to_so3 decides.
   if (!(best > Scalar(1e6) * eps * eps)) return project_to_so3(H);
   q /= sqrt(best);
-  const Scalar w = q(0), x = q(1), y = q(2), z = q(3);
-  Mat3 R;
-  R << w * w + x * x - y * y - z * z, Scalar(2) * (x * y - w * z), Scalar(2) * (x * z + w * y),  //
-      Scalar(2) * (x * y + w * z), w * w - x * x + y * y - z * z, Scalar(2) * (y * z - w * x),   //
-      Scalar(2) * (x * z - w * y), Scalar(2) * (y * z + w * x), w * w - x * x - y * y + z * z;
-  return R;
+  return rotation_from_unit_quaternion(q(0), q(1), q(2), q(3));
 }
 
 /// Squared-distance equations on the betas for C control points: P = C(C-1)/2 pairs,
@@ -276,8 +205,8 @@ struct BetaSystem {
     const Eigen::Matrix<Scalar, K, K> AtA = A.transpose() * A;
     const Eigen::Matrix<Scalar, K, 1> Atb = A.transpose() * rho;
     Eigen::Matrix<Scalar, K, 1> x;
-    if (solve_spd<Scalar, K>(AtA, Atb, x)) return x;
-    return AtA.ldlt().solve(Atb);  // semi-definite: pivoting copes
+    if (!solve_spd<Scalar, K>(AtA, Atb, x)) solve_symmetric_pivoted<Scalar, K>(AtA, Atb, x);  // semi-definite
+    return x;
   }
 
   /// Gauss-Newton on r_p(beta) = beta^T Gr_p beta - rho_p (paper sec. 3.4), keeping the best
@@ -429,8 +358,8 @@ EpnpResult<Scalar> epnp_with_control_points(const PinholeCamera<Scalar>& cam, co
 
   // Generalised eigenproblem S z = mu N z, N = I + Au^T Au + Av^T Av (|x|^2 for x(z)).
   const MatC Nrm = MatC::Identity() + Au.transpose() * Au + Av.transpose() * Av;
-  const Eigen::LLT<MatC> llt(Nrm);
-  const MatC Linv = llt.matrixL().solve(MatC::Identity());
+  MatC Lc, Linv;
+  cholesky_lower<Scalar, C>(Nrm, Lc, Linv);  // Nrm >= I: positive unless not finite (then NaN, caught below)
   const MatC T = Linv * S * Linv.transpose();
   VecC mu;
   MatC Qv;
@@ -573,7 +502,7 @@ EpnpResult<Scalar> epnp_with_control_points(const PinholeCamera<Scalar>& cam, co
       if (!same_handedness(ctrl_cam)) {
         const VecC z = Z * beta;
         const VecC z_flip = VecC::Constant(Scalar(2) * z(0)) - z;
-        VecC beta_flip = Qv.transpose() * (llt.matrixL().transpose() * z_flip);
+        VecC beta_flip = Qv.transpose() * (Lc.transpose() * z_flip);
         if (sys.gauss_newton(beta_flip, opt.gauss_newton_iterations, opt.gauss_newton_step_tolerance, minima.data(),
                              n_minima, merge))
           continue;  // its mirror was found (and scored) already
@@ -685,12 +614,9 @@ EpnpObjectFrame<Scalar> epnp_object_frame(const Eigen::Matrix<Scalar, 3, 1>* poi
     const Vec3 d = points[i] - f.centroid;
     f.scatter.noalias() += d * d.transpose();
   }
-  // The closed form is accurate enough for an orthonormal frame and for the normal of a planar
-  // set, whose eigenvalue 0 is isolated.
-  Eigen::SelfAdjointEigenSolver<Mat3> eig;
-  eig.computeDirect(f.scatter);
-  const Vec3 lambdas = eig.eigenvalues();  // ascending
-  const Mat3 vecs = eig.eigenvectors();
+  Vec3 lambdas;  // ascending
+  Mat3 vecs;
+  symmetric_eigen_jacobi<Scalar, 3>(f.scatter, lambdas, vecs);
   f.lambdas = Vec3(lambdas(2), lambdas(1), lambdas(0) > Scalar(0) ? lambdas(0) : Scalar(0));
   f.axes << vecs.col(2), vecs.col(1), vecs.col(0);
   return f;
@@ -757,6 +683,22 @@ EpnpResult<Scalar> epnp_in_frame(const PinholeCamera<Scalar>& cam, const EpnpObj
     EpnpResult<Scalar> res;
     res.status = PnpStatus::DegenerateGeometry;
     res.message = "object points are collinear or coincident";
+    return res;
+  }
+  // Every weighted keypoint on one pixel: the object would have to be infinitely far, and no depth
+  // follows. Unchecked, the solve went on with a rank-deficient system and returned whatever its
+  // rounding gave, a success as often as a failure.
+  const Eigen::Matrix<Scalar, 2, 1>* first = nullptr;
+  bool spread = false;
+  for (std::size_t i = 0; i < n && !spread; ++i) {
+    if (row_scales && !(row_scales[i] > Scalar(0))) continue;
+    if (!first) first = &pixels[i];
+    else spread = pixels[i] != *first;
+  }
+  if (!spread) {
+    EpnpResult<Scalar> res;
+    res.status = PnpStatus::DegenerateGeometry;
+    res.message = "all keypoints are on one pixel: no depth can be recovered";
     return res;
   }
   if (s3 < options.planar_tolerance * s1)

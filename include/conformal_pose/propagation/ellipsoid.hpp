@@ -9,11 +9,12 @@
 #include <cmath>
 #include <limits>
 
-#include <Eigen/Cholesky>
-#include <Eigen/Eigenvalues>
 #include <Eigen/Core>
+#include <Eigen/LU>  // determinant
 
 #include "conformal_pose/core/common.hpp"
+#include "conformal_pose/core/spd_solve.hpp"
+#include "conformal_pose/core/symmetric_eigen.hpp"
 
 namespace conformal_pose {
 
@@ -41,8 +42,9 @@ struct BasicEllipsoid3 {
   ///   pseudo-inverse value (0 along the null space): test the shape with is_positive_definite
   ///   first (a PoseRegion with such a shape is Degenerate and contains nothing).
   Scalar mahalanobis_squared(const Vector3& d_minus_center) const {
-    const Eigen::LDLT<Matrix3> ldlt(shape);
-    return d_minus_center.dot(ldlt.solve(d_minus_center));
+    Vector3 x;
+    detail::solve_symmetric_pivoted<Scalar, 3>(shape, d_minus_center, x);
+    return d_minus_center.dot(x);
   }
   /// Membership of an offset from the centre (what the pose-region `error()` functions give).
   /// @param offset d - center (deg or m, as `shape`).
@@ -68,16 +70,21 @@ struct BasicEllipsoid3 {
       if (std::isnormal(v)) return v;
     }
     if (!detail::all_finite(shape)) return std::numeric_limits<Scalar>::quiet_NaN();
-    const Eigen::SelfAdjointEigenSolver<Matrix3> es(shape, Eigen::EigenvaluesOnly);
-    if (!(es.eigenvalues().minCoeff() > Scalar(0))) return Scalar(0);
-    const Scalar log_v = std::log(k) + Scalar(1.5) * std::log(scale) + Scalar(0.5) * es.eigenvalues().array().log().sum();
+    const Vector3 values = eigenvalues();
+    if (!(values.minCoeff() > Scalar(0))) return Scalar(0);
+    const Scalar log_v = std::log(k) + Scalar(1.5) * std::log(scale) + Scalar(0.5) * values.array().log().sum();
     return std::exp(log_v);
   }
   /// Semi-axis lengths sqrt(c lambda_i), ascending.
   /// @return the three semi-axes, in the units of `center` (negative eigenvalues clamped to 0).
-  Vector3 semi_axes() const {
-    const Eigen::SelfAdjointEigenSolver<Matrix3> es(shape, Eigen::EigenvaluesOnly);
-    return (es.eigenvalues().cwiseMax(Scalar(0)) * scale).cwiseSqrt();
+  Vector3 semi_axes() const { return (eigenvalues().cwiseMax(Scalar(0)) * scale).cwiseSqrt(); }
+
+ private:
+  Vector3 eigenvalues() const {  // of the shape, ascending
+    Vector3 values;
+    Matrix3 vectors;
+    detail::symmetric_eigen_jacobi<Scalar, 3>(shape, values, vectors);
+    return values;
   }
 };
 
@@ -97,14 +104,14 @@ template <class Scalar>
 bool is_positive_definite(const Eigen::Matrix<Scalar, 3, 3>& m, Scalar rel_floor = Scalar(1e-14)) {
   using Matrix3 = Eigen::Matrix<Scalar, 3, 3>;
   if (!all_finite(m)) return false;
-  const Eigen::LLT<Matrix3> llt(m);
-  if (llt.info() == Eigen::Success) {
-    const Matrix3 L_inv = llt.matrixL().solve(Matrix3::Identity());
+  Matrix3 L, L_inv;
+  if (detail::cholesky_lower<Scalar, 3>(m, L, L_inv)) {
     const Scalar bound = m.trace() * L_inv.squaredNorm();
     if (std::isfinite(bound) && bound * rel_floor < Scalar(1e-2)) return true;
   }
-  const Eigen::SelfAdjointEigenSolver<Matrix3> es(m, Eigen::EigenvaluesOnly);
-  const Scalar hi = es.eigenvalues().maxCoeff(), lo = es.eigenvalues().minCoeff();
+  Eigen::Matrix<Scalar, 3, 1> values;
+  detail::symmetric_eigen_jacobi<Scalar, 3>(m, values, L);
+  const Scalar hi = values(2), lo = values(0);
   return hi > Scalar(0) && lo > rel_floor * hi;
 }
 

@@ -16,11 +16,11 @@
 #include <cmath>
 #include <limits>
 
-#include <Eigen/Cholesky>
 #include <Eigen/Core>
-#include <Eigen/Eigenvalues>
 
 #include "conformal_pose/core/common.hpp"
+#include "conformal_pose/core/spd_solve.hpp"
+#include "conformal_pose/core/symmetric_eigen.hpp"
 #include "conformal_pose/core/types.hpp"
 #include "conformal_pose/propagation/ellipsoid.hpp"
 
@@ -46,9 +46,9 @@ struct BasicEllipsoid6 {
   /// @param offset d - center: rotation (deg), then translation (m).
   /// @return the squared Mahalanobis distance (unitless), or +inf.
   Scalar mahalanobis_squared(const Vector6& offset) const {
-    const Eigen::LLT<Matrix6> llt(shape);
-    if (llt.info() != Eigen::Success) return std::numeric_limits<Scalar>::infinity();
-    return offset.dot(llt.solve(offset));
+    Matrix6 L, L_inv;
+    if (!detail::cholesky_lower<Scalar, 6>(shape, L, L_inv)) return std::numeric_limits<Scalar>::infinity();
+    return (L_inv * offset).squaredNorm();
   }
   /// Membership of an offset from the centre.
   /// @param offset d - center: rotation (deg), then translation (m).
@@ -66,12 +66,14 @@ struct BasicEllipsoid6 {
     if (!(diag.minCoeff() > Scalar(0))) return Scalar(0);
     const Vector6 inv_sd = diag.cwiseSqrt().cwiseInverse();
     const Matrix6 corr = inv_sd.asDiagonal() * shape * inv_sd.asDiagonal();
-    const Eigen::SelfAdjointEigenSolver<Matrix6> es(corr, Eigen::EigenvaluesOnly);
-    if (!(es.eigenvalues().minCoeff() > Scalar(0))) return Scalar(0);
+    Vector6 values;
+    Matrix6 vectors;
+    detail::symmetric_eigen_jacobi<Scalar, 6>(corr, values, vectors);
+    if (!(values(0) > Scalar(0))) return Scalar(0);
     if (scale == Scalar(0)) return Scalar(0);
     const Scalar pi = Constants<Scalar>::pi();
     const Scalar log_v = std::log(pi * pi * pi / Scalar(6)) + Scalar(3) * std::log(scale) +
-                         Scalar(0.5) * (diag.array().log().sum() + es.eigenvalues().array().log().sum());
+                         Scalar(0.5) * (diag.array().log().sum() + values.array().log().sum());
     return std::exp(log_v);
   }
 
@@ -104,8 +106,10 @@ bool is_positive_definite(const Eigen::Matrix<Scalar, 6, 6>& m, Scalar rel_floor
   if (!(diag.minCoeff() > Scalar(0))) return false;
   const Vector6 inv_sd = diag.cwiseSqrt().cwiseInverse();
   const Matrix6 corr = inv_sd.asDiagonal() * m * inv_sd.asDiagonal();
-  const Eigen::SelfAdjointEigenSolver<Matrix6> es(corr, Eigen::EigenvaluesOnly);
-  return es.eigenvalues().minCoeff() > rel_floor;
+  Vector6 values;
+  Matrix6 vectors;
+  detail::symmetric_eigen_jacobi<Scalar, 6>(corr, values, vectors);
+  return values(0) > rel_floor;
 }
 
 }  // namespace conformal_pose

@@ -42,6 +42,7 @@
 #include "conformal_pose/calibration/pose_scale_calibration.hpp"
 #include "conformal_pose/core/names.hpp"
 #include "conformal_pose/core/pose.hpp"
+#include "conformal_pose/core/symmetric_eigen.hpp"
 #include "conformal_pose/core/types.hpp"
 #include "conformal_pose/ift/ift.hpp"
 #include "conformal_pose/keypoints/keypoint_region.hpp"
@@ -283,12 +284,13 @@ Eigen::Matrix3d minkowski_outer(const std::vector<Deferred<U, Eigen::Matrix3d>>&
 
 namespace detail {
 
-/// Largest eigenvalue of a symmetric 3x3 (closed form: the near-singularity reach needs no more).
+/// Largest eigenvalue of a symmetric 3x3, by Jacobi rotations (core/symmetric_eigen.hpp).
 template <class U = void>
 double largest_eigenvalue(const Deferred<U, Eigen::Matrix3d>& m) {
-  Eigen::SelfAdjointEigenSolver<Deferred<U, Eigen::Matrix3d>> es;
-  es.computeDirect(m, Eigen::EigenvaluesOnly);
-  return es.eigenvalues()(2);
+  Deferred<U, Eigen::Vector3d> values;
+  Deferred<U, Eigen::Matrix3d> vectors;
+  symmetric_eigen_jacobi<double, 3>(m, values, vectors);
+  return values(2);
 }
 
 /// The region from the tangent-chart covariance, computed by `tangent_covariance()` (6x6, rows

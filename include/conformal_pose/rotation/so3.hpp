@@ -8,12 +8,13 @@
 #pragma once
 
 #include <cmath>
+#include <limits>
 
 #include <Eigen/Core>
-#include <Eigen/Geometry>  // cross products, determinants (pulls in LU and SVD)
-#include <Eigen/SVD>
+#include <Eigen/Geometry>  // cross products, determinants
 
 #include "conformal_pose/core/common.hpp"
+#include "conformal_pose/core/symmetric_eigen.hpp"
 
 namespace conformal_pose {
 
@@ -90,15 +91,54 @@ Scalar rotation_angle(const Eigen::Matrix<Scalar, 3, 3>& Ra, const Eigen::Matrix
   return so3_log(Eigen::Matrix<Scalar, 3, 3>(Ra * Rb.transpose())).norm();
 }
 
-/// Closest rotation in Frobenius norm (SVD with det correction). Used for averaging rotations.
+namespace detail {
+/// Horn's (1987) symmetric 4x4 N(S) of S = H^T: for unit quaternions q, q^T N q = tr(R(q)^T H), so
+/// the rotation maximising tr(R^T H) is R(q) for an eigenvector q of N's largest eigenvalue. N is
+/// traceless, and |N|_F = 2 |S|_F.
+template <class Scalar>
+Eigen::Matrix<Scalar, 4, 4> horn_matrix(const Eigen::Matrix<Scalar, 3, 3>& S) {
+  const Scalar sxx = S(0, 0), sxy = S(0, 1), sxz = S(0, 2), syx = S(1, 0), syy = S(1, 1), syz = S(1, 2), szx = S(2, 0),
+               szy = S(2, 1), szz = S(2, 2);
+  Eigen::Matrix<Scalar, 4, 4> N;
+  N << sxx + syy + szz, syz - szy, szx - sxz, sxy - syx,  //
+      syz - szy, sxx - syy - szz, sxy + syx, szx + sxz,   //
+      szx - sxz, sxy + syx, -sxx + syy - szz, syz + szy,  //
+      sxy - syx, szx + sxz, syz + szy, -sxx - syy + szz;
+  return N;
+}
+/// The rotation of the unit quaternion (w, x, y, z).
+template <class Scalar>
+Eigen::Matrix<Scalar, 3, 3> rotation_from_unit_quaternion(Scalar w, Scalar x, Scalar y, Scalar z) {
+  Eigen::Matrix<Scalar, 3, 3> R;
+  R << w * w + x * x - y * y - z * z, Scalar(2) * (x * y - w * z), Scalar(2) * (x * z + w * y),  //
+      Scalar(2) * (x * y + w * z), w * w - x * x + y * y - z * z, Scalar(2) * (y * z - w * x),   //
+      Scalar(2) * (x * z - w * y), Scalar(2) * (y * z + w * x), w * w - x * x - y * y + z * z;
+  return R;
+}
+}  // namespace detail
+
+/// Closest rotation in Frobenius norm, argmax tr(R^T M) over proper rotations (the SVD answer
+/// U diag(1, 1, det(U V^T)) V^T), from the top eigenvector of Horn's 4x4 (detail::horn_matrix),
+/// found by Jacobi rotations: no reflection to correct, and no SVD to instantiate. Used for
+/// averaging rotations and for EPnP's degenerate rigid fits. Where the closest rotation is not
+/// unique (M of rank <= 1, or its two smallest singular values equal with det M < 0), one of
+/// them is returned.
 /// @param M any 3x3 matrix (e.g. a sum of rotations).
-/// @return U D V^T with D = diag(1, 1, det(U V^T)), a proper rotation.
+/// @return the closest proper rotation; the identity for M = 0, NaN entries for a non-finite M.
 template <class Scalar>
 Eigen::Matrix<Scalar, 3, 3> project_to_so3(const Eigen::Matrix<Scalar, 3, 3>& M) {
-  Eigen::JacobiSVD<Eigen::Matrix<Scalar, 3, 3>> svd(M, Eigen::ComputeFullU | Eigen::ComputeFullV);
-  Eigen::Matrix<Scalar, 3, 3> D = Eigen::Matrix<Scalar, 3, 3>::Identity();
-  if ((svd.matrixU() * svd.matrixV().transpose()).determinant() < Scalar(0)) D(2, 2) = Scalar(-1);
-  return svd.matrixU() * D * svd.matrixV().transpose();
+  using Mat3 = Eigen::Matrix<Scalar, 3, 3>;
+  const Scalar h = M.norm();
+  if (!std::isfinite(static_cast<double>(h))) return Mat3::Constant(std::numeric_limits<Scalar>::quiet_NaN());
+  if (!(h > Scalar(0))) return Mat3::Identity();
+  Mat3 S;  // M^T / h entrywise: as an Eigen expression, g++ 12 -O1 saw its aliasing check read it uninitialized
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) S(r, c) = M(c, r) / h;
+  Eigen::Matrix<Scalar, 4, 1> values;
+  Eigen::Matrix<Scalar, 4, 4> vectors;
+  detail::symmetric_eigen_jacobi<Scalar, 4>(detail::horn_matrix(S), values, vectors);
+  const Eigen::Matrix<Scalar, 4, 1> q = vectors.col(3).normalized();  // largest eigenvalue last
+  return detail::rotation_from_unit_quaternion(q(0), q(1), q(2), q(3));
 }
 
 /// max |R^T R - I| (entrywise): how far a matrix is from orthonormal.
